@@ -1,0 +1,56 @@
+"""TensorDict keys, named once.
+
+A per-actor sample (batch shape ``[B]``) is grouped so that what the policy reads is kept apart from what
+only the reward and the losses may read:
+
+- ``context``: the policy's input, all in the actor frame (origin at the actor's current position, +x along
+  its heading, metres).
+- ``prior``: the prior inputs of the reward (reachable-lanes and SDV-route masks in the actor frame).
+- ``ground_truth``: the logged future (actor frame) and its validity, and the high-level action label.
+- ``meta``: provenance and the actor's world pose (dataset city frame), for metrics, plots and error messages.
+- ``policy``: the mixture parameters written by the policy head (see ``rl_prior.distributions``).
+
+Shapes: samples carry the leading sample dim first, ``[S, B, T, 2]``; mixture parameters are ``[B, K, T, ...]``.
+"""
+
+CONTEXT = "context"
+PRIOR = "prior"
+GROUND_TRUTH = "ground_truth"
+META = "meta"
+POLICY = "policy"
+
+# context (policy input, actor frame)
+HISTORY = (CONTEXT, "history")  # [B, H, F] past states of the actor, oldest first
+HISTORY_VALID = (CONTEXT, "history_valid")  # [B, H] bool
+NEIGHBOURS = (CONTEXT, "neighbours")  # [B, N, H, F] past states of nearby actors, in this actor's frame
+NEIGHBOURS_VALID = (CONTEXT, "neighbours_valid")  # [B, N, H] bool
+RASTER = (CONTEXT, "raster")  # [B, C, X, Y] map input channels
+
+# prior (reward input, actor frame)
+REACHABLE_MASK = (PRIOR, "reachable_mask")  # [B, X, Y] bool: reachable lanes
+ROUTE_MASK = (PRIOR, "route_mask")  # [B, X, Y] bool: SDV route
+
+# ground truth
+FUTURE = (GROUND_TRUTH, "future")  # [B, T, 2] actor frame
+FUTURE_VALID = (GROUND_TRUTH, "future_valid")  # [B, T] bool
+ACTION_LABEL = (GROUND_TRUTH, "action")  # [B] int64, see rl_prior.data (straight/left/right/stationary)
+
+# meta
+WORLD_POSE = (META, "world_pose")  # [B, 3] (x, y, heading) of the actor frame in the world frame
+SCENARIO_INDEX = (META, "scenario_index")  # [B] int64
+TRACK_INDEX = (META, "track_index")  # [B] int64
+TIME_INDEX = (META, "time_index")  # [B] int64, prediction time step within the scenario
+
+# policy head output: the parameters of rl_prior.distributions.TrajectoryMixture
+LOGITS = (POLICY, "logits")  # [B, K]
+LOC = (POLICY, "loc")  # [B, K, T, 2]
+SCALE_TRIL = (POLICY, "scale_tril")  # [B, K, T, 2, 2]
+MIXTURE_PARAMS = (LOGITS, LOC, SCALE_TRIL)
+
+# environment
+ACTION = "action"  # [..., B, T, 2] a trajectory, actor frame
+REWARD = "reward"  # [..., B, 1] sum over t of the waypoint rewards
+WAYPOINT_REWARD = "waypoint_reward"  # [..., B, T]
+DONE = "done"
+TERMINATED = "terminated"
+TRUNCATED = "truncated"
