@@ -33,7 +33,9 @@ class RasterGrid:
         for name, span in (("x", self.x_max - self.x_min), ("y", self.y_max - self.y_min)):
             n = span / self.resolution
             if abs(n - round(n)) > 1e-6:
-                raise ValueError(f"RasterGrid: {name} span {span} m is not a whole number of {self.resolution} m pixels")
+                raise ValueError(
+                    f"RasterGrid: {name} span {span} m is not a whole number of {self.resolution} m pixels"
+                )
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -77,9 +79,7 @@ def lookup_mask(mask: Tensor, points: Tensor, grid: RasterGrid) -> tuple[Tensor,
     if mask.dim() != 3 or tuple(mask.shape[-2:]) != grid.shape:
         raise ValueError(f"lookup_mask: mask must be [B, {grid.shape[0]}, {grid.shape[1]}], got {tuple(mask.shape)}")
     if points.shape[-1] != 2 or points.dim() < 3 or points.shape[-3] != mask.shape[0]:
-        raise ValueError(
-            f"lookup_mask: points must be [..., B={mask.shape[0]}, T, 2], got {tuple(points.shape)}"
-        )
+        raise ValueError(f"lookup_mask: points must be [..., B={mask.shape[0]}, T, 2], got {tuple(points.shape)}")
     nx, ny = grid.shape
     row, col, in_extent = grid.pixel_index(points)
     batch = torch.arange(mask.shape[0], device=points.device).view(-1, 1)

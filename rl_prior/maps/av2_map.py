@@ -100,8 +100,11 @@ def load_av2_map(path: str | Path, *, return_dropped: bool = False) -> LaneGraph
         pred = tuple(i for i in seg.predecessors if i in known)
         left = seg.left_neighbor if seg.left_neighbor in known else None
         right = seg.right_neighbor if seg.right_neighbor in known else None
-        n_refs = len(seg.successors) + len(seg.predecessors) + (seg.left_neighbor is not None) + (
-            seg.right_neighbor is not None
+        n_refs = (
+            len(seg.successors)
+            + len(seg.predecessors)
+            + (seg.left_neighbor is not None)
+            + (seg.right_neighbor is not None)
         )
         dropped += n_refs - (len(succ) + len(pred) + (left is not None) + (right is not None))
         segments[seg_id] = LaneSegment(

@@ -1,0 +1,254 @@
+"""The predictor's output distribution: a mixture of K Gaussian trajectory modes over T waypoints.
+
+    p(y | x) = sum_k p(a^k | x) prod_t N(y_t | mu_t^k, Sigma_t^k)        (paper section IV)
+
+Waypoints are independent given the mode, so everything reduces to bivariate normals evaluated through their
+Cholesky factor ``A_t^k`` (``Sigma = A A^T``), in closed form, with no batched matrix solves.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+from torch.distributions import Distribution, constraints
+
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+def bivariate_normal_log_prob(y: Tensor, loc: Tensor, scale_tril: Tensor) -> Tensor:
+    """``log N(y | loc, A A^T)`` for 2-D points, with ``A = scale_tril`` lower triangular.
+
+    ``y``, ``loc``: ``[..., 2]``; ``scale_tril``: ``[..., 2, 2]`` (broadcast together); returns ``[...]``.
+    Solves ``A z = y - loc`` by forward substitution: ``log N = -|z|^2 / 2 - log(2 pi) - log A_00 - log A_11``.
+    """
+    a00, a10, a11 = scale_tril[..., 0, 0], scale_tril[..., 1, 0], scale_tril[..., 1, 1]
+    d = y - loc
+    z0 = d[..., 0] / a00
+    z1 = (d[..., 1] - a10 * z0) / a11
+    return -0.5 * (z0 * z0 + z1 * z1) - _LOG_2PI - torch.log(a00) - torch.log(a11)
+
+
+def scale_tril_from_sigma_rho(sigma_x: Tensor, sigma_y: Tensor, rho: Tensor) -> Tensor:
+    """Cholesky factor of ``[[sx^2, rho sx sy], [rho sx sy, sy^2]]``: ``[[sx, 0], [rho sy, sy sqrt(1 - rho^2)]]``."""
+    zero = torch.zeros_like(sigma_x)
+    row0 = torch.stack([sigma_x, zero], -1)
+    row1 = torch.stack([rho * sigma_y, sigma_y * torch.sqrt(1.0 - rho * rho)], -1)
+    return torch.stack([row0, row1], -2)
+
+
+class TrajectoryMixture(Distribution):
+    """Mixture of ``K`` trajectory modes, each ``T`` independent bivariate Gaussian waypoints.
+
+    Args:
+        logits: ``[..., K]`` mode scores (unnormalised log p(a^k | x)).
+        loc: ``[..., K, T, 2]`` waypoint means ``mu_t^k`` (actor frame, metres).
+        scale_tril: ``[..., K, T, 2, 2]`` lower-triangular ``A_t^k`` with positive diagonal.
+
+    Batch shape ``[...]``, event shape ``[T, 2]``. Samples carry the sample dims first: ``[S, ..., T, 2]``.
+
+    Examples:
+        >>> import torch
+        >>> d = TrajectoryMixture(torch.zeros(3, 16), torch.zeros(3, 16, 11, 2), torch.eye(2).expand(3, 16, 11, 2, 2))
+        >>> d.sample((50,)).shape
+        torch.Size([50, 3, 11, 2])
+        >>> d.log_prob(d.sample((50,))).shape
+        torch.Size([50, 3])
+    """
+
+    arg_constraints = {"logits": constraints.real_vector, "loc": constraints.real}
+    support = constraints.real
+    has_rsample = True
+
+    def __init__(self, logits: Tensor, loc: Tensor, scale_tril: Tensor, validate_args: bool | None = None) -> None:
+        if logits.dim() < 1 or loc.dim() < 3 or scale_tril.dim() < 4:
+            raise ValueError(
+                "TrajectoryMixture: expected logits [..., K], loc [..., K, T, 2], scale_tril [..., K, T, 2, 2]; got "
+                f"{tuple(logits.shape)}, {tuple(loc.shape)}, {tuple(scale_tril.shape)}"
+            )
+        k = logits.shape[-1]
+        if loc.shape[-1] != 2 or loc.shape[-3] != k:
+            raise ValueError(f"TrajectoryMixture: loc must be [..., K={k}, T, 2], got {tuple(loc.shape)}")
+        t = loc.shape[-2]
+        if tuple(scale_tril.shape[-4:]) != (k, t, 2, 2):
+            raise ValueError(
+                f"TrajectoryMixture: scale_tril must be [..., K={k}, T={t}, 2, 2], got {tuple(scale_tril.shape)}"
+            )
+        batch_shape = torch.broadcast_shapes(logits.shape[:-1], loc.shape[:-3], scale_tril.shape[:-4])
+        self.logits = logits
+        self.loc = loc
+        self.scale_tril = scale_tril
+        self.num_modes, self.num_waypoints = k, t
+        super().__init__(batch_shape, torch.Size([t, 2]), validate_args=False)
+        if validate_args is not False:
+            self._check_parameters()
+
+    def _check_parameters(self) -> None:
+        for name in ("logits", "loc", "scale_tril"):
+            if not torch.isfinite(getattr(self, name)).all():
+                raise ValueError(f"TrajectoryMixture: {name} has non-finite values (NaN or inf)")
+        diag = torch.diagonal(self.scale_tril, dim1=-2, dim2=-1)
+        if not (diag > 0).all():
+            raise ValueError("TrajectoryMixture: scale_tril must have a strictly positive diagonal")
+
+    # ------------------------------------------------------------------ construction from network outputs
+    @classmethod
+    def from_raw(
+        cls,
+        mode_scores: Tensor,
+        waypoint_params: Tensor,
+        sigma_min: float = 0.05,
+        rho_max: float = 0.95,
+        validate_args: bool | None = None,
+    ) -> TrajectoryMixture:
+        """Build from raw head outputs: ``mode_scores [..., K]`` and ``waypoint_params [..., K, T, 5]`` holding
+        ``(mu_x, mu_y, s_x, s_y, r)`` per waypoint.
+
+        ``sigma = softplus(s) + sigma_min`` (never below ``sigma_min`` metres, smooth, no exp overflow) and
+        ``rho = rho_max * tanh(r)`` (``|rho| <= rho_max < 1`` keeps the covariance invertible).
+        """
+        if waypoint_params.shape[-1] != 5:
+            raise ValueError(
+                f"from_raw: waypoint_params must end in 5 (mu_x, mu_y, s_x, s_y, r), got {tuple(waypoint_params.shape)}"
+            )
+        loc, sigma_x, sigma_y, rho = cls.raw_to_params(waypoint_params, sigma_min, rho_max)
+        return cls(mode_scores, loc, scale_tril_from_sigma_rho(sigma_x, sigma_y, rho), validate_args=validate_args)
+
+    @staticmethod
+    def raw_to_params(
+        waypoint_params: Tensor, sigma_min: float = 0.05, rho_max: float = 0.95
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``(loc [..., 2], sigma_x, sigma_y, rho)`` from raw ``[..., 5]`` head outputs (see ``from_raw``)."""
+        if not 0.0 < rho_max < 1.0:
+            raise ValueError(f"rho_max must be in (0, 1), got {rho_max}")
+        if not sigma_min > 0.0:
+            raise ValueError(f"sigma_min must be positive, got {sigma_min}")
+        loc = waypoint_params[..., :2]
+        sigma = F.softplus(waypoint_params[..., 2:4]) + sigma_min
+        rho = rho_max * torch.tanh(waypoint_params[..., 4])
+        return loc, sigma[..., 0], sigma[..., 1], rho
+
+    # ------------------------------------------------------------------ mixture quantities
+    @property
+    def mode_log_probs(self) -> Tensor:
+        """``log p(a^k | x)``, ``[..., K]``."""
+        return torch.log_softmax(self.logits, dim=-1)
+
+    @property
+    def mode_probs(self) -> Tensor:
+        """``p(a^k | x)``, ``[..., K]``."""
+        return torch.softmax(self.logits, dim=-1)
+
+    @property
+    def mean(self) -> Tensor:
+        """``E[y] = sum_k p(a^k | x) mu^k``, ``[..., T, 2]``."""
+        return (self.mode_probs[..., :, None, None] * self.loc).sum(-3)
+
+    @property
+    def covariance_matrix(self) -> Tensor:
+        """Per-mode waypoint covariances ``Sigma_t^k = A A^T``, ``[..., K, T, 2, 2]``."""
+        return self.scale_tril @ self.scale_tril.transpose(-1, -2)
+
+    def waypoint_component_log_prob(self, y: Tensor) -> Tensor:
+        """``log N(y_t | mu_t^k, Sigma_t^k)`` for every mode and waypoint: ``y [..., T, 2] -> [..., K, T]``."""
+        self._check_event(y)
+        return bivariate_normal_log_prob(y.unsqueeze(-3), self.loc, self.scale_tril)
+
+    def component_log_prob(self, y: Tensor) -> Tensor:
+        """``log prod_t N(y_t | mu_t^k, Sigma_t^k)`` per mode: ``y [..., T, 2] -> [..., K]``."""
+        return self.waypoint_component_log_prob(y).sum(-1)
+
+    def log_prob(self, y: Tensor) -> Tensor:
+        """Mode-marginalised trajectory log-density ``log p(y | x)``: ``y [..., T, 2] -> [...]`` (logsumexp)."""
+        return torch.logsumexp(self.mode_log_probs + self.component_log_prob(y), dim=-1)
+
+    def waypoint_log_prob(self, y: Tensor) -> Tensor:
+        """Per-waypoint marginal ``log p_t(y_t | x) = log sum_k p(a^k|x) N(y_t | mu_t^k, Sigma_t^k)``, ``[..., T]``."""
+        return torch.logsumexp(self.mode_log_probs[..., :, None] + self.waypoint_component_log_prob(y), dim=-2)
+
+    def _check_event(self, y: Tensor) -> None:
+        if y.dim() < 2 or tuple(y.shape[-2:]) != (self.num_waypoints, 2):
+            raise ValueError(f"TrajectoryMixture: value must be [..., T={self.num_waypoints}, 2], got {tuple(y.shape)}")
+
+    # ------------------------------------------------------------------ sampling
+    def sample_modes(self, sample_shape: torch.Size | tuple[int, ...] = ()) -> Tensor:
+        """Mode indices ``a ~ Categorical(p(a | x))``, ``[*sample_shape, ...]``."""
+        with torch.no_grad():
+            probs = self.mode_probs.expand(*self.batch_shape, self.num_modes)
+            flat = probs.reshape(-1, self.num_modes)
+            n = math.prod(sample_shape)
+            idx = torch.multinomial(flat, max(n, 1), replacement=True)[:, :n]  # [prod(batch), n]
+            return idx.T.reshape(torch.Size(sample_shape) + self.batch_shape)
+
+    def _gather_mode(self, modes: Tensor) -> tuple[Tensor, Tensor]:
+        """``loc`` and ``scale_tril`` of the chosen modes ``[*S, ...]`` -> ``[*S, ..., T, 2(, 2)]``."""
+        shape = modes.shape
+        loc = self.loc.expand(*self.batch_shape, *self.loc.shape[-3:])
+        tril = self.scale_tril.expand(*self.batch_shape, *self.scale_tril.shape[-4:])
+        n_sample = len(shape) - len(self.batch_shape)
+        loc = loc.expand(*shape[:n_sample], *loc.shape)
+        tril = tril.expand(*shape[:n_sample], *tril.shape)
+        t = self.num_waypoints
+        idx = modes[..., None, None, None].expand(*shape, 1, t, 2)
+        loc_k = loc.gather(-3, idx).squeeze(-3)
+        tril_k = tril.gather(-4, idx[..., None].expand(*shape, 1, t, 2, 2)).squeeze(-4)
+        return loc_k, tril_k
+
+    def _draw(self, sample_shape: tuple[int, ...], shared_noise: bool) -> Tensor:
+        modes = self.sample_modes(sample_shape)
+        loc_k, tril_k = self._gather_mode(modes)
+        noise_shape = (*modes.shape, 1 if shared_noise else self.num_waypoints, 2)
+        eps = torch.randn(noise_shape, dtype=self.loc.dtype, device=self.loc.device)
+        return loc_k + (tril_k @ eps.unsqueeze(-1)).squeeze(-1)
+
+    def rsample(self, sample_shape: torch.Size | tuple[int, ...] = ()) -> Tensor:
+        """Mode by categorical (not reparameterised), then ``y_t = mu_t + A_t eps_t`` (reparameterised)."""
+        return self._draw(tuple(sample_shape), shared_noise=False)
+
+    def sample(self, sample_shape: torch.Size | tuple[int, ...] = ()) -> Tensor:
+        """``[*sample_shape, ..., T, 2]`` samples, independent noise per waypoint, no gradient."""
+        with torch.no_grad():
+            return self.rsample(sample_shape)
+
+    def sample_smooth(self, sample_shape: torch.Size | tuple[int, ...] = ()) -> Tensor:
+        """The appendix's heuristic sampler: ``y_t^s = mu_t + A_t eps^s`` with one ``eps^s`` shared by all t.
+
+        Temporally smooth samples for evaluation and planning (not the model's density: waypoints are
+        perfectly correlated given the mode). No gradient.
+        """
+        with torch.no_grad():
+            return self._draw(tuple(sample_shape), shared_noise=True)
+
+    def sample_stratified(self, samples_per_mode: int) -> Tensor:
+        """``n = samples_per_mode`` samples from every mode's Gaussian, ``[n * K, ..., T, 2]``.
+
+        Layout: sample ``s`` comes from mode ``s % K`` (so ``.view(n, K, ...)`` separates the modes). Used by the
+        Rao-Blackwellised estimator, which takes the mode-weight gradient exactly. No gradient.
+        """
+        if samples_per_mode < 1:
+            raise ValueError(f"sample_stratified: samples_per_mode must be >= 1, got {samples_per_mode}")
+        with torch.no_grad():
+            n, k = samples_per_mode, self.num_modes
+            loc = self.loc.expand(*self.batch_shape, *self.loc.shape[-3:])
+            tril = self.scale_tril.expand(*self.batch_shape, *self.scale_tril.shape[-4:])
+            eps = torch.randn((n, *loc.shape), dtype=loc.dtype, device=loc.device)
+            y = loc + (tril @ eps.unsqueeze(-1)).squeeze(-1)  # [n, ..., K, T, 2]
+            y = y.movedim(-3, 1)  # [n, K, ..., T, 2]
+            return y.reshape(n * k, *self.batch_shape, self.num_waypoints, 2)
+
+    def expand(self, batch_shape: torch.Size | tuple[int, ...], _instance=None) -> TrajectoryMixture:
+        batch_shape = torch.Size(batch_shape)
+        return TrajectoryMixture(
+            self.logits.expand(*batch_shape, self.num_modes),
+            self.loc.expand(*batch_shape, *self.loc.shape[-3:]),
+            self.scale_tril.expand(*batch_shape, *self.scale_tril.shape[-4:]),
+            validate_args=False,
+        )
+
+    @property
+    def deterministic_sample(self) -> Tensor:
+        """The mean of the most likely mode, ``[..., T, 2]`` (TorchRL's ``DETERMINISTIC`` exploration type)."""
+        best = self.logits.argmax(-1)
+        return self._gather_mode(best)[0]

@@ -1,0 +1,197 @@
+"""A policy with a closed-form prior gradient, to check and compare the REINFORCE estimators.
+
+The toy: a ``TrajectoryMixture`` policy (K modes, T waypoints) and an indicator reward per waypoint, a stand-in
+for "inside the reachable lanes":
+
+- ``"halfplane"``: ``r_t(y_t) = 1[n_t . y_t > c_t]``, full covariance. ``n_t . y_t`` is normal under each mode, so
+  ``E[sum_t r_t] = sum_k p(a^k) sum_t Phi((n_t . mu_t^k - c_t) / sqrt(n_t^T Sigma_t^k n_t))``.
+- ``"box"``: ``r_t(y_t) = 1[y_t in [lo_t, hi_t]]``, diagonal covariance, so ``E[r_t | k]`` is a product of two
+  differences of normal cdfs.
+
+The exact gradient of ``E[-r]`` is autograd through that expression; an estimator's replicates are drawn in one
+batched call (each replicate is one "actor" with its own copy of the parameters).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor
+from torch.special import ndtr
+
+from rl_prior.distributions import TrajectoryMixture
+from rl_prior.objectives.prior_pg import policy_gradient_surrogate
+
+
+@dataclass(frozen=True)
+class EstimatorOption:
+    """One configuration of ``policy_gradient_surrogate``."""
+
+    estimator: str = "trajectory"
+    baseline: str = "none"
+    rao_blackwell_modes: bool = False
+    normalize_advantage: bool = False
+
+    @property
+    def name(self) -> str:
+        parts = [self.estimator, self.baseline]
+        if self.rao_blackwell_modes:
+            parts.append("rao_blackwell")
+        if self.normalize_advantage:
+            parts.append("normalized")
+        return "/".join(parts)
+
+    @property
+    def unbiased(self) -> bool:
+        """False for the options documented as biased (plain mean baseline, advantage normalisation)."""
+        return self.baseline != "mean" and not self.normalize_advantage
+
+
+def all_options() -> list[EstimatorOption]:
+    """Every estimator x baseline x Rao-Blackwell combination, plus normalisation on the common default."""
+    opts = [
+        EstimatorOption(e, b, rb)
+        for rb in (False, True)
+        for e in ("trajectory", "waypoint")
+        for b in ("none", "mean", "leave_one_out", "critic")
+    ]
+    return opts + [EstimatorOption("waypoint", "leave_one_out", False, True)]
+
+
+@dataclass
+class IndicatorToy:
+    """Parameters of the toy policy, and the reward region; see the module docstring."""
+
+    reward: str = "halfplane"
+    num_modes: int = 2
+    num_waypoints: int = 3
+    seed: int = 0
+    params: dict[str, Tensor] = field(init=False)
+    region: dict[str, Tensor] = field(init=False)
+
+    def __post_init__(self) -> None:
+        if self.reward not in ("halfplane", "box"):
+            raise ValueError(f"IndicatorToy: reward must be 'halfplane' or 'box', got {self.reward!r}")
+        g = torch.Generator().manual_seed(self.seed)
+        k, t = self.num_modes, self.num_waypoints
+        dt = torch.float64
+        self.params = {
+            "logits": 0.5 * torch.randn(k, generator=g, dtype=dt),
+            "loc": torch.randn(k, t, 2, generator=g, dtype=dt),
+            "log_sigma": -0.3 + 0.3 * torch.randn(k, t, 2, generator=g, dtype=dt),
+        }
+        if self.reward == "halfplane":
+            self.params["tril_offdiag"] = 0.3 * torch.randn(k, t, generator=g, dtype=dt)
+            angle = 2 * torch.pi * torch.rand(t, generator=g, dtype=dt)
+            self.region = {
+                "normal": torch.stack([torch.cos(angle), torch.sin(angle)], -1),
+                "offset": 0.3 * torch.randn(t, generator=g, dtype=dt),
+            }
+        else:
+            centre = 0.5 * torch.randn(t, 2, generator=g, dtype=dt)
+            self.region = {"lo": centre - 1.0, "hi": centre + 1.0}
+
+    def scale_tril(self, p: dict[str, Tensor]) -> Tensor:
+        sigma = torch.exp(p["log_sigma"])
+        off = p.get("tril_offdiag", torch.zeros_like(sigma[..., 0]))
+        zero = torch.zeros_like(off)
+        return torch.stack([torch.stack([sigma[..., 0], zero], -1), torch.stack([off, sigma[..., 1]], -1)], -2)
+
+    def distribution(self, p: dict[str, Tensor]) -> TrajectoryMixture:
+        return TrajectoryMixture(p["logits"], p["loc"], self.scale_tril(p), validate_args=False)
+
+    def waypoint_rewards(self, y: Tensor) -> Tensor:
+        """``r_t(y_t)`` in {0, 1}, ``[..., T, 2] -> [..., T]``."""
+        if self.reward == "halfplane":
+            return ((y * self.region["normal"]).sum(-1) > self.region["offset"]).to(y.dtype)
+        inside = (y >= self.region["lo"]) & (y <= self.region["hi"])
+        return inside.all(-1).to(y.dtype)
+
+    def expected_waypoint_rewards(self, p: dict[str, Tensor]) -> Tensor:
+        """Closed-form ``E[r_t]`` per waypoint, ``[..., T]``."""
+        dist = self.distribution(p)
+        if self.reward == "halfplane":
+            n = self.region["normal"]
+            mean = (dist.loc * n).sum(-1)  # [..., K, T]
+            an = (dist.scale_tril.transpose(-1, -2) @ n.unsqueeze(-1)).squeeze(-1)  # A^T n
+            z = (mean - self.region["offset"]) / torch.linalg.vector_norm(an, dim=-1)
+            per_mode = ndtr(z)
+        else:
+            sigma = torch.exp(p["log_sigma"])
+            lo = (self.region["lo"] - dist.loc) / sigma
+            hi = (self.region["hi"] - dist.loc) / sigma
+            per_mode = (ndtr(hi) - ndtr(lo)).prod(-1)
+        return (dist.mode_probs.unsqueeze(-1) * per_mode).sum(-2)
+
+    def exact_gradient(self) -> Tensor:
+        """``grad E[-sum_t r_t]`` w.r.t. all parameters, flattened (order of ``self.params``)."""
+        p = {k: v.clone().requires_grad_(True) for k, v in self.params.items()}
+        (-self.expected_waypoint_rewards(p).sum()).backward()
+        return torch.cat([p[k].grad.reshape(-1) for k in self.params])
+
+    def estimate_gradients(self, option: EstimatorOption, num_samples: int, replicates: int, seed: int) -> Tensor:
+        """``[replicates, P]`` independent estimates of ``grad E[-sum_t r_t]`` with ``option``.
+
+        The ``"critic"`` baseline uses the exact ``E[r_t]`` (a perfectly fitted critic), detached.
+        """
+        torch.manual_seed(seed)
+        p = {k: v.expand(replicates, *v.shape).clone().requires_grad_(True) for k, v in self.params.items()}
+        dist = self.distribution(p)
+        if option.rao_blackwell_modes:
+            samples = dist.sample_stratified(num_samples // self.num_modes)
+        else:
+            samples = dist.sample((num_samples,))
+        baseline_value = None
+        if option.baseline == "critic":
+            with torch.no_grad():
+                baseline_value = self.expected_waypoint_rewards(self.params).expand(replicates, -1)
+        surrogate = policy_gradient_surrogate(
+            dist,
+            samples,
+            self.waypoint_rewards(samples),
+            estimator=option.estimator,
+            baseline=option.baseline,
+            rao_blackwell_modes=option.rao_blackwell_modes,
+            normalize_advantage=option.normalize_advantage,
+            baseline_value=baseline_value,
+        )
+        surrogate.backward()
+        # the surrogate is the mean over replicates: undo the 1/R
+        return torch.cat([p[k].grad.reshape(replicates, -1) for k in self.params], dim=1) * replicates
+
+
+@dataclass(frozen=True)
+class EstimatorStats:
+    """Bias and variance of one option's estimates against the exact gradient."""
+
+    option: EstimatorOption
+    mean: Tensor  # [P]
+    standard_error: Tensor  # [P]
+    variance_trace: float  # trace of the covariance of one estimate
+    exact: Tensor  # [P]
+    along_exact_z: float  # z-score of the bias projected on the exact gradient's direction
+
+    @property
+    def z_scores(self) -> Tensor:
+        """Per-coordinate ``(mean - exact) / standard error``."""
+        return (self.mean - self.exact) / self.standard_error
+
+
+def estimator_stats(
+    toy: IndicatorToy, option: EstimatorOption, num_samples: int = 48, replicates: int = 4000, seed: int = 0
+) -> tuple[EstimatorStats, Tensor]:
+    """Replicate ``option`` and summarise; returns the stats and the raw ``[replicates, P]`` estimates."""
+    est = toy.estimate_gradients(option, num_samples, replicates, seed)
+    exact = toy.exact_gradient()
+    u = exact / exact.norm()
+    proj = est @ u
+    stats = EstimatorStats(
+        option=option,
+        mean=est.mean(0),
+        standard_error=est.std(0) / replicates**0.5,
+        variance_trace=float(est.var(0).sum()),
+        exact=exact,
+        along_exact_z=float((proj.mean() - exact @ u) / (proj.std() / replicates**0.5)),
+    )
+    return stats, est
