@@ -52,8 +52,23 @@ class PriorForecastGymEnv(gym.Env):
     ``reset(seed=..., options={"actor": i})`` picks actor ``i`` instead of drawing one.
 
     Examples:
-        >>> import envs  # registers the id
-        >>> env = gym.make(envs.GYM_ID, samples=samples, T=11, grid=grid)  # doctest: +SKIP
+        One actor on a lane 4 m wide along +x, its ground truth down the centre at 5 m/s:
+
+        >>> from tensordict import TensorDict
+        >>> grid = RasterGrid(x_min=-10, x_max=40, y_min=-10, y_max=10, resolution=1.0)
+        >>> future = torch.stack([torch.arange(6.0) * 2.5, torch.zeros(6)], -1)
+        >>> samples = TensorDict(
+        ...     {keys.HISTORY: torch.zeros(1, 4, 2),
+        ...      keys.REACHABLE_MASK: (grid.pixel_centers()[..., 1].abs() < 2).unsqueeze(0),
+        ...      keys.FUTURE: future.unsqueeze(0), keys.FUTURE_VALID: torch.ones(1, 6, dtype=torch.bool)},
+        ...     batch_size=[1])
+        >>> env = gym.make(GYM_ID, samples=samples, T=6, grid=grid)  # registered by ``import envs``
+        >>> observation, info = env.reset(seed=0)
+        >>> sorted(observation["context"])
+        ['history']
+        >>> trajectory = future.numpy() + np.array([0.0, 3.0])  # 3 m to the left: off the lane
+        >>> env.step(trajectory)[1:4]
+        (-6.0, True, False)
     """
 
     metadata: dict[str, Any] = {"render_modes": []}

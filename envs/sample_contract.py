@@ -29,6 +29,12 @@ WaypointReward = Callable[[Tensor, TensorDictBase], Tensor]
 """The reward slot: ``(waypoints [..., B, T, 2] actor frame, sample [B]) -> waypoint rewards [..., B, T]``."""
 
 
+def _all_finite(x: Tensor) -> bool:
+    """``isfinite(x).all()`` at the cost of a sum: NaN and inf propagate through it, and an overflowing
+    (but finite) sum falls back to the exact test."""
+    return bool(torch.isfinite(x.sum())) or bool(torch.isfinite(x).all())
+
+
 def key_name(key: NestedKey) -> str:
     """``("ground_truth", "future")`` -> ``"ground_truth.future"``, for error messages."""
     return ".".join(key) if isinstance(key, tuple) else key
@@ -142,7 +148,7 @@ class SampleContract:
             )
         if not action.is_floating_point():
             raise TypeError(f"action must be a floating-point trajectory, got dtype {action.dtype}")
-        if not torch.isfinite(action).all():
+        if not _all_finite(action):
             bad = int((~torch.isfinite(action)).any(-1).sum())
             raise ValueError(f"action has {bad} non-finite waypoints (NaN or inf)")
 
@@ -153,5 +159,5 @@ class SampleContract:
                 f"reward {reward_fn!r} returned shape {list(rewards.shape)} for waypoints "
                 f"{list(waypoints.shape)}; expected {list(waypoints.shape[:-1])}"
             )
-        if not torch.isfinite(rewards).all():
+        if not _all_finite(rewards):
             raise ValueError(f"reward {reward_fn!r} returned non-finite waypoint rewards")

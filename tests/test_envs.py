@@ -22,6 +22,7 @@ from torchrl.envs import GymEnv
 from torchrl.envs.utils import check_env_specs
 
 import envs
+import envs.gym_env
 import envs.prior_forecast
 from envs import GYM_ID, PriorForecastEnv, PriorForecastGymEnv, broadcast_to_samples
 from rl_prior import keys
@@ -165,13 +166,14 @@ def test_policy_observes_only_the_context(env: PriorForecastEnv) -> None:
 
 @pytest.mark.parametrize("batch", ["none", "B", "SB"])
 def test_check_env_specs(env: PriorForecastEnv, sample: TensorDict, batch: str) -> None:
+    # "both": also rollouts that go on past done, where reset() draws fresh actors from the example sample
     if batch == "none":  # reset() draws one actor from the example sample
-        check_env_specs(env, seed=0)
+        check_env_specs(env, seed=0, break_when_any_done="both")
         return
     td = env.reset(sample)
     if batch == "SB":
         td = broadcast_to_samples(td, torch.randn(5, 2, T, 2))
-    check_env_specs(env, tensordict=td)
+    check_env_specs(env, tensordict=td, break_when_any_done="both")
 
 
 def test_rollout_with_a_policy(env: PriorForecastEnv, sample: TensorDict) -> None:
@@ -194,8 +196,9 @@ def test_reset_without_sample_draws_seeded_actors(sample: TensorDict) -> None:
     assert td.batch_size == (7,) and td.get(keys.REACHABLE_MASK).shape == (7, *GRID.shape)
 
 
-def test_docstring_example_runs() -> None:
-    result = doctest.testmod(envs.prior_forecast, optionflags=doctest.NORMALIZE_WHITESPACE)
+@pytest.mark.parametrize("module", [envs.prior_forecast, envs.gym_env])
+def test_docstring_examples_run(module) -> None:
+    result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
     assert result.attempted > 0 and result.failed == 0
 
 
