@@ -116,7 +116,7 @@ class PriorForecastEnv(EnvBase):
         self.reward_fn: WaypointReward = reward if reward is not None else ReachableLanesReward(grid)
         self.actors = example.to(self.device) if self.device is not None else example
         self._make_spec()
-        # evaluate the reward once on the example (its ground truth as the action): a reward that cannot
+        # evaluate the reward once on the example (a zero trajectory as the action): a reward that cannot
         # read this sample, or returns the wrong shape, fails here and not at the first training step
         self._waypoint_rewards(torch.zeros_like(example.get(keys.FUTURE)), example)
         if seed is None:
@@ -201,4 +201,4 @@ class PriorForecastEnv(EnvBase):
         self.contract.check_sample(per_actor, self.contract.state_keys)
         rewards = self.reward_fn(waypoints, per_actor)
         self.contract.check_waypoint_rewards(rewards, waypoints, self.reward_fn)
-        return rewards.reshape(*batch, self.contract.T)
+        return rewards.reshape(*batch, self.contract.T).to(self.contract.action_dtype)  # the spec's dtype

@@ -105,7 +105,7 @@ class SampleContract:
 
     # ---- checks ------------------------------------------------------------------------------------
     def check_sample(self, sample: TensorDictBase, sample_keys: list[NestedKey] | None = None) -> None:
-        """Keys present, with their per-actor shapes after the sample's batch dims; ground truth finite.
+        """Keys present, with their dtypes and per-actor shapes (after the batch dims); ground truth finite.
 
         ``sample_keys``: the entries to check (default: all of the contract).
         """
@@ -115,7 +115,11 @@ class SampleContract:
         if missing:
             raise KeyError(f"sample is missing keys {missing} (needed by the environment's specs and reward)")
         for key in sample_keys:
-            got, shape = sample.get(key).shape[sample.batch_dims :], self.shapes[key]
+            value = sample.get(key)
+            got, shape = value.shape[sample.batch_dims :], self.shapes[key]
+            if value.dtype != self.dtypes[key]:
+                expected = self.dtypes[key]
+                raise TypeError(f"sample '{key_name(key)}' has dtype {value.dtype}, expected {expected}")
             if got != shape:
                 t_hint = f" (T={self.T})" if key in (keys.FUTURE, keys.FUTURE_VALID) else ""
                 raise ValueError(

@@ -253,6 +253,12 @@ def test_t_mismatch(env: PriorForecastEnv, sample: TensorDict) -> None:
         env.reset(longer)
 
 
+def test_wrong_dtype(env: PriorForecastEnv, sample: TensorDict) -> None:
+    as_bytes = sample.clone().set(keys.REACHABLE_MASK, sample.get(keys.REACHABLE_MASK).to(torch.uint8))
+    with pytest.raises(TypeError, match="'prior.reachable_mask' has dtype torch.uint8, expected torch.bool"):
+        env.reset(as_bytes)
+
+
 def test_mask_not_on_the_grid(sample: TensorDict) -> None:
     with pytest.raises(
         ValueError, match=r"'prior.reachable_mask' has per-actor shape \(50, 20\).*\(100, 40\)"
