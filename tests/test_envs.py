@@ -368,7 +368,7 @@ def test_torchrl_gymenv_wraps_it(sample: TensorDict) -> None:
     assert rollout["next", keys.REWARD].dtype == torch.float32
 
 
-def test_gym_lane_mask_helper_matches_grid() -> None:
+def test_lane_mask_helper_matches_the_grid() -> None:
     # the test fixture itself: a 4 m lane centred on y=0 covers pixel columns 8..11 on every row
     mask = lane_mask([(-10, 40, -2, 2)])
     assert mask.shape == GRID.shape and mask.sum() == 50 * 4 and mask[:, 8:12].all()
