@@ -106,9 +106,7 @@ class PriorForecastGymEnv(gym.Env):
     def _observation(self) -> dict[str, Any]:
         # fresh arrays on every call: gymnasium users keep observations, and must not see them alias
         def to_numpy(td: TensorDictBase) -> dict[str, Any]:
-            return {
-                k: to_numpy(v) if isinstance(v, TensorDictBase) else v.numpy().copy() for k, v in td.items()
-            }
+            return {k: to_numpy(v) if isinstance(v, TensorDictBase) else v.numpy().copy() for k, v in td.items()}
 
         return to_numpy(self._actor[0].select(keys.CONTEXT))
 

@@ -14,8 +14,6 @@ messages are the same.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
@@ -24,9 +22,7 @@ from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
 
 from rl_prior import keys
 from rl_prior.grid import RasterGrid
-
-WaypointReward = Callable[[Tensor, TensorDictBase], Tensor]
-"""The reward slot: ``(waypoints [..., B, T, 2] actor frame, sample [B]) -> waypoint rewards [..., B, T]``."""
+from rl_prior.rewards import WaypointReward
 
 
 def _all_finite(x: Tensor) -> bool:
@@ -58,9 +54,7 @@ class SampleContract:
 
     def __init__(self, example: TensorDictBase, T: int, grid: RasterGrid) -> None:
         if example.batch_dims != 1 or example.batch_size[0] < 1:
-            raise ValueError(
-                f"example sample must have batch shape [B] with B >= 1, got {list(example.batch_size)}"
-            )
+            raise ValueError(f"example sample must have batch shape [B] with B >= 1, got {list(example.batch_size)}")
         if T < 1:
             raise ValueError(f"T (number of waypoints) must be >= 1, got {T}")
         self.T = T
@@ -69,14 +63,10 @@ class SampleContract:
         self.context_keys = [k for k in leaf_keys if isinstance(k, tuple) and k[0] == keys.CONTEXT]
         self.state_keys = [k for k in leaf_keys if k not in self.context_keys]
         if not self.context_keys:
-            raise KeyError(
-                f"example sample has no '{keys.CONTEXT}' entries: the policy would observe nothing"
-            )
+            raise KeyError(f"example sample has no '{keys.CONTEXT}' entries: the policy would observe nothing")
         for key in (keys.FUTURE, keys.FUTURE_VALID):
             if key not in self.state_keys:
-                raise KeyError(
-                    f"example sample lacks '{key_name(key)}': the reward is conditioned on the ground truth"
-                )
+                raise KeyError(f"example sample lacks '{key_name(key)}': the reward is conditioned on the ground truth")
         # per-actor shapes (batch dim removed), the contract checked at every reset
         self.shapes = {k: example.get(k).shape[1:] for k in leaf_keys}
         self.dtypes = {k: example.get(k).dtype for k in leaf_keys}
@@ -123,8 +113,7 @@ class SampleContract:
             if got != shape:
                 t_hint = f" (T={self.T})" if key in (keys.FUTURE, keys.FUTURE_VALID) else ""
                 raise ValueError(
-                    f"sample '{key_name(key)}' has per-actor shape {tuple(got)}, "
-                    f"expected {tuple(shape)}{t_hint}"
+                    f"sample '{key_name(key)}' has per-actor shape {tuple(got)}, expected {tuple(shape)}{t_hint}"
                 )
         if keys.FUTURE in sample_keys:
             self.check_ground_truth(sample)

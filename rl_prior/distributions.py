@@ -39,6 +39,75 @@ def scale_tril_from_sigma_rho(sigma_x: Tensor, sigma_y: Tensor, rho: Tensor) -> 
     return torch.stack([row0, row1], -2)
 
 
+def _sum_to_shape(grad: Tensor, shape: torch.Size) -> Tensor:
+    """Reduce a broadcast gradient back to ``shape`` (sum over the leading extra dims and the broadcast ones)."""
+    extra = grad.dim() - len(shape)
+    if extra:
+        grad = grad.sum(tuple(range(extra)))
+    dims = tuple(i for i, n in enumerate(shape) if n == 1 and grad.shape[i] != 1)
+    return grad.sum(dims, keepdim=True) if dims else grad
+
+
+class _MixtureLogProb(torch.autograd.Function):
+    """Fused mode-marginalised log-density of many points under all K modes, with a hand-written backward.
+
+    The score-function estimators evaluate ``S x B x K x T`` bivariate normals, the largest tensors of a training
+    step. Forward and backward here touch each big tensor a few times in place, where autograd through the
+    elementwise expression stores and revisits about three times as many; the gradients are the same (tests).
+
+    Inputs: ``y [*S, ..., T, 2]`` (a constant), ``loc [..., K, T, 2]`` and the whitening of each waypoint
+    Gaussian, ``inv00 = 1/A_00``, ``inv11 = 1/A_11``, ``c = A_10/(A_00 A_11)``, ``const = log p(a^k) - log 2 pi -
+    log A_00 - log A_11``, all ``[..., K, T]``, so that ``log N = const - (z0^2 + z1^2)/2`` with
+    ``z0 = d0 inv00``, ``z1 = d1 inv11 - d0 c``. Output: ``log sum_k exp(.)`` per waypoint ``[*S, ..., T]``
+    (``per_waypoint``) or of the sum over t, per trajectory ``[*S, ...]``.
+    """
+
+    @staticmethod
+    def forward(ctx, y, loc, inv00, inv11, c, const, per_waypoint: bool):  # noqa: D102
+        d0 = y[..., None, :, 0] - loc[..., 0]  # [*S, ..., K, T]
+        d1 = y[..., None, :, 1] - loc[..., 1]
+        z0 = d0 * inv00
+        z1 = d1 * inv11
+        z1.sub_(d0 * c)
+        x = z0 * z0
+        x.addcmul_(z1, z1).mul_(-0.5)
+        if per_waypoint:
+            x.add_(const)
+        else:  # the mode prior enters once per trajectory: it sits in const at t = 0 only (see caller)
+            x = x.sum(-1, keepdim=True).add_(const.sum(-1, keepdim=True))
+        m = x.amax(-2, keepdim=True)
+        w = x.sub_(m).exp_()
+        total = w.sum(-2, keepdim=True)
+        w.div_(total)  # responsibilities p(a^k | y_t) (or | y)
+        out = (total.log_() + m).squeeze(-2)
+        if not per_waypoint:
+            out = out.squeeze(-1)
+        ctx.save_for_backward(d0, d1, z0, z1, w, inv00, inv11, c)
+        ctx.shapes = (loc.shape, inv00.shape, const.shape)
+        ctx.per_waypoint = per_waypoint
+        return out
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_out):  # noqa: D102
+        d0, d1, z0, z1, w, inv00, inv11, c = ctx.saved_tensors
+        loc_shape, small_shape, const_shape = ctx.shapes
+        g = grad_out[..., None, :] if ctx.per_waypoint else grad_out[..., None, None]
+        grad_x = w.mul_(g)  # d out / d log N, [*S, ..., K, T or 1]
+        if not ctx.per_waypoint:
+            grad_x = grad_x.expand_as(z0)
+        g_const = _sum_to_shape(grad_x, const_shape)
+        gz0 = grad_x * z0
+        gz1 = grad_x * z1
+        s0 = _sum_to_shape(gz0, small_shape)
+        s1 = _sum_to_shape(gz1, small_shape)
+        g_loc = _sum_to_shape(torch.stack([s0 * inv00 - s1 * c, s1 * inv11], -1), loc_shape)
+        g_inv00 = -_sum_to_shape(gz0.mul_(d0), small_shape)
+        g_inv11 = -_sum_to_shape(gz1 * d1, small_shape)
+        g_c = _sum_to_shape(gz1.mul_(d0), small_shape)
+        return None, g_loc, g_inv00, g_inv11, g_c, g_const, None
+
+
 class TrajectoryMixture(Distribution):
     """Mixture of ``K`` trajectory modes, each ``T`` independent bivariate Gaussian waypoints.
 
@@ -162,11 +231,26 @@ class TrajectoryMixture(Distribution):
 
     def log_prob(self, y: Tensor) -> Tensor:
         """Mode-marginalised trajectory log-density ``log p(y | x)``: ``y [..., T, 2] -> [...]`` (logsumexp)."""
-        return torch.logsumexp(self.mode_log_probs + self.component_log_prob(y), dim=-1)
+        self._check_event(y)
+        if y.requires_grad:  # a differentiable value (e.g. an rsample): plain autograd
+            return torch.logsumexp(self.mode_log_probs + self.component_log_prob(y), dim=-1)
+        inv00, inv11, c, log_norm = self._whitening()
+        const = log_norm + F.pad(self.mode_log_probs[..., None], (0, self.num_waypoints - 1))  # log p(a^k) at t=0
+        return _MixtureLogProb.apply(y, self.loc, inv00, inv11, c, const, False)
 
     def waypoint_log_prob(self, y: Tensor) -> Tensor:
         """Per-waypoint marginal ``log p_t(y_t | x) = log sum_k p(a^k|x) N(y_t | mu_t^k, Sigma_t^k)``, ``[..., T]``."""
-        return torch.logsumexp(self.mode_log_probs[..., :, None] + self.waypoint_component_log_prob(y), dim=-2)
+        self._check_event(y)
+        if y.requires_grad:
+            return torch.logsumexp(self.mode_log_probs[..., :, None] + self.waypoint_component_log_prob(y), dim=-2)
+        inv00, inv11, c, log_norm = self._whitening()
+        return _MixtureLogProb.apply(y, self.loc, inv00, inv11, c, log_norm + self.mode_log_probs[..., None], True)
+
+    def _whitening(self) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Per mode and waypoint ``(1/A_00, 1/A_11, A_10/(A_00 A_11), -log 2 pi - log A_00 - log A_11)``."""
+        a00, a10, a11 = self.scale_tril[..., 0, 0], self.scale_tril[..., 1, 0], self.scale_tril[..., 1, 1]
+        inv00, inv11 = 1.0 / a00, 1.0 / a11
+        return inv00, inv11, a10 * inv00 * inv11, -_LOG_2PI - torch.log(a00) - torch.log(a11)
 
     def _check_event(self, y: Tensor) -> None:
         if y.dim() < 2 or tuple(y.shape[-2:]) != (self.num_waypoints, 2):

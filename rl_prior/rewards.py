@@ -8,6 +8,7 @@ penalty is applied where nothing is known.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
@@ -16,6 +17,9 @@ from torch import Tensor
 
 from rl_prior import keys
 from rl_prior.grid import RasterGrid, lookup_mask
+
+WaypointReward = Callable[[Tensor, TensorDictBase], Tensor]
+"""The reward slot: ``(waypoints [..., B, T, 2] actor frame, sample [B]) -> waypoint rewards [..., B, T]``."""
 
 
 def reachable_lanes_reward(waypoint_inside: Tensor, ground_truth_inside: Tensor, r_d: float = 1.0) -> Tensor:

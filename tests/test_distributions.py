@@ -142,3 +142,37 @@ def test_bad_input_raises_clear_errors():
         d.log_prob(torch.zeros(4, 6, 2))
     with pytest.raises(ValueError, match="5"):
         TrajectoryMixture.from_raw(torch.zeros(4, 3), torch.zeros(4, 3, 5, 4))
+
+
+@pytest.mark.parametrize("method", ["log_prob", "waypoint_log_prob"])
+@pytest.mark.parametrize("sample_shape", [(), (5,), (3, 2)])
+def test_fused_log_prob_gradients_match_autograd(method, sample_shape):
+    """The hand-written backward (constant y) against plain autograd (y marked differentiable), float64."""
+    g = torch.Generator().manual_seed(0)
+    raw = torch.randn(4, 3, 6, 5, generator=g, dtype=torch.float64, requires_grad=True)
+    scores = torch.randn(4, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    y = TrajectoryMixture.from_raw(scores, raw).sample(sample_shape)
+    weights = torch.randn(getattr(TrajectoryMixture.from_raw(scores, raw), method)(y).shape, dtype=torch.float64)
+
+    def grads(value):
+        out = getattr(TrajectoryMixture.from_raw(scores, raw), method)(value)
+        return out, torch.autograd.grad((out * weights).sum(), [raw, scores])
+
+    fused_out, fused = grads(y)
+    ref_out, ref = grads(y.clone().requires_grad_(True))
+    assert (fused_out - ref_out).abs().max() < 1e-10
+    for a, b in zip(fused, ref, strict=True):
+        assert (a - b).abs().max() < 1e-10
+
+
+def test_fused_log_prob_broadcasts_parameters():
+    """Mixture parameters shared across a batch (size-1 dims) get their gradient summed back."""
+    loc = torch.randn(1, 3, 4, 2, dtype=torch.float64, requires_grad=True)
+    tril = (torch.eye(2, dtype=torch.float64) * 0.7).expand(1, 3, 4, 2, 2).clone().requires_grad_(True)
+    logits = torch.zeros(5, 3, dtype=torch.float64, requires_grad=True)
+    y = torch.randn(7, 5, 4, 2, dtype=torch.float64)
+    d = TrajectoryMixture(logits, loc, tril)
+    g_fused = torch.autograd.grad(d.waypoint_log_prob(y).sum(), [loc, tril, logits])
+    g_ref = torch.autograd.grad(d.waypoint_log_prob(y.clone().requires_grad_(True)).sum(), [loc, tril, logits])
+    for a, b in zip(g_fused, g_ref, strict=True):
+        assert a.shape == b.shape and (a - b).abs().max() < 1e-10

@@ -88,9 +88,7 @@ def env(sample: TensorDict) -> PriorForecastEnv:
 def test_eq1_truth_table() -> None:
     inside = torch.tensor([True, False, True, False])
     gt_inside = torch.tensor([True, True, False, False])
-    assert torch.equal(
-        reachable_lanes_reward(inside, gt_inside, r_d=2.0), torch.tensor([2.0, -2.0, 0.0, 0.0])
-    )
+    assert torch.equal(reachable_lanes_reward(inside, gt_inside, r_d=2.0), torch.tensor([2.0, -2.0, 0.0, 0.0]))
 
 
 def test_reachable_lanes_reward_by_hand_any_leading_shape(sample: TensorDict) -> None:
@@ -117,9 +115,7 @@ def test_samples_are_broadcast_not_copied(sample: TensorDict) -> None:
     recorder = RecordingReward()
     env = PriorForecastEnv(sample, T=T, grid=GRID, reward=recorder, seed=0)
     S = 3
-    actions = torch.stack(
-        [HAND_ACTION, sample.get(keys.FUTURE), torch.full((2, T, 2), 100.0)]
-    )  # [S, B, T, 2]
+    actions = torch.stack([HAND_ACTION, sample.get(keys.FUTURE), torch.full((2, T, 2), 100.0)])  # [S, B, T, 2]
     td = broadcast_to_samples(env.reset(sample), actions)
     assert td.batch_size == (S, 2) and td.get(keys.REACHABLE_MASK).stride(0) == 0
     recorder.calls.clear()
@@ -139,9 +135,7 @@ def test_samples_that_differ_along_leading_dim(sample: TensorDict, env: PriorFor
     td = torch.stack([sample, sample[torch.tensor([1, 0])]])
     td.set(keys.ACTION, HAND_ACTION.expand(2, 2, T, 2))
     out = env.step(env.reset(td)).get("next")
-    row1 = env.step(env.reset(sample[torch.tensor([1, 0])]).set(keys.ACTION, HAND_ACTION))[
-        "next", keys.WAYPOINT_REWARD
-    ]
+    row1 = env.step(env.reset(sample[torch.tensor([1, 0])]).set(keys.ACTION, HAND_ACTION))["next", keys.WAYPOINT_REWARD]
     assert torch.equal(out.get(keys.WAYPOINT_REWARD), torch.stack([HAND_WAYPOINT_REWARD, row1]))
     assert not torch.equal(row1, HAND_WAYPOINT_REWARD)
 
@@ -233,9 +227,7 @@ def test_sample_missing_keys(env: PriorForecastEnv, sample: TensorDict) -> None:
     with pytest.raises(KeyError, match=r"missing keys \['prior.reachable_mask'\]"):
         env.reset(sample.exclude(keys.REACHABLE_MASK))
     td = env.reset(sample).exclude(keys.GROUND_TRUTH).set(keys.ACTION, HAND_ACTION)
-    with pytest.raises(
-        KeyError, match=r"missing keys \['ground_truth.future', 'ground_truth.future_valid'\]"
-    ):
+    with pytest.raises(KeyError, match=r"missing keys \['ground_truth.future', 'ground_truth.future_valid'\]"):
         env.step(td)
     with pytest.raises(KeyError, match="lacks 'ground_truth.future'"):
         PriorForecastEnv(sample.exclude(keys.FUTURE), T=T, grid=GRID)
@@ -260,9 +252,7 @@ def test_wrong_dtype(env: PriorForecastEnv, sample: TensorDict) -> None:
 
 
 def test_mask_not_on_the_grid(sample: TensorDict) -> None:
-    with pytest.raises(
-        ValueError, match=r"'prior.reachable_mask' has per-actor shape \(50, 20\).*\(100, 40\)"
-    ):
+    with pytest.raises(ValueError, match=r"'prior.reachable_mask' has per-actor shape \(50, 20\).*\(100, 40\)"):
         PriorForecastEnv(sample, T=T, grid=RasterGrid(-10.0, 40.0, -10.0, 10.0, resolution=0.5))
 
 
@@ -278,9 +268,7 @@ def test_non_finite_ground_truth(env: PriorForecastEnv, sample: TensorDict) -> N
 def test_bad_example_and_bad_reward(sample: TensorDict) -> None:
     with pytest.raises(ValueError, match=r"batch shape \[B\]"):
         PriorForecastEnv(sample[0], T=T, grid=GRID)
-    with pytest.raises(
-        ValueError, match=r"returned shape \[2\] for waypoints \[2, 6, 2\]; expected \[2, 6\]"
-    ):
+    with pytest.raises(ValueError, match=r"returned shape \[2\] for waypoints \[2, 6, 2\]; expected \[2, 6\]"):
         PriorForecastEnv(sample, T=T, grid=GRID, reward=lambda waypoints, s: waypoints[..., 0, 0])
     with pytest.raises(ValueError, match="non-finite waypoint rewards"):
         PriorForecastEnv(sample, T=T, grid=GRID, reward=lambda waypoints, s: waypoints[..., 0] / 0.0)
@@ -318,9 +306,7 @@ def test_gym_shares_the_reward_with_the_torchrl_env(sample: TensorDict) -> None:
     for actor in (0, 1):
         env.reset(options={"actor": actor})
         assert (
-            env.step(HAND_ACTION[actor].numpy())[1]
-            == expected[actor].item()
-            == 3.0 * HAND_WAYPOINT_REWARD[actor].sum()
+            env.step(HAND_ACTION[actor].numpy())[1] == expected[actor].item() == 3.0 * HAND_WAYPOINT_REWARD[actor].sum()
         )
 
 
@@ -330,9 +316,7 @@ def test_gym_seeded_draws_and_checker(sample: TensorDict) -> None:
     assert {env.reset()[1]["actor"] for _ in range(40)} == {0, 1}  # all-equal has probability 2^-39
     with warnings.catch_warnings():
         # the action and observation boxes are unbounded on purpose: any finite trajectory is an action
-        warnings.filterwarnings(
-            "ignore", message=r".*Box (action|observation) space (minimum|maximum) value is"
-        )
+        warnings.filterwarnings("ignore", message=r".*Box (action|observation) space (minimum|maximum) value is")
         check_env(env.unwrapped, skip_render_check=True)
 
 

@@ -250,3 +250,25 @@ def test_one_policy_forward_whatever_s():
         )
         objective(td.clone())
         assert len(calls) == 1
+
+
+def test_prior_loss_takes_rewards_from_the_environment_step():
+    """The env path (``env.step`` on [S, B] stride-0 views) and the reward-callable path agree exactly."""
+    from envs import PriorForecastEnv
+    from rl_prior.rewards import ReachableLanesReward
+    from tests.lane_samples import GRID, two_lane_samples
+
+    sample = two_lane_samples(T=6)
+    env = PriorForecastEnv(sample, T=6, grid=GRID)
+    td = env.reset(sample)
+    b, k = sample.batch_size[0], 3
+    td.set(keys.LOGITS, torch.zeros(b, k))
+    td.set(keys.LOC, sample[keys.FUTURE].unsqueeze(1).expand(b, k, 6, 2) + torch.tensor([0.0, 1.0]))
+    td.set(keys.SCALE_TRIL, torch.eye(2).expand(b, k, 6, 2, 2) * 2.0)
+    dist = TrajectoryMixture(td[keys.LOGITS], td[keys.LOC], td[keys.SCALE_TRIL])
+    samples = dist.sample((20,))
+    via_env = PriorPolicyGradientLoss(env).waypoint_rewards(td, samples)
+    via_fn = PriorPolicyGradientLoss(ReachableLanesReward(GRID)).waypoint_rewards(td, samples)
+    assert via_env.shape == (20, b, 6)
+    assert torch.equal(via_env, via_fn)
+    assert (via_env != 0).any()

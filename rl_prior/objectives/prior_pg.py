@@ -25,7 +25,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -38,14 +37,12 @@ from torchrl.objectives import LossModule
 
 from rl_prior import keys
 from rl_prior.distributions import TrajectoryMixture, bivariate_normal_log_prob
+from rl_prior.rewards import WaypointReward
 
 Estimator = Literal["trajectory", "waypoint"]
 Baseline = Literal["none", "mean", "leave_one_out", "critic"]
 ESTIMATORS: tuple[str, ...] = ("trajectory", "waypoint")
 BASELINES: tuple[str, ...] = ("none", "mean", "leave_one_out", "critic")
-
-WaypointReward = Callable[[Tensor, TensorDictBase], Tensor]
-"""``reward(waypoints [..., B, T, 2], sample TensorDict [B]) -> waypoint_rewards [..., B, T]``."""
 
 
 def sample_baseline(returns: Tensor, baseline: str, baseline_value: Tensor | None = None) -> Tensor:
@@ -257,7 +254,8 @@ class PriorPolicyGradientLoss(LossModule):
     def waypoint_rewards(self, tensordict: TensorDictBase, samples: Tensor) -> Tensor:
         """Rewards ``[S, B, T]`` of ``samples [S, B, T, 2]`` for the actors in ``tensordict [B]``."""
         if isinstance(self.reward, EnvBase):
-            step_td = tensordict.expand(samples.shape[0], *tensordict.batch_size).clone(False)
+            # stride-0 views of the per-actor sample: the env evaluates the reward once against [B]
+            step_td = tensordict.expand(samples.shape[0], *tensordict.batch_size)
             step_td.set(keys.ACTION, samples)
             return self.reward.step(step_td).get(("next", keys.WAYPOINT_REWARD))
         return self.reward(samples, tensordict)

@@ -1,0 +1,191 @@
+"""Training-step time of the prior estimator against TorchRL's stock REINFORCE path, and the prior's overhead.
+
+B actors, K modes, T waypoints, S samples per actor, a small MLP policy, the reachable-lanes reward (Eq. 1) on
+actor-frame masks. Compared in one process, interleaved, median of repeated steps:
+
+- stock: ``ProbabilisticActor(num_samples=S)`` samples, then ``ReinforceLoss`` re-runs the policy on the
+  ``[S, B]`` batch to get log-probs (advantage = leave-one-out, given to it precomputed);
+- ours: one policy forward, ``PriorPolicyGradientLoss`` with the same estimator (trajectory, leave-one-out:
+  checked here to give the same gradient on the same samples), and with the library default and Rao-Blackwell;
+- MTP only vs MTP + prior (the library default): the prior's overhead.
+
+Run: ``python benchmarks/train_step.py`` (``--help`` for sizes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+from tensordict import TensorDict
+from tensordict.nn import InteractionType, TensorDictModule
+from torchrl.modules import ProbabilisticActor, ValueOperator
+from torchrl.objectives import ReinforceLoss
+
+from rl_prior import keys
+from rl_prior.distributions import TrajectoryMixture
+from rl_prior.grid import RasterGrid
+from rl_prior.objectives import EstimatorConfig, MTPLoss, PriorForecastObjective, PriorPolicyGradientLoss, total_loss
+from rl_prior.objectives.prior_pg import sample_baseline
+from rl_prior.rewards import ReachableLanesReward
+
+
+class MixtureHead(torch.nn.Module):
+    """A small MLP from a flat context to ``TrajectoryMixture`` parameters."""
+
+    def __init__(self, in_dim: int, k: int, t: int, hidden: int) -> None:
+        super().__init__()
+        self.k, self.t = k, t
+        self.net = torch.nn.Sequential(
+            torch.nn.Linear(in_dim, hidden),
+            torch.nn.ReLU(),
+            torch.nn.Linear(hidden, hidden),
+            torch.nn.ReLU(),
+            torch.nn.Linear(hidden, k + k * t * 5),
+        )
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        out = self.net(x)
+        raw = out[..., self.k :].unflatten(-1, (self.k, self.t, 5))
+        d = TrajectoryMixture.from_raw(out[..., : self.k], raw, validate_args=False)
+        return d.logits, d.loc, d.scale_tril
+
+
+def lane_batch(b: int, t: int, grid: RasterGrid, in_dim: int) -> TensorDict:
+    """Actors on a straight 3.5 m lane (x forward) with a ground truth along it."""
+    centres = grid.pixel_centers()
+    mask = (centres[..., 1].abs() < 1.75).expand(b, *grid.shape).clone()
+    speed = torch.rand(b, 1) * 15
+    future = torch.stack([torch.linspace(0, 5, t).expand(b, t) * speed, torch.zeros(b, t)], -1)
+    return TensorDict(
+        {
+            keys.HISTORY: torch.randn(b, in_dim),
+            keys.REACHABLE_MASK: mask,
+            keys.FUTURE: future,
+            keys.FUTURE_VALID: torch.ones(b, t, dtype=torch.bool),
+        },
+        [b],
+    )
+
+
+def timed(fn, repeats: int) -> list[float]:
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batch", type=int, default=256)
+    parser.add_argument("--modes", type=int, default=16)
+    parser.add_argument("--waypoints", type=int, default=11)
+    parser.add_argument("--samples", type=int, default=50)
+    parser.add_argument("--hidden", type=int, default=256)
+    parser.add_argument("--in-dim", type=int, default=64)
+    parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    b, k, t, s = args.batch, args.modes, args.waypoints, args.samples
+    grid = RasterGrid()
+    reward = ReachableLanesReward(grid)
+    head = MixtureHead(args.in_dim, k, t, args.hidden)
+    policy = TensorDictModule(head, in_keys=[keys.HISTORY], out_keys=list(keys.MIXTURE_PARAMS))
+    opt = torch.optim.Adam(head.parameters(), lr=1e-4)
+    batch = lane_batch(b, t, grid, args.in_dim)
+
+    # ---- stock TorchRL path
+    actor = ProbabilisticActor(
+        policy,
+        in_keys={"logits": keys.LOGITS, "loc": keys.LOC, "scale_tril": keys.SCALE_TRIL},
+        out_keys=[keys.ACTION],
+        distribution_class=TrajectoryMixture,
+        distribution_kwargs={"validate_args": False},
+        num_samples=s,
+        default_interaction_type=InteractionType.RANDOM,
+        return_log_prob=False,
+    )
+    critic = ValueOperator(torch.nn.Linear(args.in_dim, 1), in_keys=[keys.HISTORY])
+    stock_loss = ReinforceLoss(actor, critic, functional=False)
+
+    def stock_step() -> None:
+        td = batch.clone(False)
+        with torch.no_grad():
+            td = actor(td)  # [S, B]: samples (one forward on [B], expanded)
+        returns = reward(td.get(keys.ACTION), batch).sum(-1)  # [S, B]
+        adv = returns - sample_baseline(returns, "leave_one_out")
+        td = td.exclude(*keys.MIXTURE_PARAMS)  # ReinforceLoss recomputes them on [S, B]
+        td.set("advantage", adv.unsqueeze(-1))
+        td.set("value_target", returns.unsqueeze(-1))
+        loss = stock_loss(td)["loss_actor"] * 0.1
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    def ours(config: EstimatorConfig | None, mtp: bool = True):
+        prior = None if config is None else PriorPolicyGradientLoss(reward, config, gamma=0.1)
+        objective = PriorForecastObjective(policy, MTPLoss(0.1) if mtp else None, prior)
+
+        def step() -> None:
+            out = objective(batch.clone(False))
+            opt.zero_grad()
+            total_loss(out).backward()
+            opt.step()
+
+        return step
+
+    # the same gradient on the same samples: stock actor loss vs our trajectory / leave-one-out surrogate
+    with torch.no_grad():  # samples are data, as from a collector
+        td = actor(batch.clone(False))
+    samples = td.get(keys.ACTION)
+    returns = reward(samples, batch).sum(-1)
+    adv = returns - sample_baseline(returns, "leave_one_out")
+    td_stock = td.exclude(*keys.MIXTURE_PARAMS).set("advantage", adv.unsqueeze(-1)).set("value_target", adv[..., None])
+    g_stock = torch.autograd.grad(stock_loss(td_stock)["loss_actor"], list(head.parameters()))
+    from rl_prior.objectives import policy_gradient_surrogate
+
+    params = policy(batch.clone(False))
+    dist = TrajectoryMixture(*(params.get(key) for key in keys.MIXTURE_PARAMS))
+    surrogate = policy_gradient_surrogate(dist, samples, reward(samples, batch), baseline="leave_one_out")
+    g_ours = torch.autograd.grad(surrogate, list(head.parameters()))
+    max_rel = max(((a - c).norm() / c.norm().clamp_min(1e-12)).item() for a, c in zip(g_ours, g_stock, strict=True))
+
+    rb_samples = (s // k) * k
+    steps = {
+        "stock ProbabilisticActor + ReinforceLoss (trajectory, LOO)": stock_step,
+        "ours: trajectory, LOO (same gradient)": ours(EstimatorConfig(s, "trajectory", "leave_one_out"), mtp=False),
+        "ours: waypoint, LOO": ours(EstimatorConfig(s, "waypoint", "leave_one_out"), mtp=False),
+        f"ours: waypoint, LOO, Rao-Blackwell (S={rb_samples})": ours(
+            EstimatorConfig(rb_samples, "waypoint", "leave_one_out", rao_blackwell_modes=True), mtp=False
+        ),
+        "MTP only": ours(None),
+        "MTP + prior (waypoint, LOO)": ours(EstimatorConfig(s, "waypoint", "leave_one_out")),
+        f"MTP + prior (waypoint, LOO, Rao-Blackwell, S={rb_samples})": ours(
+            EstimatorConfig(rb_samples, "waypoint", "leave_one_out", rao_blackwell_modes=True)
+        ),
+    }
+    times: dict[str, list[float]] = {name: [] for name in steps}
+    for fn in steps.values():  # warm-up
+        fn()
+    for _ in range(args.repeats):  # interleaved, so drift hits every row alike
+        for name, fn in steps.items():
+            times[name] += timed(fn, 1)
+    med = {name: statistics.median(v) * 1e3 for name, v in times.items()}
+    stock = med["stock ProbabilisticActor + ReinforceLoss (trajectory, LOO)"]
+    mtp = med["MTP only"]
+    print(f"B={b} K={k} T={t} S={s} hidden={args.hidden} threads={args.threads} repeats={args.repeats}")
+    print(f"gradient check, ours vs stock on the same samples: max relative difference {max_rel:.2e}")
+    print(f"| {'step':62s} | {'ms (median)':>11s} | {'stock / this':>12s} | {'this / MTP only':>15s} |")
+    print(f"|{'-' * 64}|{'-' * 13}|{'-' * 14}|{'-' * 17}|")
+    for name, ms in med.items():
+        print(f"| {name:62s} | {ms:11.1f} | {stock / ms:12.2f} | {ms / mtp:15.2f} |")
+
+
+if __name__ == "__main__":
+    main()
