@@ -31,6 +31,15 @@ def bivariate_normal_log_prob(y: Tensor, loc: Tensor, scale_tril: Tensor) -> Ten
     return -0.5 * (z0 * z0 + z1 * z1) - _LOG_2PI - torch.log(a00) - torch.log(a11)
 
 
+def apply_scale_tril(loc: Tensor, scale_tril: Tensor, eps: Tensor) -> Tensor:
+    """``loc + A eps`` for 2-D points (``[..., 2]``, ``A [..., 2, 2]`` lower triangular), elementwise: no batched
+    2x2 matmul, which is several times slower on CPU."""
+    e0, e1 = eps[..., 0], eps[..., 1]
+    y0 = loc[..., 0] + scale_tril[..., 0, 0] * e0
+    y1 = loc[..., 1] + scale_tril[..., 1, 0] * e0 + scale_tril[..., 1, 1] * e1
+    return torch.stack([y0, y1], -1)
+
+
 def scale_tril_from_sigma_rho(sigma_x: Tensor, sigma_y: Tensor, rho: Tensor) -> Tensor:
     """Cholesky factor of ``[[sx^2, rho sx sy], [rho sx sy, sy^2]]``: ``[[sx, 0], [rho sy, sy sqrt(1 - rho^2)]]``."""
     zero = torch.zeros_like(sigma_x)
@@ -285,7 +294,7 @@ class TrajectoryMixture(Distribution):
         loc_k, tril_k = self._gather_mode(modes)
         noise_shape = (*modes.shape, 1 if shared_noise else self.num_waypoints, 2)
         eps = torch.randn(noise_shape, dtype=self.loc.dtype, device=self.loc.device)
-        return loc_k + (tril_k @ eps.unsqueeze(-1)).squeeze(-1)
+        return apply_scale_tril(loc_k, tril_k, eps)
 
     def rsample(self, sample_shape: torch.Size | tuple[int, ...] = ()) -> Tensor:
         """Mode by categorical (not reparameterised), then ``y_t = mu_t + A_t eps_t`` (reparameterised)."""
@@ -318,7 +327,7 @@ class TrajectoryMixture(Distribution):
             loc = self.loc.expand(*self.batch_shape, *self.loc.shape[-3:])
             tril = self.scale_tril.expand(*self.batch_shape, *self.scale_tril.shape[-4:])
             eps = torch.randn((n, *loc.shape), dtype=loc.dtype, device=loc.device)
-            y = loc + (tril @ eps.unsqueeze(-1)).squeeze(-1)  # [n, ..., K, T, 2]
+            y = apply_scale_tril(loc, tril, eps)  # [n, ..., K, T, 2]
             y = y.movedim(-3, 1)  # [n, K, ..., T, 2]
             return y.reshape(n * k, *self.batch_shape, self.num_waypoints, 2)
 

@@ -195,3 +195,44 @@ def estimator_stats(
         along_exact_z=float((proj.mean() - exact @ u) / (proj.std() / replicates**0.5)),
     )
     return stats, est
+
+
+def variance_study(
+    reward: str = "halfplane",
+    num_modes: int = 16,
+    num_waypoints: int = 11,
+    num_samples: int = 50,
+    replicates: int = 2000,
+    seed: int = 0,
+) -> str:
+    """Every option's gradient variance (ratio against plain trajectory REINFORCE) and bias, as a Markdown table.
+
+    Rao-Blackwell rows use the largest multiple of K not above ``num_samples``.
+    """
+    toy = IndicatorToy(reward=reward, num_modes=num_modes, num_waypoints=num_waypoints, seed=seed)
+    rb_samples = max(num_modes, (num_samples // num_modes) * num_modes)
+    rows = []
+    for option in all_options():
+        s = rb_samples if option.rao_blackwell_modes else num_samples
+        stats, _ = estimator_stats(toy, option, num_samples=s, replicates=replicates, seed=seed + 1)
+        rows.append((option, s, stats))
+    reference = rows[0][2].variance_trace
+    lines = [
+        f"toy={reward} K={num_modes} T={num_waypoints} replicates={replicates} "
+        f"|exact gradient|={rows[0][2].exact.norm():.4f}",
+        "",
+        "| estimator / baseline | S | variance | reduction | bias z | unbiased by design |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
+    for option, s, st in rows:
+        lines.append(
+            f"| {option.name} | {s} | {st.variance_trace:.4f} | {reference / st.variance_trace:.1f}x "
+            f"| {st.along_exact_z:+.2f} | {'yes' if option.unbiased else 'no (documented)'} |"
+        )
+    best = max((r for r in rows if r[0].unbiased), key=lambda r: reference / r[2].variance_trace)
+    lines += [
+        "",
+        f"best unbiased: {best[0].name}: {reference / best[2].variance_trace:.1f}x lower variance, "
+        f"bias {best[2].along_exact_z:+.2f} standard errors",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,42 @@
+"""The ``rl-prior`` command: ``rl-prior <command> [args]``.
+
+Commands are looked up in ``COMMANDS``; each takes the remaining arguments (Hydra overrides for the
+config-driven ones).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+
+
+def _demo(argv: list[str]) -> int:
+    """The estimator study on the closed-form toy: variance and bias of every REINFORCE option."""
+    import argparse
+
+    from rl_prior.estimator_study import variance_study
+
+    parser = argparse.ArgumentParser(prog="rl-prior demo", description=_demo.__doc__)
+    parser.add_argument("--replicates", type=int, default=1000)
+    parser.add_argument("--reward", choices=["halfplane", "box"], default="halfplane")
+    args = parser.parse_args(argv)
+    print(variance_study(args.reward, replicates=args.replicates))
+    return 0
+
+
+COMMANDS: dict[str, Callable[[list[str]], int]] = {"demo": _demo}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
+        names = ", ".join(COMMANDS)
+        print(f"usage: rl-prior {{{names}}} [args]\n")
+        for name, fn in COMMANDS.items():
+            print(f"  {name:12s} {(fn.__doc__ or '').strip().splitlines()[0]}")
+        return 0 if argv and argv[0] in ("-h", "--help") else 2
+    return COMMANDS[argv[0]](argv[1:])
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
