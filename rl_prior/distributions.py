@@ -266,14 +266,33 @@ class TrajectoryMixture(Distribution):
             raise ValueError(f"TrajectoryMixture: value must be [..., T={self.num_waypoints}, 2], got {tuple(y.shape)}")
 
     # ------------------------------------------------------------------ sampling
-    def sample_modes(self, sample_shape: torch.Size | tuple[int, ...] = ()) -> Tensor:
+    def draw_noise(
+        self,
+        sample_shape: torch.Size | tuple[int, ...] = (),
+        shared_noise: bool = False,
+        generator: torch.Generator | None = None,
+    ) -> tuple[Tensor, Tensor]:
+        """The randomness of one draw: uniforms ``u [*S, ...]`` (mode choice) and standard normals
+        ``eps [*S, ..., T or 1, 2]`` (one per waypoint, or one shared by all t). Drawing it apart from the
+        parameters lets a caller fix it per actor, e.g. to make data-parallel runs draw what one process would."""
+        shape = torch.Size(sample_shape) + self.batch_shape
+        kw = {"dtype": self.loc.dtype, "device": self.loc.device, "generator": generator}
+        u = torch.rand(shape, **kw)
+        eps = torch.randn((*shape, 1 if shared_noise else self.num_waypoints, 2), **kw)
+        return u, eps
+
+    def modes_from_uniform(self, u: Tensor) -> Tensor:
+        """Inverse-CDF mode choice ``a = min{k : sum_{j<=k} p(a^j|x) >= u}``, ``u [*S, ...] -> [*S, ...]``."""
+        cdf = torch.cumsum(self.mode_probs.detach(), -1)
+        return (cdf < u.unsqueeze(-1)).sum(-1).clamp_max(self.num_modes - 1)
+
+    def sample_modes(
+        self, sample_shape: torch.Size | tuple[int, ...] = (), generator: torch.Generator | None = None
+    ) -> Tensor:
         """Mode indices ``a ~ Categorical(p(a | x))``, ``[*sample_shape, ...]``."""
-        with torch.no_grad():
-            probs = self.mode_probs.expand(*self.batch_shape, self.num_modes)
-            flat = probs.reshape(-1, self.num_modes)
-            n = math.prod(sample_shape)
-            idx = torch.multinomial(flat, max(n, 1), replacement=True)[:, :n]  # [prod(batch), n]
-            return idx.T.reshape(torch.Size(sample_shape) + self.batch_shape)
+        shape = torch.Size(sample_shape) + self.batch_shape
+        u = torch.rand(shape, dtype=self.loc.dtype, device=self.loc.device, generator=generator)
+        return self.modes_from_uniform(u)
 
     def _gather_mode(self, modes: Tensor) -> tuple[Tensor, Tensor]:
         """``loc`` and ``scale_tril`` of the chosen modes ``[*S, ...]`` -> ``[*S, ..., T, 2(, 2)]``."""
@@ -289,32 +308,39 @@ class TrajectoryMixture(Distribution):
         tril_k = tril.gather(-4, idx[..., None].expand(*shape, 1, t, 2, 2)).squeeze(-4)
         return loc_k, tril_k
 
-    def _draw(self, sample_shape: tuple[int, ...], shared_noise: bool) -> Tensor:
-        modes = self.sample_modes(sample_shape)
-        loc_k, tril_k = self._gather_mode(modes)
-        noise_shape = (*modes.shape, 1 if shared_noise else self.num_waypoints, 2)
-        eps = torch.randn(noise_shape, dtype=self.loc.dtype, device=self.loc.device)
+    def sample_from_noise(self, u: Tensor, eps: Tensor) -> Tensor:
+        """``y_t = mu_t^a + A_t^a eps_t`` with ``a`` chosen by ``u`` (see ``draw_noise``); differentiable in the
+        Gaussian parameters (the mode choice is not)."""
+        loc_k, tril_k = self._gather_mode(self.modes_from_uniform(u))
         return apply_scale_tril(loc_k, tril_k, eps)
 
-    def rsample(self, sample_shape: torch.Size | tuple[int, ...] = ()) -> Tensor:
+    def rsample(
+        self, sample_shape: torch.Size | tuple[int, ...] = (), generator: torch.Generator | None = None
+    ) -> Tensor:
         """Mode by categorical (not reparameterised), then ``y_t = mu_t + A_t eps_t`` (reparameterised)."""
-        return self._draw(tuple(sample_shape), shared_noise=False)
+        return self.sample_from_noise(*self.draw_noise(sample_shape, generator=generator))
 
-    def sample(self, sample_shape: torch.Size | tuple[int, ...] = ()) -> Tensor:
+    def sample(
+        self, sample_shape: torch.Size | tuple[int, ...] = (), generator: torch.Generator | None = None
+    ) -> Tensor:
         """``[*sample_shape, ..., T, 2]`` samples, independent noise per waypoint, no gradient."""
         with torch.no_grad():
-            return self.rsample(sample_shape)
+            return self.rsample(sample_shape, generator=generator)
 
-    def sample_smooth(self, sample_shape: torch.Size | tuple[int, ...] = ()) -> Tensor:
+    def sample_smooth(
+        self, sample_shape: torch.Size | tuple[int, ...] = (), generator: torch.Generator | None = None
+    ) -> Tensor:
         """The appendix's heuristic sampler: ``y_t^s = mu_t + A_t eps^s`` with one ``eps^s`` shared by all t.
 
         Temporally smooth samples for evaluation and planning (not the model's density: waypoints are
         perfectly correlated given the mode). No gradient.
         """
         with torch.no_grad():
-            return self._draw(tuple(sample_shape), shared_noise=True)
+            return self.sample_from_noise(*self.draw_noise(sample_shape, shared_noise=True, generator=generator))
 
-    def sample_stratified(self, samples_per_mode: int) -> Tensor:
+    def sample_stratified(
+        self, samples_per_mode: int, eps: Tensor | None = None, generator: torch.Generator | None = None
+    ) -> Tensor:
         """``n = samples_per_mode`` samples from every mode's Gaussian, ``[n * K, ..., T, 2]``.
 
         Layout: sample ``s`` comes from mode ``s % K`` (so ``.view(n, K, ...)`` separates the modes). Used by the
@@ -326,7 +352,10 @@ class TrajectoryMixture(Distribution):
             n, k = samples_per_mode, self.num_modes
             loc = self.loc.expand(*self.batch_shape, *self.loc.shape[-3:])
             tril = self.scale_tril.expand(*self.batch_shape, *self.scale_tril.shape[-4:])
-            eps = torch.randn((n, *loc.shape), dtype=loc.dtype, device=loc.device)
+            if eps is None:
+                eps = torch.randn((n, *loc.shape), dtype=loc.dtype, device=loc.device, generator=generator)
+            elif tuple(eps.shape) != (n, *loc.shape):
+                raise ValueError(f"sample_stratified: eps must be {(n, *loc.shape)}, got {tuple(eps.shape)}")
             y = apply_scale_tril(loc, tril, eps)  # [n, ..., K, T, 2]
             y = y.movedim(-3, 1)  # [n, K, ..., T, 2]
             return y.reshape(n * k, *self.batch_shape, self.num_waypoints, 2)

@@ -3,10 +3,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
+from torchrl.objectives import LossModule
 
 from rl_prior.objectives.mtp import MTPLoss
 from rl_prior.objectives.prior_pg import PriorPolicyGradientLoss
@@ -21,10 +24,11 @@ def total_loss(losses: TensorDictBase) -> Tensor:
 
 
 class PriorForecastObjective(torch.nn.Module):
-    """Runs the policy once on the actor batch, then the supervised and the prior losses on its output.
+    """Runs the policy once on the actor batch, then every loss on its output.
 
-    ``policy`` writes the mixture parameters; ``mtp`` and ``prior`` may each be None (MTP-only baseline, or a
-    prior-only study). Returns the union of their terms; ``total_loss`` sums the ``loss_*`` ones.
+    ``policy`` writes the mixture parameters; ``mtp`` and ``prior`` may each be None (the MTP-only baseline,
+    or a prior-only study); ``extra`` holds further loss modules (relaxed priors, reconstruction). Returns the
+    union of their terms; ``total_loss`` sums the ``loss_*`` ones.
     """
 
     def __init__(
@@ -32,17 +36,17 @@ class PriorForecastObjective(torch.nn.Module):
         policy: TensorDictModuleBase,
         mtp: MTPLoss | None = None,
         prior: PriorPolicyGradientLoss | None = None,
+        extra: Sequence[LossModule] = (),
     ) -> None:
         super().__init__()
-        if mtp is None and prior is None:
-            raise ValueError("PriorForecastObjective needs at least one of mtp, prior")
+        self.losses = torch.nn.ModuleList([m for m in (mtp, prior, *extra) if m is not None])
+        if not len(self.losses):
+            raise ValueError("PriorForecastObjective needs at least one loss")
         self.policy, self.mtp, self.prior = policy, mtp, prior
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         tensordict = self.policy(tensordict)
         out = TensorDict({}, batch_size=[])
-        if self.mtp is not None:
-            out.update(self.mtp(tensordict))
-        if self.prior is not None:
-            out.update(self.prior(tensordict))
+        for loss in self.losses:
+            out.update(loss(tensordict))
         return out

@@ -70,9 +70,12 @@ class MTPLoss(LossModule):
 
     default_keys = _AcceptedKeys
 
-    def __init__(self, beta: float = 0.1) -> None:
+    def __init__(self, beta: float = 0.1, reduction: str = "mean") -> None:
         super().__init__()
+        if reduction not in ("mean", "sum"):
+            raise ValueError(f"MTPLoss: reduction must be 'mean' or 'sum', got {reduction!r}")
         self.beta = float(beta)
+        self.reduction = reduction  # "sum": over supervised actors, for callers that normalise globally
 
     @property
     def in_keys(self) -> list[NestedKey]:
@@ -98,9 +101,10 @@ class MTPLoss(LossModule):
         supervised = valid.any(-1).to(loss.dtype)
         n = supervised.sum()
         denom = n.clamp_min(1.0)
+        total = (loss * supervised).sum()
         return TensorDict(
             {
-                "loss_symmetric": self.beta * (loss * supervised).sum() / denom,
+                "loss_symmetric": self.beta * (total / denom if self.reduction == "mean" else total),
                 "symmetric_nll": ((nll * supervised).sum() / denom).detach(),
                 "symmetric_mode_ce": ((ce * supervised).sum() / denom).detach(),
                 "num_supervised": n.detach(),

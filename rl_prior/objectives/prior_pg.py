@@ -25,6 +25,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -99,8 +100,10 @@ def policy_gradient_surrogate(
     rao_blackwell_modes: bool = False,
     normalize_advantage: bool = False,
     baseline_value: Tensor | None = None,
+    reduction: str = "mean",
 ) -> Tensor:
-    """A scalar whose gradient is the REINFORCE estimate of ``grad E_{y~p}[-r(y, x)]``, averaged over actors.
+    """A scalar whose gradient is the REINFORCE estimate of ``grad E_{y~p}[-r(y, x)]``, averaged over actors
+    (``reduction="sum"``: summed, for callers that normalise over a global batch).
 
     Args:
         dist: the policy's ``TrajectoryMixture``, batch ``[...]`` (from one network forward).
@@ -135,7 +138,11 @@ def policy_gradient_surrogate(
         if normalize_advantage:
             adv = _normalize(adv)
         per_actor = -(adv * dist.waypoint_log_prob(samples)).sum(-1).mean(0)
-    return per_actor.mean()
+    if reduction == "mean":
+        return per_actor.mean()
+    if reduction == "sum":
+        return per_actor.sum()
+    raise ValueError(f"reduction must be 'mean' or 'sum', got {reduction!r}")
 
 
 def _rao_blackwell_surrogate(
@@ -178,6 +185,10 @@ def _rao_blackwell_surrogate(
     mode_return = r.sum(-1).mean(0)  # R_k, [K, ...]
     weights = dist.mode_probs.expand(*batch, k).movedim(-1, 0)  # [K, ...]
     return -((weights * mode_return).sum(0) + (weights.detach() * gaussian).sum(0))
+
+
+Sampler = Callable[[TrajectoryMixture, TensorDictBase, int, bool], Tensor]
+"""``(dist, tensordict, num_samples, stratified) -> samples [S, B, T, 2]``: where a caller fixes the noise."""
 
 
 @dataclass(frozen=True)
@@ -231,6 +242,7 @@ class PriorPolicyGradientLoss(LossModule):
         gamma: float = 0.1,
         critic: torch.nn.Module | None = None,
         value_coef: float = 1.0,
+        sampler: Sampler | None = None,
     ) -> None:
         super().__init__()
         self.config = config or EstimatorConfig()
@@ -240,6 +252,8 @@ class PriorPolicyGradientLoss(LossModule):
         self.critic = critic
         self.gamma = float(gamma)
         self.value_coef = float(value_coef)
+        self.sampler = sampler
+        self.reduction = "mean"  # "sum": over actors, for callers that normalise over a global batch
 
     @property
     def in_keys(self) -> list[NestedKey]:
@@ -263,11 +277,13 @@ class PriorPolicyGradientLoss(LossModule):
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         k, cfg = self.tensor_keys, self.config
         dist = TrajectoryMixture(tensordict.get(k.logits), tensordict.get(k.loc), tensordict.get(k.scale_tril))
-        if cfg.rao_blackwell_modes:
-            if cfg.num_samples % dist.num_modes:
-                raise ValueError(
-                    f"rao_blackwell_modes: num_samples={cfg.num_samples} must be a multiple of K={dist.num_modes}"
-                )
+        if cfg.rao_blackwell_modes and cfg.num_samples % dist.num_modes:
+            raise ValueError(
+                f"rao_blackwell_modes: num_samples={cfg.num_samples} must be a multiple of K={dist.num_modes}"
+            )
+        if self.sampler is not None:
+            samples = self.sampler(dist, tensordict, cfg.num_samples, cfg.rao_blackwell_modes)
+        elif cfg.rao_blackwell_modes:
             samples = dist.sample_stratified(cfg.num_samples // dist.num_modes)
         else:
             samples = dist.sample((cfg.num_samples,))
@@ -292,6 +308,7 @@ class PriorPolicyGradientLoss(LossModule):
             rao_blackwell_modes=cfg.rao_blackwell_modes,
             normalize_advantage=cfg.normalize_advantage,
             baseline_value=baseline_value if cfg.baseline == "critic" else None,
+            reduction=self.reduction,
         )
         returns = rewards.sum(-1)
         out["loss_prior"] = self.gamma * surrogate

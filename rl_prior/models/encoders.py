@@ -1,0 +1,70 @@
+"""Per-actor context encoders: the actor's past, its neighbours' pasts, and the actor-frame map raster."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+
+def masked_max(x: Tensor, valid: Tensor, dim: int) -> Tensor:
+    """Max over ``dim`` of the valid entries (``valid`` broadcast to ``x`` without its last dim); 0 if none."""
+    dim = dim % x.dim()  # ``valid`` has the same leading dims as ``x``
+    filled = x.masked_fill(~valid.unsqueeze(-1), torch.finfo(x.dtype).min)
+    out = filled.amax(dim)
+    any_valid = valid.any(dim).unsqueeze(-1)
+    return torch.where(any_valid, out, torch.zeros_like(out))
+
+
+class HistoryEncoder(nn.Module):
+    """A GRU over the past states ``[..., H, F]`` (oldest first), invalid steps zeroed and flagged.
+
+    Returns the last hidden state ``[..., width]``. Used for the actor and, with shared weights, its neighbours.
+    """
+
+    def __init__(self, num_features: int, width: int) -> None:
+        super().__init__()
+        self.gru = nn.GRU(num_features + 1, width, batch_first=True)
+
+    def forward(self, history: Tensor, valid: Tensor) -> Tensor:
+        lead = history.shape[:-2]
+        x = torch.cat([history * valid.unsqueeze(-1), valid.unsqueeze(-1).to(history.dtype)], -1)
+        _, h = self.gru(x.reshape(-1, *x.shape[-2:]))
+        return h[-1].reshape(*lead, -1)
+
+
+class NeighbourEncoder(nn.Module):
+    """Neighbours' pasts (in the actor's frame) -> one interaction feature by a masked max over neighbours."""
+
+    def __init__(self, history_encoder: HistoryEncoder, width: int) -> None:
+        super().__init__()
+        self.history_encoder = history_encoder
+        self.proj = nn.Sequential(nn.Linear(width, width), nn.ReLU())
+
+    def forward(self, neighbours: Tensor, valid: Tensor) -> Tensor:
+        h = self.proj(self.history_encoder(neighbours, valid))  # [B, N, width]
+        return masked_max(h, valid.any(-1), dim=-2)
+
+
+class RasterEncoder(nn.Module):
+    """A small CNN over the actor-frame raster ``[B, C, X, Y]``.
+
+    Returns the pooled feature ``[B, width]`` and the last feature map (for the reconstruction head). The first
+    layer pools 2x2 (0.5 m -> 1 m cells) because a CPU-sized model cannot afford full resolution everywhere.
+    """
+
+    def __init__(self, channels: int, width: int, depth: int = 4) -> None:
+        super().__init__()
+        layers: list[nn.Module] = [nn.AvgPool2d(2)]
+        c = channels
+        for i in range(depth):
+            out = min(width, 16 * 2**i)
+            layers += [nn.Conv2d(c, out, 3, stride=2, padding=1), nn.BatchNorm2d(out), nn.ReLU()]
+            c = out
+        self.features = nn.Sequential(*layers)
+        self.proj = nn.Linear(c, width)
+        self.out_channels = c
+        self.stride = 2 ** (depth + 1)
+
+    def forward(self, raster: Tensor) -> tuple[Tensor, Tensor]:
+        fmap = self.features(raster.float())
+        return torch.relu(self.proj(fmap.amax((-2, -1)))), fmap

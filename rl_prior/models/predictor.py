@@ -1,0 +1,132 @@
+"""The predictor: context encoders -> graph propagation over the scene -> MTP head -> ``TrajectoryMixture``.
+
+Wrapped as a TensorDict module reading ``context`` (and the poses and scene ids under ``meta``, for the
+interaction graph) and writing the mixture parameters under ``policy``; ``make_actor`` makes it the TorchRL
+policy ``ProbabilisticActor(..., distribution_class=TrajectoryMixture)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from tensordict.nn import InteractionType, TensorDictModule
+from torch import Tensor, nn
+from torchrl.modules import ProbabilisticActor
+
+from rl_prior import keys
+from rl_prior.distributions import TrajectoryMixture
+from rl_prior.models.encoders import HistoryEncoder, NeighbourEncoder, RasterEncoder
+from rl_prior.models.interaction import GraphPropagation
+
+RECONSTRUCTION_LOGITS = (keys.POLICY, "reachable_logits")  # [B, X/4, Y/4] auxiliary head output
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes of the predictor (defaults train on CPU in minutes)."""
+
+    num_modes: int = 16  # K
+    num_waypoints: int = 11  # T
+    num_features: int = 8  # F of the history (rl_prior.data.HISTORY_FEATURES)
+    raster_channels: int = 8  # C of the input raster (rl_prior.maps.raster.INPUT_CHANNELS)
+    width: int = 64  # feature width everywhere
+    raster_depth: int = 4  # stride-2 conv layers of the raster CNN
+    interaction_rounds: int = 2  # graph-propagation rounds (0: no actor-actor interaction)
+    reconstruction: bool = False  # the auxiliary reachable-lanes reconstruction head (ablation)
+    sigma_min: float = 0.1  # metres, floor of the waypoint standard deviations
+    rho_max: float = 0.95
+    step_scale: float = 2.0  # metres per unit of the head's per-waypoint displacement output
+
+
+def scene_ids(scenario_index: Tensor, time_index: Tensor) -> Tensor:
+    """One id per (scenario, prediction time): the actors that share it form an interaction graph."""
+    return scenario_index * 1_000_003 + time_index
+
+
+class ForecastNet(nn.Module):
+    """Tensors in, ``(logits, loc, scale_tril[, reachable_logits])`` out; see the module docstring."""
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        c = config
+        self.config = c
+        self.history = HistoryEncoder(c.num_features, c.width)
+        self.neighbours = NeighbourEncoder(self.history, c.width)
+        self.raster = RasterEncoder(c.raster_channels, c.width, c.raster_depth)
+        self.fuse = nn.Sequential(nn.Linear(3 * c.width, c.width), nn.ReLU())
+        self.interaction = GraphPropagation(c.width, c.interaction_rounds)
+        self.head = nn.Sequential(
+            nn.Linear(2 * c.width, 2 * c.width),
+            nn.ReLU(),
+            nn.Linear(2 * c.width, c.num_modes * (1 + 5 * c.num_waypoints)),
+        )
+        if c.reconstruction:
+            self.decoder = nn.Sequential(
+                nn.Conv2d(self.raster.out_channels, 32, 3, padding=1),
+                nn.ReLU(),
+                nn.Conv2d(32, 1, 1),
+            )
+
+    def forward(
+        self,
+        history: Tensor,
+        history_valid: Tensor,
+        neighbours: Tensor,
+        neighbours_valid: Tensor,
+        raster: Tensor,
+        world_pose: Tensor,
+        scenario_index: Tensor,
+        time_index: Tensor,
+    ) -> tuple[Tensor, ...]:
+        c = self.config
+        h_actor = self.history(history, history_valid)
+        h_nb = self.neighbours(neighbours, neighbours_valid)
+        h_map, fmap = self.raster(raster)
+        state = self.fuse(torch.cat([h_actor, h_nb, h_map], -1))
+        state = self.interaction(state, world_pose, scene_ids(scenario_index, time_index))
+        out = self.head(torch.cat([state, h_map], -1))
+        k, t = c.num_modes, c.num_waypoints
+        scores, raw = out[:, :k], out[:, k:].unflatten(-1, (k, t, 5))
+        # waypoint means as accumulated displacements: smooth trajectories from the first step of training
+        loc = torch.cumsum(raw[..., :2] * c.step_scale, dim=-2)
+        loc = loc - loc[..., :1, :]  # the first waypoint is the present position, actor frame origin
+        waypoint_params = torch.cat([loc, raw[..., 2:]], -1)
+        d = TrajectoryMixture.from_raw(scores, waypoint_params, c.sigma_min, c.rho_max, validate_args=False)
+        if not c.reconstruction:
+            return d.logits, d.loc, d.scale_tril
+        size = (raster.shape[-2] // 4, raster.shape[-1] // 4)
+        recon = F.interpolate(self.decoder(fmap), size=size, mode="bilinear", align_corners=False)
+        return d.logits, d.loc, d.scale_tril, recon.squeeze(1)
+
+
+POLICY_IN_KEYS = [
+    keys.HISTORY,
+    keys.HISTORY_VALID,
+    keys.NEIGHBOURS,
+    keys.NEIGHBOURS_VALID,
+    keys.RASTER,
+    keys.WORLD_POSE,
+    keys.SCENARIO_INDEX,
+    keys.TIME_INDEX,
+]
+
+
+def make_policy(config: ModelConfig) -> TensorDictModule:
+    """The predictor as a TensorDict module writing ``keys.MIXTURE_PARAMS`` (and the reconstruction logits)."""
+    out_keys = list(keys.MIXTURE_PARAMS) + ([RECONSTRUCTION_LOGITS] if config.reconstruction else [])
+    return TensorDictModule(ForecastNet(config), in_keys=POLICY_IN_KEYS, out_keys=out_keys)
+
+
+def make_actor(policy: TensorDictModule, num_samples: int | None = None) -> ProbabilisticActor:
+    """The TorchRL stochastic policy: the predictor followed by a ``TrajectoryMixture`` over ``action``."""
+    return ProbabilisticActor(
+        policy,
+        in_keys={"logits": keys.LOGITS, "loc": keys.LOC, "scale_tril": keys.SCALE_TRIL},
+        out_keys=[keys.ACTION],
+        distribution_class=TrajectoryMixture,
+        distribution_kwargs={"validate_args": False},
+        num_samples=num_samples,
+        default_interaction_type=InteractionType.RANDOM,
+    )
