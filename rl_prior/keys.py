@@ -40,6 +40,7 @@ WORLD_POSE = (META, "world_pose")  # [B, 3] (x, y, heading) of the actor frame i
 SCENARIO_INDEX = (META, "scenario_index")  # [B] int64
 TRACK_INDEX = (META, "track_index")  # [B] int64
 TIME_INDEX = (META, "time_index")  # [B] int64, prediction time step within the scenario
+BATCH_POSITION = (META, "batch_position")  # [B] int64, position in the global batch (set by the trainer)
 
 # policy head output: the parameters of rl_prior.distributions.TrajectoryMixture
 LOGITS = (POLICY, "logits")  # [B, K]

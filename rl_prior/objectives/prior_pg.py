@@ -291,7 +291,7 @@ class PriorPolicyGradientLoss(LossModule):
         out = {}
         baseline_value = None
         if self.critic is not None:
-            value = self.critic(tensordict.select(*self.critic.in_keys)).get(k.value)
+            value = self.critic(tensordict.copy()).get(k.value)  # a shallow copy: the input stays as it was
             target = rewards.mean(0)
             if value.shape != target.shape:
                 raise ValueError(

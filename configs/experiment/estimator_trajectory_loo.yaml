@@ -1,0 +1,8 @@
+# @package _global_
+# Estimator study: trajectory-level score with a leave-one-out baseline.
+experiment: estimator_trajectory_loo
+objective:
+  prior: reinforce
+  estimator:
+    estimator: trajectory
+    baseline: leave_one_out

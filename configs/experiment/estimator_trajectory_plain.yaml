@@ -1,0 +1,8 @@
+# @package _global_
+# Estimator study: the paper's plain estimator (trajectory-level score, no baseline).
+experiment: estimator_trajectory_plain
+objective:
+  prior: reinforce
+  estimator:
+    estimator: trajectory
+    baseline: none

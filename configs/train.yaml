@@ -1,0 +1,13 @@
+# Training config: the schema is rl_prior.config.TrainConfig (one line of doc per field there).
+# Pick the ablation row with experiment=<name> (configs/experiment/); override any field on the command line.
+defaults:
+  - train_schema
+  - experiment: reinforce_reach_route
+  - _self_
+
+hydra:
+  run:
+    dir: ${run_dir}/hydra
+  output_subdir: null
+  job:
+    chdir: false

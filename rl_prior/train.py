@@ -1,0 +1,47 @@
+"""``python -m rl_prior.train [overrides]`` / ``rl-prior train [overrides]`` / ``torchrun ... -m rl_prior.train``.
+
+Hydra composes ``configs/train.yaml`` with an ``experiment=<row>`` file (``configs/experiment/``) onto the typed
+schema ``rl_prior.config.TrainConfig``; any field can be overridden, e.g.
+``rl-prior train experiment=mtp_only optim.steps=500 data.num_scenarios=200``.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from rl_prior.config import TrainConfig, register_configs
+from rl_prior.paths import REPO_ROOT
+
+CONFIG_DIR = str(REPO_ROOT / "configs")
+register_configs()
+
+
+def to_train_config(cfg: DictConfig) -> TrainConfig:
+    return OmegaConf.to_object(cfg)  # validated against the schema already; this makes the dataclasses
+
+
+@hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="train")
+def _main(cfg: DictConfig) -> None:
+    from rl_prior.training.loop import train
+
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    result = train(to_train_config(cfg))
+    if result.metrics is not None:
+        from rl_prior.evaluate import format_metrics
+
+        print(format_metrics({cfg.experiment: result.metrics}))
+
+
+def main(argv: list[str] | None = None) -> int:
+    if argv is not None:
+        sys.argv = [sys.argv[0], *argv]
+    _main()
+    return 0
+
+
+if __name__ == "__main__":
+    main()

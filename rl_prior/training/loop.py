@@ -1,0 +1,223 @@
+"""The training run, top to bottom: data -> policy and losses -> steps -> checkpoints -> evaluation.
+
+One optimisation step: a global batch of whole scenes; this process's scenes go through the policy once;
+the MTP loss and the prior loss (its rewards from the environment's step) are summed over actors and divided
+by the global counts; backward, clip, Adam. Every ``checkpoint_every`` steps (and at the end) the full state
+(model, critic, optimiser, RNG, batch position) is written atomically; ``resume`` continues from it, and a
+resumed run ends bit-for-bit where an uninterrupted one does.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict, TensorDictBase
+from tqdm import tqdm
+
+from rl_prior import keys
+from rl_prior.config import TrainConfig
+from rl_prior.training.batching import BatchPosition, SceneBatchSampler, shard_by_scene
+from rl_prior.training.build import build_data, build_objective
+from rl_prior.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from rl_prior.training.distributed import DistInfo, GlobalNoiseSampler, global_sum, init_distributed
+
+log = logging.getLogger(__name__)
+CHECKPOINT = "checkpoint.pt"
+
+
+class NonFiniteError(FloatingPointError):
+    """A loss or gradient became NaN/inf; the message names the samples responsible."""
+
+
+@dataclass
+class TrainResult:
+    run_dir: str
+    steps: int
+    history: list[dict] = field(default_factory=list)  # logged scalars, one dict per logged step
+    metrics: dict | None = None  # evaluation on the held-out scenarios
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError("device=cuda but no CUDA device is available (use device=cpu or device=auto)")
+    return torch.device(name)
+
+
+def sample_ids(batch: TensorDictBase, rows: torch.Tensor) -> list[dict]:
+    """Provenance of the samples ``rows`` of a batch, for error messages."""
+    out = []
+    for r in rows.tolist()[:10]:
+        out.append(
+            {name: int(batch.get(k)[r]) for name, k in (("scenario_index", keys.SCENARIO_INDEX),
+             ("track_index", keys.TRACK_INDEX), ("time_index", keys.TIME_INDEX))}
+        )
+    return out
+
+
+def non_finite_rows(td: TensorDictBase) -> torch.Tensor:
+    """Rows of a ``[B]`` tensordict with any non-finite floating entry."""
+    bad = torch.zeros(td.batch_size[0], dtype=torch.bool, device=td.device)
+    for value in td.values(include_nested=True, leaves_only=True):
+        if value.is_floating_point():
+            bad |= ~torch.isfinite(value.reshape(value.shape[0], -1)).all(-1)
+    return torch.nonzero(bad).squeeze(-1)
+
+
+def check_finite(losses: TensorDictBase, batch: TensorDictBase, step: int) -> None:
+    for name, value in losses.items():
+        if name.startswith("loss_") and not torch.isfinite(value).all():
+            rows = non_finite_rows(batch.select(keys.CONTEXT, keys.GROUND_TRUTH, keys.POLICY, strict=False))
+            where = sample_ids(batch, rows) if len(rows) else "no non-finite input or output per sample"
+            raise NonFiniteError(f"step {step}: {name} is {value.item()}; offending samples: {where}")
+
+
+def normalised_loss(losses: TensorDictBase, batch: TensorDictBase, info: DistInfo) -> torch.Tensor:
+    """The global-batch mean loss (times the world size, which DDP's gradient averaging divides out)."""
+    n_actors = global_sum(torch.tensor(float(batch.batch_size[0]), device=batch.device), info)
+    n_supervised = global_sum(losses.get("num_supervised").to(batch.device), info).clamp_min(1.0)
+    total = torch.zeros((), device=batch.device)
+    for name, value in losses.items():
+        if not name.startswith("loss_"):
+            continue
+        if name == "loss_symmetric":
+            total = total + value / n_supervised
+        elif name == "loss_value":  # the critic's own mean loss
+            total = total + value / info.world_size
+        else:
+            total = total + value / n_actors
+    return total * info.world_size
+
+
+def _logger(cfg: TrainConfig, run_dir: Path):
+    if cfg.logger == "none":
+        return None
+    from torchrl.record.loggers import CSVLogger, TensorboardLogger
+
+    cls = {"csv": CSVLogger, "tensorboard": TensorboardLogger}.get(cfg.logger)
+    if cls is None:
+        raise ValueError(f"logger must be csv, tensorboard or none, got {cfg.logger!r}")
+    return cls(exp_name="logs", log_dir=str(run_dir))
+
+
+def train(cfg: TrainConfig) -> TrainResult:
+    """Run (or resume) the training described by ``cfg``; see the module docstring."""
+    device = resolve_device(cfg.device)
+    torch.set_num_threads(cfg.threads)
+    info = init_distributed(device)
+    if info.world_size > 1 and device.type == "cuda":
+        device = torch.device("cuda", info.local_rank)
+    torch.manual_seed(cfg.seed)
+    run_dir = Path(cfg.run_dir)
+    show = cfg.progress and info.is_main
+
+    data = build_data(cfg, progress=show)
+    if len(data.train_index) == 0:
+        raise ValueError(f"no training samples in {data.cache_path}")
+    example = data.samples[data.train_index[:2]].to(device)
+    noise = GlobalNoiseSampler(cfg.seed)
+    objective, critic = build_objective(cfg, example, data.grid, sampler=noise)
+    objective.to(device)
+    policy = objective.policy
+    model = torch.nn.ModuleDict({"policy": policy, **({"critic": critic} if critic is not None else {})})
+    params = list(model.parameters())
+    if info.world_size > 1:  # DDP averages the gradients of policy and critic across processes in backward
+        objective.policy = torch.nn.parallel.DistributedDataParallel(policy)
+        if critic is not None:
+            objective.prior.critic = torch.nn.parallel.DistributedDataParallel(critic)
+    optimizer = torch.optim.Adam(params, lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
+
+    step, position = 0, BatchPosition(0, 0)
+    state = load_checkpoint(run_dir / CHECKPOINT) if cfg.resume else None
+    if state is not None:
+        if state["config"] != OmegaConf.to_container(OmegaConf.structured(cfg)):
+            raise ValueError(f"{run_dir / CHECKPOINT}: written by a different config; use another run_dir or resume=false")
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        set_rng_state(state["rng"])
+        step, position = state["step"], BatchPosition(**state["position"])
+        log.info("resumed %s at step %d", run_dir, step)
+    history: list[dict] = state["history"] if state is not None else []
+
+    logger = _logger(cfg, run_dir) if info.is_main else None
+    sampler = SceneBatchSampler(data.scene_of[data.train_index], cfg.data.batch_size, cfg.seed)
+    batches = sampler.iterate(position)
+    bar = tqdm(total=cfg.optim.steps, initial=step, desc=cfg.experiment, disable=not show, unit="step")
+    t0 = time.perf_counter()
+    while step < cfg.optim.steps:
+        position, local = next(batches)
+        global_index = data.train_index[local]
+        mine = shard_by_scene(global_index, data.scene_of, info.rank, info.world_size)
+        batch = data.samples[global_index[mine]].to(device)
+        batch.set(keys.BATCH_POSITION, mine.to(device))
+        noise.set_batch(step, len(global_index))
+
+        losses = objective(batch)
+        check_finite(losses, batch, step)
+        loss = normalised_loss(losses, batch, info)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.optim.grad_clip)
+        if not torch.isfinite(grad_norm):
+            raise NonFiniteError(f"step {step}: gradient norm {grad_norm.item()} (samples {sample_ids(batch, torch.arange(min(3, len(batch))))})")
+        optimizer.step()
+        step += 1
+        position = BatchPosition(position.epoch, position.index + 1)
+
+        if step % cfg.log_every == 0 or step == cfg.optim.steps:
+            row = {"step": step, "loss": float(loss.detach()), "grad_norm": float(grad_norm)}
+            row.update({k: float(v) for k, v in losses.items() if v.numel() == 1})
+            row["actors_per_s"] = cfg.data.batch_size * cfg.log_every / max(time.perf_counter() - t0, 1e-9)
+            t0 = time.perf_counter()
+            history.append(row)
+            if logger is not None:
+                for k, v in row.items():
+                    if k != "step":
+                        logger.log_scalar(k, v, step=step)
+            bar.set_postfix({k: f"{row[k]:.3g}" for k in ("loss", "reward_mean") if k in row})
+        bar.update()
+        if info.is_main and (step % cfg.checkpoint_every == 0 or step == cfg.optim.steps):
+            save_checkpoint(
+                run_dir / CHECKPOINT,
+                {
+                    "step": step,
+                    "position": asdict(position),
+                    "model": model.state_dict(),
+                    "optimizer": optimizer.state_dict(),
+                    "rng": rng_state(),
+                    "history": history,
+                    "config": OmegaConf.to_container(OmegaConf.structured(cfg)),
+                    "model_config": asdict(policy.module.config),
+                    "cache_path": data.cache_path,
+                },
+            )
+    bar.close()
+    result = TrainResult(str(run_dir), step, history)
+    if cfg.evaluate and info.is_main and len(data.val_index):
+        from rl_prior.evaluate import evaluate_policy
+
+        result.metrics = evaluate_policy(
+            policy, data.samples, data.val_index, data.scene_of, data.grid, cfg.eval_samples,
+            cfg.data.batch_size, device, seed=cfg.seed,
+        )
+        (run_dir / "metrics.json").write_text(json.dumps(result.metrics, indent=1, default=_json_default))
+    return result
+
+
+def _json_default(x):
+    if isinstance(x, float) and math.isnan(x):
+        return None
+    if isinstance(x, torch.Tensor):
+        return x.tolist()
+    return str(x)
+
+
+__all__ = ["NonFiniteError", "TrainResult", "train", "TensorDict"]
