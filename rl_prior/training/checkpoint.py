@@ -13,12 +13,14 @@ import torch
 
 
 def rng_state() -> dict[str, Any]:
-    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    """The global generators (numpy's legacy one included: third-party code draws from it)."""
+    numpy_state = np.random.get_state()  # noqa: NPY002
+    return {"torch": torch.get_rng_state(), "numpy": numpy_state, "python": random.getstate()}
 
 
 def set_rng_state(state: dict[str, Any]) -> None:
     torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
+    np.random.set_state(state["numpy"])  # noqa: NPY002
     random.setstate(state["python"])
 
 
@@ -41,4 +43,5 @@ def load_checkpoint(path: str | Path) -> dict[str, Any] | None:
     try:
         return torch.load(path, map_location="cpu", weights_only=False)
     except Exception as err:  # torch raises several types for truncated or foreign files
-        raise RuntimeError(f"{path}: unreadable checkpoint ({type(err).__name__}: {err}); delete it to start over") from err
+        msg = f"{path}: unreadable checkpoint ({type(err).__name__}: {err}); delete it to start over"
+        raise RuntimeError(msg) from err

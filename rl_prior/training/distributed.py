@@ -65,7 +65,9 @@ class GlobalNoiseSampler:
     def set_batch(self, step: int, global_batch_size: int) -> None:
         self.step, self.global_batch = step, global_batch_size
 
-    def __call__(self, dist_: TrajectoryMixture, tensordict: TensorDictBase, num_samples: int, stratified: bool) -> Tensor:
+    def __call__(
+        self, dist_: TrajectoryMixture, tensordict: TensorDictBase, num_samples: int, stratified: bool
+    ) -> Tensor:
         g = torch.Generator(device=dist_.loc.device).manual_seed(self.seed * 1_000_003 + self.step)
         pos = tensordict.get(keys.BATCH_POSITION).to(dist_.loc.device)
         k, t = dist_.num_modes, dist_.num_waypoints

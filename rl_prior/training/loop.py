@@ -139,7 +139,9 @@ def train(cfg: TrainConfig) -> TrainResult:
     state = load_checkpoint(run_dir / CHECKPOINT) if cfg.resume else None
     if state is not None:
         if state["config"] != OmegaConf.to_container(OmegaConf.structured(cfg)):
-            raise ValueError(f"{run_dir / CHECKPOINT}: written by a different config; use another run_dir or resume=false")
+            raise ValueError(
+                f"{run_dir / CHECKPOINT}: written by a different config; use another run_dir or resume=false"
+            )
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         set_rng_state(state["rng"])
@@ -167,7 +169,9 @@ def train(cfg: TrainConfig) -> TrainResult:
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.optim.grad_clip)
         if not torch.isfinite(grad_norm):
-            raise NonFiniteError(f"step {step}: gradient norm {grad_norm.item()} (samples {sample_ids(batch, torch.arange(min(3, len(batch))))})")
+            rows = non_finite_rows(batch.select(keys.CONTEXT, keys.GROUND_TRUTH, strict=False))
+            ids = sample_ids(batch, rows)
+            raise NonFiniteError(f"step {step}: gradient norm {grad_norm.item()}; non-finite samples {ids}")
         optimizer.step()
         step += 1
         position = BatchPosition(position.epoch, position.index + 1)
