@@ -33,7 +33,7 @@ ROUTE_MASK = (PRIOR, "route_mask")  # [B, X, Y] bool: SDV route
 # ground truth
 FUTURE = (GROUND_TRUTH, "future")  # [B, T, 2] actor frame
 FUTURE_VALID = (GROUND_TRUTH, "future_valid")  # [B, T] bool
-ACTION_LABEL = (GROUND_TRUTH, "action")  # [B] int64, see rl_prior.data (straight/left/right/stationary)
+ACTION_LABEL = (GROUND_TRUTH, "action")  # [B] int64 rl_prior.actions.Action (straight/left/right/stationary)
 
 # meta
 WORLD_POSE = (META, "world_pose")  # [B, 3] (x, y, heading) of the actor frame in the world frame
