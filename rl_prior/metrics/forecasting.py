@@ -134,8 +134,14 @@ def per_actor_metrics(
     if bad_truth.any():
         raise ValueError(f"forecast metrics: non-finite valid ground truth for {_describe_actors(batch, bad_truth)}")
     # invalid waypoints may hold anything (NaN fill): replace them so nothing non-finite enters a sum
-    future = torch.where(valid[..., None], future, torch.zeros((), dtype=future.dtype, device=future.device))
+    future = torch.where(valid[..., None], future, 0.0)
     reach = _require(batch, keys.REACHABLE_MASK, (B, *grid.shape), torch.bool)
+    route_mask = _require(batch, keys.ROUTE_MASK, (B, *grid.shape), torch.bool) if route else None
+    if dist is not None and (dist.batch_shape != torch.Size([B]) or dist.num_waypoints != T):
+        raise ValueError(
+            f"forecast metrics: distribution has batch {list(dist.batch_shape)} and T={dist.num_waypoints}, "
+            f"samples have B={B}, T={T}"
+        )
 
     f64 = torch.float64
     n_valid = valid.sum(-1)
@@ -168,24 +174,18 @@ def per_actor_metrics(
     )
 
     if dist is not None:
-        if dist.batch_shape != torch.Size([B]) or dist.num_waypoints != T:
-            raise ValueError(
-                f"forecast metrics: distribution has batch {list(dist.batch_shape)} and T={dist.num_waypoints}, "
-                f"samples have B={B}, T={T}"
-            )
         with torch.no_grad():
             truth = future.to(dist.loc.dtype)
             waypoint_lp = dist.waypoint_log_prob(truth).to(f64)  # [B, T]
             trajectory_lp = dist.log_prob(truth).to(f64)  # [B]
         nll_waypoint = -(waypoint_lp * weight).sum(-1)
-        nll_trajectory = torch.where(out["all_valid"], -trajectory_lp, torch.zeros((), dtype=f64))
+        nll_trajectory = torch.where(out["all_valid"], -trajectory_lp, 0.0)
         bad = ~torch.isfinite(nll_waypoint) | ~torch.isfinite(nll_trajectory)
         if bad.any():
             raise ValueError(f"forecast metrics: non-finite NLL of the ground truth for {_describe_actors(batch, bad)}")
         out["nll_waypoint"], out["nll_trajectory"] = nll_waypoint, nll_trajectory
 
-    if route:
-        route_mask = _require(batch, keys.ROUTE_MASK, (B, *grid.shape), torch.bool)
+    if route_mask is not None:
         gt_in_route, _ = lookup_mask(route_mask, future, grid)
         sample_in_route, _ = lookup_mask(route_mask, samples, grid)
         positive = (gt_in_route & valid).any(-1)  # [B]
