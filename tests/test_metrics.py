@@ -355,8 +355,9 @@ def test_bad_input_is_named_and_leaves_totals_unchanged(case) -> None:
 
 
 def test_table_markdown_and_csv(tmp_path) -> None:
-    hand = hand_result()
-    rows = {"hand": hand, "no route": {**hand, **{f"count/route_{m}/all": 0 for m in ("precision", "recall")}}}
+    no_route = ForecastMetrics(GRID, route=False)
+    no_route.update(*hand_batch())
+    rows = {"hand": hand_result(), "no route": no_route.compute()}
     md_path, csv_path = write_table(rows, tmp_path / "sub" / "forecasting")
     assert (md_path.name, csv_path.name) == ("forecasting.md", "forecasting.csv")
     lines = md_path.read_text().splitlines()
