@@ -24,7 +24,33 @@ def _demo(argv: list[str]) -> int:
     return 0
 
 
-COMMANDS: dict[str, Callable[[list[str]], int]] = {"demo": _demo}
+def _train(argv: list[str]) -> int:
+    """Train a predictor from the Hydra config (``configs/``), e.g. ``rl-prior train experiment=mtp_only``."""
+    from rl_prior.train import main
+
+    return main(argv)
+
+
+def _evaluate(argv: list[str]) -> int:
+    """Forecasting metrics of trained runs on their held-out scenarios (the paper's Table 1 layout)."""
+    from rl_prior.evaluate import main
+
+    return main(argv)
+
+
+def _build_cache(argv: list[str]) -> int:
+    """Build (or reuse) the per-actor sample cache of a scenario source."""
+    from rl_prior.data.cli import main
+
+    return main(argv)
+
+
+COMMANDS: dict[str, Callable[[list[str]], int]] = {
+    "train": _train,
+    "evaluate": _evaluate,
+    "build-cache": _build_cache,
+    "demo": _demo,
+}
 
 
 def main(argv: list[str] | None = None) -> int:

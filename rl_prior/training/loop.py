@@ -57,8 +57,14 @@ def sample_ids(batch: TensorDictBase, rows: torch.Tensor) -> list[dict]:
     out = []
     for r in rows.tolist()[:10]:
         out.append(
-            {name: int(batch.get(k)[r]) for name, k in (("scenario_index", keys.SCENARIO_INDEX),
-             ("track_index", keys.TRACK_INDEX), ("time_index", keys.TIME_INDEX))}
+            {
+                name: int(batch.get(k)[r])
+                for name, k in (
+                    ("scenario_index", keys.SCENARIO_INDEX),
+                    ("track_index", keys.TRACK_INDEX),
+                    ("time_index", keys.TIME_INDEX),
+                )
+            }
         )
     return out
 
@@ -209,8 +215,15 @@ def train(cfg: TrainConfig) -> TrainResult:
         from rl_prior.evaluate import evaluate_policy
 
         result.metrics = evaluate_policy(
-            policy, data.samples, data.val_index, data.scene_of, data.grid, cfg.eval_samples,
-            cfg.data.batch_size, device, seed=cfg.seed,
+            policy,
+            data.samples,
+            data.val_index,
+            data.scene_of,
+            data.grid,
+            cfg.eval_samples,
+            cfg.data.batch_size,
+            device,
+            seed=cfg.seed,
         )
         (run_dir / "metrics.json").write_text(json.dumps(result.metrics, indent=1, default=_json_default))
     return result
