@@ -1,0 +1,78 @@
+"""Scene batching, sharding across processes, atomic checkpoints, and the data-parallel noise."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from rl_prior import keys
+from rl_prior.distributions import TrajectoryMixture
+from rl_prior.training.batching import BatchPosition, SceneBatchSampler, shard_by_scene
+from rl_prior.training.checkpoint import load_checkpoint, save_checkpoint
+from rl_prior.training.distributed import GlobalNoiseSampler
+
+SCENES = torch.tensor([0, 0, 0, 1, 1, 2, 3, 3, 3, 3, 4, 5, 5])  # 6 scenes, 13 samples
+
+
+def test_batches_hold_whole_scenes_and_cover_an_epoch():
+    sampler = SceneBatchSampler(SCENES, batch_size=5, seed=0)
+    batches = sampler.epoch_batches(0)
+    seen = torch.cat(batches)
+    assert sorted(seen.tolist()) == list(range(13))  # every sample once per epoch
+    for b in batches:
+        scenes = SCENES[b].unique()
+        for s in scenes:  # whole scenes only
+            assert (SCENES[b] == s).sum() == (SCENES == s).sum()
+        assert len(b) <= 5 or len(scenes) == 1  # packed up to the budget unless one scene is larger
+
+
+def test_order_is_seeded_per_epoch_and_resumes_exactly():
+    a = SceneBatchSampler(SCENES, 5, seed=3)
+    assert all(torch.equal(x, y) for x, y in zip(a.epoch_batches(1), SceneBatchSampler(SCENES, 5, 3).epoch_batches(1)))
+    assert any(not torch.equal(x, y) for x, y in zip(a.epoch_batches(0), a.epoch_batches(1)))
+    it = a.iterate()
+    first = [next(it) for _ in range(7)]
+    resumed = a.iterate(BatchPosition(first[4][0].epoch, first[4][0].index))
+    assert all(torch.equal(next(resumed)[1], idx) for _, idx in first[4:])
+
+
+def test_shard_by_scene_splits_scenes_between_processes():
+    indices = torch.arange(13)
+    parts = [shard_by_scene(indices, SCENES, r, 2) for r in range(2)]
+    assert sorted(torch.cat(parts).tolist()) == list(range(13))
+    assert set(SCENES[parts[0]].tolist()).isdisjoint(SCENES[parts[1]].tolist())
+    one_scene = torch.tensor([0, 1, 2])
+    parts = [shard_by_scene(one_scene, SCENES, r, 2) for r in range(2)]
+    assert sorted(torch.cat(parts).tolist()) == [0, 1, 2]  # fewer scenes than processes: split actors
+
+
+def test_checkpoint_is_atomic_and_corruption_is_named(tmp_path):
+    path = tmp_path / "run" / "checkpoint.pt"
+    assert load_checkpoint(path) is None
+    save_checkpoint(path, {"step": 1, "w": torch.ones(3)})
+    save_checkpoint(path, {"step": 2, "w": torch.zeros(3)})
+    assert load_checkpoint(path)["step"] == 2
+    assert not list(path.parent.glob("*.tmp"))
+    path.write_bytes(path.read_bytes()[:20])  # truncated, as by a crash of a non-atomic writer
+    with pytest.raises(RuntimeError, match="unreadable checkpoint"):
+        load_checkpoint(path)
+
+
+def test_global_noise_gives_each_actor_the_same_samples_whatever_the_split():
+    torch.manual_seed(0)
+    b, k, t = 6, 4, 5
+    dist = TrajectoryMixture(torch.randn(b, k), torch.randn(b, k, t, 2), torch.eye(2).expand(b, k, t, 2, 2) * 0.5)
+    sampler = GlobalNoiseSampler(seed=7)
+    sampler.set_batch(step=3, global_batch_size=b)
+    from tensordict import TensorDict
+
+    whole = sampler(dist, TensorDict({keys.BATCH_POSITION: torch.arange(b)}, [b]), 8, False)
+    rows = torch.tensor([4, 1, 5])
+    part_dist = TrajectoryMixture(dist.logits[rows], dist.loc[rows], dist.scale_tril[rows])
+    part = sampler(part_dist, TensorDict({keys.BATCH_POSITION: rows}, [3]), 8, False)
+    assert torch.equal(part, whole[:, rows])
+    strat = sampler(dist, TensorDict({keys.BATCH_POSITION: torch.arange(b)}, [b]), 8, True)
+    strat_part = sampler(part_dist, TensorDict({keys.BATCH_POSITION: rows}, [3]), 8, True)
+    assert torch.equal(strat_part, strat[:, rows])
+    sampler.set_batch(step=4, global_batch_size=b)
+    assert not torch.equal(sampler(dist, TensorDict({keys.BATCH_POSITION: torch.arange(b)}, [b]), 8, False), whole)
