@@ -28,8 +28,11 @@ def test_batches_hold_whole_scenes_and_cover_an_epoch():
 
 def test_order_is_seeded_per_epoch_and_resumes_exactly():
     a = SceneBatchSampler(SCENES, 5, seed=3)
-    assert all(torch.equal(x, y) for x, y in zip(a.epoch_batches(1), SceneBatchSampler(SCENES, 5, 3).epoch_batches(1)))
-    assert any(not torch.equal(x, y) for x, y in zip(a.epoch_batches(0), a.epoch_batches(1)))
+    assert all(
+        torch.equal(x, y)
+        for x, y in zip(a.epoch_batches(1), SceneBatchSampler(SCENES, 5, 3).epoch_batches(1), strict=True)
+    )
+    assert any(not torch.equal(x, y) for x, y in zip(a.epoch_batches(0), a.epoch_batches(1), strict=False))
     it = a.iterate()
     first = [next(it) for _ in range(7)]
     resumed = a.iterate(BatchPosition(first[4][0].epoch, first[4][0].index))
