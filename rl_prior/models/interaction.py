@@ -14,7 +14,8 @@ from rl_prior.models.encoders import masked_max
 
 
 def relative_poses(world_pose: Tensor) -> Tensor:
-    """``[B, B, 4]``: actor j's pose in actor i's frame, ``(x, y, cos dtheta, sin dtheta)`` (x, y scaled /50 m)."""
+    """``[B, B, 4]``: actor j's pose in actor i's frame, ``(x, y, cos dtheta, sin dtheta)`` (x, y scaled /50 m),
+    computed in the poses' dtype (float64 world coordinates keep centimetres far from the city origin)."""
     xy, heading = world_pose[:, :2], world_pose[:, 2]
     d = xy[None, :, :] - xy[:, None, :]  # [i, j, 2] world offset of j from i
     c, s = torch.cos(heading)[:, None], torch.sin(heading)[:, None]
@@ -42,7 +43,7 @@ class GraphPropagation(nn.Module):
     def forward(self, state: Tensor, world_pose: Tensor, scene_id: Tensor) -> Tensor:
         if self.rounds == 0:
             return state
-        rel = relative_poses(world_pose)
+        rel = relative_poses(world_pose).to(state.dtype)  # city coordinates are float64; offsets fit float32
         adj = scene_adjacency(scene_id)
         b = state.shape[0]
         for _ in range(self.rounds):
