@@ -184,7 +184,7 @@ def train(cfg: TrainConfig) -> TrainResult:
 
         if step % cfg.log_every == 0 or step == cfg.optim.steps:
             row = {"step": step, "loss": float(loss.detach()), "grad_norm": float(grad_norm)}
-            row.update({k: float(v) for k, v in losses.items() if v.numel() == 1})
+            row.update({k: float(v.detach()) for k, v in losses.items() if v.numel() == 1})
             row["actors_per_s"] = cfg.data.batch_size * cfg.log_every / max(time.perf_counter() - t0, 1e-9)
             t0 = time.perf_counter()
             history.append(row)

@@ -1,0 +1,169 @@
+"""End-to-end training on the simulator source: loss goes down, the prior lowers the final lane error,
+resume after a kill is exact, 2 processes reproduce 1, bad configs and non-finite batches fail clearly."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from rl_prior import keys
+from rl_prior.train import CONFIG_DIR, to_train_config
+from rl_prior.training.checkpoint import load_checkpoint
+from rl_prior.training.loop import CHECKPOINT, NonFiniteError, train
+
+REPO = Path(__file__).parent.parent
+TINY = [  # a CPU-sized run: a few simulated scenarios, a small model, few samples
+    "data.num_scenarios=6",
+    "data.batch_size=32",
+    "data.workers=1",
+    "model.width=32",
+    "model.raster_depth=3",
+    "objective.estimator.num_samples=16",
+    "progress=false",
+    "logger=none",
+    "threads=2",
+]
+
+
+@pytest.fixture(scope="module")
+def cache_root(tmp_path_factory) -> str:
+    return str(tmp_path_factory.mktemp("cache"))
+
+
+def config(run_dir, cache_root, *overrides):
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose("train", overrides=[*TINY, f"data.cache_root={cache_root}", f"run_dir={run_dir}", *overrides])
+    return to_train_config(cfg)
+
+
+def cli_overrides(run_dir, cache_root, *overrides):
+    return [*TINY, f"data.cache_root={cache_root}", f"run_dir={run_dir}", *overrides]
+
+
+@pytest.mark.slow
+def test_short_training_lowers_the_total_loss(tmp_path, cache_root):
+    result = train(
+        config(tmp_path / "run", cache_root, "experiment=mtp_only", "optim.steps=40", "log_every=1", "evaluate=false")
+    )
+    losses = [row["loss"] for row in result.history]
+    assert len(losses) == 40
+    assert sum(losses[-5:]) / 5 < 0.5 * sum(losses[:5]) / 5
+
+
+@pytest.mark.slow
+def test_prior_lowers_final_lane_error_against_the_same_run_without_it(tmp_path, cache_root):
+    common = ["optim.steps=120", "log_every=20", "seed=0"]
+    fle = {}
+    for experiment in ("mtp_only", "reinforce_reach_route"):
+        result = train(config(tmp_path / experiment, cache_root, f"experiment={experiment}", *common))
+        fle[experiment] = result.metrics["fle/all"]
+    print("final lane error (all moving actors, held-out scenarios):", fle)
+    assert fle["reinforce_reach_route"] < fle["mtp_only"]
+
+
+@pytest.mark.slow
+def test_resume_after_kill_is_bit_for_bit(tmp_path, cache_root):
+    steps = ["optim.steps=30", "checkpoint_every=5", "log_every=5", "evaluate=false"]
+    uninterrupted = train(config(tmp_path / "a", cache_root, *steps))
+    run_b = tmp_path / "b"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rl_prior.train", *cli_overrides(run_b, cache_root, *steps)],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.time() + 600
+    killed_at = None
+    while time.time() < deadline and proc.poll() is None:
+        state = load_checkpoint(run_b / CHECKPOINT) if (run_b / CHECKPOINT).exists() else None
+        if state is not None and state["step"] >= 10:
+            proc.send_signal(signal.SIGKILL)
+            killed_at = state["step"]
+            break
+        time.sleep(0.1)
+    proc.wait()
+    assert killed_at is not None and killed_at < 30, f"the run was not killed mid-way ({proc.stderr.read()[-2000:]})"
+    resumed = train(config(run_b, cache_root, *steps))
+    assert resumed.steps == 30
+    a = load_checkpoint(tmp_path / "a" / CHECKPOINT)["model"]
+    b = load_checkpoint(run_b / CHECKPOINT)["model"]
+    for name in a:
+        assert torch.equal(a[name], b[name]), name
+    assert resumed.history == uninterrupted.history
+
+
+@pytest.mark.slow
+def test_two_processes_match_one_on_the_same_global_batch(tmp_path, cache_root):
+    steps = ["optim.steps=4", "checkpoint_every=4", "evaluate=false", "threads=1"]
+    train(config(tmp_path / "one", cache_root, *steps))  # also builds the cache the two processes will share
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node=2",
+        "-m",
+        "rl_prior.train",
+        *cli_overrides(tmp_path / "two", cache_root, *steps),
+    ]
+    done = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    one = load_checkpoint(tmp_path / "one" / CHECKPOINT)
+    two = load_checkpoint(tmp_path / "two" / CHECKPOINT)
+    for name, value in one["model"].items():
+        assert torch.allclose(value.float(), two["model"][name].float(), atol=1e-5, rtol=1e-4), name
+    for r1, r2 in zip(one["history"], two["history"], strict=True):
+        assert abs(r1["loss"] - r2["loss"]) <= 1e-4 * abs(r1["loss"]), (r1, r2)
+
+
+def test_bad_config_keys_fail_with_hydra_errors(tmp_path):
+    for override, message in (
+        ("optim.lrr=1", "Could not override 'optim.lrr'"),
+        ("+optim.lrr=1", "Key 'lrr' not in 'OptimSection'"),
+        ("experiment=no_such_row", "Could not find 'experiment/no_such_row'"),
+        ("objective.beta=abc", "Value 'abc' of type 'str' could not be converted to Float"),
+    ):
+        done = subprocess.run(
+            [sys.executable, "-m", "rl_prior.train", override, f"run_dir={tmp_path}"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert done.returncode != 0
+        assert message in done.stderr + done.stdout, (override, done.stderr[-1500:])
+
+
+@pytest.mark.slow
+def test_non_finite_batch_is_caught_with_the_sample_ids(tmp_path, cache_root):
+    from tensordict import TensorDict
+
+    from rl_prior.training.build import build_data
+
+    train(config(tmp_path / "ok", cache_root, "optim.steps=1", "evaluate=false", "experiment=mtp_only"))
+    poisoned = tmp_path / "poisoned_cache"
+    shutil.copytree(cache_root, poisoned)
+    data = build_data(config(tmp_path / "x", poisoned, "experiment=mtp_only"), progress=False)
+    samples = TensorDict.load_memmap(Path(data.cache_path) / "samples")
+    target = int(data.train_index[0])
+    ids = {
+        name: int(samples.get(key)[target])
+        for name, key in (("scenario_index", keys.SCENARIO_INDEX), ("track_index", keys.TRACK_INDEX))
+    }
+    history = samples.get(keys.HISTORY).clone()
+    history[target, -1, 0] = float("nan")  # the present x of one actor
+    samples.set_(keys.HISTORY, history)  # written through to the memory-mapped file
+    with pytest.raises(NonFiniteError) as err:
+        train(config(tmp_path / "bad", poisoned, "optim.steps=200", "evaluate=false", "experiment=mtp_only"))
+    text = str(err.value)
+    assert f"'scenario_index': {ids['scenario_index']}" in text and f"'track_index': {ids['track_index']}" in text
