@@ -21,7 +21,10 @@ register_configs()
 
 
 def to_train_config(cfg: DictConfig) -> TrainConfig:
-    return OmegaConf.to_object(cfg)  # validated against the schema already; this makes the dataclasses
+    """The typed config. Merging onto the schema rejects keys that ``+key=value`` overrides force-added
+    (Hydra lets those past the struct flag) with "Key 'x' not in '<Section>'"."""
+    plain = OmegaConf.to_container(cfg, resolve=False)  # a plain dict, so the schema checks every key again
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), plain))
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="train")
