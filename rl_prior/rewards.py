@@ -1,21 +1,32 @@
 """The prior rewards of the paper (section III), as pure functions over tensors of any leading shape.
 
 ``r(y, x) = sum_t r_reach(y_t, x) + r_route(y_t, x)``. Waypoints are actor-frame ``[..., B, T, 2]``; the
-prior masks and the ground truth come from the per-actor sample (see ``rl_prior.keys``). A ground-truth
-waypoint that is not valid (not logged) is treated as "not in reach": Eq. 1 then gives 0, so no reward and no
-penalty is applied where nothing is known.
+prior masks and the ground truth come from the per-actor sample (see ``rl_prior.keys``).
+
+What is unknown earns nothing: a ground-truth waypoint that is not valid (not logged) or lies outside the
+raster extent is treated as "not in reach" for Eq. 1 (which then gives 0) and as "unknown" for Eq. 2 (0, not
+a true negative). A predicted waypoint outside the raster extent is, by default (``out_of_extent="ignore"``),
+given no reward and no penalty; ``"outside"`` treats it as outside both masks instead. The callables count
+such waypoints (``counts``).
+
+The relaxed priors of the paper's ablations (distance to the nearest reachable centerline; distance to the
+reachable lanes when outside them) are distance fields sampled bilinearly, differentiable in the waypoints.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import torch
+import torch.nn.functional as F
 from tensordict import TensorDictBase
 from torch import Tensor
 
 from rl_prior import keys
-from rl_prior.grid import RasterGrid, lookup_mask
+from rl_prior.grid import RasterGrid, check_finite, flat_pixel_index, lookup_mask
+
+OutOfExtent = Literal["ignore", "outside"]
 
 
 def reachable_lanes_reward(waypoint_inside: Tensor, ground_truth_inside: Tensor, r_d: float = 1.0) -> Tensor:
@@ -32,13 +43,160 @@ def reachable_lanes_reward(waypoint_inside: Tensor, ground_truth_inside: Tensor,
     return sign * ground_truth_inside.to(sign.dtype) * r_d
 
 
+def sdv_route_reward(
+    waypoint_in_route: Tensor,
+    ground_truth_in_route: Tensor,
+    r_tp: float = 1.0,
+    r_fp: float = -1.0,
+    r_tn: float = 0.1,
+    r_fn: float = -1.0,
+) -> Tensor:
+    """Paper Eq. 2, per waypoint.
+
+    ``r_route(y_t, x) = r_tp`` if ``y_t in route`` and ``y_t^gt in route``; ``r_fp`` if ``y_t in route`` and
+    ``y_t^gt not in route``; ``r_tn`` if neither; ``r_fn`` if ``y_t not in route`` and ``y_t^gt in route``.
+    The paper lists the magnitudes ``r_tp = r_fp = r_fn = 1``, ``r_tn = 0.1``; false positives and false
+    negatives are penalties, hence the signed defaults.
+
+    Args:
+        waypoint_in_route: ``[..., B, T]`` bool.
+        ground_truth_in_route: ``[B, T]`` (or broadcastable) bool.
+    """
+    dtype = torch.get_default_dtype()
+    w, g = waypoint_in_route, ground_truth_in_route
+    hit = torch.where(g, torch.tensor(r_tp, dtype=dtype), torch.tensor(r_fp, dtype=dtype))
+    miss = torch.where(g, torch.tensor(r_fn, dtype=dtype), torch.tensor(r_tn, dtype=dtype))
+    return torch.where(w, hit, miss)
+
+
+@dataclass(frozen=True)
+class PriorRewardConfig:
+    """Weights of ``r = reach_weight * r_reach + route_weight * r_route`` (paper appendix defaults)."""
+
+    r_d: float = 1.0  # Eq. 1
+    r_tp: float = 1.0  # Eq. 2, true positive (reward)
+    r_fp: float = -1.0  # Eq. 2, false positive (penalty)
+    r_tn: float = 0.1  # Eq. 2, true negative (reward)
+    r_fn: float = -1.0  # Eq. 2, false negative (penalty)
+    reach_weight: float = 1.0  # 0 disables Eq. 1
+    route_weight: float = 1.0  # 0 disables Eq. 2 (the "REINFORCE reachable" row of the paper's tables)
+    out_of_extent: OutOfExtent = "ignore"  # predicted waypoints outside the raster: "ignore" or "outside"
+
+    def __post_init__(self) -> None:
+        if self.out_of_extent not in ("ignore", "outside"):
+            raise ValueError(
+                f"PriorRewardConfig.out_of_extent must be 'ignore' or 'outside', got {self.out_of_extent!r}"
+            )
+
+
 @dataclass
-class ReachableLanesReward:
-    """Eq. 1 evaluated by indexing waypoints into each actor's reachable-lanes mask.
+class RewardCounts:
+    """Running counts of what the reward saw (reset with ``reset()``)."""
+
+    waypoints: int = 0
+    out_of_extent: int = 0
+
+    def reset(self) -> None:
+        self.waypoints = self.out_of_extent = 0
+
+
+def _ground_truth_lookup(sample: TensorDictBase, mask: Tensor, grid: RasterGrid) -> tuple[Tensor, Tensor]:
+    """``(gt_inside, gt_known)``, both ``[B, T]``: known = logged and inside the raster extent."""
+    future = sample.get(keys.FUTURE)
+    valid = sample.get(keys.FUTURE_VALID)
+    inside, in_extent = lookup_mask(
+        mask, torch.where(valid[..., None], future, torch.zeros_like(future)), grid
+    )
+    known = valid & in_extent
+    return inside & known, known
+
+
+def prior_reward_kernel(
+    points: Tensor,
+    reach: Tensor,
+    route: Tensor,
+    a: Tensor,
+    b_reach: Tensor,
+    b_route: Tensor,
+    out: Tensor,
+    grid: RasterGrid,
+) -> tuple[Tensor, Tensor]:
+    """The hot loop of ``PriorReward``: per waypoint, two mask gathers and ``A + in_reach * B_reach +
+    in_route * B_route`` (``out`` where the waypoint is outside the extent). Returns ``(reward, in_extent)``."""
+    flat, in_extent = flat_pixel_index(points, grid, check=False)
+    in_reach = reach.reshape(-1)[flat].to(a.dtype)
+    in_route = route.reshape(-1)[flat].to(a.dtype)
+    return torch.where(in_extent, a + in_reach * b_reach + in_route * b_route, out), in_extent
+
+
+@dataclass
+class PriorReward:
+    """The paper's reward ``r_reach + r_route`` per waypoint, by indexing waypoints into each actor's
+    reachable-lanes and SDV-route masks.
 
     Callable as ``reward(waypoints [..., B, T, 2], sample [B]) -> waypoint_rewards [..., B, T]``: the reward
-    slot of ``envs.PriorForecastEnv``. Waypoints outside the raster extent are "not inside" (a penalty only
-    when the ground truth is inside, which cannot happen for the same out-of-extent pixel).
+    slot of ``envs.PriorForecastEnv``. Reads ``keys.REACHABLE_MASK``, ``keys.ROUTE_MASK``, ``keys.FUTURE``,
+    ``keys.FUTURE_VALID``.
+
+    Both equations are affine in the two waypoint lookups, so the per-(actor, t) coefficients are computed
+    once from the ground truth ([B, T], cheap) and each waypoint costs two gathers and a multiply-add:
+    ``r = A + in_reach * B_reach + in_route * B_route`` (Eq. 1: ``A = -r_d g``, ``B_reach = 2 r_d g``; Eq. 2
+    from its table). ``compile=True`` fuses that loop with ``torch.compile`` (several times faster on CPU;
+    the first call compiles for some seconds).
+    """
+
+    grid: RasterGrid = field(default_factory=RasterGrid)
+    config: PriorRewardConfig = field(default_factory=PriorRewardConfig)
+    compile: bool = False
+    counts: RewardCounts = field(default_factory=RewardCounts)
+
+    def __post_init__(self) -> None:
+        self._kernel = torch.compile(prior_reward_kernel, dynamic=True) if self.compile else prior_reward_kernel
+
+    def coefficients(
+        self, sample: TensorDictBase, dtype: torch.dtype
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``(A, B_reach, B_route, out_of_extent_value)``, each ``[B, T]``, from the ground truth."""
+        c = self.config
+        reach, route = sample.get(keys.REACHABLE_MASK), sample.get(keys.ROUTE_MASK)
+        g_reach, _ = _ground_truth_lookup(sample, reach, self.grid)
+        g_route, known = _ground_truth_lookup(sample, route, self.grid)
+        g_reach = g_reach.to(dtype)
+        known_f = known.to(dtype)
+        hit = torch.where(g_route, c.r_tp, c.r_fp).to(dtype)
+        miss = torch.where(g_route, c.r_fn, c.r_tn).to(dtype)
+        a = c.reach_weight * (-c.r_d) * g_reach + c.route_weight * known_f * miss
+        b_reach = c.reach_weight * 2.0 * c.r_d * g_reach
+        b_route = c.route_weight * known_f * (hit - miss)
+        out = a if c.out_of_extent == "outside" else torch.zeros_like(a)
+        return a, b_reach, b_route, out
+
+    def __call__(self, waypoints: Tensor, sample: TensorDictBase) -> Tensor:
+        reach, route = sample.get(keys.REACHABLE_MASK), sample.get(keys.ROUTE_MASK)
+        if reach.shape != route.shape:
+            raise ValueError(
+                f"PriorReward: reachable mask {tuple(reach.shape)} and route mask {tuple(route.shape)} differ"
+            )
+        if reach.dim() != 3 or tuple(reach.shape[-2:]) != self.grid.shape:
+            raise ValueError(f"PriorReward: masks must be [B, {self.grid.shape[0]}, {self.grid.shape[1]}], got {tuple(reach.shape)}")
+        dtype = waypoints.dtype if waypoints.is_floating_point() else torch.get_default_dtype()
+        a, b_reach, b_route, out = self.coefficients(sample, dtype)
+        if waypoints.dim() < 3 or waypoints.shape[-3:] != (*a.shape, 2):
+            raise ValueError(f"PriorReward: waypoints must be [..., B, T, 2] with [B, T] = {tuple(a.shape)}, got {tuple(waypoints.shape)}")
+        check_finite(waypoints, "PriorReward: waypoints")
+        reward, in_extent = self._kernel(waypoints, reach, route, a, b_reach, b_route, out, self.grid)
+        self.counts.waypoints += in_extent.numel()
+        self.counts.out_of_extent += in_extent.numel() - int(in_extent.sum())
+        return reward
+
+
+@dataclass
+class ReachableLanesReward:
+    """Eq. 1 alone, by indexing waypoints into each actor's reachable-lanes mask.
+
+    Callable as ``reward(waypoints [..., B, T, 2], sample [B]) -> waypoint_rewards [..., B, T]``: the reward
+    slot of ``envs.PriorForecastEnv``. A waypoint outside the raster extent is "not inside"; Eq. 1 then gives
+    ``-r_d`` only where the ground truth is inside, which the raster cannot show at that waypoint's pixel.
     """
 
     grid: RasterGrid = field(default_factory=RasterGrid)
@@ -50,3 +208,50 @@ class ReachableLanesReward:
         gt_inside = gt_inside & sample.get(keys.FUTURE_VALID)
         inside, _ = lookup_mask(mask, waypoints, self.grid)
         return reachable_lanes_reward(inside, gt_inside, self.r_d).to(waypoints.dtype)
+
+
+def sample_field(field_: Tensor, points: Tensor, grid: RasterGrid) -> Tensor:
+    """Bilinear sample of per-actor fields ``[B, X, Y]`` at actor-frame ``points [..., B, T, 2]`` ->
+    ``[..., B, T]``, differentiable in ``points`` (``grid_sample``; outside the extent the border value).
+
+    Pixel ``(i, j)`` holds the value at its centre, matching ``grid_sample(align_corners=False)`` with the
+    normalised coordinate -1 at the grid's lower edge and +1 at its upper edge.
+    """
+    b, nx, ny = field_.shape
+    if tuple(field_.shape[-2:]) != grid.shape or points.shape[-1] != 2 or points.shape[-3] != b:
+        raise ValueError(
+            f"sample_field: field must be [B, {grid.shape[0]}, {grid.shape[1]}] and points [..., B, T, 2], "
+            f"got {tuple(field_.shape)} and {tuple(points.shape)}"
+        )
+    lead, t = points.shape[:-3], points.shape[-2]
+    n_lead = lead.numel()
+    p = points.reshape(n_lead, b, t, 2).permute(1, 0, 2, 3).reshape(b, n_lead * t, 1, 2)
+    gx = 2.0 * (p[..., 1] - grid.y_min) / (grid.y_max - grid.y_min) - 1.0  # width axis: y (columns)
+    gy = 2.0 * (p[..., 0] - grid.x_min) / (grid.x_max - grid.x_min) - 1.0  # height axis: x (rows)
+    g = torch.stack([gx, gy], -1).to(field_.dtype if field_.is_floating_point() else points.dtype)
+    values = F.grid_sample(
+        field_[:, None].to(g.dtype), g, mode="bilinear", padding_mode="border", align_corners=False
+    )
+    return values.reshape(b, n_lead, t).permute(1, 0, 2).reshape(*lead, b, t)
+
+
+@dataclass
+class RelaxedPriorLoss:
+    """A differentiable relaxation of the reachable-lanes prior, per waypoint (paper, "Differentiable
+    relaxations"): the distance field ``field_key`` sampled at the waypoints, a loss to minimise.
+
+    ``keys.CENTERLINE_DISTANCE``: distance to the nearest centerline of any reachable lane.
+    ``keys.REACHABLE_DISTANCE``: distance to the reachable lanes when outside them, zero inside.
+    As Eq. 1, it applies only where the ground-truth waypoint is inside the reachable lanes (``gated``).
+    """
+
+    field_key: tuple[str, str] = keys.REACHABLE_DISTANCE
+    grid: RasterGrid = field(default_factory=RasterGrid)
+    gated: bool = True
+
+    def __call__(self, waypoints: Tensor, sample: TensorDictBase) -> Tensor:
+        distance = sample_field(sample.get(self.field_key), waypoints, self.grid)
+        if not self.gated:
+            return distance
+        gt_inside, _ = _ground_truth_lookup(sample, sample.get(keys.REACHABLE_MASK), self.grid)
+        return distance * gt_inside.to(distance.dtype)

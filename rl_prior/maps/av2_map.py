@@ -89,7 +89,9 @@ def load_av2_map(path: str | Path, *, return_dropped: bool = False) -> LaneGraph
             np.concatenate([_polyline(c["edge1"], "crosswalk"), _polyline(c["edge2"], "crosswalk")[::-1]])
             for c in raw.get("pedestrian_crossings", {}).values()
         ]
-        drivable = [_polyline(d["area_boundary"], "drivable area") for d in raw.get("drivable_areas", {}).values()]
+        drivable = [
+            _polyline(d["area_boundary"], "drivable area") for d in raw.get("drivable_areas", {}).values()
+        ]
     except (KeyError, TypeError, ValueError) as err:
         raise MapFormatError(f"{path}: malformed map archive ({type(err).__name__}: {err})") from err
 
@@ -100,12 +102,21 @@ def load_av2_map(path: str | Path, *, return_dropped: bool = False) -> LaneGraph
         pred = tuple(i for i in seg.predecessors if i in known)
         left = seg.left_neighbor if seg.left_neighbor in known else None
         right = seg.right_neighbor if seg.right_neighbor in known else None
-        n_refs = len(seg.successors) + len(seg.predecessors) + (seg.left_neighbor is not None) + (
-            seg.right_neighbor is not None
+        n_refs = (
+            len(seg.successors)
+            + len(seg.predecessors)
+            + (seg.left_neighbor is not None)
+            + (seg.right_neighbor is not None)
         )
         dropped += n_refs - (len(succ) + len(pred) + (left is not None) + (right is not None))
         segments[seg_id] = LaneSegment(
-            **{**seg.__dict__, "successors": succ, "predecessors": pred, "left_neighbor": left, "right_neighbor": right}
+            **{
+                **seg.__dict__,
+                "successors": succ,
+                "predecessors": pred,
+                "left_neighbor": left,
+                "right_neighbor": right,
+            }
         )
     graph = LaneGraph(segments=segments, crosswalks=crosswalks, drivable_areas=drivable)
     return (graph, dropped) if return_dropped else graph

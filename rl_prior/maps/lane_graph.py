@@ -10,8 +10,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum
+from functools import cached_property
 
 import numpy as np
+
+from rl_prior.maps.lane_index import LaneIndex
 
 
 class LaneType(str, Enum):
@@ -23,8 +26,10 @@ class LaneType(str, Enum):
 class MarkType(str, Enum):
     """Lane-divider marking types, spelled as in Argoverse 2.
 
-    Mixed markings ``DASH_SOLID_*`` / ``SOLID_DASH_*`` name the two lines as seen by the lane that owns the
-    boundary; which side may cross is decided in ``rl_prior.maps.rules``.
+    Mixed markings ``DASH_SOLID_*`` / ``SOLID_DASH_*`` name the two lines from the inside out, as seen by the
+    lane that owns the boundary: ``DASH_SOLID`` = the dashed line is next to the owning lane, the solid line
+    next to the neighbour (av2-api ``av2/rendering/map.py``, ``render_lane_boundary_egoview``). Which side may
+    cross is decided in ``rl_prior.maps.rules``.
     """
 
     NONE = "NONE"
@@ -115,6 +120,11 @@ class LaneGraph:
             missing = [lane for lane in sig.governed_lanes if lane not in self.segments]
             if missing:
                 raise ValueError(f"LaneGraph: signal {sig.id} governs unknown lane ids {missing}")
+
+    @cached_property
+    def index(self) -> LaneIndex:
+        """Lane polygons, STRtree and centerline projections, built on first use (the graph is then frozen)."""
+        return LaneIndex(self)
 
     def vehicle_segments(self) -> list[LaneSegment]:
         return [s for s in self.segments.values() if s.lane_type is LaneType.VEHICLE]

@@ -1,0 +1,85 @@
+"""Geometry of a lane graph prepared once for spatial queries: shapely lane polygons in an STRtree, resampled
+centerlines with their headings and arc lengths. Built lazily by ``LaneGraph.index``; treat the graph as
+immutable after the first query.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import shapely
+from shapely import STRtree
+
+if TYPE_CHECKING:
+    from rl_prior.maps.lane_graph import LaneGraph
+
+
+def lane_polygon(left: np.ndarray, right: np.ndarray) -> shapely.Geometry:
+    """The lane surface as a valid shapely geometry.
+
+    The ring is the left boundary then the right boundary walked backwards; real boundaries sometimes make it
+    self-intersect (a bow-tie at a tapering end), which ``make_valid`` splits into valid parts without losing
+    area. Raises ``ValueError`` if the result has no area.
+    """
+    ring = np.concatenate([left, right[::-1]], axis=0)
+    poly = shapely.Polygon(ring)
+    if not poly.is_valid:
+        poly = shapely.make_valid(poly)
+        # make_valid may return a collection with stray lines; keep the areal parts.
+        parts = [g for g in getattr(poly, "geoms", [poly]) if g.area > 0]
+        poly = shapely.union_all(parts) if parts else shapely.Polygon()
+    if poly.is_empty or poly.area <= 0:
+        raise ValueError("lane polygon has no area")
+    return poly
+
+
+class LaneIndex:
+    """Spatial queries over a graph's lane segments (world frame).
+
+    Attributes:
+        ids: lane ids, in the order of the arrays below.
+        polygons: shapely lane polygons, ``polygons[i]`` for ``ids[i]``.
+        tree: an STRtree over ``polygons``.
+        centerlines: per lane, the centerline ``[N, 2]``.
+        arc: per lane, cumulative arc length at each centerline vertex ``[N]``.
+        length: ``[L]`` centerline lengths, metres.
+    """
+
+    def __init__(self, graph: LaneGraph) -> None:
+        self.ids: list[int] = list(graph.segments)
+        self.position: dict[int, int] = {lane: i for i, lane in enumerate(self.ids)}
+        self.polygons: list[shapely.Geometry] = []
+        for lane in self.ids:
+            seg = graph.segments[lane]
+            try:
+                self.polygons.append(lane_polygon(seg.left_boundary, seg.right_boundary))
+            except ValueError as err:
+                raise ValueError(f"lane segment {lane}: {err}") from err
+        self.tree = STRtree(self.polygons)
+        self.centerlines = [graph.segments[lane].centerline for lane in self.ids]
+        self.arc = [
+            np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=-1))])
+            for c in self.centerlines
+        ]
+        self.length = np.array([a[-1] for a in self.arc])
+
+    def project(self, lane: int, point: np.ndarray) -> tuple[float, float, float]:
+        """Closest point of ``lane``'s centerline to ``point``: ``(arc position s, distance, lane heading there)``."""
+        i = self.position[lane]
+        line, arc = self.centerlines[i], self.arc[i]
+        a, b = line[:-1], line[1:]
+        ab = b - a
+        denom = np.maximum((ab * ab).sum(-1), 1e-12)
+        t = np.clip(((point - a) * ab).sum(-1) / denom, 0.0, 1.0)
+        closest = a + t[:, None] * ab
+        d = np.linalg.norm(closest - point, axis=-1)
+        k = int(np.argmin(d))
+        heading = float(np.arctan2(ab[k, 1], ab[k, 0]))
+        return float(arc[k] + t[k] * np.sqrt(denom[k])), float(d[k]), heading
+
+    def heading_at_end(self, lane: int, end: bool) -> np.ndarray:
+        """Unit direction of travel at the start (``end=False``) or end of a lane's centerline."""
+        line = self.centerlines[self.position[lane]]
+        v = line[-1] - line[-2] if end else line[1] - line[0]
+        return v / max(float(np.linalg.norm(v)), 1e-12)

@@ -1,0 +1,146 @@
+"""Actor-frame rasters on a ``RasterGrid``: the prior masks (reachable lanes, SDV route), the relaxed priors'
+distance fields, and the model's input channels.
+
+Polygons are filled with OpenCV ``fillPoly`` at 1/16-pixel fixed-point precision, a pixel being set when its
+centre is inside. One call per polygon: a single call with several polygons fills their overlaps with the
+even-odd rule (overlapping lanes would cancel). Image layout follows ``rl_prior.grid``: row <-> x, col <-> y.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+import cv2
+import numpy as np
+
+from rl_prior.geometry import world_to_actor
+from rl_prior.grid import RasterGrid
+from rl_prior.maps.av2_map import resample_polyline
+from rl_prior.maps.lane_graph import LaneGraph, LaneType, MarkType, SignalState
+from rl_prior.maps.rules import TrafficRulesConfig, red_lanes
+
+_SHIFT = 4  # fixed-point fractional bits passed to OpenCV
+_ONE = 1 << _SHIFT
+
+# The model's input raster, channel by channel (``input_raster`` returns [C, X, Y] float32 in this order).
+INPUT_CHANNELS: tuple[str, ...] = (
+    "drivable_lanes",  # 1 on vehicle and bus lane surfaces
+    "solid_boundaries",  # 1 on lane boundaries with a solid line (single, double or mixed)
+    "dashed_boundaries",  # 1 on lane boundaries with a dashed line (single, double or mixed)
+    "lane_direction_cos",  # cos of the lane's direction of travel in the actor frame, on lane surfaces
+    "lane_direction_sin",  # sin of it
+    "red_lanes",  # 1 on lanes governed by a light that forbids entering (rules config: red, yellow?)
+    "crosswalks",  # 1 on pedestrian crossings
+)
+
+_SOLID = {m for m in MarkType if "SOLID" in m.value}
+_DASHED = {m for m in MarkType if "DASH" in m.value}
+
+
+def to_pixels(points_world: np.ndarray, pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
+    """World points ``[..., 2]`` -> OpenCV fixed-point pixel coordinates ``(col, row) * 16``, int32."""
+    local = world_to_actor(np.asarray(points_world, dtype=np.float64), np.asarray(pose, dtype=np.float64))
+    col = (local[..., 1] - grid.y_min) / grid.resolution - 0.5
+    row = (local[..., 0] - grid.x_min) / grid.resolution - 0.5
+    return np.round(np.stack([col, row], -1) * _ONE).astype(np.int32)
+
+
+def _visible(px: np.ndarray, grid: RasterGrid) -> bool:
+    nx, ny = grid.shape
+    lo, hi = px.min(0), px.max(0)
+    return bool(hi[0] >= 0 and hi[1] >= 0 and lo[0] < ny * _ONE and lo[1] < nx * _ONE)
+
+
+def fill_polygons(polygons_world: Iterable[np.ndarray], pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
+    """The union of world-frame polygons ``[P_i, 2]`` as an actor-frame bool mask ``[X, Y]``."""
+    img = np.zeros(grid.shape, dtype=np.uint8)
+    for poly in polygons_world:
+        px = to_pixels(poly, pose, grid)
+        if _visible(px, grid):
+            cv2.fillPoly(img, [px], 1, lineType=cv2.LINE_8, shift=_SHIFT)
+    return img.view(bool)
+
+
+def draw_polylines(
+    lines_world: Iterable[np.ndarray], pose: np.ndarray, grid: RasterGrid, img: np.ndarray, value
+) -> None:
+    """Draw world-frame polylines 1 pixel wide into ``img`` (in place)."""
+    for line in lines_world:
+        px = to_pixels(line, pose, grid)
+        if _visible(px, grid):
+            cv2.polylines(img, [px], False, value, thickness=1, lineType=cv2.LINE_8, shift=_SHIFT)
+
+
+def lane_mask(graph: LaneGraph, lanes: Iterable[int], pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
+    """The union of the given lane segments' surfaces, ``[X, Y]`` bool in the frame of ``pose``."""
+    return fill_polygons((graph.segments[lane].polygon for lane in lanes), pose, grid)
+
+
+def reachable_distance_field(mask: np.ndarray, grid: RasterGrid) -> np.ndarray:
+    """Relaxation "distance to boundary": per pixel, the distance (m) to the nearest pixel of ``mask`` (0
+    inside). An empty mask gives all zeros: nothing is reachable, so nothing is pulled anywhere (as Eq. 1)."""
+    if not mask.any():
+        return np.zeros(grid.shape, dtype=np.float32)
+    outside = (~mask).astype(np.uint8)
+    return cv2.distanceTransform(outside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(grid.resolution)
+
+
+def centerline_distance_field(
+    graph: LaneGraph, lanes: Iterable[int], pose: np.ndarray, grid: RasterGrid
+) -> np.ndarray:
+    """Relaxation "distance to centerline": per pixel, the distance (m) to the nearest centerline of the given
+    lanes (pixel-centre precision). No lane in view gives all zeros."""
+    img = np.ones(grid.shape, dtype=np.uint8)
+    draw_polylines((graph.segments[lane].centerline for lane in lanes), pose, grid, img, 0)
+    if img.all():
+        return np.zeros(grid.shape, dtype=np.float32)
+    return cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(grid.resolution)
+
+
+def _direction_quads(graph: LaneGraph, lane: int, heading: float, piece_m: float = 4.0):
+    """A lane cut into quads a few metres long, each with its direction of travel relative to ``heading``."""
+    seg = graph.segments[lane]
+    n = max(2, int(np.ceil(seg.length / piece_m)) + 1)
+    left, right = resample_polyline(seg.left_boundary, n), resample_polyline(seg.right_boundary, n)
+    centre = 0.5 * (left + right)
+    d = np.diff(centre, axis=0)
+    angle = np.arctan2(d[:, 1], d[:, 0]) - heading
+    for i in range(n - 1):
+        yield (
+            np.stack([left[i], left[i + 1], right[i + 1], right[i]]),
+            (float(np.cos(angle[i])), float(np.sin(angle[i]))),
+        )
+
+
+def input_raster(
+    graph: LaneGraph,
+    signal_states: Mapping[int, SignalState] | None,
+    position: np.ndarray,
+    heading: float,
+    grid: RasterGrid = RasterGrid(),
+    rules: TrafficRulesConfig = TrafficRulesConfig(),
+) -> np.ndarray:
+    """The model's map input in the actor frame: ``[C, X, Y]`` float32, channels as in ``INPUT_CHANNELS``."""
+    pose = np.array([position[0], position[1], heading], dtype=np.float64)
+    lanes = [s for s in graph.segments.values() if s.lane_type in (LaneType.VEHICLE, LaneType.BUS)]
+    out = np.zeros((len(INPUT_CHANNELS), *grid.shape), dtype=np.float32)
+    out[0] = fill_polygons((s.polygon for s in lanes), pose, grid)
+    solid = np.zeros(grid.shape, dtype=np.uint8)
+    dashed = np.zeros(grid.shape, dtype=np.uint8)
+    for s in graph.segments.values():
+        for mark, line in ((s.left_mark, s.left_boundary), (s.right_mark, s.right_boundary)):
+            if mark in _SOLID:
+                draw_polylines([line], pose, grid, solid, 1)
+            if mark in _DASHED:
+                draw_polylines([line], pose, grid, dashed, 1)
+    out[1], out[2] = solid, dashed
+    direction = np.zeros((*grid.shape, 2), dtype=np.float32)
+    for s in lanes:
+        if not _visible(to_pixels(s.polygon, pose, grid), grid):
+            continue
+        for quad, cos_sin in _direction_quads(graph, s.id, heading):
+            cv2.fillPoly(direction, [to_pixels(quad, pose, grid)], cos_sin, lineType=cv2.LINE_8, shift=_SHIFT)
+    out[3], out[4] = direction[..., 0], direction[..., 1]
+    out[5] = lane_mask(graph, red_lanes(graph, signal_states or {}, rules), pose, grid)
+    out[6] = fill_polygons(graph.crosswalks, pose, grid)
+    return out
