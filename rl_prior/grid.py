@@ -102,9 +102,12 @@ def check_finite(points: Tensor, what: str) -> None:
         raise ValueError(f"{what}: {int((~torch.isfinite(points)).sum())} values are NaN or inf")
 
 
-def flat_pixel_index(points: Tensor, grid: RasterGrid, check: bool = True) -> tuple[Tensor, Tensor]:
-    """Index of each point ``[..., B, T, 2]`` into its actor's mask flattened as ``[B * X * Y]`` (int32,
-    clamped into the grid so it is always a valid gather index), and ``in_extent [..., B, T]``.
+def flat_pixel_index(
+    points: Tensor, grid: RasterGrid, check: bool = True, batch_first: bool = False
+) -> tuple[Tensor, Tensor]:
+    """Index of each point ``[..., B, T, 2]`` (or ``[B, ..., T, 2]`` with ``batch_first``) into its actor's mask
+    flattened as ``[B * X * Y]`` (int32, clamped into the grid so it is always a valid gather index), and
+    ``in_extent`` of the points' shape without the last dim.
 
     Written for throughput (the reward's hot path): x and y are handled as separate strided views with scalar
     operands (broadcasting against a size-2 last dim is several times slower in eager torch), and the clamped
@@ -118,8 +121,9 @@ def flat_pixel_index(points: Tensor, grid: RasterGrid, check: bool = True) -> tu
     r = (points[..., 0] - grid.x_min) * inv  # continuous row
     c = (points[..., 1] - grid.y_min) * inv  # continuous column
     in_extent = (r >= 0) & (r < nx) & (c >= 0) & (c < ny)
-    b = points.shape[-3]
-    base = (torch.arange(b, dtype=torch.int32, device=points.device) * (nx * ny)).view(b, 1)
+    b = points.shape[0] if batch_first else points.shape[-3]
+    view = (b,) + (1,) * (points.dim() - 2) if batch_first else (b, 1)
+    base = (torch.arange(b, dtype=torch.int32, device=points.device) * (nx * ny)).view(view)
     flat = r.clamp_(0, nx - 1).to(torch.int32) * ny + c.clamp_(0, ny - 1).to(torch.int32) + base
     return flat, in_extent
 

@@ -121,9 +121,14 @@ def prior_reward_kernel(
     out: Tensor,
     grid: RasterGrid,
 ) -> tuple[Tensor, Tensor]:
-    """The hot loop of ``PriorReward``: per waypoint, two mask gathers and ``A + in_reach * B_reach +
-    in_route * B_route`` (``out`` where the waypoint is outside the extent). Returns ``(reward, in_extent)``."""
-    flat, in_extent = flat_pixel_index(points, grid, check=False)
+    """The hot loop of ``PriorReward`` on actor-major waypoints ``[B, L, T, 2]`` (coefficients ``[B, 1, T]``):
+    per waypoint, two mask gathers and ``A + in_reach * B_reach + in_route * B_route`` (``out`` outside the
+    extent). Returns ``(reward [B, L, T], in_extent [B, L, T])``.
+
+    Actor-major order keeps one actor's masks (2 x X*Y bytes) in cache while its S*T waypoints are looked up;
+    sample-major order would touch every actor's masks for every sample (tens of MB per pass).
+    """
+    flat, in_extent = flat_pixel_index(points, grid, check=False, batch_first=True)
     in_reach = reach.reshape(-1)[flat].to(a.dtype)
     in_route = route.reshape(-1)[flat].to(a.dtype)
     return torch.where(in_extent, a + in_reach * b_reach + in_route * b_route, out), in_extent
@@ -142,7 +147,8 @@ class PriorReward:
     once from the ground truth ([B, T], cheap) and each waypoint costs two gathers and a multiply-add:
     ``r = A + in_reach * B_reach + in_route * B_route`` (Eq. 1: ``A = -r_d g``, ``B_reach = 2 r_d g``; Eq. 2
     from its table). ``compile=True`` fuses that loop with ``torch.compile`` (several times faster on CPU;
-    the first call compiles for some seconds).
+    the first call compiles for some seconds). The result is a (non-contiguous) view of an actor-major
+    buffer.
     """
 
     grid: RasterGrid = field(default_factory=RasterGrid)
@@ -151,7 +157,7 @@ class PriorReward:
     counts: RewardCounts = field(default_factory=RewardCounts)
 
     def __post_init__(self) -> None:
-        self._kernel = torch.compile(prior_reward_kernel, dynamic=True) if self.compile else prior_reward_kernel
+        self._kernel = torch.compile(prior_reward_kernel) if self.compile else prior_reward_kernel
 
     def coefficients(
         self, sample: TensorDictBase, dtype: torch.dtype
@@ -184,7 +190,12 @@ class PriorReward:
         if waypoints.dim() < 3 or waypoints.shape[-3:] != (*a.shape, 2):
             raise ValueError(f"PriorReward: waypoints must be [..., B, T, 2] with [B, T] = {tuple(a.shape)}, got {tuple(waypoints.shape)}")
         check_finite(waypoints, "PriorReward: waypoints")
-        reward, in_extent = self._kernel(waypoints, reach, route, a, b_reach, b_route, out, self.grid)
+        actor_major = waypoints.to(dtype).movedim(-3, 0).contiguous()  # [B, ..., T, 2]
+        lead = actor_major.shape[1:-2]
+        actor_major = actor_major.reshape(a.shape[0], -1, a.shape[1], 2)  # [B, L, T, 2]
+        a, b_reach, b_route, out = (c[:, None] for c in (a, b_reach, b_route, out))
+        reward, in_extent = self._kernel(actor_major, reach, route, a, b_reach, b_route, out, self.grid)
+        reward = reward.reshape(a.shape[0], *lead, a.shape[-1]).movedim(0, -2)  # [..., B, T], a view
         self.counts.waypoints += in_extent.numel()
         self.counts.out_of_extent += in_extent.numel() - int(in_extent.sum())
         return reward

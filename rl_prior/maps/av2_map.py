@@ -13,6 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from rl_prior.maps.lane_graph import LaneGraph, LaneSegment, LaneType, MarkType
+from rl_prior.maps.lane_index import resample_polyline
+
+__all__ = ["MapFormatError", "load_av2_map", "midpoint_centerline", "resample_polyline"]
 
 
 class MapFormatError(ValueError):
@@ -26,16 +29,6 @@ def _polyline(points: list[dict], where: str) -> np.ndarray:
     if not np.isfinite(arr).all():
         raise ValueError(f"{where}: non-finite coordinates")
     return arr
-
-
-def resample_polyline(line: np.ndarray, n: int) -> np.ndarray:
-    """``n`` points evenly spaced by arc length along ``line [N, 2]``."""
-    seg = np.linalg.norm(np.diff(line, axis=0), axis=-1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    if s[-1] <= 0:
-        return np.repeat(line[:1], n, axis=0)
-    t = np.linspace(0.0, s[-1], n)
-    return np.stack([np.interp(t, s, line[:, 0]), np.interp(t, s, line[:, 1])], axis=-1)
 
 
 def midpoint_centerline(left: np.ndarray, right: np.ndarray, n: int | None = None) -> np.ndarray:

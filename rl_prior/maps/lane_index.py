@@ -34,6 +34,17 @@ def lane_polygon(left: np.ndarray, right: np.ndarray) -> shapely.Geometry:
     return poly
 
 
+def resample_polyline(line: np.ndarray, n: int) -> np.ndarray:
+    """``n`` points evenly spaced by arc length along ``line [N, 2]``."""
+    seg = np.linalg.norm(np.diff(line, axis=0), axis=-1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= 0:
+        return np.repeat(line[:1], n, axis=0)
+    t = np.linspace(0.0, s[-1], n)
+    return np.stack([np.interp(t, s, line[:, 0]), np.interp(t, s, line[:, 1])], axis=-1)
+
+
+
 class LaneIndex:
     """Spatial queries over a graph's lane segments (world frame).
 
@@ -63,6 +74,11 @@ class LaneIndex:
             for c in self.centerlines
         ]
         self.length = np.array([a[-1] for a in self.arc])
+        self.quads, self.quad_direction, self.quad_start = _direction_quads([graph.segments[lane] for lane in self.ids])
+
+    def in_box(self, corners: np.ndarray) -> np.ndarray:
+        """Positions (into ``ids``) of the lanes whose polygon intersects the polygon ``corners [4, 2]``."""
+        return np.sort(self.tree.query(shapely.Polygon(corners), predicate="intersects"))
 
     def project(self, lane: int, point: np.ndarray) -> tuple[float, float, float]:
         """Closest point of ``lane``'s centerline to ``point``: ``(arc position s, distance, lane heading there)``."""
@@ -83,3 +99,21 @@ class LaneIndex:
         line = self.centerlines[self.position[lane]]
         v = line[-1] - line[-2] if end else line[1] - line[0]
         return v / max(float(np.linalg.norm(v)), 1e-12)
+
+
+def _direction_quads(segments, piece_m: float = 4.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every lane cut into quads about ``piece_m`` long along its boundaries resampled to a common parameter.
+
+    Returns ``quads [Q, 4, 2]`` (world frame), ``direction [Q, 2]`` (unit direction of travel of each quad) and
+    ``start [L + 1]``: lane ``i``'s quads are ``start[i]:start[i + 1]``.
+    """
+    quads, dirs, start = [], [], [0]
+    for seg in segments:
+        n = max(2, int(np.ceil(seg.length / piece_m)) + 1)
+        left, right = resample_polyline(seg.left_boundary, n), resample_polyline(seg.right_boundary, n)
+        d = np.diff(0.5 * (left + right), axis=0)
+        d /= np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-12)
+        quads.append(np.stack([left[:-1], left[1:], right[1:], right[:-1]], axis=1))
+        dirs.append(d)
+        start.append(start[-1] + n - 1)
+    return np.concatenate(quads), np.concatenate(dirs), np.array(start)

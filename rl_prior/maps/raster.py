@@ -13,9 +13,8 @@ from collections.abc import Iterable, Mapping
 import cv2
 import numpy as np
 
-from rl_prior.geometry import world_to_actor
+from rl_prior.geometry import actor_to_world, world_to_actor
 from rl_prior.grid import RasterGrid
-from rl_prior.maps.av2_map import resample_polyline
 from rl_prior.maps.lane_graph import LaneGraph, LaneType, MarkType, SignalState
 from rl_prior.maps.rules import TrafficRulesConfig, red_lanes
 
@@ -45,35 +44,47 @@ def to_pixels(points_world: np.ndarray, pose: np.ndarray, grid: RasterGrid) -> n
     return np.round(np.stack([col, row], -1) * _ONE).astype(np.int32)
 
 
-def _visible(px: np.ndarray, grid: RasterGrid) -> bool:
-    nx, ny = grid.shape
-    lo, hi = px.min(0), px.max(0)
-    return bool(hi[0] >= 0 and hi[1] >= 0 and lo[0] < ny * _ONE and lo[1] < nx * _ONE)
+def _many_to_pixels(arrays: list[np.ndarray], pose: np.ndarray, grid: RasterGrid) -> list[np.ndarray]:
+    """``to_pixels`` of several polylines in one vectorised transform."""
+    if not arrays:
+        return []
+    px = to_pixels(np.concatenate(arrays), pose, grid)
+    return np.split(px, np.cumsum([len(a) for a in arrays])[:-1])
+
+
+def extent_corners(pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
+    """World-frame corners ``[4, 2]`` of the raster extent of an actor at ``pose``."""
+    local = np.array([[grid.x_min, grid.y_min], [grid.x_max, grid.y_min], [grid.x_max, grid.y_max], [grid.x_min, grid.y_max]])
+    return actor_to_world(local, np.asarray(pose, dtype=np.float64))
+
+
+def visible_lanes(graph: LaneGraph, pose: np.ndarray, grid: RasterGrid) -> set[int]:
+    """Ids of the lanes whose polygon intersects the raster extent (an STRtree query)."""
+    index = graph.index
+    return {index.ids[i] for i in index.in_box(extent_corners(pose, grid))}
 
 
 def fill_polygons(polygons_world: Iterable[np.ndarray], pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
     """The union of world-frame polygons ``[P_i, 2]`` as an actor-frame bool mask ``[X, Y]``."""
     img = np.zeros(grid.shape, dtype=np.uint8)
-    for poly in polygons_world:
-        px = to_pixels(poly, pose, grid)
-        if _visible(px, grid):
-            cv2.fillPoly(img, [px], 1, lineType=cv2.LINE_8, shift=_SHIFT)
+    for px in _many_to_pixels(list(polygons_world), pose, grid):
+        cv2.fillPoly(img, [px], 1, lineType=cv2.LINE_8, shift=_SHIFT)
     return img.view(bool)
 
 
-def draw_polylines(
-    lines_world: Iterable[np.ndarray], pose: np.ndarray, grid: RasterGrid, img: np.ndarray, value
-) -> None:
+def draw_polylines(lines_world: Iterable[np.ndarray], pose: np.ndarray, grid: RasterGrid, img: np.ndarray, value) -> None:
     """Draw world-frame polylines 1 pixel wide into ``img`` (in place)."""
-    for line in lines_world:
-        px = to_pixels(line, pose, grid)
-        if _visible(px, grid):
-            cv2.polylines(img, [px], False, value, thickness=1, lineType=cv2.LINE_8, shift=_SHIFT)
+    px = _many_to_pixels(list(lines_world), pose, grid)
+    if px:
+        cv2.polylines(img, px, False, value, thickness=1, lineType=cv2.LINE_8, shift=_SHIFT)
 
 
 def lane_mask(graph: LaneGraph, lanes: Iterable[int], pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
     """The union of the given lane segments' surfaces, ``[X, Y]`` bool in the frame of ``pose``."""
-    return fill_polygons((graph.segments[lane].polygon for lane in lanes), pose, grid)
+    lanes = set(lanes)
+    if lanes:
+        lanes &= visible_lanes(graph, pose, grid)
+    return fill_polygons((graph.segments[lane].polygon for lane in sorted(lanes)), pose, grid)
 
 
 def reachable_distance_field(mask: np.ndarray, grid: RasterGrid) -> np.ndarray:
@@ -85,9 +96,7 @@ def reachable_distance_field(mask: np.ndarray, grid: RasterGrid) -> np.ndarray:
     return cv2.distanceTransform(outside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(grid.resolution)
 
 
-def centerline_distance_field(
-    graph: LaneGraph, lanes: Iterable[int], pose: np.ndarray, grid: RasterGrid
-) -> np.ndarray:
+def centerline_distance_field(graph: LaneGraph, lanes: Iterable[int], pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
     """Relaxation "distance to centerline": per pixel, the distance (m) to the nearest centerline of the given
     lanes (pixel-centre precision). No lane in view gives all zeros."""
     img = np.ones(grid.shape, dtype=np.uint8)
@@ -97,50 +106,44 @@ def centerline_distance_field(
     return cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(grid.resolution)
 
 
-def _direction_quads(graph: LaneGraph, lane: int, heading: float, piece_m: float = 4.0):
-    """A lane cut into quads a few metres long, each with its direction of travel relative to ``heading``."""
-    seg = graph.segments[lane]
-    n = max(2, int(np.ceil(seg.length / piece_m)) + 1)
-    left, right = resample_polyline(seg.left_boundary, n), resample_polyline(seg.right_boundary, n)
-    centre = 0.5 * (left + right)
-    d = np.diff(centre, axis=0)
-    angle = np.arctan2(d[:, 1], d[:, 0]) - heading
-    for i in range(n - 1):
-        yield (
-            np.stack([left[i], left[i + 1], right[i + 1], right[i]]),
-            (float(np.cos(angle[i])), float(np.sin(angle[i]))),
-        )
-
-
 def input_raster(
     graph: LaneGraph,
     signal_states: Mapping[int, SignalState] | None,
     position: np.ndarray,
     heading: float,
-    grid: RasterGrid = RasterGrid(),
-    rules: TrafficRulesConfig = TrafficRulesConfig(),
+    grid: RasterGrid | None = None,
+    rules: TrafficRulesConfig | None = None,
 ) -> np.ndarray:
-    """The model's map input in the actor frame: ``[C, X, Y]`` float32, channels as in ``INPUT_CHANNELS``."""
+    """The model's map input in the actor frame: ``[C, X, Y]`` float32, channels as in ``INPUT_CHANNELS``.
+
+    Only lanes intersecting the extent are drawn (STRtree query); the lane direction comes from quads a few
+    metres long (``LaneIndex.quads``), each filled with its direction of travel rotated into the actor frame.
+    """
+    grid = grid or RasterGrid()
+    rules = rules or TrafficRulesConfig()
     pose = np.array([position[0], position[1], heading], dtype=np.float64)
-    lanes = [s for s in graph.segments.values() if s.lane_type in (LaneType.VEHICLE, LaneType.BUS)]
+    index = graph.index
+    visible = index.in_box(extent_corners(pose, grid))
+    segs = [graph.segments[index.ids[i]] for i in visible]
+    drivable = [i for i, s in zip(visible, segs, strict=True) if s.lane_type in (LaneType.VEHICLE, LaneType.BUS)]
     out = np.zeros((len(INPUT_CHANNELS), *grid.shape), dtype=np.float32)
-    out[0] = fill_polygons((s.polygon for s in lanes), pose, grid)
+    out[0] = fill_polygons((graph.segments[index.ids[i]].polygon for i in drivable), pose, grid)
     solid = np.zeros(grid.shape, dtype=np.uint8)
     dashed = np.zeros(grid.shape, dtype=np.uint8)
-    for s in graph.segments.values():
-        for mark, line in ((s.left_mark, s.left_boundary), (s.right_mark, s.right_boundary)):
-            if mark in _SOLID:
-                draw_polylines([line], pose, grid, solid, 1)
-            if mark in _DASHED:
-                draw_polylines([line], pose, grid, dashed, 1)
+    marks = [(m, line) for s in segs for m, line in ((s.left_mark, s.left_boundary), (s.right_mark, s.right_boundary))]
+    draw_polylines([line for m, line in marks if m in _SOLID], pose, grid, solid, 1)
+    draw_polylines([line for m, line in marks if m in _DASHED], pose, grid, dashed, 1)
     out[1], out[2] = solid, dashed
-    direction = np.zeros((*grid.shape, 2), dtype=np.float32)
-    for s in lanes:
-        if not _visible(to_pixels(s.polygon, pose, grid), grid):
-            continue
-        for quad, cos_sin in _direction_quads(graph, s.id, heading):
-            cv2.fillPoly(direction, [to_pixels(quad, pose, grid)], cos_sin, lineType=cv2.LINE_8, shift=_SHIFT)
-    out[3], out[4] = direction[..., 0], direction[..., 1]
+    if drivable:
+        q = np.concatenate([np.arange(index.quad_start[i], index.quad_start[i + 1]) for i in drivable])
+        quads = to_pixels(index.quads[q], pose, grid)  # [Q, 4, 2]
+        c, s = np.cos(heading), np.sin(heading)
+        d = index.quad_direction[q]
+        cos_sin = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1).tolist()
+        direction = np.zeros((*grid.shape, 2), dtype=np.float32)
+        for quad, value in zip(quads, cos_sin, strict=True):
+            cv2.fillPoly(direction, [quad], value, lineType=cv2.LINE_8, shift=_SHIFT)
+        out[3], out[4] = direction[..., 0], direction[..., 1]
     out[5] = lane_mask(graph, red_lanes(graph, signal_states or {}, rules), pose, grid)
     out[6] = fill_polygons(graph.crosswalks, pose, grid)
     return out
