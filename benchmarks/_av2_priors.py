@@ -6,8 +6,6 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import numpy as np
-
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests"))
 sys.path.insert(0, str(REPO))
@@ -19,7 +17,7 @@ from rl_prior.paths import av2_root  # noqa: E402
 
 
 def av2_scenes(root: Path | None = None):
-    """(name, lane graph, vehicles) for every AV2 sample with tracks; the SDV's track id starts with ``AV``."""
+    """(name, lane graph, vehicles) per AV2 sample with tracks; the SDV's track id starts with ``AV``."""
     root = root or av2_root()
     if not (root / "forecasting").is_dir():
         raise SystemExit(f"AV2 samples not found at {root} (set RL_PRIOR_DATA_ROOT)")
@@ -28,7 +26,9 @@ def av2_scenes(root: Path | None = None):
         parquet, archive = scenario_files(d)
         out.append((d.name, load_av2_map(archive), vehicles_at_prediction_time(parquet)))
     for d in sorted((root / "sensor_logs").iterdir()):
-        out.append((d.name, load_av2_map(next((d / "map").glob("log_map_archive_*.json"))), sensor_log_vehicles(d)))
+        out.append(
+            (d.name, load_av2_map(next((d / "map").glob("log_map_archive_*.json"))), sensor_log_vehicles(d))
+        )
     return out
 
 

@@ -1,8 +1,8 @@
 """Per-actor cost of the map priors on the AV2 samples, with a breakdown, to size the data pipeline.
 
 Per scenario (prediction time): traffic rules (graph pruning) and the SDV route. Per actor: lane association,
-reachable lanes (bounded search), rasterising the reachable-lanes and SDV-route masks, and, reported apart, the
-relaxations' distance fields and the model's input raster. Single process, one thread.
+reachable lanes (bounded search), rasterising the reachable-lanes and SDV-route masks, and, reported apart,
+the relaxations' distance fields and the model's input raster. Single process, one thread.
 
     python benchmarks/map_priors_cost.py [--repeats 3]
 """
@@ -84,7 +84,9 @@ def main() -> None:
         graph.index  # noqa: B018
     t_index = time.perf_counter() - t0
     per_actor = {k: v / n_actors for k, v in best.items()}
-    core = sum(v for k, v in per_actor.items() if k.startswith("actor") and "optional" not in k and "input" not in k)
+    core = sum(
+        v for k, v in per_actor.items() if k.startswith("actor") and "optional" not in k and "input" not in k
+    )
     scen = sum(v for k, v in best.items() if k.startswith("scenario")) / n_scenes
     print(f"\n{n_actors} actor states in {n_scenes} scenario prediction times ({len(scenes)} AV2 maps); grid "
           f"{grid.shape[0]}x{grid.shape[1]} at {grid.resolution} m; best of {args.repeats}; "

@@ -30,7 +30,7 @@ from rl_prior.rewards import PriorReward, PriorRewardConfig, reachable_lanes_rew
 
 
 def real_actors(grid: RasterGrid):
-    """Per vehicle with a logged future: masks, actor-frame future, validity, and actor-frame polygon unions."""
+    """Per vehicle with a logged future: masks, actor-frame future, validity, polygon unions."""
     actors = []
     for _, graph, vehicles in av2_scenes():
         sdvs = sdv_by_time(vehicles)
@@ -52,7 +52,7 @@ def real_actors(grid: RasterGrid):
             pr = scene.actor(v.position, v.heading, v.length, v.width, v.speed)
             pose = np.array([*v.position, v.heading])
 
-            def local_union(lanes, pose=pose):
+            def local_union(lanes, pose=pose, index=index):
                 world = shapely.union_all([index.polygons[index.position[lane]] for lane in lanes])
                 return shapely.transform(world, lambda c: world_to_actor(c, pose))
 
@@ -63,7 +63,9 @@ def real_actors(grid: RasterGrid):
     return actors
 
 
-def exact_reward(waypoints: np.ndarray, future, valid, reach_poly, route_poly, grid: RasterGrid, cfg) -> np.ndarray:
+def exact_reward(
+    waypoints: np.ndarray, future, valid, reach_poly, route_poly, grid: RasterGrid, cfg
+) -> np.ndarray:
     """The same reward, exactly, for one actor: ``waypoints [S, T, 2]`` actor frame."""
     lo, hi = np.array([grid.x_min, grid.y_min]), np.array([grid.x_max, grid.y_max])
     w_ext = ((waypoints >= lo) & (waypoints < hi)).all(-1)
@@ -73,7 +75,9 @@ def exact_reward(waypoints: np.ndarray, future, valid, reach_poly, route_poly, g
     g_reach = shapely.contains_xy(reach_poly, future[:, 0], future[:, 1]) & g_known
     g_route = shapely.contains_xy(route_poly, future[:, 0], future[:, 1])
     r1 = reachable_lanes_reward(torch.from_numpy(w_reach), torch.from_numpy(g_reach), cfg.r_d).numpy()
-    r2 = sdv_route_reward(torch.from_numpy(w_route), torch.from_numpy(g_route), cfg.r_tp, cfg.r_fp, cfg.r_tn, cfg.r_fn)
+    r2 = sdv_route_reward(
+        torch.from_numpy(w_route), torch.from_numpy(g_route), cfg.r_tp, cfg.r_fp, cfg.r_tn, cfg.r_fn
+    )
     r2 = r2.numpy() * g_known
     return np.where(w_ext, cfg.reach_weight * r1 + cfg.route_weight * r2, 0.0)
 
@@ -153,7 +157,9 @@ def main() -> None:
 
     def exact():
         return [
-            exact_reward(waypoints[:, i].astype(np.float64), future[i], valid[i], pick[i][4], pick[i][5], grid, cfg)
+            exact_reward(
+                waypoints[:, i].astype(np.float64), future[i], valid[i], pick[i][4], pick[i][5], grid, cfg
+            )
             for i in range(m)
         ]
 
@@ -167,9 +173,9 @@ def main() -> None:
     rows = list(best.items())
     ovx = 100.0 * eager.counts.out_of_extent / max(eager.counts.waypoints, 1)
 
-    print(f"\nS={s} B={b} T={t} ({n:,} waypoints per call), torch threads={args.threads}, {len(actors)} distinct "
+    print(f"\nS={s} B={b} T={t} ({n:,} waypoints per call), threads={args.threads}, {len(actors)} distinct "
           f"real AV2 actors; {ovx:.2f}% of waypoints outside the raster extent")  # fmt: skip
-    print(f"raster vs exact: {mism} of {m * s * t:,} waypoint rewards differ (waypoints within a pixel of a lane edge)")
+    print(f"raster vs exact: {mism} of {m * s * t:,} waypoint rewards differ (near lane edges)")
     print(f"load average (1 min) at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     print("| path | ms per call | waypoints/s | vs shapely exact |\n|---|---|---|---|")
     for name, sec in rows:

@@ -86,7 +86,7 @@ def lookup_masks(masks: Sequence[Tensor], points: Tensor, grid: RasterGrid) -> t
     for mask in masks:
         if mask.dim() != 3 or tuple(mask.shape[-2:]) != grid.shape or mask.shape[0] != b:
             raise ValueError(
-                f"lookup_masks: masks must all be [B, {grid.shape[0]}, {grid.shape[1]}], got {tuple(mask.shape)}"
+                f"lookup_masks: masks must be [B, {grid.shape[0]}, {grid.shape[1]}], got {tuple(mask.shape)}"
             )
     if points.shape[-1] != 2 or points.dim() < 3 or points.shape[-3] != b:
         raise ValueError(f"lookup_masks: points must be [..., B={b}, T, 2], got {tuple(points.shape)}")
@@ -105,9 +105,9 @@ def check_finite(points: Tensor, what: str) -> None:
 def flat_pixel_index(
     points: Tensor, grid: RasterGrid, check: bool = True, batch_first: bool = False
 ) -> tuple[Tensor, Tensor]:
-    """Index of each point ``[..., B, T, 2]`` (or ``[B, ..., T, 2]`` with ``batch_first``) into its actor's mask
-    flattened as ``[B * X * Y]`` (int32, clamped into the grid so it is always a valid gather index), and
-    ``in_extent`` of the points' shape without the last dim.
+    """Index of each point ``[..., B, T, 2]`` (or ``[B, ..., T, 2]`` with ``batch_first``) into its
+    actor's mask flattened as ``[B * X * Y]`` (int32, clamped into the grid so it is always a valid gather
+    index), and ``in_extent`` of the points' shape without the last dim.
 
     Written for throughput (the reward's hot path): x and y are handled as separate strided views with scalar
     operands (broadcasting against a size-2 last dim is several times slower in eager torch), and the clamped

@@ -29,11 +29,8 @@ RASTER = (CONTEXT, "raster")  # [B, C, X, Y] map input channels
 # prior (reward input, actor frame)
 REACHABLE_MASK = (PRIOR, "reachable_mask")  # [B, X, Y] bool: reachable lanes
 ROUTE_MASK = (PRIOR, "route_mask")  # [B, X, Y] bool: SDV route
-CENTERLINE_DISTANCE = (
-    PRIOR,
-    "centerline_distance",
-)  # [B, X, Y] float, m: to the nearest reachable centerline
-REACHABLE_DISTANCE = (PRIOR, "reachable_distance")  # [B, X, Y] float, m: to the reachable lanes (0 inside)
+CENTERLINE_DISTANCE = (PRIOR, "centerline_distance")  # [B, X, Y] float m: to the nearest reachable centerline
+REACHABLE_DISTANCE = (PRIOR, "reachable_distance")  # [B, X, Y] float m: to the reachable lanes, 0 inside
 
 # ground truth
 FUTURE = (GROUND_TRUTH, "future")  # [B, T, 2] actor frame

@@ -184,11 +184,17 @@ class PriorReward:
                 f"PriorReward: reachable mask {tuple(reach.shape)} and route mask {tuple(route.shape)} differ"
             )
         if reach.dim() != 3 or tuple(reach.shape[-2:]) != self.grid.shape:
-            raise ValueError(f"PriorReward: masks must be [B, {self.grid.shape[0]}, {self.grid.shape[1]}], got {tuple(reach.shape)}")
+            raise ValueError(
+                f"PriorReward: masks must be [B, {self.grid.shape[0]}, {self.grid.shape[1]}], "
+                f"got {tuple(reach.shape)}"
+            )
         dtype = waypoints.dtype if waypoints.is_floating_point() else torch.get_default_dtype()
         a, b_reach, b_route, out = self.coefficients(sample, dtype)
         if waypoints.dim() < 3 or waypoints.shape[-3:] != (*a.shape, 2):
-            raise ValueError(f"PriorReward: waypoints must be [..., B, T, 2] with [B, T] = {tuple(a.shape)}, got {tuple(waypoints.shape)}")
+            raise ValueError(
+                f"PriorReward: waypoints must be [..., B, T, 2] with [B, T] = {tuple(a.shape)}, "
+                f"got {tuple(waypoints.shape)}"
+            )
         check_finite(waypoints, "PriorReward: waypoints")
         actor_major = waypoints.to(dtype).movedim(-3, 0).contiguous()  # [B, ..., T, 2]
         lead = actor_major.shape[1:-2]

@@ -1,5 +1,5 @@
-"""A deliberately minimal reader of AV2 tracks for the map-prior tests and benchmarks: the vehicles' states at a
-prediction time and their logged future, from the forecasting parquet and from the sensor-log cuboids. Not a
+"""A deliberately minimal reader of AV2 tracks for the map-prior tests and benchmarks: the vehicles' states at
+a prediction time and their logged future, from the forecasting parquet and from the sensor-log cuboids. Not a
 scenario reader (that is ``rl_prior.data``): no validation beyond what these checks need. AV2 forecasting has
 no box sizes; a 4.5 m x 2.0 m car box is assumed there.
 """
@@ -111,8 +111,17 @@ def sensor_log_vehicles(log_dir: Path, prediction_indices=(20, 50, 80, 100)) -> 
             present = np.isin(steps, g.index)
             future[present] = g.loc[steps[present], ["cx", "cy"]].to_numpy()
             speed = float(np.hypot(now.cx - before.cx, now.cy - before.cy) / (WAYPOINT_STRIDE * 0.1))
-            out.append(VehicleState(f"{track}@{k}", np.array([now.cx, now.cy]), float(now.cyaw), speed, future,
-                                    float(now.length_m), float(now.width_m)))
+            out.append(
+                VehicleState(
+                    f"{track}@{k}",
+                    np.array([now.cx, now.cy]),
+                    float(now.cyaw),
+                    speed,
+                    future,
+                    float(now.length_m),
+                    float(now.width_m),
+                )
+            )
         ego_future = np.full((T, 2), np.nan)
         inside = steps < len(stamps)
         ego_future[inside] = ego_xy[steps[inside]]

@@ -15,7 +15,9 @@ from rl_prior.paths import av2_root as _av2_root
 def av2_root() -> Path:
     root = _av2_root()
     if not (root / "forecasting").is_dir():
-        msg = f"Argoverse 2 samples not found at {root} (set RL_PRIOR_DATA_ROOT or place them at ../shared/data/av2)"
+        msg = (
+            f"Argoverse 2 samples not found at {root} (set RL_PRIOR_DATA_ROOT or place them at ../shared/data/av2)"
+        )
         if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
             pytest.fail("CI: " + msg)
         pytest.skip(msg)

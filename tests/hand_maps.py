@@ -60,10 +60,10 @@ def straight_road(n_segments: int = 10, segment_length: float = 10.0) -> LaneGra
     return LaneGraph(segments=segs)
 
 
-# The four-way intersection: approach lanes end 10 m before the centre, exits start 10 m after it. Each approach
-# has one incoming lane (id 10*k+1), and connectors straight (10*k+2), left (10*k+3), right (10*k+4) into the
-# exits (100+k) of the other arms. k: 0 = from west (heading +x), 1 = from south (+y), 2 = from east (-x),
-# 3 = from north (-y). Signal k governs approach k's three connectors.
+# The four-way intersection: approach lanes end 10 m before the centre, exits start 10 m after it. Each
+# approach has one incoming lane (id 10*k+1), and connectors straight (10*k+2), left (10*k+3), right (10*k+4)
+# into the exits (100+k) of the other arms. k: 0 = from west (heading +x), 1 = from south (+y), 2 = from east
+# (-x), 3 = from north (-y). Signal k governs approach k's three connectors.
 ARMS = {0: np.array([1.0, 0.0]), 1: np.array([0.0, 1.0]), 2: np.array([-1.0, 0.0]), 3: np.array([0.0, -1.0])}
 
 

@@ -1,6 +1,6 @@
-"""Map priors on the real Argoverse 2 samples: lane polygons, pruned solid-line lane changes, the logged future
-of moving vehicles inside their reachable lanes, raster vs exact point-in-polygon, the input raster, the SDV
-route."""
+"""Map priors on the real Argoverse 2 samples: lane polygons, pruned solid-line lane changes, the logged
+future of moving vehicles inside their reachable lanes, raster vs exact point-in-polygon, the input raster,
+the SDV route."""
 
 from __future__ import annotations
 
@@ -79,7 +79,7 @@ def test_lane_changes_across_solid_markings_are_pruned(av2_root):
 
 
 def test_mixed_markings_in_the_samples_are_consistent_with_inside_out_semantics(av2_root):
-    """Where a lane's boundary is DASH_SOLID_*, the same-direction neighbour's shared boundary is SOLID_DASH_*."""
+    """Where a lane's boundary is DASH_SOLID_*, its same-direction neighbour's side is SOLID_DASH_*."""
     pairs = 0
     for _, archive in _maps(av2_root):
         graph = load_av2_map(archive)
@@ -90,7 +90,11 @@ def test_mixed_markings_in_the_samples_are_consistent_with_inside_out_semantics(
                     continue
                 mine, theirs = seg.right_mark, graph.segments[e.target].left_mark
                 if "DASH_SOLID" in mine.value:
-                    assert theirs is MarkType(mine.value.replace("DASH_SOLID", "SOLID_DASH")), (lane, mine, theirs)
+                    assert theirs is MarkType(mine.value.replace("DASH_SOLID", "SOLID_DASH")), (
+                        lane,
+                        mine,
+                        theirs,
+                    )
                     pairs += 1
     assert pairs >= 10
 
@@ -116,12 +120,13 @@ def test_moving_vehicles_logged_future_lies_in_their_reachable_lanes(scenes):
                 n_on, in_on = n_on + ok.sum(), in_on + inside.sum()
                 n_lane, in_lane = n_lane + on_lane.sum(), in_lane + (inside & on_lane).sum()
     print(
-        f"\nmoving vehicles' logged 5 s future inside their reachable lanes: {in_all}/{n_all} = {in_all / n_all:.3f} "
+        f"\nmoving vehicles' logged 5 s future inside their reachable lanes: "
+        f"{in_all}/{n_all} = {in_all / n_all:.3f} "
         f"of all waypoints; {in_on}/{n_on} = {in_on / n_on:.3f} for vehicles associated to a lane; "
         f"{in_lane}/{n_lane} = {in_lane / n_lane:.3f} of those waypoints that lie on any mapped lane"
     )
     assert n_all > 1000
-    # measured 0.73 / 0.86 / 0.98: the misses are waypoints off every mapped lane (parking, lots, the map crop)
+    # measured 0.71 / 0.86 / 0.98: the misses are waypoints off every mapped lane (parking, the map crop)
     # and a few rule violations (solid-line crossings), which Eq. 1 does not penalise.
     assert in_on / n_on >= 0.80
     assert in_lane / n_lane >= 0.95
@@ -139,14 +144,18 @@ def test_raster_agrees_with_exact_point_in_polygon(scenes):
             if not priors.reachable_lanes:
                 continue
             pose = np.array([*v.position, v.heading])
-            world = shapely.union_all([index.polygons[index.position[lane]] for lane in priors.reachable_lanes])
+            world = shapely.union_all(
+                [index.polygons[index.position[lane]] for lane in priors.reachable_lanes]
+            )
             union = shapely.transform(world, lambda c, p=pose: world_to_actor(c, p))
             pts = rng.uniform([grid.x_min, grid.y_min], [grid.x_max, grid.y_max], size=(4000, 2))
             # away from boundaries: farther than a pixel's half-diagonal from the union's edge
             far = shapely.distance(union.boundary, shapely.points(pts)) > grid.resolution * 0.75
             pts = pts[far]
             exact = shapely.contains_xy(union, pts[:, 0], pts[:, 1])
-            raster, _ = lookup_mask(torch.from_numpy(priors.reachable_mask)[None], torch.from_numpy(pts)[None, None], grid)
+            raster, _ = lookup_mask(
+                torch.from_numpy(priors.reachable_mask)[None], torch.from_numpy(pts)[None, None], grid
+            )
             agree += int((raster[0, 0].numpy() == exact).sum())
             total += len(pts)
     print(f"\nraster vs shapely point-in-polygon: {agree}/{total} = {agree / total:.5f}")
@@ -180,12 +189,24 @@ def test_sdv_route_contains_the_sdvs_own_future(scenes):
             future = sdv.future[1:]
             if not np.isfinite(future).all(-1).any():
                 continue
-            scene = ScenarioPriors(graph, {}, sdv_position=sdv.position, sdv_heading=sdv.heading, sdv_future=future,
-                                   sdv_length=sdv.length, sdv_width=sdv.width, sdv_speed=sdv.speed)
+            scene = ScenarioPriors(
+                graph,
+                {},
+                sdv_position=sdv.position,
+                sdv_heading=sdv.heading,
+                sdv_future=future,
+                sdv_length=sdv.length,
+                sdv_width=sdv.width,
+                sdv_speed=sdv.speed,
+            )
             assert scene.route.status in ("ok", "unruled"), (name, sdv.track_id, scene.route.status)
             priors = scene.actor(sdv.position, sdv.heading, sdv.length, sdv.width, sdv.speed)
-            local = world_to_actor(future[np.isfinite(future).all(-1)], np.array([*sdv.position, sdv.heading]))
-            hit, _ = lookup_mask(torch.from_numpy(priors.route_mask)[None], torch.from_numpy(local)[None, None], grid)
+            local = world_to_actor(
+                future[np.isfinite(future).all(-1)], np.array([*sdv.position, sdv.heading])
+            )
+            hit, _ = lookup_mask(
+                torch.from_numpy(priors.route_mask)[None], torch.from_numpy(local)[None, None], grid
+            )
             inside, total = inside + int(hit.sum()), total + hit.numel()
     print(f"\nSDV's own logged future inside its route mask: {inside}/{total} = {inside / total:.3f}")
     assert total >= 50 and inside / total >= 0.9

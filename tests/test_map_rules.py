@@ -89,7 +89,7 @@ def test_dash_solid_reachability_one_way_only():
 
 
 def test_oncoming_neighbour_is_not_a_lane_change_unless_configured():
-    # lane 1 heads +x, lane 2 heads -x on its left; they share their left boundaries (dashed yellow centre line)
+    # lane 1 heads +x, lane 2 -x on its left; they share their left boundaries (a dashed yellow centre line)
     a = lane(1, (0, -LANE_WIDTH / 2), (100, -LANE_WIDTH / 2), left_mark=M.DASHED_YELLOW, left=2)
     b = lane(2, (100, LANE_WIDTH / 2), (0, LANE_WIDTH / 2), left_mark=M.DASHED_YELLOW, left=1)
     graph = LaneGraph(segments={1: a, 2: b})
@@ -101,7 +101,10 @@ def test_oncoming_neighbour_is_not_a_lane_change_unless_configured():
     a2 = lane(1, (0, -1.75), (100, -1.75), left_mark=M.DOUBLE_SOLID_YELLOW, left=2)
     b2 = lane(2, (100, 1.75), (0, 1.75), left_mark=M.DOUBLE_SOLID_YELLOW, left=1)
     solid = LaneGraph(segments={1: a2, 2: b2})
-    assert _lane_changes(apply_traffic_rules(solid, config=TrafficRulesConfig(oncoming_lane_changes=True))) == set()
+    assert (
+        _lane_changes(apply_traffic_rules(solid, config=TrafficRulesConfig(oncoming_lane_changes=True)))
+        == set()
+    )
 
 
 def _connectors(k):
@@ -109,7 +112,9 @@ def _connectors(k):
 
 
 def test_red_light_removes_only_that_approachs_edges():
-    graph, states = four_way_intersection({0: SignalState.RED, 2: SignalState.RED, 1: SignalState.GREEN, 3: SignalState.GREEN})
+    graph, states = four_way_intersection(
+        {0: SignalState.RED, 2: SignalState.RED, 1: SignalState.GREEN, 3: SignalState.GREEN}
+    )
     edges = apply_traffic_rules(graph, states)
     succ = {src: {e.target for e in out} for src, out in edges.items()}
     assert succ[1] == set() and succ[21] == set()  # red approaches: straight, left and right turns removed
@@ -143,7 +148,10 @@ def test_yellow_is_configurable_and_an_actor_already_in_the_intersection_keeps_i
 
 def test_actor_straddling_two_lanes_is_associated_to_both():
     graph = two_lane_road(M.DASHED_WHITE, M.DASHED_WHITE)
-    assert associate_lanes(graph, np.array([30.0, 0.0]), 0.05).lanes == (1, 2)  # on the divider, lane changing
+    assert associate_lanes(graph, np.array([30.0, 0.0]), 0.05).lanes == (
+        1,
+        2,
+    )  # on the divider, lane changing
     # box y in [-0.1, 1.9]: 5 % of it on lane 2 (< min_overlap 10 %); at y = 0.75 it is 12.5 %
     assert associate_lanes(graph, np.array([30.0, 0.9]), 0.0).lanes == (1,)
     assert associate_lanes(graph, np.array([30.0, 0.75]), 0.0).lanes == (1, 2)
@@ -187,9 +195,18 @@ def test_reachability_is_bounded_by_the_speed_aware_travel_bound(speed):
 
 
 def test_lane_changes_are_bounded():
-    segs = {i: lane(i, (0, i * LANE_WIDTH), (100, i * LANE_WIDTH), left=i + 1 if i < 4 else None,
-                    right=i - 1 if i > 0 else None, left_mark=M.DASHED_WHITE, right_mark=M.DASHED_WHITE)
-            for i in range(5)}
+    segs = {
+        i: lane(
+            i,
+            (0, i * LANE_WIDTH),
+            (100, i * LANE_WIDTH),
+            left=i + 1 if i < 4 else None,
+            right=i - 1 if i > 0 else None,
+            left_mark=M.DASHED_WHITE,
+            right_mark=M.DASHED_WHITE,
+        )
+        for i in range(5)
+    }
     graph = LaneGraph(segments=segs)
     edges = apply_traffic_rules(graph)
     assoc = associate_lanes(graph, np.array([10.0, 0.0]), 0.0)
@@ -210,7 +227,9 @@ def test_sdv_route_is_the_union_of_lanes_to_the_target():
     }
     graph = LaneGraph(segments=segs)
     edges = apply_traffic_rules(graph)
-    future = np.stack([np.linspace(6, 55, 10), np.zeros(10)], -1)  # the SDV drives straight to x = 55 on lane 3
+    future = np.stack(
+        [np.linspace(6, 55, 10), np.zeros(10)], -1
+    )  # the SDV drives straight to x = 55 on lane 3
     route = sdv_route(graph, edges, np.array([5.0, 0.0]), 0.0, future, speed=10.0)
     assert route.status == "ok"
     # 4 (the branch) and 6 lead away from the target; 5 is on the route because the SDV may change into it and
@@ -218,11 +237,20 @@ def test_sdv_route_is_the_union_of_lanes_to_the_target():
     assert route.lanes == {1, 2, 3, 5}
     solid = {**segs, 2: lane(2, (20, 0), (40, 0), successors=(3, 4), left=5, left_mark=M.SOLID_WHITE)}
     graph = LaneGraph(segments=solid)
-    assert sdv_route(graph, apply_traffic_rules(graph), np.array([5.0, 0.0]), 0.0, future, speed=10.0).lanes == {1, 2, 3}
+    assert sdv_route(
+        graph, apply_traffic_rules(graph), np.array([5.0, 0.0]), 0.0, future, speed=10.0
+    ).lanes == {1, 2, 3}
     # target behind a solid line: only reachable ignoring the rules
     to_six = np.stack([np.linspace(6, 55, 10), np.full(10, LANE_WIDTH)], -1)
-    route = sdv_route(graph, apply_traffic_rules(graph), np.array([5.0, 0.0]), 0.0, to_six, speed=10.0,
-                      unruled_edges=lane_graph_edges(graph))
+    route = sdv_route(
+        graph,
+        apply_traffic_rules(graph),
+        np.array([5.0, 0.0]),
+        0.0,
+        to_six,
+        speed=10.0,
+        unruled_edges=lane_graph_edges(graph),
+    )
     assert route.status == "unruled" and route.lanes == {1, 2, 5, 6}
     off = sdv_route(graph, apply_traffic_rules(graph), np.array([5.0, 40.0]), 0.0, future, speed=10.0)
     assert off.status == "no_start" and not off.lanes

@@ -27,14 +27,16 @@ T_ = torch.tensor
 
 
 @pytest.mark.parametrize(
-    ("wp", "gt", "expected"), [(True, True, 2.0), (False, True, -2.0), (True, False, 0.0), (False, False, 0.0)]
+    ("wp", "gt", "expected"),
+    [(True, True, 2.0), (False, True, -2.0), (True, False, 0.0), (False, False, 0.0)],
 )
 def test_eq1_every_case(wp, gt, expected):
     assert reachable_lanes_reward(T_([wp]), T_([gt]), r_d=2.0).item() == expected
 
 
 @pytest.mark.parametrize(
-    ("wp", "gt", "expected"), [(True, True, 3.0), (True, False, -5.0), (False, False, 0.25), (False, True, -7.0)]
+    ("wp", "gt", "expected"),
+    [(True, True, 3.0), (True, False, -5.0), (False, False, 0.25), (False, True, -7.0)],
 )
 def test_eq2_every_case(wp, gt, expected):
     out = sdv_route_reward(T_([wp]), T_([gt]), r_tp=3.0, r_fp=-5.0, r_tn=0.25, r_fn=-7.0)
@@ -66,12 +68,19 @@ def _quadrant_masks():
 
 
 # points in the four quadrants: (reach, route) = (1,1), (1,0), (0,1), (0,0)
-QUADRANTS = {(True, True): (5.0, 2.0), (True, False): (5.0, -2.0), (False, True): (-5.0, 2.0), (False, False): (-5.0, -2.0)}
+QUADRANTS = {
+    (True, True): (5.0, 2.0),
+    (True, False): (5.0, -2.0),
+    (False, True): (-5.0, 2.0),
+    (False, False): (-5.0, -2.0),
+}
 
 
 def test_prior_reward_matches_eq1_plus_eq2_in_every_case():
     reach, route = _quadrant_masks()
-    cfg = PriorRewardConfig(r_d=2.0, r_tp=3.0, r_fp=-5.0, r_tn=0.25, r_fn=-7.0, reach_weight=1.0, route_weight=0.5)
+    cfg = PriorRewardConfig(
+        r_d=2.0, r_tp=3.0, r_fp=-5.0, r_tn=0.25, r_fn=-7.0, reach_weight=1.0, route_weight=0.5
+    )
     reward = PriorReward(grid=GRID, config=cfg)
     cases = [(w, g) for w in QUADRANTS for g in QUADRANTS]  # 16 (waypoint, ground truth) combinations
     future = T_([[QUADRANTS[g] for _, g in cases]])  # [1, 16, 2]
@@ -158,7 +167,9 @@ def test_compiled_reward_agrees_with_eager():
     g = torch.Generator().manual_seed(1)
     nx, ny = GRID.shape
     reach, route = torch.rand(3, nx, ny, generator=g) > 0.5, torch.rand(3, nx, ny, generator=g) > 0.5
-    sample = _sample(reach, route, torch.randn(3, 11, 2, generator=g) * 4, torch.ones(3, 11, dtype=torch.bool))
+    sample = _sample(
+        reach, route, torch.randn(3, 11, 2, generator=g) * 4, torch.ones(3, 11, dtype=torch.bool)
+    )
     wp = torch.randn(5, 3, 11, 2, generator=g) * 6
     eager = PriorReward(grid=GRID)(wp, sample)
     compiled = PriorReward(grid=GRID, compile=True)(wp, sample)
@@ -169,7 +180,9 @@ def test_sample_field_is_exact_at_pixel_centres_and_bilinear_between():
     g = torch.Generator().manual_seed(2)
     field = torch.rand(2, *GRID.shape, generator=g, dtype=torch.float64)
     centres = GRID.pixel_centers(torch.float64)
-    pts = torch.stack([centres[3, 4], centres[10, 7], centres[[3, 4], [3, 3]].mean(0)])[None, :, :]  # [1, 3, 2]
+    pts = torch.stack([centres[3, 4], centres[10, 7], centres[[3, 4], [3, 3]].mean(0)])[
+        None, :, :
+    ]  # [1, 3, 2]
     pts = pts.expand(2, 3, 2)[None]  # [S=1, B=2, T=3, 2]
     out = sample_field(field, pts, GRID)
     assert out.shape == (1, 2, 3)

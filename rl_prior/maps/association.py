@@ -60,7 +60,7 @@ def associate_lanes(
     position = np.asarray(position, dtype=np.float64)
     if position.shape != (2,) or not np.isfinite(position).all() or not np.isfinite(heading):
         raise ValueError(
-            f"associate_lanes: position must be a finite [2] array and heading finite, got {position}, {heading}"
+            f"associate_lanes: position [2] and heading must be finite, got {position}, {heading}"
         )
     if not (length > 0 and width > 0):
         raise ValueError(f"associate_lanes: box size must be positive, got length={length}, width={width}")

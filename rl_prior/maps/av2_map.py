@@ -32,8 +32,8 @@ def _polyline(points: list[dict], where: str) -> np.ndarray:
 
 
 def midpoint_centerline(left: np.ndarray, right: np.ndarray, n: int | None = None) -> np.ndarray:
-    """The centerline of a lane whose archive omits it (older AV2 sensor-log maps): the mean of both boundaries
-    resampled to the same arc-length parameter."""
+    """The centerline of a lane whose archive omits it (older AV2 sensor-log maps): the mean of both
+    boundaries resampled to the same arc-length parameter."""
     n = n or max(len(left), len(right), 10)
     return 0.5 * (resample_polyline(left, n) + resample_polyline(right, n))
 

@@ -69,7 +69,7 @@ class SignalState(str, Enum):
 
 @dataclass(frozen=True)
 class LaneSegment:
-    """One lane segment. Polylines are ``[N, 2]`` float64, world frame, ordered along the direction of travel."""
+    """One lane segment. Polylines: ``[N, 2]`` float64, world frame, ordered along the direction of travel."""
 
     id: int
     centerline: np.ndarray
@@ -105,7 +105,7 @@ class TrafficSignal:
 
 @dataclass
 class LaneGraph:
-    """Lane segments by id, the traffic signals, and the other map layers (polygons ``[P, 2]``, world frame)."""
+    """Lane segments by id, traffic signals and the other map layers (polygons ``[P, 2]``, world frame)."""
 
     segments: dict[int, LaneSegment]
     signals: dict[int, TrafficSignal] = field(default_factory=dict)
@@ -123,14 +123,14 @@ class LaneGraph:
 
     @cached_property
     def index(self) -> LaneIndex:
-        """Lane polygons, STRtree and centerline projections, built on first use (the graph is then frozen)."""
+        """Lane polygons, STRtree, centerline projections: built on first use (the graph is then frozen)."""
         return LaneIndex(self)
 
     def vehicle_segments(self) -> list[LaneSegment]:
         return [s for s in self.segments.values() if s.lane_type is LaneType.VEHICLE]
 
     def governing_state(self, signal_states: Mapping[int, SignalState]) -> dict[int, SignalState]:
-        """Lane id -> state of the signal governing it, for the lanes that have one (``UNKNOWN`` if no state)."""
+        """Lane id -> state of the signal governing it, for lanes that have one (``UNKNOWN``: no state)."""
         out: dict[int, SignalState] = {}
         for sig in self.signals.values():
             state = signal_states.get(sig.id, SignalState.UNKNOWN)

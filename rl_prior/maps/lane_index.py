@@ -44,7 +44,6 @@ def resample_polyline(line: np.ndarray, n: int) -> np.ndarray:
     return np.stack([np.interp(t, s, line[:, 0]), np.interp(t, s, line[:, 1])], axis=-1)
 
 
-
 class LaneIndex:
     """Spatial queries over a graph's lane segments (world frame).
 
@@ -74,14 +73,16 @@ class LaneIndex:
             for c in self.centerlines
         ]
         self.length = np.array([a[-1] for a in self.arc])
-        self.quads, self.quad_direction, self.quad_start = _direction_quads([graph.segments[lane] for lane in self.ids])
+        self.quads, self.quad_direction, self.quad_start = _direction_quads(
+            [graph.segments[lane] for lane in self.ids]
+        )
 
     def in_box(self, corners: np.ndarray) -> np.ndarray:
         """Positions (into ``ids``) of the lanes whose polygon intersects the polygon ``corners [4, 2]``."""
         return np.sort(self.tree.query(shapely.Polygon(corners), predicate="intersects"))
 
     def project(self, lane: int, point: np.ndarray) -> tuple[float, float, float]:
-        """Closest point of ``lane``'s centerline to ``point``: ``(arc position s, distance, lane heading there)``."""
+        """Closest point of ``lane``'s centerline to ``point``: ``(arc position, distance, lane heading)``."""
         i = self.position[lane]
         line, arc = self.centerlines[i], self.arc[i]
         a, b = line[:-1], line[1:]
@@ -104,8 +105,8 @@ class LaneIndex:
 def _direction_quads(segments, piece_m: float = 4.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every lane cut into quads about ``piece_m`` long along its boundaries resampled to a common parameter.
 
-    Returns ``quads [Q, 4, 2]`` (world frame), ``direction [Q, 2]`` (unit direction of travel of each quad) and
-    ``start [L + 1]``: lane ``i``'s quads are ``start[i]:start[i + 1]``.
+    Returns ``quads [Q, 4, 2]`` (world frame), ``direction [Q, 2]`` (unit direction of travel of each quad)
+    and ``start [L + 1]``: lane ``i``'s quads are ``start[i]:start[i + 1]``.
     """
     quads, dirs, start = [], [], [0]
     for seg in segments:

@@ -131,7 +131,7 @@ def actor_prior_masks(
     sdv_speed: float = 0.0,
     config: MapPriorConfig = MapPriorConfig(),
 ) -> ActorPriors:
-    """One actor's reachable-lanes mask and the SDV-route mask on ``config.grid`` (see the module docstring)."""
+    """One actor's reachable-lanes mask and the SDV-route mask on ``config.grid`` (see the module doc)."""
     scene = ScenarioPriors(
         graph,
         signal_states,

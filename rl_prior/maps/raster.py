@@ -54,7 +54,14 @@ def _many_to_pixels(arrays: list[np.ndarray], pose: np.ndarray, grid: RasterGrid
 
 def extent_corners(pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
     """World-frame corners ``[4, 2]`` of the raster extent of an actor at ``pose``."""
-    local = np.array([[grid.x_min, grid.y_min], [grid.x_max, grid.y_min], [grid.x_max, grid.y_max], [grid.x_min, grid.y_max]])
+    local = np.array(
+        [
+            [grid.x_min, grid.y_min],
+            [grid.x_max, grid.y_min],
+            [grid.x_max, grid.y_max],
+            [grid.x_min, grid.y_max],
+        ]
+    )
     return actor_to_world(local, np.asarray(pose, dtype=np.float64))
 
 
@@ -72,7 +79,9 @@ def fill_polygons(polygons_world: Iterable[np.ndarray], pose: np.ndarray, grid: 
     return img.view(bool)
 
 
-def draw_polylines(lines_world: Iterable[np.ndarray], pose: np.ndarray, grid: RasterGrid, img: np.ndarray, value) -> None:
+def draw_polylines(
+    lines_world: Iterable[np.ndarray], pose: np.ndarray, grid: RasterGrid, img: np.ndarray, value
+) -> None:
     """Draw world-frame polylines 1 pixel wide into ``img`` (in place)."""
     px = _many_to_pixels(list(lines_world), pose, grid)
     if px:
@@ -96,7 +105,9 @@ def reachable_distance_field(mask: np.ndarray, grid: RasterGrid) -> np.ndarray:
     return cv2.distanceTransform(outside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(grid.resolution)
 
 
-def centerline_distance_field(graph: LaneGraph, lanes: Iterable[int], pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
+def centerline_distance_field(
+    graph: LaneGraph, lanes: Iterable[int], pose: np.ndarray, grid: RasterGrid
+) -> np.ndarray:
     """Relaxation "distance to centerline": per pixel, the distance (m) to the nearest centerline of the given
     lanes (pixel-centre precision). No lane in view gives all zeros."""
     img = np.ones(grid.shape, dtype=np.uint8)
@@ -125,12 +136,18 @@ def input_raster(
     index = graph.index
     visible = index.in_box(extent_corners(pose, grid))
     segs = [graph.segments[index.ids[i]] for i in visible]
-    drivable = [i for i, s in zip(visible, segs, strict=True) if s.lane_type in (LaneType.VEHICLE, LaneType.BUS)]
+    drivable = [
+        i for i, s in zip(visible, segs, strict=True) if s.lane_type in (LaneType.VEHICLE, LaneType.BUS)
+    ]
     out = np.zeros((len(INPUT_CHANNELS), *grid.shape), dtype=np.float32)
     out[0] = fill_polygons((graph.segments[index.ids[i]].polygon for i in drivable), pose, grid)
     solid = np.zeros(grid.shape, dtype=np.uint8)
     dashed = np.zeros(grid.shape, dtype=np.uint8)
-    marks = [(m, line) for s in segs for m, line in ((s.left_mark, s.left_boundary), (s.right_mark, s.right_boundary))]
+    marks = [
+        (m, line)
+        for s in segs
+        for m, line in ((s.left_mark, s.left_boundary), (s.right_mark, s.right_boundary))
+    ]
     draw_polylines([line for m, line in marks if m in _SOLID], pose, grid, solid, 1)
     draw_polylines([line for m, line in marks if m in _DASHED], pose, grid, dashed, 1)
     out[1], out[2] = solid, dashed

@@ -49,7 +49,7 @@ def bounded_search(
     max_lane_changes: int = 2,
     reverse: bool = False,
 ) -> dict[int, float]:
-    """Depth-first search from ``start`` (lane -> initial label), keeping lanes whose label stays <= ``bound``.
+    """Depth-first search from ``start`` (lane -> initial label) keeping lanes whose label is <= ``bound``.
 
     Forward (``reverse=False``): label = distance travelled to the lane's start. Reverse: edges are walked
     backwards and the label is the distance from the lane's start to the goal (a predecessor adds its own
@@ -135,12 +135,12 @@ def sdv_route(
     speed: float = 0.0,
     unruled_edges: Edges | None = None,
     config: ReachabilityConfig = ReachabilityConfig(),
-    association: AssociationConfig = AssociationConfig(),
+    association: AssociationConfig | None = None,
 ) -> SdvRoute:
     """The union of lane segments the SDV can travel within the horizon to reach its target lane.
 
     The target lane stands in for the paper's route planner: the lane(s) of the SDV's last valid logged
-    position ``future [T, 2]`` (world frame, NaN rows = not logged), with the heading of its last displacement.
+    position ``future [T, 2]`` (world frame, NaN rows = not logged), heading that of its last displacement.
     A lane is on the route when some path start -> lane -> target is within the bound: its forward label plus
     its reverse label (distance from its start to the target) is at most the bound. The bound is the SDV's
     travel bound, raised to the logged path length plus ``route_slack_m`` so the logged path always fits.
@@ -149,6 +149,7 @@ def sdv_route(
     """
     position = np.asarray(position, dtype=np.float64)
     future = np.asarray(future, dtype=np.float64)
+    association = association or AssociationConfig()
     start_assoc = associate_lanes(graph, position, heading, length, width, association)
     if not start_assoc.lanes:
         return SdvRoute(frozenset(), "no_start")

@@ -39,7 +39,7 @@ class EdgeKind(str, Enum):
 
 
 class Edge(NamedTuple):
-    """A directed lane-graph edge. ``oncoming``: a lane change into a lane whose traffic flows the other way."""
+    """A directed lane-graph edge. ``oncoming``: a lane change into a lane with traffic the other way."""
 
     target: int
     kind: EdgeKind
@@ -73,8 +73,8 @@ _CROSSABLE_INTO_OWNER = _DASHED | {MarkType.SOLID_DASH_WHITE, MarkType.SOLID_DAS
 
 
 def crossable(mark: MarkType, *, from_owner: bool, unknown_crossable: bool = True) -> bool:
-    """Whether a boundary with marking ``mark`` may be crossed leaving (``from_owner``) or entering the lane that
-    owns it (inside-out semantics of mixed markings; see the module docstring)."""
+    """Whether a boundary with marking ``mark`` may be crossed leaving (``from_owner``) or entering the lane
+    that owns it (inside-out semantics of mixed markings; see the module docstring)."""
     if mark is MarkType.UNKNOWN:
         return unknown_crossable
     return mark in (_CROSSABLE_FROM_OWNER if from_owner else _CROSSABLE_INTO_OWNER)
@@ -87,7 +87,7 @@ def _is_oncoming(graph: LaneGraph, a: int, b: int) -> bool:
 
 
 def lane_graph_edges(graph: LaneGraph) -> Edges:
-    """All directed edges of the map, before any traffic rule: successors, and lane changes into neighbours."""
+    """All directed edges of the map before any traffic rule: successors and lane changes into neighbours."""
     edges: Edges = {}
     for lane, seg in graph.segments.items():
         out = [Edge(s, EdgeKind.SUCCESSOR) for s in seg.successors]
@@ -152,8 +152,8 @@ def prune_red_lights(
     signal_states: Mapping[int, SignalState],
     config: TrafficRulesConfig = TrafficRulesConfig(),
 ) -> Edges:
-    """Traffic light violation: remove every edge into a lane governed by a red light (a vehicle already on such
-    a lane is associated to it and keeps it)."""
+    """Traffic light violation: remove every edge into a lane governed by a red light (a vehicle already on
+    such a lane is associated to it and keeps it)."""
     red = red_lanes(graph, signal_states, config)
     if not red:
         return edges
