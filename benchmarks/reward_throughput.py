@@ -96,16 +96,18 @@ def plain_gather_reward(waypoints, sample, grid, cfg):
     return torch.where(w_ext, cfg.reach_weight * r1 + cfg.route_weight * r2, 0.0)
 
 
-def interleaved_best(paths: dict, repeats: int) -> dict[str, float]:
-    """Best time of each path over ``repeats`` rounds, each round running every path once, so that load from
-    other processes on a shared machine hits all paths alike."""
-    best = {name: float("inf") for name in paths}
+def interleaved_best(paths: dict, repeats: int) -> tuple[dict[str, float], dict[str, float]]:
+    """Best wall-clock and best process-CPU time of each path over ``repeats`` rounds, each round running
+    every path once, so that load from other processes on a shared machine hits all paths alike."""
+    wall = {name: float("inf") for name in paths}
+    cpu = dict(wall)
     for _ in range(repeats):
         for name, fn in paths.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             fn()
-            best[name] = min(best[name], time.perf_counter() - t0)
-    return best
+            wall[name] = min(wall[name], time.perf_counter() - t0)
+            cpu[name] = min(cpu[name], time.process_time() - c0)
+    return wall, cpu
 
 
 def main() -> None:
@@ -167,19 +169,20 @@ def main() -> None:
     mism = sum(int((np.abs(exact_out[i] - ref[:, i].numpy()) > 1e-5).sum()) for i in range(m))
     exact_name = f"shapely contains_xy exact (timed on {m} actors, scaled to {b})"
     paths[exact_name] = exact
-    best = interleaved_best(paths, args.repeats)
+    best, cpu = interleaved_best(paths, args.repeats)
     best[exact_name] *= b / m
+    cpu[exact_name] *= b / m
     t_exact = best[exact_name]
-    rows = list(best.items())
     ovx = 100.0 * eager.counts.out_of_extent / max(eager.counts.waypoints, 1)
 
     print(f"\nS={s} B={b} T={t} ({n:,} waypoints per call), threads={args.threads}, {len(actors)} distinct "
           f"real AV2 actors; {ovx:.2f}% of waypoints outside the raster extent")  # fmt: skip
     print(f"raster vs exact: {mism} of {m * s * t:,} waypoint rewards differ (near lane edges)")
     print(f"load average (1 min) at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    print("| path | ms per call | waypoints/s | vs shapely exact |\n|---|---|---|---|")
-    for name, sec in rows:
-        print(f"| {name} | {sec * 1e3:.2f} | {n / sec:.3g} | {t_exact / sec:.1f}x |")
+    print("| path | ms per call (wall) | waypoints/s (wall) | vs shapely exact | CPU ms per call |")
+    print("|---|---|---|---|---|")
+    for name, sec in best.items():
+        print(f"| {name} | {sec * 1e3:.2f} | {n / sec:.3g} | {t_exact / sec:.1f}x | {cpu[name] * 1e3:.2f} |")
 
 
 if __name__ == "__main__":

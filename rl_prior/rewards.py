@@ -120,18 +120,22 @@ def prior_reward_kernel(
     b_route: Tensor,
     out: Tensor,
     grid: RasterGrid,
-) -> tuple[Tensor, Tensor]:
+) -> tuple[Tensor, Tensor, Tensor]:
     """The hot loop of ``PriorReward`` on actor-major waypoints ``[B, L, T, 2]`` (coefficients ``[B, 1, T]``):
     per waypoint, two mask gathers and ``A + in_reach * B_reach + in_route * B_route`` (``out`` outside the
-    extent). Returns ``(reward [B, L, T], in_extent [B, L, T])``.
+    extent). Returns ``(reward [B, L, T], number of waypoints in the extent, all waypoints finite)``.
 
     Actor-major order keeps one actor's masks (2 x X*Y bytes) in cache while its S*T waypoints are looked up;
-    sample-major order would touch every actor's masks for every sample (tens of MB per pass).
+    sample-major order would touch every actor's masks for every sample (tens of MB per pass). The finiteness
+    flag and the count are reductions inside the loop (fused when compiled); a NaN waypoint is out of the
+    extent here (its gather index is redirected to 0), and the caller raises on the flag.
     """
     flat, in_extent = flat_pixel_index(points, grid, check=False, batch_first=True)
+    flat = torch.where(in_extent, flat, 0)
     in_reach = reach.reshape(-1)[flat].to(a.dtype)
     in_route = route.reshape(-1)[flat].to(a.dtype)
-    return torch.where(in_extent, a + in_reach * b_reach + in_route * b_route, out), in_extent
+    reward = torch.where(in_extent, a + in_reach * b_reach + in_route * b_route, out)
+    return reward, in_extent.sum(), torch.isfinite(points).all()
 
 
 @dataclass
@@ -195,15 +199,16 @@ class PriorReward:
                 f"PriorReward: waypoints must be [..., B, T, 2] with [B, T] = {tuple(a.shape)}, "
                 f"got {tuple(waypoints.shape)}"
             )
-        check_finite(waypoints, "PriorReward: waypoints")
         actor_major = waypoints.to(dtype).movedim(-3, 0).contiguous()  # [B, ..., T, 2]
         lead = actor_major.shape[1:-2]
         actor_major = actor_major.reshape(a.shape[0], -1, a.shape[1], 2)  # [B, L, T, 2]
         a, b_reach, b_route, out = (c[:, None] for c in (a, b_reach, b_route, out))
-        reward, in_extent = self._kernel(actor_major, reach, route, a, b_reach, b_route, out, self.grid)
+        reward, n_in, finite = self._kernel(actor_major, reach, route, a, b_reach, b_route, out, self.grid)
+        if not bool(finite):
+            check_finite(waypoints, "PriorReward: waypoints")
+        self.counts.waypoints += reward.numel()
+        self.counts.out_of_extent += reward.numel() - int(n_in)
         reward = reward.reshape(a.shape[0], *lead, a.shape[-1]).movedim(0, -2)  # [..., B, T], a view
-        self.counts.waypoints += in_extent.numel()
-        self.counts.out_of_extent += in_extent.numel() - int(in_extent.sum())
         return reward
 
 
