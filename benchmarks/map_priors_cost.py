@@ -51,8 +51,8 @@ def main() -> None:
                 scene = ScenarioPriors(graph, {}, sdv_position=sdv.position, sdv_heading=sdv.heading,
                                        sdv_future=sdv.future[1:], sdv_speed=sdv.speed)  # fmt: skip
                 t2 = time.perf_counter()
-                tot["scenario: traffic rules"] += t1 - t0
-                tot["scenario: SDV route (incl. its rules)"] += t2 - t1
+                tot["scenario: traffic rules alone (included above)"] += t1 - t0
+                tot["scenario: ScenarioPriors (traffic rules + SDV route)"] += t2 - t1
                 n_scenes += 1
                 for v in actors:
                     pose = np.array([*v.position, v.heading])
@@ -87,7 +87,9 @@ def main() -> None:
     core = sum(
         v for k, v in per_actor.items() if k.startswith("actor") and "optional" not in k and "input" not in k
     )
-    scen = sum(v for k, v in best.items() if k.startswith("scenario")) / n_scenes
+    scen = best["scenario: ScenarioPriors (traffic rules + SDV route)"] / n_scenes
+    per_scene_actors = n_actors / n_scenes
+    full = scen + per_scene_actors * (core + per_actor["actor: input raster (7 channels)"])
     print(f"\n{n_actors} actor states in {n_scenes} scenario prediction times ({len(scenes)} AV2 maps); grid "
           f"{grid.shape[0]}x{grid.shape[1]} at {grid.resolution} m; best of {args.repeats}; "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")  # fmt: skip
@@ -101,6 +103,11 @@ def main() -> None:
             print(f"| {k}, per actor | {1e3 * v:.3f} |")
     print(f"| **association + reachability + masks, per actor** | **{1e3 * core:.3f}** |")
     print(f"| (+ per-scenario part: {1e3 * scen:.3f} ms once per scenario) | |")
+    print(
+        f"\nsizing: {per_scene_actors:.0f} vehicle states per scenario -> {1e3 * full:.1f} ms per scenario "
+        f"for priors + input raster = {1 / full:.1f} scenarios/s/core; 250k scenarios: "
+        f"{250e3 * full / 3600:.1f} core-hours ({250e3 * full / 3600 / 16 * 60:.0f} min on 16 cores)"
+    )
 
 
 if __name__ == "__main__":

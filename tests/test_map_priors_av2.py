@@ -100,7 +100,8 @@ def test_mixed_markings_in_the_samples_are_consistent_with_inside_out_semantics(
 
 
 def test_moving_vehicles_logged_future_lies_in_their_reachable_lanes(scenes):
-    n_all = in_all = n_on = in_on = n_lane = in_lane = 0
+    n_all = in_all = n_on = in_on = n_lane = in_lane = n_out = 0
+    grid = RasterGrid()
     for _, graph, vehicles in scenes:
         scene = ScenarioPriors(graph, {})
         index = graph.index
@@ -116,6 +117,8 @@ def test_moving_vehicles_logged_future_lies_in_their_reachable_lanes(scenes):
             inside = shapely.contains_xy(reach, future[ok, 0], future[ok, 1])
             on_lane = shapely.contains_xy(any_lane, future[ok, 0], future[ok, 1])
             n_all, in_all = n_all + ok.sum(), in_all + inside.sum()
+            local = world_to_actor(future[ok], np.array([*v.position, v.heading]))
+            n_out += int((~grid.pixel_index(torch.from_numpy(local))[2]).sum())
             if priors.association.lanes:
                 n_on, in_on = n_on + ok.sum(), in_on + inside.sum()
                 n_lane, in_lane = n_lane + on_lane.sum(), in_lane + (inside & on_lane).sum()
@@ -123,8 +126,10 @@ def test_moving_vehicles_logged_future_lies_in_their_reachable_lanes(scenes):
         f"\nmoving vehicles' logged 5 s future inside their reachable lanes: "
         f"{in_all}/{n_all} = {in_all / n_all:.3f} "
         f"of all waypoints; {in_on}/{n_on} = {in_on / n_on:.3f} for vehicles associated to a lane; "
-        f"{in_lane}/{n_lane} = {in_lane / n_lane:.3f} of those waypoints that lie on any mapped lane"
+        f"{in_lane}/{n_lane} = {in_lane / n_lane:.3f} of those waypoints that lie on any mapped lane; "
+        f"{n_out} outside the default raster extent"
     )
+    assert n_out / n_all < 0.01  # the default extent covers the samples' speeds
     assert n_all > 1000
     # measured 0.71 / 0.86 / 0.98: the misses are waypoints off every mapped lane (parking, the map crop)
     # and a few rule violations (solid-line crossings), which Eq. 1 does not penalise.
