@@ -171,9 +171,11 @@ def test_compiled_reward_agrees_with_eager():
         reach, route, torch.randn(3, 11, 2, generator=g) * 4, torch.ones(3, 11, dtype=torch.bool)
     )
     wp = torch.randn(5, 3, 11, 2, generator=g) * 6
-    eager = PriorReward(grid=GRID)(wp, sample)
-    compiled = PriorReward(grid=GRID, compile=True)(wp, sample)
-    torch.testing.assert_close(compiled, eager)
+    compiled = PriorReward(grid=GRID, compile=True)
+    torch.testing.assert_close(compiled(wp, sample), PriorReward(grid=GRID)(wp, sample))
+    # another sample count, and no sample dim at all (a recompile with dynamic shapes)
+    for points in (wp[:2], wp[0]):
+        torch.testing.assert_close(compiled(points, sample), PriorReward(grid=GRID)(points, sample))
 
 
 def test_sample_field_is_exact_at_pixel_centres_and_bilinear_between():
