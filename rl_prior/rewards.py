@@ -149,10 +149,9 @@ class PriorReward:
 
     Both equations are affine in the two waypoint lookups, so the per-(actor, t) coefficients are computed
     once from the ground truth ([B, T], cheap) and each waypoint costs two gathers and a multiply-add:
-    ``r = A + in_reach * B_reach + in_route * B_route`` (Eq. 1: ``A = -r_d g``, ``B_reach = 2 r_d g``; Eq. 2
-    from its table). ``compile=True`` fuses that loop with ``torch.compile`` (several times faster on CPU;
-    the first call compiles for some seconds). The result is a (non-contiguous) view of an actor-major
-    buffer.
+    ``r = A + in_reach * B_reach + in_route * B_route`` (see ``coefficients``). ``compile=True`` fuses that
+    loop with ``torch.compile`` (about 2x faster on CPU; the first call compiles for some seconds). The
+    result is a (non-contiguous) view of an actor-major buffer.
     """
 
     grid: RasterGrid = field(default_factory=RasterGrid)
@@ -166,18 +165,24 @@ class PriorReward:
     def coefficients(
         self, sample: TensorDictBase, dtype: torch.dtype
     ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """``(A, B_reach, B_route, out_of_extent_value)``, each ``[B, T]``, from the ground truth."""
+        """``(A, B_reach, B_route, out_of_extent_value)``, each ``[B, T]``, from the ground truth.
+
+        Evaluated with the named equations at "waypoint outside" (``A``) and "waypoint inside" (``A + B``), so
+        Eq. 1 and Eq. 2 live in ``reachable_lanes_reward`` and ``sdv_route_reward`` only.
+        """
         c = self.config
         reach, route = sample.get(keys.REACHABLE_MASK), sample.get(keys.ROUTE_MASK)
         g_reach, _ = _ground_truth_lookup(sample, reach, self.grid)
         g_route, known = _ground_truth_lookup(sample, route, self.grid)
-        g_reach = g_reach.to(dtype)
-        known_f = known.to(dtype)
-        hit = torch.where(g_route, c.r_tp, c.r_fp).to(dtype)
-        miss = torch.where(g_route, c.r_fn, c.r_tn).to(dtype)
-        a = c.reach_weight * (-c.r_d) * g_reach + c.route_weight * known_f * miss
-        b_reach = c.reach_weight * 2.0 * c.r_d * g_reach
-        b_route = c.route_weight * known_f * (hit - miss)
+        no, yes = torch.zeros_like(g_reach), torch.ones_like(g_reach)
+        reach_out, reach_in = (reachable_lanes_reward(w, g_reach, c.r_d).to(dtype) for w in (no, yes))
+        route_out, route_in = (
+            sdv_route_reward(w, g_route, c.r_tp, c.r_fp, c.r_tn, c.r_fn).to(dtype) * known.to(dtype)
+            for w in (no, yes)
+        )
+        a = c.reach_weight * reach_out + c.route_weight * route_out
+        b_reach = c.reach_weight * (reach_in - reach_out)
+        b_route = c.route_weight * (route_in - route_out)
         out = a if c.out_of_extent == "outside" else torch.zeros_like(a)
         return a, b_reach, b_route, out
 
