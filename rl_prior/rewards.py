@@ -231,8 +231,7 @@ class ReachableLanesReward:
 
     def __call__(self, waypoints: Tensor, sample: TensorDictBase) -> Tensor:
         mask = sample.get(keys.REACHABLE_MASK)
-        gt_inside, _ = lookup_mask(mask, sample.get(keys.FUTURE), self.grid)
-        gt_inside = gt_inside & sample.get(keys.FUTURE_VALID)
+        gt_inside, _ = _ground_truth_lookup(sample, mask, self.grid)  # unlogged steps may hold NaN
         inside, _ = lookup_mask(mask, waypoints, self.grid)
         return reachable_lanes_reward(inside, gt_inside, self.r_d).to(waypoints.dtype)
 
