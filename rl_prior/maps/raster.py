@@ -1,9 +1,11 @@
 """Actor-frame rasters on a ``RasterGrid``: the prior masks (reachable lanes, SDV route), the relaxed priors'
 distance fields, and the model's input channels.
 
-Polygons are filled with OpenCV ``fillPoly`` at 1/16-pixel fixed-point precision, a pixel being set when its
-centre is inside. One call per polygon: a single call with several polygons fills their overlaps with the
-even-odd rule (overlapping lanes would cancel). Image layout follows ``rl_prior.grid``: row <-> x, col <-> y.
+Polygons are filled with OpenCV ``fillPoly`` at 1/16-pixel fixed-point precision: a pixel is set when its
+centre is inside, and may be set when the edge passes through it (centre up to half a pixel outside), so a
+mask is the polygon dilated by at most half a pixel. One call per polygon: a single call with several
+polygons fills their overlaps with the even-odd rule (overlapping lanes would cancel). Image layout follows
+``rl_prior.grid``: row <-> x, col <-> y.
 """
 
 from __future__ import annotations
