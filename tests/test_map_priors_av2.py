@@ -14,7 +14,14 @@ from av2_tracks import scenario_files, sensor_log_vehicles, vehicles_at_predicti
 
 from rl_prior.geometry import world_to_actor
 from rl_prior.grid import RasterGrid, lookup_mask
-from rl_prior.maps import INPUT_CHANNELS, MarkType, ScenarioPriors, apply_traffic_rules, input_raster
+from rl_prior.maps import (
+    INPUT_CHANNELS,
+    LaneType,
+    MarkType,
+    ScenarioPriors,
+    apply_traffic_rules,
+    input_raster,
+)
 from rl_prior.maps.av2_map import load_av2_map
 from rl_prior.maps.rules import EdgeKind, crossable, lane_graph_edges
 
@@ -65,8 +72,11 @@ def test_lane_changes_across_solid_markings_are_pruned(av2_root):
             seg = graph.segments[lane]
             after = {(e.target, e.kind) for e in pruned[lane]}
             for e in out:
+                if graph.segments[e.target].lane_type is LaneType.BIKE:
+                    assert (e.target, e.kind) not in after  # bike lanes are closed to vehicles
+                    continue
                 if e.kind is EdgeKind.SUCCESSOR:
-                    assert (e.target, e.kind) in after  # no signal states in AV2: successors all stay
+                    assert (e.target, e.kind) in after  # no signal states in AV2: other successors stay
                     continue
                 mark = seg.left_mark if e.kind is EdgeKind.LEFT else seg.right_mark
                 if not crossable(mark, from_owner=True) or e.oncoming:

@@ -19,7 +19,7 @@ from rl_prior.maps import (
     sdv_route,
     travel_bound,
 )
-from rl_prior.maps.lane_graph import LaneGraph
+from rl_prior.maps.lane_graph import LaneGraph, LaneSegment, LaneType
 from rl_prior.maps.rules import EdgeKind, lane_graph_edges
 
 M = MarkType
@@ -105,6 +105,18 @@ def test_oncoming_neighbour_is_not_a_lane_change_unless_configured():
         _lane_changes(apply_traffic_rules(solid, config=TrafficRulesConfig(oncoming_lane_changes=True)))
         == set()
     )
+
+
+def test_bike_lanes_are_closed_to_vehicles():
+    car = lane(1, (0, 0), (50, 0), right=2, right_mark=M.DASHED_WHITE, successors=(3,))
+    bike = lane(2, (0, -2.75), (50, -2.75), left=1, left_mark=M.DASHED_WHITE, width=1.5)
+    bike_next = lane(3, (50, 0), (80, 0))
+    graph = LaneGraph(segments={1: car, 2: bike, 3: bike_next})
+    graph.segments[2] = LaneSegment(**{**bike.__dict__, "lane_type": LaneType.BIKE})
+    graph.segments[3] = LaneSegment(**{**bike_next.__dict__, "lane_type": LaneType.BIKE})
+    assert apply_traffic_rules(graph)[1] == ()
+    opened = TrafficRulesConfig(vehicle_lane_types=(LaneType.VEHICLE, LaneType.BIKE))
+    assert {e.target for e in apply_traffic_rules(graph, config=opened)[1]} == {2, 3}
 
 
 def _connectors(k):

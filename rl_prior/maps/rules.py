@@ -29,7 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rl_prior.maps.lane_graph import LaneGraph, MarkType, SignalState
+from rl_prior.maps.lane_graph import LaneGraph, LaneType, MarkType, SignalState
 
 
 class EdgeKind(str, Enum):
@@ -56,9 +56,8 @@ class TrafficRulesConfig:
     yellow_is_red: bool = False  # a yellow light also removes the edges into the lanes it governs
     unknown_signal_is_red: bool = False  # a signal whose state is UNKNOWN is treated as red
     unknown_mark_crossable: bool = True  # an UNKNOWN marking may be crossed
-    oncoming_lane_changes: bool = (
-        False  # allow lane changes into oncoming lanes (overtaking) where markings allow
-    )
+    oncoming_lane_changes: bool = False  # lane changes into oncoming lanes (overtaking) where markings allow
+    vehicle_lane_types: tuple[LaneType, ...] = (LaneType.VEHICLE, LaneType.BUS)  # lanes a vehicle may enter
 
 
 _DASHED = {
@@ -132,6 +131,16 @@ def prune_oncoming_lane_changes(edges: Edges) -> Edges:
     return {lane: tuple(e for e in out if not e.oncoming) for lane, out in edges.items()}
 
 
+def prune_lanes_closed_to_vehicles(
+    graph: LaneGraph, edges: Edges, lane_types: tuple[LaneType, ...] = (LaneType.VEHICLE, LaneType.BUS)
+) -> Edges:
+    """Remove edges into lanes a vehicle may not use (AV2 ``lane_type``: bike lanes by default)."""
+    return {
+        lane: tuple(e for e in out if graph.segments[e.target].lane_type in lane_types)
+        for lane, out in edges.items()
+    }
+
+
 def red_lanes(
     graph: LaneGraph,
     signal_states: Mapping[int, SignalState],
@@ -165,8 +174,10 @@ def apply_traffic_rules(
     signal_states: Mapping[int, SignalState] | None = None,
     config: TrafficRulesConfig = TrafficRulesConfig(),
 ) -> Edges:
-    """The lane graph's edges after every traffic rule: lane infractions, oncoming lanes, red lights."""
+    """The lane graph's edges after every traffic rule: lane infractions, oncoming lanes, lanes closed to
+    vehicles, red lights."""
     edges = prune_lane_infractions(graph, lane_graph_edges(graph), config)
+    edges = prune_lanes_closed_to_vehicles(graph, edges, config.vehicle_lane_types)
     if not config.oncoming_lane_changes:
         edges = prune_oncoming_lane_changes(edges)
     return prune_red_lights(graph, edges, signal_states or {}, config)
