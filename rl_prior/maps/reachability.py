@@ -3,8 +3,9 @@
 Distances are measured along centerlines. The search label of a lane is the distance the actor travels to
 reach the lane's start (negative for the lane it is on: it is already ``s`` metres into it); following a
 successor adds the current lane's length, a lane change adds nothing (it happens alongside forward travel).
-A lane is reachable when its label is within the travel bound; a depth-first search re-expands a lane only
-when it is reached with a smaller label, so it ends with the exact shortest labels.
+A lane is reachable when its label is within the travel bound; the depth-first search keeps one state per
+(lane, lane changes used) and re-expands a state only when it is reached with a smaller label, so it ends
+with the exact shortest labels under the lane-change limit.
 """
 
 from __future__ import annotations
