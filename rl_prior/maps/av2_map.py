@@ -13,6 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from rl_prior.maps.lane_graph import LaneGraph, LaneSegment, LaneType, MarkType
+from rl_prior.maps.lane_index import resample_polyline
+
+__all__ = ["MapFormatError", "load_av2_map", "midpoint_centerline", "resample_polyline"]
 
 
 class MapFormatError(ValueError):
@@ -28,19 +31,9 @@ def _polyline(points: list[dict], where: str) -> np.ndarray:
     return arr
 
 
-def resample_polyline(line: np.ndarray, n: int) -> np.ndarray:
-    """``n`` points evenly spaced by arc length along ``line [N, 2]``."""
-    seg = np.linalg.norm(np.diff(line, axis=0), axis=-1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    if s[-1] <= 0:
-        return np.repeat(line[:1], n, axis=0)
-    t = np.linspace(0.0, s[-1], n)
-    return np.stack([np.interp(t, s, line[:, 0]), np.interp(t, s, line[:, 1])], axis=-1)
-
-
 def midpoint_centerline(left: np.ndarray, right: np.ndarray, n: int | None = None) -> np.ndarray:
-    """The centerline of a lane whose archive omits it (older AV2 sensor-log maps): the mean of both boundaries
-    resampled to the same arc-length parameter."""
+    """The centerline of a lane whose archive omits it (older AV2 sensor-log maps): the mean of both
+    boundaries resampled to the same arc-length parameter."""
     n = n or max(len(left), len(right), 10)
     return 0.5 * (resample_polyline(left, n) + resample_polyline(right, n))
 
@@ -89,7 +82,9 @@ def load_av2_map(path: str | Path, *, return_dropped: bool = False) -> LaneGraph
             np.concatenate([_polyline(c["edge1"], "crosswalk"), _polyline(c["edge2"], "crosswalk")[::-1]])
             for c in raw.get("pedestrian_crossings", {}).values()
         ]
-        drivable = [_polyline(d["area_boundary"], "drivable area") for d in raw.get("drivable_areas", {}).values()]
+        drivable = [
+            _polyline(d["area_boundary"], "drivable area") for d in raw.get("drivable_areas", {}).values()
+        ]
     except (KeyError, TypeError, ValueError) as err:
         raise MapFormatError(f"{path}: malformed map archive ({type(err).__name__}: {err})") from err
 
@@ -108,7 +103,13 @@ def load_av2_map(path: str | Path, *, return_dropped: bool = False) -> LaneGraph
         )
         dropped += n_refs - (len(succ) + len(pred) + (left is not None) + (right is not None))
         segments[seg_id] = LaneSegment(
-            **{**seg.__dict__, "successors": succ, "predecessors": pred, "left_neighbor": left, "right_neighbor": right}
+            **{
+                **seg.__dict__,
+                "successors": succ,
+                "predecessors": pred,
+                "left_neighbor": left,
+                "right_neighbor": right,
+            }
         )
     graph = LaneGraph(segments=segments, crosswalks=crosswalks, drivable_areas=drivable)
     return (graph, dropped) if return_dropped else graph

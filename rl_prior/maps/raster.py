@@ -1,0 +1,168 @@
+"""Actor-frame rasters on a ``RasterGrid``: the prior masks (reachable lanes, SDV route), the relaxed priors'
+distance fields, and the model's input channels.
+
+Polygons are filled with OpenCV ``fillPoly`` at 1/16-pixel fixed-point precision: a pixel is set when its
+centre is inside, and may be set when the edge passes through it (centre up to half a pixel outside), so a
+mask is the polygon dilated by at most half a pixel. One call per polygon: a single call with several
+polygons fills their overlaps with the even-odd rule (overlapping lanes would cancel). Image layout follows
+``rl_prior.grid``: row <-> x, col <-> y.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+import cv2
+import numpy as np
+
+from rl_prior.geometry import actor_to_world, world_to_actor
+from rl_prior.grid import RasterGrid
+from rl_prior.maps.lane_graph import LaneGraph, LaneType, MarkType, SignalState
+from rl_prior.maps.rules import TrafficRulesConfig, red_lanes
+
+_SHIFT = 4  # fixed-point fractional bits passed to OpenCV
+_ONE = 1 << _SHIFT
+
+# The model's input raster, channel by channel (``input_raster`` returns [C, X, Y] float32 in this order).
+INPUT_CHANNELS: tuple[str, ...] = (
+    "drivable_lanes",  # 1 on vehicle and bus lane surfaces
+    "solid_boundaries",  # 1 on lane boundaries with a solid line (single, double or mixed)
+    "dashed_boundaries",  # 1 on lane boundaries with a dashed line (single, double or mixed)
+    "lane_direction_cos",  # cos of the lane's direction of travel in the actor frame, on lane surfaces
+    "lane_direction_sin",  # sin of it
+    "red_lanes",  # 1 on lanes governed by a light that forbids entering (rules config: red, yellow?)
+    "crosswalks",  # 1 on pedestrian crossings
+)
+
+_SOLID = {m for m in MarkType if "SOLID" in m.value}
+_DASHED = {m for m in MarkType if "DASH" in m.value}
+
+
+def to_pixels(points_world: np.ndarray, pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
+    """World points ``[..., 2]`` -> OpenCV fixed-point pixel coordinates ``(col, row) * 16``, int32."""
+    local = world_to_actor(np.asarray(points_world, dtype=np.float64), np.asarray(pose, dtype=np.float64))
+    col = (local[..., 1] - grid.y_min) / grid.resolution - 0.5
+    row = (local[..., 0] - grid.x_min) / grid.resolution - 0.5
+    return np.round(np.stack([col, row], -1) * _ONE).astype(np.int32)
+
+
+def _many_to_pixels(arrays: list[np.ndarray], pose: np.ndarray, grid: RasterGrid) -> list[np.ndarray]:
+    """``to_pixels`` of several polylines in one vectorised transform."""
+    if not arrays:
+        return []
+    px = to_pixels(np.concatenate(arrays), pose, grid)
+    return np.split(px, np.cumsum([len(a) for a in arrays])[:-1])
+
+
+def extent_corners(pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
+    """World-frame corners ``[4, 2]`` of the raster extent of an actor at ``pose``."""
+    local = np.array(
+        [
+            [grid.x_min, grid.y_min],
+            [grid.x_max, grid.y_min],
+            [grid.x_max, grid.y_max],
+            [grid.x_min, grid.y_max],
+        ]
+    )
+    return actor_to_world(local, np.asarray(pose, dtype=np.float64))
+
+
+def visible_lanes(graph: LaneGraph, pose: np.ndarray, grid: RasterGrid) -> set[int]:
+    """Ids of the lanes whose polygon intersects the raster extent (an STRtree query)."""
+    index = graph.index
+    return {index.ids[i] for i in index.in_box(extent_corners(pose, grid))}
+
+
+def fill_polygons(polygons_world: Iterable[np.ndarray], pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
+    """The union of world-frame polygons ``[P_i, 2]`` as an actor-frame bool mask ``[X, Y]``."""
+    img = np.zeros(grid.shape, dtype=np.uint8)
+    for px in _many_to_pixels(list(polygons_world), pose, grid):
+        cv2.fillPoly(img, [px], 1, lineType=cv2.LINE_8, shift=_SHIFT)
+    return img.view(bool)
+
+
+def draw_polylines(
+    lines_world: Iterable[np.ndarray], pose: np.ndarray, grid: RasterGrid, img: np.ndarray, value
+) -> None:
+    """Draw world-frame polylines 1 pixel wide into ``img`` (in place)."""
+    px = _many_to_pixels(list(lines_world), pose, grid)
+    if px:
+        cv2.polylines(img, px, False, value, thickness=1, lineType=cv2.LINE_8, shift=_SHIFT)
+
+
+def lane_mask(graph: LaneGraph, lanes: Iterable[int], pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
+    """The union of the given lane segments' surfaces, ``[X, Y]`` bool in the frame of ``pose``."""
+    lanes = set(lanes)
+    if lanes:
+        lanes &= visible_lanes(graph, pose, grid)
+    return fill_polygons((graph.segments[lane].polygon for lane in sorted(lanes)), pose, grid)
+
+
+def reachable_distance_field(mask: np.ndarray, grid: RasterGrid) -> np.ndarray:
+    """Relaxation "distance to boundary": per pixel, the distance (m) to the nearest pixel of ``mask`` (0
+    inside). An empty mask gives all zeros: nothing is reachable, so nothing is pulled anywhere (as Eq. 1)."""
+    if not mask.any():
+        return np.zeros(grid.shape, dtype=np.float32)
+    outside = (~mask).astype(np.uint8)
+    return cv2.distanceTransform(outside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(grid.resolution)
+
+
+def centerline_distance_field(
+    graph: LaneGraph, lanes: Iterable[int], pose: np.ndarray, grid: RasterGrid
+) -> np.ndarray:
+    """Relaxation "distance to centerline": per pixel, the distance (m) to the nearest centerline of the given
+    lanes (pixel-centre precision). No lane in view gives all zeros."""
+    img = np.ones(grid.shape, dtype=np.uint8)
+    draw_polylines((graph.segments[lane].centerline for lane in lanes), pose, grid, img, 0)
+    if img.all():
+        return np.zeros(grid.shape, dtype=np.float32)
+    return cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(grid.resolution)
+
+
+def input_raster(
+    graph: LaneGraph,
+    signal_states: Mapping[int, SignalState] | None,
+    position: np.ndarray,
+    heading: float,
+    grid: RasterGrid | None = None,
+    rules: TrafficRulesConfig | None = None,
+) -> np.ndarray:
+    """The model's map input in the actor frame: ``[C, X, Y]`` float32, channels as in ``INPUT_CHANNELS``.
+
+    Only lanes intersecting the extent are drawn (STRtree query); the lane direction comes from quads a few
+    metres long (``LaneIndex.quads``), each filled with its direction of travel rotated into the actor frame.
+    """
+    grid = grid or RasterGrid()
+    rules = rules or TrafficRulesConfig()
+    pose = np.array([position[0], position[1], heading], dtype=np.float64)
+    index = graph.index
+    visible = index.in_box(extent_corners(pose, grid))
+    segs = [graph.segments[index.ids[i]] for i in visible]
+    drivable = [
+        i for i, s in zip(visible, segs, strict=True) if s.lane_type in (LaneType.VEHICLE, LaneType.BUS)
+    ]
+    out = np.zeros((len(INPUT_CHANNELS), *grid.shape), dtype=np.float32)
+    out[0] = fill_polygons((graph.segments[index.ids[i]].polygon for i in drivable), pose, grid)
+    solid = np.zeros(grid.shape, dtype=np.uint8)
+    dashed = np.zeros(grid.shape, dtype=np.uint8)
+    marks = [
+        (m, line)
+        for s in segs
+        for m, line in ((s.left_mark, s.left_boundary), (s.right_mark, s.right_boundary))
+    ]
+    draw_polylines([line for m, line in marks if m in _SOLID], pose, grid, solid, 1)
+    draw_polylines([line for m, line in marks if m in _DASHED], pose, grid, dashed, 1)
+    out[1], out[2] = solid, dashed
+    if drivable:
+        q = np.concatenate([np.arange(index.quad_start[i], index.quad_start[i + 1]) for i in drivable])
+        quads = to_pixels(index.quads[q], pose, grid)  # [Q, 4, 2]
+        c, s = np.cos(heading), np.sin(heading)
+        d = index.quad_direction[q]
+        cos_sin = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1).tolist()
+        direction = np.zeros((*grid.shape, 2), dtype=np.float32)
+        for quad, value in zip(quads, cos_sin, strict=True):
+            cv2.fillPoly(direction, [quad], value, lineType=cv2.LINE_8, shift=_SHIFT)
+        out[3], out[4] = direction[..., 0], direction[..., 1]
+    out[5] = lane_mask(graph, red_lanes(graph, signal_states or {}, rules), pose, grid)
+    out[6] = fill_polygons(graph.crosswalks, pose, grid)
+    return out
