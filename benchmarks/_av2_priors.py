@@ -26,9 +26,7 @@ def av2_scenes(root: Path | None = None):
         parquet, archive = scenario_files(d)
         out.append((d.name, load_av2_map(archive), vehicles_at_prediction_time(parquet)))
     for d in sorted((root / "sensor_logs").iterdir()):
-        out.append(
-            (d.name, load_av2_map(next((d / "map").glob("log_map_archive_*.json"))), sensor_log_vehicles(d))
-        )
+        out.append((d.name, load_av2_map(next((d / "map").glob("log_map_archive_*.json"))), sensor_log_vehicles(d)))
     return out
 
 

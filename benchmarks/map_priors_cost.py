@@ -84,9 +84,7 @@ def main() -> None:
         graph.index  # noqa: B018
     t_index = time.perf_counter() - t0
     per_actor = {k: v / n_actors for k, v in best.items()}
-    core = sum(
-        v for k, v in per_actor.items() if k.startswith("actor") and "optional" not in k and "input" not in k
-    )
+    core = sum(v for k, v in per_actor.items() if k.startswith("actor") and "optional" not in k and "input" not in k)
     scen = best["scenario: ScenarioPriors (traffic rules + SDV route)"] / n_scenes
     per_scene_actors = n_actors / n_scenes
     full = scen + per_scene_actors * (core + per_actor["actor: input raster (7 channels)"])

@@ -63,9 +63,7 @@ def real_actors(grid: RasterGrid):
     return actors
 
 
-def exact_reward(
-    waypoints: np.ndarray, future, valid, reach_poly, route_poly, grid: RasterGrid, cfg
-) -> np.ndarray:
+def exact_reward(waypoints: np.ndarray, future, valid, reach_poly, route_poly, grid: RasterGrid, cfg) -> np.ndarray:
     """The same reward, exactly, for one actor: ``waypoints [S, T, 2]`` actor frame."""
     lo, hi = np.array([grid.x_min, grid.y_min]), np.array([grid.x_max, grid.y_max])
     w_ext = ((waypoints >= lo) & (waypoints < hi)).all(-1)
@@ -75,9 +73,7 @@ def exact_reward(
     g_reach = shapely.contains_xy(reach_poly, future[:, 0], future[:, 1]) & g_known
     g_route = shapely.contains_xy(route_poly, future[:, 0], future[:, 1])
     r1 = reachable_lanes_reward(torch.from_numpy(w_reach), torch.from_numpy(g_reach), cfg.r_d).numpy()
-    r2 = sdv_route_reward(
-        torch.from_numpy(w_route), torch.from_numpy(g_route), cfg.r_tp, cfg.r_fp, cfg.r_tn, cfg.r_fn
-    )
+    r2 = sdv_route_reward(torch.from_numpy(w_route), torch.from_numpy(g_route), cfg.r_tp, cfg.r_fp, cfg.r_tn, cfg.r_fn)
     r2 = r2.numpy() * g_known
     return np.where(w_ext, cfg.reach_weight * r1 + cfg.route_weight * r2, 0.0)
 
@@ -159,9 +155,7 @@ def main() -> None:
 
     def exact():
         return [
-            exact_reward(
-                waypoints[:, i].astype(np.float64), future[i], valid[i], pick[i][4], pick[i][5], grid, cfg
-            )
+            exact_reward(waypoints[:, i].astype(np.float64), future[i], valid[i], pick[i][4], pick[i][5], grid, cfg)
             for i in range(m)
         ]
 
