@@ -28,9 +28,7 @@ class RasterGrid:
 
     def __post_init__(self) -> None:
         if not (self.x_max > self.x_min and self.y_max > self.y_min):
-            raise ValueError(
-                f"RasterGrid: empty extent x=[{self.x_min}, {self.x_max}), y=[{self.y_min}, {self.y_max})"
-            )
+            raise ValueError(f"RasterGrid: empty extent x=[{self.x_min}, {self.x_max}), y=[{self.y_min}, {self.y_max})")
         if not self.resolution > 0:
             raise ValueError(f"RasterGrid: resolution must be positive, got {self.resolution}")
         for name, span in (("x", self.x_max - self.x_min), ("y", self.y_max - self.y_min)):

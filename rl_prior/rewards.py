@@ -108,9 +108,7 @@ def _ground_truth_lookup(sample: TensorDictBase, mask: Tensor, grid: RasterGrid)
     """``(gt_inside, gt_known)``, both ``[B, T]``: known = logged and inside the raster extent."""
     future = sample.get(keys.FUTURE)
     valid = sample.get(keys.FUTURE_VALID)
-    inside, in_extent = lookup_mask(
-        mask, torch.where(valid[..., None], future, torch.zeros_like(future)), grid
-    )
+    inside, in_extent = lookup_mask(mask, torch.where(valid[..., None], future, torch.zeros_like(future)), grid)
     known = valid & in_extent
     return inside & known, known
 
@@ -166,9 +164,7 @@ class PriorReward:
     def __post_init__(self) -> None:
         self._kernel = torch.compile(prior_reward_kernel) if self.compile else prior_reward_kernel
 
-    def coefficients(
-        self, sample: TensorDictBase, dtype: torch.dtype
-    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    def coefficients(self, sample: TensorDictBase, dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``(A, B_reach, B_route, out_of_extent_value)``, each ``[B, T]``, from the ground truth.
 
         Evaluated with the named equations at "waypoint outside" (``A``) and "waypoint inside" (``A + B``), so
@@ -181,8 +177,7 @@ class PriorReward:
         no, yes = torch.zeros_like(g_reach), torch.ones_like(g_reach)
         reach_out, reach_in = (reachable_lanes_reward(w, g_reach, c.r_d).to(dtype) for w in (no, yes))
         route_out, route_in = (
-            sdv_route_reward(w, g_route, c.r_tp, c.r_fp, c.r_tn, c.r_fn).to(dtype) * known.to(dtype)
-            for w in (no, yes)
+            sdv_route_reward(w, g_route, c.r_tp, c.r_fp, c.r_tn, c.r_fn).to(dtype) * known.to(dtype) for w in (no, yes)
         )
         a = c.reach_weight * reach_out + c.route_weight * route_out
         b_reach = c.reach_weight * (reach_in - reach_out)
@@ -198,8 +193,7 @@ class PriorReward:
             )
         if reach.dim() != 3 or tuple(reach.shape[-2:]) != self.grid.shape:
             raise ValueError(
-                f"PriorReward: masks must be [B, {self.grid.shape[0]}, {self.grid.shape[1]}], "
-                f"got {tuple(reach.shape)}"
+                f"PriorReward: masks must be [B, {self.grid.shape[0]}, {self.grid.shape[1]}], got {tuple(reach.shape)}"
             )
         dtype = waypoints.dtype if waypoints.is_floating_point() else torch.get_default_dtype()
         a, b_reach, b_route, out = self.coefficients(sample, dtype)
@@ -259,9 +253,7 @@ def sample_field(field_: Tensor, points: Tensor, grid: RasterGrid) -> Tensor:
     gx = 2.0 * (p[..., 1] - grid.y_min) / (grid.y_max - grid.y_min) - 1.0  # width axis: y (columns)
     gy = 2.0 * (p[..., 0] - grid.x_min) / (grid.x_max - grid.x_min) - 1.0  # height axis: x (rows)
     g = torch.stack([gx, gy], -1).to(field_.dtype if field_.is_floating_point() else points.dtype)
-    values = F.grid_sample(
-        field_[:, None].to(g.dtype), g, mode="bilinear", padding_mode="border", align_corners=False
-    )
+    values = F.grid_sample(field_[:, None].to(g.dtype), g, mode="bilinear", padding_mode="border", align_corners=False)
     return values.reshape(b, n_lead, t).permute(1, 0, 2).reshape(*lead, b, t)
 
 

@@ -159,9 +159,7 @@ def test_raster_agrees_with_exact_point_in_polygon(scenes):
             if not priors.reachable_lanes:
                 continue
             pose = np.array([*v.position, v.heading])
-            world = shapely.union_all(
-                [index.polygons[index.position[lane]] for lane in priors.reachable_lanes]
-            )
+            world = shapely.union_all([index.polygons[index.position[lane]] for lane in priors.reachable_lanes])
             union = shapely.transform(world, lambda c, p=pose: world_to_actor(c, p))
             pts = rng.uniform([grid.x_min, grid.y_min], [grid.x_max, grid.y_max], size=(4000, 2))
             # away from boundaries: farther than a pixel's half-diagonal from the union's edge
@@ -216,12 +214,8 @@ def test_sdv_route_contains_the_sdvs_own_future(scenes):
             )
             assert scene.route.status in ("ok", "unruled"), (name, sdv.track_id, scene.route.status)
             priors = scene.actor(sdv.position, sdv.heading, sdv.length, sdv.width, sdv.speed)
-            local = world_to_actor(
-                future[np.isfinite(future).all(-1)], np.array([*sdv.position, sdv.heading])
-            )
-            hit, _ = lookup_mask(
-                torch.from_numpy(priors.route_mask)[None], torch.from_numpy(local)[None, None], grid
-            )
+            local = world_to_actor(future[np.isfinite(future).all(-1)], np.array([*sdv.position, sdv.heading]))
+            hit, _ = lookup_mask(torch.from_numpy(priors.route_mask)[None], torch.from_numpy(local)[None, None], grid)
             inside, total = inside + int(hit.sum()), total + hit.numel()
     print(f"\nSDV's own logged future inside its route mask: {inside}/{total} = {inside / total:.3f}")
     assert total >= 50 and inside / total >= 0.9

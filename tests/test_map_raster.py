@@ -84,14 +84,10 @@ def test_actor_prior_masks_reachable_and_route():
     # dash-solid divider: lane 1 may change into lane 2, not back; the SDV drives along lane 2
     graph = two_lane_road(MarkType.DASH_SOLID_WHITE, MarkType.SOLID_DASH_WHITE)
     sdv_future = np.stack([np.linspace(25, 70, 10), np.full(10, -LANE_WIDTH / 2)], -1)
-    kw = dict(
-        sdv_position=np.array([20.0, -LANE_WIDTH / 2]), sdv_heading=0.0, sdv_future=sdv_future, sdv_speed=9.0
-    )
+    kw = dict(sdv_position=np.array([20.0, -LANE_WIDTH / 2]), sdv_heading=0.0, sdv_future=sdv_future, sdv_speed=9.0)
     c = _centres()
     cfg = MapPriorConfig(grid=GRID)
-    on_left = actor_prior_masks(
-        graph, {}, np.array([30.0, 0.0 + LANE_WIDTH / 2]), 0.0, speed=8.0, config=cfg, **kw
-    )
+    on_left = actor_prior_masks(graph, {}, np.array([30.0, 0.0 + LANE_WIDTH / 2]), 0.0, speed=8.0, config=cfg, **kw)
     # the actor frame is centred on lane 1: lane 1 is |y| < 1.75, lane 2 is y in (-5.25, -1.75)
     shift = LANE_WIDTH / 2
     own = np.abs(c[..., 1]) < shift - 0.1

@@ -101,10 +101,7 @@ def test_oncoming_neighbour_is_not_a_lane_change_unless_configured():
     a2 = lane(1, (0, -1.75), (100, -1.75), left_mark=M.DOUBLE_SOLID_YELLOW, left=2)
     b2 = lane(2, (100, 1.75), (0, 1.75), left_mark=M.DOUBLE_SOLID_YELLOW, left=1)
     solid = LaneGraph(segments={1: a2, 2: b2})
-    assert (
-        _lane_changes(apply_traffic_rules(solid, config=TrafficRulesConfig(oncoming_lane_changes=True)))
-        == set()
-    )
+    assert _lane_changes(apply_traffic_rules(solid, config=TrafficRulesConfig(oncoming_lane_changes=True))) == set()
 
 
 def test_bike_lanes_are_closed_to_vehicles():
@@ -239,9 +236,7 @@ def test_sdv_route_is_the_union_of_lanes_to_the_target():
     }
     graph = LaneGraph(segments=segs)
     edges = apply_traffic_rules(graph)
-    future = np.stack(
-        [np.linspace(6, 55, 10), np.zeros(10)], -1
-    )  # the SDV drives straight to x = 55 on lane 3
+    future = np.stack([np.linspace(6, 55, 10), np.zeros(10)], -1)  # the SDV drives straight to x = 55 on lane 3
     route = sdv_route(graph, edges, np.array([5.0, 0.0]), 0.0, future, speed=10.0)
     assert route.status == "ok"
     # 4 (the branch) and 6 lead away from the target; 5 is on the route because the SDV may change into it and
@@ -249,9 +244,11 @@ def test_sdv_route_is_the_union_of_lanes_to_the_target():
     assert route.lanes == {1, 2, 3, 5}
     solid = {**segs, 2: lane(2, (20, 0), (40, 0), successors=(3, 4), left=5, left_mark=M.SOLID_WHITE)}
     graph = LaneGraph(segments=solid)
-    assert sdv_route(
-        graph, apply_traffic_rules(graph), np.array([5.0, 0.0]), 0.0, future, speed=10.0
-    ).lanes == {1, 2, 3}
+    assert sdv_route(graph, apply_traffic_rules(graph), np.array([5.0, 0.0]), 0.0, future, speed=10.0).lanes == {
+        1,
+        2,
+        3,
+    }
     # target behind a solid line: only reachable ignoring the rules
     to_six = np.stack([np.linspace(6, 55, 10), np.full(10, LANE_WIDTH)], -1)
     route = sdv_route(

@@ -78,9 +78,7 @@ QUADRANTS = {
 
 def test_prior_reward_matches_eq1_plus_eq2_in_every_case():
     reach, route = _quadrant_masks()
-    cfg = PriorRewardConfig(
-        r_d=2.0, r_tp=3.0, r_fp=-5.0, r_tn=0.25, r_fn=-7.0, reach_weight=1.0, route_weight=0.5
-    )
+    cfg = PriorRewardConfig(r_d=2.0, r_tp=3.0, r_fp=-5.0, r_tn=0.25, r_fn=-7.0, reach_weight=1.0, route_weight=0.5)
     reward = PriorReward(grid=GRID, config=cfg)
     cases = [(w, g) for w in QUADRANTS for g in QUADRANTS]  # 16 (waypoint, ground truth) combinations
     future = T_([[QUADRANTS[g] for _, g in cases]])  # [1, 16, 2]
@@ -167,9 +165,7 @@ def test_compiled_reward_agrees_with_eager():
     g = torch.Generator().manual_seed(1)
     nx, ny = GRID.shape
     reach, route = torch.rand(3, nx, ny, generator=g) > 0.5, torch.rand(3, nx, ny, generator=g) > 0.5
-    sample = _sample(
-        reach, route, torch.randn(3, 11, 2, generator=g) * 4, torch.ones(3, 11, dtype=torch.bool)
-    )
+    sample = _sample(reach, route, torch.randn(3, 11, 2, generator=g) * 4, torch.ones(3, 11, dtype=torch.bool))
     wp = torch.randn(5, 3, 11, 2, generator=g) * 6
     compiled = PriorReward(grid=GRID, compile=True)
     torch.testing.assert_close(compiled(wp, sample), PriorReward(grid=GRID)(wp, sample))
@@ -182,9 +178,7 @@ def test_sample_field_is_exact_at_pixel_centres_and_bilinear_between():
     g = torch.Generator().manual_seed(2)
     field = torch.rand(2, *GRID.shape, generator=g, dtype=torch.float64)
     centres = GRID.pixel_centers(torch.float64)
-    pts = torch.stack([centres[3, 4], centres[10, 7], centres[[3, 4], [3, 3]].mean(0)])[
-        None, :, :
-    ]  # [1, 3, 2]
+    pts = torch.stack([centres[3, 4], centres[10, 7], centres[[3, 4], [3, 3]].mean(0)])[None, :, :]  # [1, 3, 2]
     pts = pts.expand(2, 3, 2)[None]  # [S=1, B=2, T=3, 2]
     out = sample_field(field, pts, GRID)
     assert out.shape == (1, 2, 3)

@@ -59,9 +59,7 @@ def associate_lanes(
     """The lanes an actor's box occupies (world frame), heading-compatible; see the module docstring."""
     position = np.asarray(position, dtype=np.float64)
     if position.shape != (2,) or not np.isfinite(position).all() or not np.isfinite(heading):
-        raise ValueError(
-            f"associate_lanes: position [2] and heading must be finite, got {position}, {heading}"
-        )
+        raise ValueError(f"associate_lanes: position [2] and heading must be finite, got {position}, {heading}")
     if not (length > 0 and width > 0):
         raise ValueError(f"associate_lanes: box size must be positive, got length={length}, width={width}")
     index = graph.index
@@ -78,8 +76,7 @@ def associate_lanes(
     overlapping = [
         index.ids[i]
         for i in candidates
-        if index.polygons[i].intersection(box).area >= config.min_overlap * box.area
-        and compatible(index.ids[i])
+        if index.polygons[i].intersection(box).area >= config.min_overlap * box.area and compatible(index.ids[i])
     ]
     if overlapping:
         return LaneAssociation(tuple(sorted(overlapping)), AssociationStatus.OVERLAP)

@@ -82,9 +82,7 @@ def load_av2_map(path: str | Path, *, return_dropped: bool = False) -> LaneGraph
             np.concatenate([_polyline(c["edge1"], "crosswalk"), _polyline(c["edge2"], "crosswalk")[::-1]])
             for c in raw.get("pedestrian_crossings", {}).values()
         ]
-        drivable = [
-            _polyline(d["area_boundary"], "drivable area") for d in raw.get("drivable_areas", {}).values()
-        ]
+        drivable = [_polyline(d["area_boundary"], "drivable area") for d in raw.get("drivable_areas", {}).values()]
     except (KeyError, TypeError, ValueError) as err:
         raise MapFormatError(f"{path}: malformed map archive ({type(err).__name__}: {err})") from err
 

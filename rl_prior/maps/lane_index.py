@@ -69,13 +69,10 @@ class LaneIndex:
         self.tree = STRtree(self.polygons)
         self.centerlines = [graph.segments[lane].centerline for lane in self.ids]
         self.arc = [
-            np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=-1))])
-            for c in self.centerlines
+            np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=-1))]) for c in self.centerlines
         ]
         self.length = np.array([a[-1] for a in self.arc])
-        self.quads, self.quad_direction, self.quad_start = _direction_quads(
-            [graph.segments[lane] for lane in self.ids]
-        )
+        self.quads, self.quad_direction, self.quad_start = _direction_quads([graph.segments[lane] for lane in self.ids])
 
     def in_box(self, corners: np.ndarray) -> np.ndarray:
         """Positions (into ``ids``) of the lanes whose polygon intersects the polygon ``corners [4, 2]``."""

@@ -107,9 +107,7 @@ def reachable_distance_field(mask: np.ndarray, grid: RasterGrid) -> np.ndarray:
     return cv2.distanceTransform(outside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(grid.resolution)
 
 
-def centerline_distance_field(
-    graph: LaneGraph, lanes: Iterable[int], pose: np.ndarray, grid: RasterGrid
-) -> np.ndarray:
+def centerline_distance_field(graph: LaneGraph, lanes: Iterable[int], pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
     """Relaxation "distance to centerline": per pixel, the distance (m) to the nearest centerline of the given
     lanes (pixel-centre precision). No lane in view gives all zeros."""
     img = np.ones(grid.shape, dtype=np.uint8)
@@ -138,18 +136,12 @@ def input_raster(
     index = graph.index
     visible = index.in_box(extent_corners(pose, grid))
     segs = [graph.segments[index.ids[i]] for i in visible]
-    drivable = [
-        i for i, s in zip(visible, segs, strict=True) if s.lane_type in (LaneType.VEHICLE, LaneType.BUS)
-    ]
+    drivable = [i for i, s in zip(visible, segs, strict=True) if s.lane_type in (LaneType.VEHICLE, LaneType.BUS)]
     out = np.zeros((len(INPUT_CHANNELS), *grid.shape), dtype=np.float32)
     out[0] = fill_polygons((graph.segments[index.ids[i]].polygon for i in drivable), pose, grid)
     solid = np.zeros(grid.shape, dtype=np.uint8)
     dashed = np.zeros(grid.shape, dtype=np.uint8)
-    marks = [
-        (m, line)
-        for s in segs
-        for m, line in ((s.left_mark, s.left_boundary), (s.right_mark, s.right_boundary))
-    ]
+    marks = [(m, line) for s in segs for m, line in ((s.left_mark, s.left_boundary), (s.right_mark, s.right_boundary))]
     draw_polylines([line for m, line in marks if m in _SOLID], pose, grid, solid, 1)
     draw_polylines([line for m, line in marks if m in _DASHED], pose, grid, dashed, 1)
     out[1], out[2] = solid, dashed

@@ -37,9 +37,7 @@ def travel_bound(speed: float, config: ReachabilityConfig = ReachabilityConfig()
     if not np.isfinite(speed) or speed < 0:
         raise ValueError(f"travel_bound: speed must be finite and >= 0, got {speed}")
     h = config.horizon_s
-    return float(
-        np.clip(speed * h + 0.5 * config.max_accel * h * h, config.min_travel_m, config.max_speed * h)
-    )
+    return float(np.clip(speed * h + 0.5 * config.max_accel * h * h, config.min_travel_m, config.max_speed * h))
 
 
 def bounded_search(

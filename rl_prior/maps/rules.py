@@ -110,16 +110,13 @@ def lane_change_allowed(graph: LaneGraph, source: int, edge: Edge, unknown_cross
     )
 
 
-def prune_lane_infractions(
-    graph: LaneGraph, edges: Edges, config: TrafficRulesConfig = TrafficRulesConfig()
-) -> Edges:
+def prune_lane_infractions(graph: LaneGraph, edges: Edges, config: TrafficRulesConfig = TrafficRulesConfig()) -> Edges:
     """Remove lane changes across a marking that may not be crossed from that side."""
     return {
         lane: tuple(
             e
             for e in out
-            if e.kind is EdgeKind.SUCCESSOR
-            or lane_change_allowed(graph, lane, e, config.unknown_mark_crossable)
+            if e.kind is EdgeKind.SUCCESSOR or lane_change_allowed(graph, lane, e, config.unknown_mark_crossable)
         )
         for lane, out in edges.items()
     }
@@ -136,8 +133,7 @@ def prune_lanes_closed_to_vehicles(
 ) -> Edges:
     """Remove edges into lanes a vehicle may not use (AV2 ``lane_type``: bike lanes by default)."""
     return {
-        lane: tuple(e for e in out if graph.segments[e.target].lane_type in lane_types)
-        for lane, out in edges.items()
+        lane: tuple(e for e in out if graph.segments[e.target].lane_type in lane_types) for lane, out in edges.items()
     }
 
 

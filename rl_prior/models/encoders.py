@@ -16,20 +16,25 @@ def masked_max(x: Tensor, valid: Tensor, dim: int) -> Tensor:
 
 
 class HistoryEncoder(nn.Module):
-    """A GRU over the past states ``[..., H, F]`` (oldest first), invalid steps zeroed and flagged.
+    """An MLP over the flattened past ``[..., H, F]`` (oldest first), invalid steps zeroed and flagged.
 
-    Returns the last hidden state ``[..., width]``. Used for the actor and, with shared weights, its neighbours.
+    Returns ``[..., width]``. Used for the actor and, with shared weights, for each of its neighbours. An MLP
+    rather than a recurrent net: H is fixed and short (11 steps), and one matmul per layer is several times
+    faster on CPU than stepping a GRU through time for B x N sequences.
     """
 
-    def __init__(self, num_features: int, width: int) -> None:
+    def __init__(self, num_features: int, width: int, num_steps: int = 11) -> None:
         super().__init__()
-        self.gru = nn.GRU(num_features + 1, width, batch_first=True)
+        self.num_steps = num_steps
+        self.net = nn.Sequential(
+            nn.Linear(num_steps * (num_features + 1), width), nn.ReLU(), nn.Linear(width, width), nn.ReLU()
+        )
 
     def forward(self, history: Tensor, valid: Tensor) -> Tensor:
-        lead = history.shape[:-2]
+        if history.shape[-2] != self.num_steps:
+            raise ValueError(f"HistoryEncoder: expected {self.num_steps} history steps, got {history.shape[-2]}")
         x = torch.cat([history * valid.unsqueeze(-1), valid.unsqueeze(-1).to(history.dtype)], -1)
-        _, h = self.gru(x.reshape(-1, *x.shape[-2:]))
-        return h[-1].reshape(*lead, -1)
+        return self.net(x.flatten(-2))
 
 
 class NeighbourEncoder(nn.Module):

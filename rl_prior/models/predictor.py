@@ -30,6 +30,7 @@ class ModelConfig:
     num_modes: int = 16  # K
     num_waypoints: int = 11  # T
     num_features: int = 8  # F of the history (rl_prior.data.HISTORY_FEATURES)
+    history_steps: int = 11  # H of the history
     raster_channels: int = 8  # C of the input raster (rl_prior.maps.raster.INPUT_CHANNELS)
     width: int = 64  # feature width everywhere
     raster_depth: int = 4  # stride-2 conv layers of the raster CNN
@@ -52,7 +53,7 @@ class ForecastNet(nn.Module):
         super().__init__()
         c = config
         self.config = c
-        self.history = HistoryEncoder(c.num_features, c.width)
+        self.history = HistoryEncoder(c.num_features, c.width, c.history_steps)
         self.neighbours = NeighbourEncoder(self.history, c.width)
         self.raster = RasterEncoder(c.raster_channels, c.width, c.raster_depth)
         self.fuse = nn.Sequential(nn.Linear(3 * c.width, c.width), nn.ReLU())

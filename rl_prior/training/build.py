@@ -66,6 +66,7 @@ def model_config(cfg: TrainConfig, example: TensorDictBase) -> ModelConfig:
         num_modes=m.num_modes,
         num_waypoints=m.num_waypoints,
         num_features=example.get(keys.HISTORY).shape[-1],
+        history_steps=example.get(keys.HISTORY).shape[-2],
         raster_channels=example.get(keys.RASTER).shape[-3],
         width=m.width,
         raster_depth=m.raster_depth,
@@ -145,7 +146,7 @@ class HistoryCritic(torch.nn.Module):
         super().__init__()
         from rl_prior.models.encoders import HistoryEncoder
 
-        self.history = HistoryEncoder(mcfg.num_features, mcfg.width)
+        self.history = HistoryEncoder(mcfg.num_features, mcfg.width, mcfg.history_steps)
         self.out = torch.nn.Linear(mcfg.width, mcfg.num_waypoints)
 
     def forward(self, history: Tensor, valid: Tensor) -> Tensor:
