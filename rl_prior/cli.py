@@ -42,7 +42,7 @@ def _build_cache(argv: list[str]) -> int:
     """Build (or reuse) the per-actor sample cache of a scenario source."""
     from rl_prior.data.cli import main
 
-    return main(argv)
+    return main(["build-cache", *argv])
 
 
 COMMANDS: dict[str, Callable[[list[str]], int]] = {
