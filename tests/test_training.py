@@ -98,7 +98,8 @@ def test_resume_after_kill_is_bit_for_bit(tmp_path, cache_root):
     b = load_checkpoint(run_b / CHECKPOINT)["model"]
     for name in a:
         assert torch.equal(a[name], b[name]), name
-    assert resumed.history == uninterrupted.history
+    untimed = [{k: v for k, v in row.items() if k != "actors_per_s"} for row in resumed.history]
+    assert untimed == [{k: v for k, v in row.items() if k != "actors_per_s"} for row in uninterrupted.history]
 
 
 @pytest.mark.slow

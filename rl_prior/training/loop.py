@@ -86,21 +86,22 @@ def check_finite(losses: TensorDictBase, batch: TensorDictBase, step: int) -> No
             raise NonFiniteError(f"step {step}: {name} is {value.item()}; offending samples: {where}")
 
 
-def normalised_loss(losses: TensorDictBase, batch: TensorDictBase, info: DistInfo) -> torch.Tensor:
-    """The global-batch mean loss (times the world size, which DDP's gradient averaging divides out)."""
+def normalised_terms(losses: TensorDictBase, batch: TensorDictBase, info: DistInfo) -> dict[str, torch.Tensor]:
+    """Each ``loss_*`` term as its global-batch mean: sums over actors divided by the global counts (the MTP
+    term by the actors with a logged future); the critic's own mean loss is averaged over processes."""
     n_actors = global_sum(torch.tensor(float(batch.batch_size[0]), device=batch.device), info)
     n_supervised = global_sum(losses.get("num_supervised").to(batch.device), info).clamp_min(1.0)
-    total = torch.zeros((), device=batch.device)
+    terms = {}
     for name, value in losses.items():
         if not name.startswith("loss_"):
             continue
         if name == "loss_symmetric":
-            total = total + value / n_supervised
-        elif name == "loss_value":  # the critic's own mean loss
-            total = total + value / info.world_size
+            terms[name] = value / n_supervised
+        elif name == "loss_value":
+            terms[name] = value / info.world_size
         else:
-            total = total + value / n_actors
-    return total * info.world_size
+            terms[name] = value / n_actors
+    return terms
 
 
 def _logger(cfg: TrainConfig, run_dir: Path):
@@ -170,9 +171,10 @@ def train(cfg: TrainConfig) -> TrainResult:
 
         losses = objective(batch)
         check_finite(losses, batch, step)
-        loss = normalised_loss(losses, batch, info)
+        terms = normalised_terms(losses, batch, info)
+        loss = torch.stack(list(terms.values())).sum()
         optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        (loss * info.world_size).backward()  # DDP averages gradients over processes: undo its 1/world
         grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.optim.grad_clip)
         if not torch.isfinite(grad_norm):
             rows = non_finite_rows(batch.select(keys.CONTEXT, keys.GROUND_TRUTH, strict=False))
@@ -185,6 +187,7 @@ def train(cfg: TrainConfig) -> TrainResult:
         if step % cfg.log_every == 0 or step == cfg.optim.steps:
             row = {"step": step, "loss": float(loss.detach()), "grad_norm": float(grad_norm)}
             row.update({k: float(v.detach()) for k, v in losses.items() if v.numel() == 1})
+            row.update({k: float(v.detach()) for k, v in terms.items()})  # this process's share of the mean
             row["actors_per_s"] = cfg.data.batch_size * cfg.log_every / max(time.perf_counter() - t0, 1e-9)
             t0 = time.perf_counter()
             history.append(row)
