@@ -63,7 +63,9 @@ class RasterEncoder(nn.Module):
         c = channels
         for i in range(depth):
             out = min(width, 16 * 2**i)
-            layers += [nn.Conv2d(c, out, 3, stride=2, padding=1), nn.BatchNorm2d(out), nn.ReLU()]
+            # GroupNorm, not BatchNorm: an actor's features must not depend on which actors share its batch
+            # (scene batches are small and uneven, and data-parallel shards must reproduce one process)
+            layers += [nn.Conv2d(c, out, 3, stride=2, padding=1), nn.GroupNorm(min(8, out // 4), out), nn.ReLU()]
             c = out
         self.features = nn.Sequential(*layers)
         self.proj = nn.Linear(c, width)
