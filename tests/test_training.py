@@ -104,7 +104,8 @@ def test_resume_after_kill_is_bit_for_bit(tmp_path, cache_root):
 
 @pytest.mark.slow
 def test_two_processes_match_one_on_the_same_global_batch(tmp_path, cache_root):
-    steps = ["optim.steps=4", "checkpoint_every=4", "evaluate=false", "threads=1"]
+    # batches of several scenes (a simulated scene holds ~40 vehicles), so each process gets whole scenes
+    steps = ["optim.steps=4", "checkpoint_every=4", "evaluate=false", "threads=1", "data.batch_size=160"]
     train(config(tmp_path / "one", cache_root, *steps))  # also builds the cache the two processes will share
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     cmd = [
