@@ -122,10 +122,16 @@ def test_two_processes_match_one_on_the_same_global_batch(tmp_path, cache_root):
     assert done.returncode == 0, done.stderr[-3000:]
     one = load_checkpoint(tmp_path / "one" / CHECKPOINT)
     two = load_checkpoint(tmp_path / "two" / CHECKPOINT)
-    for name, value in one["model"].items():
-        assert torch.allclose(value.float(), two["model"][name].float(), atol=1e-5, rtol=1e-4), name
-    for r1, r2 in zip(one["history"], two["history"], strict=True):
-        assert abs(r1["loss"] - r2["loss"]) <= 1e-4 * abs(r1["loss"]), (r1, r2)
+    for r1, r2 in zip(one["history"], two["history"], strict=True):  # global loss and gradient norm per step
+        assert abs(r1["loss"] - r2["loss"]) <= 1e-5 * abs(r1["loss"]), (r1, r2)
+        assert abs(r1["grad_norm"] - r2["grad_norm"]) <= 1e-5 * r1["grad_norm"], (r1, r2)
+    # Adam's first steps move each weight by about lr * sign(gradient): where a gradient is ~0, float
+    # summation order (one process vs two) can flip that sign, so a few weights differ by up to 2 lr per step.
+    diff = torch.cat(
+        [(value.float() - two["model"][name].float()).abs().flatten() for name, value in one["model"].items()]
+    )
+    assert (diff > 1e-5).float().mean() < 0.005
+    assert diff.max() <= 2 * 1e-3 * 4
 
 
 def test_bad_config_keys_fail_with_hydra_errors(tmp_path):

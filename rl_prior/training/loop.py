@@ -185,9 +185,9 @@ def train(cfg: TrainConfig) -> TrainResult:
         position = BatchPosition(position.epoch, position.index + 1)
 
         if step % cfg.log_every == 0 or step == cfg.optim.steps:
-            row = {"step": step, "loss": float(loss.detach()), "grad_norm": float(grad_norm)}
-            row.update({k: float(v.detach()) for k, v in losses.items() if v.numel() == 1})
-            row.update({k: float(v.detach()) for k, v in terms.items()})  # this process's share of the mean
+            row = {"step": step, "loss": float(global_sum(loss.detach(), info)), "grad_norm": float(grad_norm)}
+            row.update({k: float(v.detach()) for k, v in losses.items() if v.numel() == 1})  # this process's
+            row.update({k: float(global_sum(v.detach(), info)) for k, v in terms.items()})  # global means
             row["actors_per_s"] = cfg.data.batch_size * cfg.log_every / max(time.perf_counter() - t0, 1e-9)
             t0 = time.perf_counter()
             history.append(row)
