@@ -169,7 +169,13 @@ def train(cfg: TrainConfig) -> TrainResult:
         batch.set(keys.BATCH_POSITION, mine.to(device))
         noise.set_batch(step, len(global_index))
 
-        losses = objective(batch)
+        try:
+            losses = objective(batch)
+        except ValueError as err:  # e.g. the mixture rejecting non-finite parameters: name the inputs at fault
+            rows = non_finite_rows(batch.select(keys.CONTEXT, keys.GROUND_TRUTH, strict=False))
+            if not len(rows):
+                raise
+            raise NonFiniteError(f"step {step}: {err}; non-finite inputs in samples {sample_ids(batch, rows)}") from err
         check_finite(losses, batch, step)
         terms = normalised_terms(losses, batch, info)
         loss = torch.stack(list(terms.values())).sum()
