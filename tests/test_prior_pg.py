@@ -272,3 +272,46 @@ def test_prior_loss_takes_rewards_from_the_environment_step():
     assert via_env.shape == (20, b, 6)
     assert torch.equal(via_env, via_fn)
     assert (via_env != 0).any()
+
+
+@pytest.mark.parametrize(
+    "option",
+    [
+        EstimatorOption("trajectory", "none"),
+        EstimatorOption("waypoint", "leave_one_out"),
+        EstimatorOption("waypoint", "leave_one_out", rao_blackwell_modes=True),
+    ],
+    ids=lambda o: o.name,
+)
+def test_split_half_variance_estimates_the_replicate_variance(option):
+    """The logged ``estimator_variance`` (two halves of one batch's samples) against the trace of the covariance
+    over independent replicates, w.r.t. the mixture parameters; within 15 % (R = 3000 replicates)."""
+    from rl_prior.objectives.prior_pg import split_half_variance
+
+    toy = IndicatorToy(reward="halfplane", num_modes=2, num_waypoints=3, seed=0)
+    r, s = 3000, 48
+    base = toy.distribution(toy.params)
+    params = [
+        x.detach().expand(r, *x.shape).clone().requires_grad_(True) for x in (base.logits, base.loc, base.scale_tril)
+    ]
+    dist = TrajectoryMixture(*params, validate_args=False)
+    options = {
+        "estimator": option.estimator,
+        "baseline": option.baseline,
+        "rao_blackwell_modes": option.rao_blackwell_modes,
+        "normalize_advantage": False,
+        "baseline_value": None,
+    }
+
+    def draw():
+        return dist.sample_stratified(s // 2) if option.rao_blackwell_modes else dist.sample((s,))
+
+    torch.manual_seed(0)
+    samples = draw()
+    estimate = split_half_variance(dist, samples, toy.waypoint_rewards(samples), options) * r  # per actor
+    torch.manual_seed(1)
+    samples = draw()
+    g = torch.autograd.grad(policy_gradient_surrogate(dist, samples, toy.waypoint_rewards(samples), **options), params)
+    per_actor = torch.cat([x.reshape(r, -1) for x in g], 1) * r
+    replicate = per_actor.var(0).sum()
+    assert abs(estimate / replicate - 1) < 0.15, (float(estimate), float(replicate))

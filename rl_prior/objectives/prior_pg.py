@@ -187,6 +187,32 @@ def _rao_blackwell_surrogate(
     return -((weights * mode_return).sum(0) + (weights.detach() * gaussian).sum(0))
 
 
+def split_half_variance(dist: TrajectoryMixture, samples: Tensor, rewards: Tensor, options: dict) -> Tensor:
+    """An estimate of the trace of the estimator's covariance, w.r.t. the mixture parameters, from its samples.
+
+    The S samples are split into two halves (whole strata with Rao-Blackwell) giving two independent
+    estimates ``g1, g2`` with S/2 samples each; ``E|g1 - g2|^2 = 2 tr Cov_{S/2} = 4 tr Cov_S``, so
+    ``|g1 - g2|^2 / 4`` estimates ``tr Cov_S`` of the mean-reduced estimate. Gradients are taken w.r.t. the
+    mixture parameters (the head's outputs), not the network weights: cheap, and comparable across models.
+    """
+    s = samples.shape[0]
+    half = s // 2
+    if options["rao_blackwell_modes"]:
+        half = (s // dist.num_modes // 2) * dist.num_modes
+    if half < (2 if options["baseline"] in ("mean", "leave_one_out") else 1):
+        return torch.full((), float("nan"))
+    params = [p for p in (dist.logits, dist.loc, dist.scale_tril) if p.requires_grad]
+    if not params:
+        return torch.full((), float("nan"))
+    grads = []
+    for part in (slice(0, half), slice(half, 2 * half)):
+        g = torch.autograd.grad(
+            policy_gradient_surrogate(dist, samples[part], rewards[part], **options), params, retain_graph=True
+        )
+        grads.append(torch.cat([x.reshape(-1) for x in g]))
+    return ((grads[0] - grads[1]).square().sum() / 4).detach()
+
+
 Sampler = Callable[[TrajectoryMixture, TensorDictBase, int, bool], Tensor]
 """``(dist, tensordict, num_samples, stratified) -> samples [S, B, T, 2]``: where a caller fixes the noise."""
 
@@ -253,6 +279,7 @@ class PriorPolicyGradientLoss(LossModule):
         self.gamma = float(gamma)
         self.value_coef = float(value_coef)
         self.sampler = sampler
+        self.log_variance = False  # set True to add ``estimator_variance`` (costs two extra surrogate grads)
         self.reduction = "mean"  # "sum": over actors, for callers that normalise over a global batch
 
     @property
@@ -299,17 +326,16 @@ class PriorPolicyGradientLoss(LossModule):
                 )
             out["loss_value"] = self.value_coef * torch.nn.functional.mse_loss(value, target)
             baseline_value = value.detach()
-        surrogate = policy_gradient_surrogate(
-            dist,
-            samples,
-            rewards,
-            estimator=cfg.estimator,
-            baseline=cfg.baseline,
-            rao_blackwell_modes=cfg.rao_blackwell_modes,
-            normalize_advantage=cfg.normalize_advantage,
-            baseline_value=baseline_value if cfg.baseline == "critic" else None,
-            reduction=self.reduction,
-        )
+        options = {
+            "estimator": cfg.estimator,
+            "baseline": cfg.baseline,
+            "rao_blackwell_modes": cfg.rao_blackwell_modes,
+            "normalize_advantage": cfg.normalize_advantage,
+            "baseline_value": baseline_value if cfg.baseline == "critic" else None,
+        }
+        surrogate = policy_gradient_surrogate(dist, samples, rewards, reduction=self.reduction, **options)
+        if self.log_variance:
+            out["estimator_variance"] = split_half_variance(dist, samples, rewards, options)
         returns = rewards.sum(-1)
         out["loss_prior"] = self.gamma * surrogate
         out["reward_mean"] = returns.mean()

@@ -169,6 +169,8 @@ def train(cfg: TrainConfig) -> TrainResult:
         batch.set(keys.BATCH_POSITION, mine.to(device))
         noise.set_batch(step, len(global_index))
 
+        if objective.prior is not None:  # the split-half variance estimate, on logged steps only
+            objective.prior.log_variance = (step + 1) % cfg.log_every == 0
         try:
             losses = objective(batch)
         except ValueError as err:  # e.g. the mixture rejecting non-finite parameters: name the inputs at fault
