@@ -1,0 +1,170 @@
+"""Argoverse 2 motion forecasting: ``<id>/scenario_<id>.parquet`` + ``<id>/log_map_archive_<id>.json``.
+
+Works on the samples under the data root and on a full download laid out as ``train|val|test/<id>/``.
+Tracks are 10 Hz over 110 steps (0-49 observed); test-split scenarios hold only the 50 observed steps and are
+kept with ``split="test"`` (future not valid): usable for inference, skipped and counted for training.
+AV2 forecasting logs no box sizes: ``DEFAULT_BOX_SIZE`` of the track's type is used.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from rl_prior.data.scenario import DEFAULT_BOX_SIZE, ActorType, DataFormatError, Scenario
+from rl_prior.maps.av2_map import load_av2_map
+
+AV2_DT = 0.1
+AV2_OBSERVED_STEPS = 50
+SDV_TRACK_ID = "AV"
+SPLITS = ("train", "val", "test")
+
+OBJECT_TYPES: dict[str, ActorType] = {
+    "vehicle": ActorType.VEHICLE,
+    "bus": ActorType.BUS,
+    "motorcyclist": ActorType.MOTORCYCLIST,
+    "cyclist": ActorType.CYCLIST,
+    "riderless_bicycle": ActorType.STATIC,
+    "pedestrian": ActorType.PEDESTRIAN,
+    "static": ActorType.STATIC,
+    "background": ActorType.UNKNOWN,
+    "construction": ActorType.STATIC,
+    "unknown": ActorType.UNKNOWN,
+}
+REQUIRED_COLUMNS = (
+    "track_id",
+    "object_type",
+    "timestep",
+    "position_x",
+    "position_y",
+    "heading",
+    "velocity_x",
+    "velocity_y",
+    "scenario_id",
+    "focal_track_id",
+    "city",
+)
+
+
+def scenario_files(directory: str | Path) -> tuple[Path, Path]:
+    """The ``(tracks parquet, map json)`` of one scenario directory; an error names what is missing."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise DataFormatError(f"{directory}: scenario directory not found")
+    sid = directory.name
+    parquet = directory / f"scenario_{sid}.parquet"
+    archive = directory / f"log_map_archive_{sid}.json"
+    if not parquet.is_file():
+        found = sorted(directory.glob("scenario_*.parquet"))
+        if len(found) != 1:
+            raise DataFormatError(f"{parquet}: tracks file not found")
+        parquet = found[0]
+        archive = directory / f"log_map_archive_{parquet.stem.removeprefix('scenario_')}.json"
+    if not archive.is_file():
+        raise DataFormatError(f"{archive}: map archive not found")
+    return parquet, archive
+
+
+def _read_tracks(parquet: Path) -> pd.DataFrame:
+    try:
+        table = pq.read_table(parquet)
+    except (pa.ArrowException, OSError) as err:
+        raise DataFormatError(f"{parquet}: unreadable or truncated parquet ({err})") from err
+    missing = [c for c in REQUIRED_COLUMNS if c not in table.column_names]
+    if missing:
+        raise DataFormatError(f"{parquet}: missing columns {missing}")
+    return table.select(list(REQUIRED_COLUMNS) + [c for c in ("num_timestamps",) if c in table.column_names]).to_pandas()
+
+
+def load_av2_forecasting(directory: str | Path, split: str | None = None) -> Scenario:
+    """One AV2 forecasting scenario directory -> ``Scenario`` (source ``"av2_forecasting"``).
+
+    Args:
+        directory: the ``<id>/`` folder with ``scenario_<id>.parquet`` and ``log_map_archive_<id>.json``.
+        split: ``train|val|test``; default: the parent folder's name when it is one, else ``"test"`` when no
+            step after the observed 5 s is present, else ``""``.
+
+    Raises:
+        DataFormatError: naming the file, for missing/unreadable files and inconsistent tracks.
+        MapFormatError: naming the map file, for a bad map archive.
+    """
+    directory = Path(directory)
+    parquet, archive = scenario_files(directory)
+    df = _read_tracks(parquet)
+    if df.empty:
+        raise DataFormatError(f"{parquet}: no track rows")
+    for col in ("scenario_id", "city", "focal_track_id"):
+        if df[col].nunique() != 1:
+            raise DataFormatError(f"{parquet}: column {col} is not constant within the scenario")
+    values = df[["position_x", "position_y", "heading", "velocity_x", "velocity_y"]].to_numpy(np.float64)
+    if not np.isfinite(values).all():
+        raise DataFormatError(f"{parquet}: non-finite positions, headings or velocities")
+    timestep = df["timestep"].to_numpy(np.int64)
+    max_step = int(timestep.max())
+    num_steps = int(df["num_timestamps"].iloc[0]) if "num_timestamps" in df else max_step + 1
+    if timestep.min() < 0 or max_step >= num_steps:
+        raise DataFormatError(f"{parquet}: timesteps span {timestep.min()}..{max_step}, expected 0..{num_steps - 1}")
+    track_ids, track_row = np.unique(df["track_id"].to_numpy(str), return_inverse=True)
+    if len(np.unique(track_row * num_steps + timestep)) != len(df):
+        raise DataFormatError(f"{parquet}: a track has two rows for the same timestep")
+    if SDV_TRACK_ID not in track_ids:
+        raise DataFormatError(f"{parquet}: no SDV track (track_id == {SDV_TRACK_ID!r})")
+    focal = str(df["focal_track_id"].iloc[0])
+
+    a = len(track_ids)
+    positions = np.zeros((a, num_steps, 2))
+    headings = np.zeros((a, num_steps))
+    velocities = np.zeros((a, num_steps, 2))
+    valid = np.zeros((a, num_steps), dtype=bool)
+    positions[track_row, timestep] = values[:, 0:2]
+    headings[track_row, timestep] = values[:, 2]
+    velocities[track_row, timestep] = values[:, 3:5]
+    valid[track_row, timestep] = True
+
+    type_names = df.groupby(track_row)["object_type"].first().to_numpy(str)
+    unknown = sorted(set(type_names) - OBJECT_TYPES.keys())
+    if unknown:
+        raise DataFormatError(f"{parquet}: unknown object_type values {unknown}")
+    actor_types = np.array([OBJECT_TYPES[n] for n in type_names], dtype=np.int8)
+    box_sizes = np.array([DEFAULT_BOX_SIZE[ActorType(t)] for t in actor_types], dtype=np.float64)
+
+    if split is None:
+        parent = directory.parent.name
+        split = parent if parent in SPLITS else ("test" if max_step < AV2_OBSERVED_STEPS else "")
+    track_list = [str(t) for t in track_ids]
+    return Scenario(
+        scenario_id=str(df["scenario_id"].iloc[0]),
+        source="av2_forecasting",
+        city=str(df["city"].iloc[0]),
+        dt=AV2_DT,
+        track_ids=track_list,
+        actor_types=actor_types,
+        positions=positions,
+        headings=headings,
+        velocities=velocities,
+        box_sizes=box_sizes,
+        valid=valid,
+        sdv_index=track_list.index(SDV_TRACK_ID),
+        lane_graph=load_av2_map(archive),
+        observed_steps=min(AV2_OBSERVED_STEPS, num_steps),
+        split=split,
+        focal_index=track_list.index(focal) if focal in track_list else None,
+        path=str(directory),
+    )
+
+
+def find_av2_forecasting(root: str | Path, splits: tuple[str, ...] = SPLITS) -> list[Path]:
+    """Scenario directories under ``root``: ``root/<split>/<id>/`` for a full download (only ``splits``),
+    else ``root/<id>/`` or ``root/forecasting/<id>/`` (the samples). Sorted, so the order is stable."""
+    root = Path(root)
+    if (root / "forecasting").is_dir() and not any((root / s).is_dir() for s in SPLITS):
+        root = root / "forecasting"
+    if not root.is_dir():
+        raise DataFormatError(f"{root}: AV2 forecasting root not found")
+    split_dirs = [root / s for s in splits if (root / s).is_dir()]
+    parents = split_dirs or [root]
+    return sorted(d for p in parents for d in p.iterdir() if d.is_dir() and any(d.glob("scenario_*.parquet")))

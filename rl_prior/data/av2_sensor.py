@@ -1,0 +1,197 @@
+"""Argoverse 2 sensor-dataset logs: cuboid tracks in the ego frame + ego poses -> city-frame tracks at 10 Hz.
+
+A log folder holds ``annotations.feather`` (or ``annotations_with_ego.feather``, the same columns plus
+``EGO_VEHICLE`` rows at the origin), ``city_SE3_egovehicle.feather`` (ego poses in the city frame, at a higher
+rate than the annotations) and ``map/log_map_archive_*.json``. A cuboid's city pose is the ego pose at the
+same timestamp composed with the cuboid pose: ``p_city = R_ego p_ego + t_ego``, ``R_city = R_ego R_cuboid``.
+The ego itself is the SDV; its track is the ego poses at the annotation timestamps. Velocities are finite
+differences of city positions (the annotations carry none).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.feather as feather
+
+from rl_prior.data.scenario import ActorType, DataFormatError, Scenario
+from rl_prior.maps.av2_map import load_av2_map
+
+EGO_TRACK_ID = "ego"
+ANNOTATION_FILES = ("annotations.feather", "annotations_with_ego.feather")
+POSE_FILE = "city_SE3_egovehicle.feather"
+ANNOTATION_COLUMNS = ("timestamp_ns", "track_uuid", "category", "length_m", "width_m", "qw", "qx", "qy", "qz")
+ANNOTATION_COLUMNS += ("tx_m", "ty_m", "tz_m")
+POSE_COLUMNS = ("timestamp_ns", "qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m")
+SENSOR_DT = 0.1
+
+CATEGORIES: dict[str, ActorType] = {
+    "REGULAR_VEHICLE": ActorType.VEHICLE,
+    "LARGE_VEHICLE": ActorType.VEHICLE,
+    "BOX_TRUCK": ActorType.VEHICLE,
+    "TRUCK": ActorType.VEHICLE,
+    "TRUCK_CAB": ActorType.VEHICLE,
+    "VEHICULAR_TRAILER": ActorType.VEHICLE,
+    "SCHOOL_BUS": ActorType.BUS,
+    "ARTICULATED_BUS": ActorType.BUS,
+    "BUS": ActorType.BUS,
+    "MOTORCYCLIST": ActorType.MOTORCYCLIST,
+    "MOTORCYCLE": ActorType.MOTORCYCLIST,
+    "BICYCLIST": ActorType.CYCLIST,
+    "BICYCLE": ActorType.CYCLIST,
+    "WHEELED_RIDER": ActorType.CYCLIST,
+    "PEDESTRIAN": ActorType.PEDESTRIAN,
+    "WHEELCHAIR": ActorType.PEDESTRIAN,
+    "STROLLER": ActorType.PEDESTRIAN,
+    "OFFICIAL_SIGNALER": ActorType.PEDESTRIAN,
+    "DOG": ActorType.PEDESTRIAN,
+    "WHEELED_DEVICE": ActorType.PEDESTRIAN,
+}  # everything else (bollards, cones, signs, ...) is STATIC
+
+
+def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``[N, 4]`` as ``(qw, qx, qy, qz)`` -> rotation matrices ``[N, 3, 3]``."""
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def yaw_of(rotation: np.ndarray) -> np.ndarray:
+    """Heading (rotation about z) of rotation matrices ``[N, 3, 3]``: the angle of their x axis in the plane."""
+    return np.arctan2(rotation[:, 1, 0], rotation[:, 0, 0])
+
+
+def _read_feather(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
+    if not path.is_file():
+        raise DataFormatError(f"{path}: file not found")
+    try:
+        table = feather.read_table(path)
+    except (pa.ArrowException, OSError) as err:
+        raise DataFormatError(f"{path}: unreadable or truncated feather file ({err})") from err
+    missing = [c for c in columns if c not in table.column_names]
+    if missing:
+        raise DataFormatError(f"{path}: missing columns {missing}")
+    df = table.select(list(columns)).to_pandas()
+    if df.empty:
+        raise DataFormatError(f"{path}: no rows")
+    numeric = [c for c in columns if c not in ("track_uuid", "category")]
+    if not np.isfinite(df[numeric].to_numpy(np.float64)).all():
+        raise DataFormatError(f"{path}: non-finite values")
+    return df
+
+
+def _finite_difference_velocity(positions: np.ndarray, valid: np.ndarray, dt: float) -> np.ndarray:
+    """Central differences where both neighbours are valid, one-sided at track ends; 0 where undefined."""
+    vel = np.zeros_like(positions)
+    prev_ok = np.zeros_like(valid)
+    next_ok = np.zeros_like(valid)
+    prev_ok[:, 1:] = valid[:, 1:] & valid[:, :-1]
+    next_ok[:, :-1] = valid[:, :-1] & valid[:, 1:]
+    fwd = np.zeros_like(positions)
+    fwd[:, :-1] = (positions[:, 1:] - positions[:, :-1]) / dt
+    bwd = np.zeros_like(positions)
+    bwd[:, 1:] = (positions[:, 1:] - positions[:, :-1]) / dt
+    both = prev_ok & next_ok
+    vel[both] = 0.5 * (fwd[both] + bwd[both])
+    vel[next_ok & ~prev_ok] = fwd[next_ok & ~prev_ok]
+    vel[prev_ok & ~next_ok] = bwd[prev_ok & ~next_ok]
+    return vel
+
+
+def load_av2_sensor_log(directory: str | Path) -> Scenario:
+    """One AV2 sensor log folder -> ``Scenario`` (source ``"av2_sensor"``, city frame, 10 Hz, ego = SDV).
+
+    Raises:
+        DataFormatError: naming the file for a missing/unreadable file, an annotation timestamp without an
+            ego pose, or irregular annotation timing.
+        MapFormatError: naming the map file, for a bad map archive.
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise DataFormatError(f"{directory}: sensor log directory not found")
+    ann_path = next((directory / f for f in ANNOTATION_FILES if (directory / f).is_file()), None)
+    if ann_path is None:
+        raise DataFormatError(f"{directory}: none of {ANNOTATION_FILES} found")
+    maps = sorted((directory / "map").glob("log_map_archive_*.json"))
+    if len(maps) != 1:
+        raise DataFormatError(f"{directory / 'map'}: expected one log_map_archive_*.json, found {len(maps)}")
+    ann = _read_feather(ann_path, ANNOTATION_COLUMNS)
+    ann = ann[ann["category"] != "EGO_VEHICLE"]
+    pose_path = directory / POSE_FILE
+    poses = _read_feather(pose_path, POSE_COLUMNS).drop_duplicates("timestamp_ns").set_index("timestamp_ns")
+
+    stamps = np.unique(ann["timestamp_ns"].to_numpy(np.int64))
+    missing = np.setdiff1d(stamps, poses.index.to_numpy())
+    if len(missing):
+        raise DataFormatError(f"{pose_path}: no ego pose for {len(missing)} annotation timestamps (first {missing[0]})")
+    step_f = (stamps - stamps[0]) / (SENSOR_DT * 1e9)
+    steps = np.round(step_f).astype(np.int64)
+    if np.abs(step_f - steps).max() > 0.25 or len(np.unique(steps)) != len(steps):
+        raise DataFormatError(f"{ann_path}: annotation timestamps are not on a {1 / SENSOR_DT:.0f} Hz grid")
+    num_steps = int(steps[-1]) + 1
+
+    pose = poses.loc[stamps]
+    r_ego = quaternion_to_rotation(pose[["qw", "qx", "qy", "qz"]].to_numpy())  # [S, 3, 3]
+    t_ego = pose[["tx_m", "ty_m", "tz_m"]].to_numpy()  # [S, 3]
+    stamp_row = np.searchsorted(stamps, ann["timestamp_ns"].to_numpy(np.int64))
+    r_obj = quaternion_to_rotation(ann[["qw", "qx", "qy", "qz"]].to_numpy())
+    p_obj = ann[["tx_m", "ty_m", "tz_m"]].to_numpy()
+    p_city = np.einsum("nij,nj->ni", r_ego[stamp_row], p_obj) + t_ego[stamp_row]
+    yaw_city = yaw_of(r_ego[stamp_row] @ r_obj)
+
+    uuids, track_row = np.unique(ann["track_uuid"].to_numpy(str), return_inverse=True)
+    if len(np.unique(track_row * num_steps + steps[stamp_row])) != len(ann):
+        raise DataFormatError(f"{ann_path}: a track has two cuboids at the same timestamp")
+    a = len(uuids) + 1  # the ego is the last row
+    positions = np.zeros((a, num_steps, 2))
+    headings = np.zeros((a, num_steps))
+    valid = np.zeros((a, num_steps), dtype=bool)
+    positions[track_row, steps[stamp_row]] = p_city[:, :2]
+    headings[track_row, steps[stamp_row]] = yaw_city
+    valid[track_row, steps[stamp_row]] = True
+    positions[-1, steps] = t_ego[:, :2]
+    headings[-1, steps] = yaw_of(r_ego)
+    valid[-1, steps] = True
+
+    grouped = ann.groupby(track_row)
+    categories = grouped["category"].first().to_numpy(str)
+    actor_types = np.array([CATEGORIES.get(c, ActorType.STATIC) for c in categories] + [ActorType.VEHICLE], np.int8)
+    sizes = grouped[["length_m", "width_m"]].median().to_numpy(np.float64)
+    box_sizes = np.concatenate([sizes, [[4.9, 2.0]]])  # the AV2 ego (a Ford Fusion-sized car)
+    city = maps[0].stem.split("____")[-1].split("_")[0] if "____" in maps[0].stem else ""
+    return Scenario(
+        scenario_id=directory.name,
+        source="av2_sensor",
+        city=city,
+        dt=SENSOR_DT,
+        track_ids=[str(u) for u in uuids] + [EGO_TRACK_ID],
+        actor_types=actor_types,
+        positions=positions,
+        headings=headings,
+        velocities=_finite_difference_velocity(positions, valid, SENSOR_DT),
+        box_sizes=box_sizes,
+        valid=valid,
+        sdv_index=a - 1,
+        lane_graph=load_av2_map(maps[0]),
+        path=str(directory),
+    )
+
+
+def find_av2_sensor_logs(root: str | Path) -> list[Path]:
+    """Log folders under ``root`` (or ``root/sensor_logs``): those holding an annotations file. Sorted."""
+    root = Path(root)
+    if (root / "sensor_logs").is_dir():
+        root = root / "sensor_logs"
+    if not root.is_dir():
+        raise DataFormatError(f"{root}: AV2 sensor-log root not found")
+    return sorted(d for d in root.iterdir() if d.is_dir() and any((d / f).is_file() for f in ANNOTATION_FILES))
