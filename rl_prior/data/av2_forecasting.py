@@ -77,7 +77,9 @@ def _read_tracks(parquet: Path) -> pd.DataFrame:
     missing = [c for c in REQUIRED_COLUMNS if c not in table.column_names]
     if missing:
         raise DataFormatError(f"{parquet}: missing columns {missing}")
-    return table.select(list(REQUIRED_COLUMNS) + [c for c in ("num_timestamps",) if c in table.column_names]).to_pandas()
+    return table.select(
+        list(REQUIRED_COLUMNS) + [c for c in ("num_timestamps",) if c in table.column_names]
+    ).to_pandas()
 
 
 def load_av2_forecasting(directory: str | Path, split: str | None = None) -> Scenario:
@@ -107,7 +109,9 @@ def load_av2_forecasting(directory: str | Path, split: str | None = None) -> Sce
     max_step = int(timestep.max())
     num_steps = int(df["num_timestamps"].iloc[0]) if "num_timestamps" in df else max_step + 1
     if timestep.min() < 0 or max_step >= num_steps:
-        raise DataFormatError(f"{parquet}: timesteps span {timestep.min()}..{max_step}, expected 0..{num_steps - 1}")
+        raise DataFormatError(
+            f"{parquet}: timesteps span {timestep.min()}..{max_step}, expected 0..{num_steps - 1}"
+        )
     track_ids, track_row = np.unique(df["track_id"].to_numpy(str), return_inverse=True)
     if len(np.unique(track_row * num_steps + timestep)) != len(df):
         raise DataFormatError(f"{parquet}: a track has two rows for the same timestep")

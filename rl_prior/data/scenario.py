@@ -45,7 +45,12 @@ DEFAULT_BOX_SIZE: dict[ActorType, tuple[float, float]] = {
 }
 
 # Signal states are stored as int8 codes: the index in this tuple.
-SIGNAL_CODES: tuple[SignalState, ...] = (SignalState.UNKNOWN, SignalState.GREEN, SignalState.YELLOW, SignalState.RED)
+SIGNAL_CODES: tuple[SignalState, ...] = (
+    SignalState.UNKNOWN,
+    SignalState.GREEN,
+    SignalState.YELLOW,
+    SignalState.RED,
+)
 SIGNAL_CODE: dict[SignalState, int] = {s: i for i, s in enumerate(SIGNAL_CODES)}
 
 
@@ -124,7 +129,9 @@ class Scenario:
             if sig_id not in self.lane_graph.signals:
                 raise DataFormatError(f"{where}: signal states for unknown signal {sig_id}")
             if states.shape != (t,):
-                raise DataFormatError(f"{where}: signal {sig_id} states have shape {states.shape}, expected ({t},)")
+                raise DataFormatError(
+                    f"{where}: signal {sig_id} states have shape {states.shape}, expected ({t},)"
+                )
         if self.observed_steps is None:
             self.observed_steps = t
         if not 0 < self.observed_steps <= t:

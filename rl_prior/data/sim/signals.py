@@ -1,0 +1,36 @@
+"""A fixed-time traffic-signal controller: phases cycle green -> yellow -> all red, from an offset."""
+
+from __future__ import annotations
+
+from rl_prior.data.sim.layouts import Phase
+from rl_prior.maps.lane_graph import SignalState
+
+
+class SignalController:
+    """State of every signal at time ``t`` (s) for a cycle of ``phases`` started ``offset_s`` earlier."""
+
+    def __init__(self, phases: list[Phase], signal_ids: list[int], offset_s: float = 0.0) -> None:
+        self.phases = phases
+        self.signal_ids = list(signal_ids)
+        self.offset_s = offset_s
+        self.cycle_s = sum(p.green_s + p.yellow_s + p.all_red_s for p in phases)
+
+    def states(self, t: float) -> dict[int, SignalState]:
+        out = dict.fromkeys(self.signal_ids, SignalState.RED)
+        if not self.phases:
+            return out
+        u = (t + self.offset_s) % self.cycle_s
+        for phase in self.phases:
+            length = phase.green_s + phase.yellow_s + phase.all_red_s
+            if u < length:
+                if u < phase.green_s:
+                    state = SignalState.GREEN
+                elif u < phase.green_s + phase.yellow_s:
+                    state = SignalState.YELLOW
+                else:
+                    state = SignalState.RED
+                for sig in phase.signals:
+                    out[sig] = state
+                break
+            u -= length
+        return out
