@@ -20,10 +20,11 @@ META = "meta"
 POLICY = "policy"
 
 # context (policy input, actor frame)
-HISTORY = (CONTEXT, "history")  # [B, H, F] past states of the actor, oldest first
+HISTORY = (CONTEXT, "history")  # [B, H, F] past states, oldest first (F: rl_prior.data.HISTORY_FEATURES)
 HISTORY_VALID = (CONTEXT, "history_valid")  # [B, H] bool
 NEIGHBOURS = (CONTEXT, "neighbours")  # [B, N, H, F] past states of nearby actors, in this actor's frame
 NEIGHBOURS_VALID = (CONTEXT, "neighbours_valid")  # [B, N, H] bool
+NEIGHBOURS_TYPE = (CONTEXT, "neighbours_type")  # [B, N] int64 rl_prior.data.ActorType, -1 for padding
 RASTER = (CONTEXT, "raster")  # [B, C, X, Y] map input channels
 
 # prior (reward input, actor frame)
@@ -33,7 +34,7 @@ ROUTE_MASK = (PRIOR, "route_mask")  # [B, X, Y] bool: SDV route
 # ground truth
 FUTURE = (GROUND_TRUTH, "future")  # [B, T, 2] actor frame
 FUTURE_VALID = (GROUND_TRUTH, "future_valid")  # [B, T] bool
-ACTION_LABEL = (GROUND_TRUTH, "action")  # [B] int64, see rl_prior.data (straight/left/right/stationary)
+ACTION_LABEL = (GROUND_TRUTH, "action")  # [B] int64 rl_prior.data.ActionLabel: straight/left/right/stationary
 
 # meta
 WORLD_POSE = (META, "world_pose")  # [B, 3] (x, y, heading) of the actor frame in the world frame

@@ -1,6 +1,54 @@
 """Scenario data: one ``Scenario`` format, the Argoverse 2 readers, the highway-env simulator source,
-per-actor samples and their memory-mapped cache."""
+per-actor samples and their memory-mapped cache.
 
+- ``Scenario`` (``scenario.py``): tracks, SDV, lane graph, signal states over time, provenance.
+- ``load_av2_forecasting`` / ``load_av2_sensor_log``: the real data; ``simulate``: the simulator.
+- ``ScenarioSource`` / ``load_all``: a set of scenarios; a bad one is reported and skipped.
+- ``build_samples``: scenario -> per-actor TensorDict samples; ``build_cache`` / ``SampleDataset`` /
+  ``sample_loader``: the on-disk cache and a DataLoader over it; ``python -m rl_prior.data build-cache``.
+"""
+
+from rl_prior.data.actions import ActionLabel, action_labels
+from rl_prior.data.av2_forecasting import find_av2_forecasting, load_av2_forecasting
+from rl_prior.data.av2_sensor import find_av2_sensor_logs, load_av2_sensor_log
+from rl_prior.data.cache import SampleDataset, build_cache, cache_key, sample_loader
+from rl_prior.data.samples import (
+    HISTORY_FEATURES,
+    ActorState,
+    MapPriorsUnavailableError,
+    PriorMasks,
+    SampleConfig,
+    build_samples,
+    prediction_times,
+)
 from rl_prior.data.scenario import ActorType, DataFormatError, Scenario
+from rl_prior.data.sim.generate import SimConfig, generate_scenarios, simulate
+from rl_prior.data.sources import ScenarioSource, load_all
 
-__all__ = ["ActorType", "DataFormatError", "Scenario"]
+__all__ = [
+    "HISTORY_FEATURES",
+    "ActionLabel",
+    "ActorState",
+    "ActorType",
+    "DataFormatError",
+    "MapPriorsUnavailableError",
+    "PriorMasks",
+    "SampleConfig",
+    "SampleDataset",
+    "Scenario",
+    "ScenarioSource",
+    "SimConfig",
+    "action_labels",
+    "build_cache",
+    "build_samples",
+    "cache_key",
+    "find_av2_forecasting",
+    "find_av2_sensor_logs",
+    "generate_scenarios",
+    "load_all",
+    "load_av2_forecasting",
+    "load_av2_sensor_log",
+    "prediction_times",
+    "sample_loader",
+    "simulate",
+]

@@ -147,7 +147,10 @@ class Scenario:
 
     @property
     def has_future(self) -> bool:
-        """Whether anything is logged after the observed steps (False on the AV2 test split)."""
+        """Whether a future is logged: anything after the observed steps (False on the AV2 test split); a
+        source without a past/future split (``observed_steps == T``) logs its whole span."""
+        if self.observed_steps == self.num_steps:
+            return self.split != "test"
         return bool(self.valid[:, self.observed_steps :].any())
 
     def signal_states_at(self, step: int) -> dict[int, SignalState]:

@@ -1,0 +1,1 @@
+"""The highway-env simulator source: layouts, signal controller, rule-following vehicles, generation."""

@@ -1,0 +1,70 @@
+"""``python -m rl_prior.data build-cache ...``: build (or find) the sample cache of a scenario source.
+
+Examples::
+
+    python -m rl_prior.data build-cache --source highway_env --num-scenarios 1000 --workers 8
+    python -m rl_prior.data build-cache --source av2_forecasting --root /data/av2 --split train
+    python -m rl_prior.data build-cache --source av2_forecasting --split test --mode inference
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+from collections.abc import Sequence
+
+from rl_prior.data.cache import build_cache, default_cache_root
+from rl_prior.data.samples import SampleConfig
+from rl_prior.data.sources import SOURCES, ScenarioSource
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m rl_prior.data", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    b = sub.add_parser(
+        "build-cache", help="build the per-actor sample cache of a scenario source (or reuse it)"
+    )
+    b.add_argument("--source", choices=SOURCES, default="highway_env")
+    b.add_argument(
+        "--root", default=None, help="AV2 data root (default: $RL_PRIOR_DATA_ROOT or ../shared/data/av2)"
+    )
+    b.add_argument("--split", action="append", default=None, help="AV2 forecasting split(s), repeatable")
+    b.add_argument("--num-scenarios", type=int, default=100, help="simulator: scenarios to generate")
+    b.add_argument("--seed", type=int, default=0, help="simulator: first seed")
+    b.add_argument("--mode", choices=("train", "inference"), default="train")
+    b.add_argument(
+        "--prediction-stride", type=float, default=SampleConfig.prediction_stride_s, help="seconds"
+    )
+    b.add_argument("--cache-root", default=None, help=f"default: $RL_PRIOR_CACHE or {default_cache_root()}")
+    b.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1) - 1))
+    b.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    kwargs = {"splits": tuple(args.split)} if args.split else {}
+    source = ScenarioSource(
+        kind=args.source, root=args.root, num_scenarios=args.num_scenarios, seed=args.seed, **kwargs
+    )
+    config = SampleConfig(prediction_stride_s=args.prediction_stride)
+    info = build_cache(
+        source,
+        config,
+        mode=args.mode,
+        cache_root=args.cache_root,
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
+    summary = {
+        "cache": str(info.path),
+        "built": info.built,
+        "num_samples": info.num_samples,
+        "counts": info.manifest["counts"],
+        "failures": info.manifest["failures"],
+    }
+    print(json.dumps(summary, indent=1))
+    return 0

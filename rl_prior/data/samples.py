@@ -1,0 +1,339 @@
+"""Scenario + prediction time -> one sample per eligible vehicle, a TensorDict in the actor frame.
+
+A sample (keys in ``rl_prior.keys``) holds the actor's history and its neighbours' (``HISTORY_FEATURES``), the
+map input raster and the prior masks on a ``RasterGrid``, the logged future at ``waypoint_dt`` steps with
+validity, the action label (``rl_prior.data.actions``), the world pose and the indices of scenario, track and
+time. Eligible: a vehicle (``VEHICLE_TYPES``) valid at the prediction time with at least
+``min_history_steps`` logged history steps, moving or not; for training also at least one logged waypoint
+after the prediction time.
+
+The map priors and the input raster are injected (``PriorFactory``, ``RasterFn``): the defaults call
+``rl_prior.maps.priors.ScenarioPriors`` and ``rl_prior.maps.raster.input_raster``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Protocol
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from rl_prior import keys
+from rl_prior.data.actions import action_labels
+from rl_prior.data.scenario import VEHICLE_TYPES, Scenario
+from rl_prior.geometry import world_to_actor, wrap_angle
+from rl_prior.grid import RasterGrid
+from rl_prior.maps.lane_graph import LaneGraph, SignalState
+
+HISTORY_FEATURES: tuple[str, ...] = ("x", "y", "cos_heading", "sin_heading", "vx", "vy", "length", "width")
+"""Per-step features of ``HISTORY`` and ``NEIGHBOURS`` in the sampled actor's frame (m, m/s); 0 if invalid."""
+
+
+class MapPriorsUnavailableError(RuntimeError):
+    """The default map-prior producers (``rl_prior.maps.priors`` / ``rl_prior.maps.raster``) are missing."""
+
+
+@dataclass(frozen=True)
+class ActorState:
+    """An actor at the prediction time, world frame: box centre, heading, box size, speed."""
+
+    position: np.ndarray
+    heading: float
+    length: float
+    width: float
+    speed: float
+
+
+@dataclass(frozen=True)
+class PriorMasks:
+    """The paper's prior inputs in the actor frame: reachable lanes and SDV route, ``[X, Y]`` bool each."""
+
+    reachable: np.ndarray
+    route: np.ndarray
+
+
+class PriorFactory(Protocol):
+    """Per scenario and prediction time, returns the per-actor mask producer.
+
+    ``sdv_future [T, 2]`` is the SDV's logged world positions at the waypoint times (NaN where not logged);
+    the route is derived from it. The returned callable maps an ``ActorState`` to its ``PriorMasks``.
+    """
+
+    def __call__(
+        self,
+        graph: LaneGraph,
+        signal_states: Mapping[int, SignalState],
+        sdv: ActorState,
+        sdv_future: np.ndarray,
+        grid: RasterGrid,
+    ) -> Callable[[ActorState], PriorMasks]: ...
+
+
+class RasterFn(Protocol):
+    """The model's map input for one actor: ``[C, X, Y]`` float32 in its frame."""
+
+    def __call__(
+        self, graph: LaneGraph, signal_states: Mapping[int, SignalState], actor: ActorState, grid: RasterGrid
+    ) -> np.ndarray: ...
+
+
+def map_prior_factory(
+    graph: LaneGraph,
+    signal_states: Mapping[int, SignalState],
+    sdv: ActorState,
+    sdv_future: np.ndarray,
+    grid: RasterGrid,
+) -> Callable[[ActorState], PriorMasks]:
+    """The default ``PriorFactory``: ``rl_prior.maps.priors.ScenarioPriors`` (traffic rules, lane association,
+    reachable lanes, SDV route, rasterised on ``grid``)."""
+    try:
+        from rl_prior.maps.priors import MapPriorConfig, ScenarioPriors
+    except ImportError as err:
+        raise MapPriorsUnavailableError(
+            "rl_prior.maps.priors.ScenarioPriors is not available (the map-priors part is missing); "
+            "pass prior_factory=... to build samples without it"
+        ) from err
+    scene = ScenarioPriors(
+        graph,
+        signal_states,
+        sdv_position=sdv.position,
+        sdv_heading=sdv.heading,
+        sdv_future=sdv_future,
+        sdv_length=sdv.length,
+        sdv_width=sdv.width,
+        sdv_speed=sdv.speed,
+        config=MapPriorConfig(grid=grid),
+    )
+
+    def actor_masks(actor: ActorState) -> PriorMasks:
+        p = scene.actor(actor.position, actor.heading, actor.length, actor.width, actor.speed)
+        return PriorMasks(reachable=p.reachable_mask, route=p.route_mask)
+
+    return actor_masks
+
+
+def map_input_raster(
+    graph: LaneGraph, signal_states: Mapping[int, SignalState], actor: ActorState, grid: RasterGrid
+) -> np.ndarray:
+    """The default ``RasterFn``: ``rl_prior.maps.raster.input_raster``."""
+    try:
+        from rl_prior.maps.raster import input_raster
+    except ImportError as err:
+        raise MapPriorsUnavailableError(
+            "rl_prior.maps.raster.input_raster is not available (the map-priors part is missing); "
+            "pass raster_fn=... to build samples without it"
+        ) from err
+    return input_raster(graph, signal_states, actor.position, actor.heading, grid)
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    """What a sample holds; part of the cache key."""
+
+    history_steps: int = 11  # past states including the current one
+    history_dt: float = 0.1  # s between history steps
+    min_history_steps: int = 5  # logged history steps an actor needs to be sampled
+    num_waypoints: int = 11  # T: ground-truth waypoints, the first at the prediction time (0..5 s)
+    waypoint_dt: float = 0.5  # s between waypoints
+    prediction_stride_s: float = 1.0  # s between the prediction times taken from one scenario
+    max_neighbours: int = 16  # N nearest actors (any type but static) kept for interaction
+    neighbour_radius_m: float = 50.0
+    grid: RasterGrid = field(default_factory=RasterGrid)
+    raster_dtype: str = "float16"  # the input raster's storage type (its channels are 0/1 and cos/sin)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class SampleCounts:
+    """What building samples from scenarios did (counted, reported by the cache build)."""
+
+    scenarios: int = 0
+    samples: int = 0
+    skipped_no_future: int = 0  # test-split (observed-only) scenarios skipped in training mode
+    scenarios_without_samples: int = 0
+
+    def add(self, other: SampleCounts) -> None:
+        for name in self.__dataclass_fields__:
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+
+
+def _steps(seconds: float, dt: float, what: str) -> int:
+    n = seconds / dt
+    if abs(n - round(n)) > 1e-6 or round(n) < 1:
+        raise ValueError(
+            f"SampleConfig: {what} {seconds} s is not a positive multiple of the scenario dt {dt} s"
+        )
+    return round(n)
+
+
+def prediction_times(scenario: Scenario, config: SampleConfig, mode: str = "train") -> list[int]:
+    """Prediction steps of a scenario: in ``"inference"`` mode the last observed step; in ``"train"`` mode
+    every ``prediction_stride_s`` with the full history and horizon inside the track length, aligned on the
+    last observed step (AV2: step 49), and none for a scenario without a future."""
+    if mode == "inference":
+        return [scenario.observed_steps - 1]
+    if mode != "train":
+        raise ValueError(f"prediction_times: mode must be 'train' or 'inference', got {mode!r}")
+    if not scenario.has_future:
+        return []
+    h = _steps(config.history_dt, scenario.dt, "history_dt") * (config.history_steps - 1)
+    horizon = _steps(config.waypoint_dt, scenario.dt, "waypoint_dt") * (config.num_waypoints - 1)
+    stride = _steps(config.prediction_stride_s, scenario.dt, "prediction_stride_s")
+    first, last = h, scenario.num_steps - 1 - horizon
+    if last < first:
+        return []
+    anchor = min(scenario.observed_steps - 1, last)
+    return list(range(anchor - ((anchor - first) // stride) * stride, last + 1, stride))
+
+
+def _features(
+    s: Scenario, rows: np.ndarray, steps: np.ndarray, pose: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``HISTORY_FEATURES`` of tracks ``rows [...]`` at ``steps [H]`` in the frames ``pose [..., 3]``.
+
+    Returns ``(features [..., H, F] float32, valid [..., H] bool)``; indices out of range are invalid."""
+    inside = (steps >= 0) & (steps < s.num_steps)
+    st = np.clip(steps, 0, s.num_steps - 1)
+    valid = s.valid[rows[..., None], st] & inside
+    p = pose[..., None, :]
+    xy = world_to_actor(s.positions[rows[..., None], st], p)
+    dh = wrap_angle(s.headings[rows[..., None], st] - p[..., 2])
+    c, sn = np.cos(p[..., 2]), np.sin(p[..., 2])
+    v = s.velocities[rows[..., None], st]
+    vx, vy = c * v[..., 0] + sn * v[..., 1], -sn * v[..., 0] + c * v[..., 1]
+    box = np.broadcast_to(s.box_sizes[rows][..., None, :], (*valid.shape, 2))
+    feats = np.concatenate(
+        [xy, np.cos(dh)[..., None], np.sin(dh)[..., None], vx[..., None], vy[..., None], box], -1
+    )
+    feats[~valid] = 0.0
+    return feats.astype(np.float32), valid
+
+
+def build_samples(
+    scenario: Scenario,
+    config: SampleConfig = SampleConfig(),
+    *,
+    scenario_index: int = 0,
+    mode: str = "train",
+    prior_factory: PriorFactory = map_prior_factory,
+    raster_fn: RasterFn = map_input_raster,
+) -> tuple[TensorDict | None, SampleCounts]:
+    """All samples of a scenario (every prediction time, every eligible vehicle), batch ``[B]``; None if none.
+
+    ``mode="train"`` skips (and counts) a scenario with no logged future; ``"inference"`` samples the last
+    observed step whatever the future holds.
+    """
+    s = scenario
+    counts = SampleCounts(scenarios=1)
+    times = prediction_times(s, config, mode)
+    if mode == "train" and not s.has_future:
+        counts.skipped_no_future = 1
+        return None, counts
+    hist_stride = _steps(config.history_dt, s.dt, "history_dt")
+    wp_stride = _steps(config.waypoint_dt, s.dt, "waypoint_dt")
+    is_vehicle = np.isin(s.actor_types, [int(t) for t in VEHICLE_TYPES])
+    can_neighbour = s.actor_types != 5  # ActorType.STATIC
+    grid = config.grid
+    raster_dtype = getattr(torch, config.raster_dtype)
+    parts: list[TensorDict] = []
+    for t0 in times:
+        hist_steps = t0 - hist_stride * np.arange(config.history_steps - 1, -1, -1)
+        fut_steps = t0 + wp_stride * np.arange(config.num_waypoints)
+        hist_valid = s.valid[:, np.clip(hist_steps, 0, None)] & (hist_steps >= 0)
+        fut_in = fut_steps < s.num_steps
+        fut_valid_all = s.valid[:, np.clip(fut_steps, None, s.num_steps - 1)] & fut_in
+        eligible = is_vehicle & s.valid[:, t0] & (hist_valid.sum(1) >= config.min_history_steps)
+        if mode == "train":
+            eligible &= fut_valid_all[:, 1:].any(1)
+        rows = np.flatnonzero(eligible)
+        if len(rows) == 0:
+            continue
+        pose = np.concatenate([s.positions[rows, t0], s.headings[rows, t0, None]], -1)  # [B, 3]
+        history, history_valid = _features(s, rows, hist_steps, pose)
+        # neighbours: the nearest other actors present at t0, in each sampled actor's frame
+        present = np.flatnonzero(s.valid[:, t0] & can_neighbour)
+        dist = np.linalg.norm(s.positions[present, t0][None] - pose[:, None, :2], axis=-1)  # [B, P]
+        dist[present[None, :] == rows[:, None]] = np.inf
+        dist[dist > config.neighbour_radius_m] = np.inf
+        n = config.max_neighbours
+        order = np.argsort(dist, axis=1, kind="stable")[:, :n]
+        if order.shape[1] < n:
+            order = np.pad(order, ((0, 0), (0, n - order.shape[1])))
+            dist = np.pad(dist, ((0, 0), (0, n - dist.shape[1])), constant_values=np.inf)
+        nb_rows = present[order] if len(present) else np.zeros_like(order)
+        nb_ok = np.isfinite(np.take_along_axis(dist, order, 1))  # [B, N]
+        neighbours, nb_valid = _features(
+            s, nb_rows, hist_steps, np.broadcast_to(pose[:, None], (*order.shape, 3))
+        )
+        nb_valid &= nb_ok[..., None]
+        neighbours[~nb_valid] = 0.0
+        nb_type = np.where(nb_ok, s.actor_types[nb_rows], -1).astype(np.int64)
+
+        fut_st = np.clip(fut_steps, None, s.num_steps - 1)
+        future = world_to_actor(s.positions[rows[:, None], fut_st], pose[:, None])  # [B, T, 2]
+        future_heading = wrap_angle(s.headings[rows[:, None], fut_st] - pose[:, None, 2])
+        future_valid = fut_valid_all[rows]
+        future[~future_valid] = 0.0
+        labels = action_labels(future, future_heading, future_valid, config.waypoint_dt)
+
+        # map priors and raster: one producer per (scenario, t0), one call per actor
+        signal_states = s.signal_states_at(t0)
+        sdv = s.sdv_index
+        sdv_future = np.where(fut_valid_all[sdv, :, None], s.positions[sdv, fut_st], np.nan)
+        masks_of = prior_factory(s.lane_graph, signal_states, _actor_state(s, sdv, t0), sdv_future, grid)
+        reach = np.zeros((len(rows), *grid.shape), dtype=bool)
+        route = np.zeros_like(reach)
+        raster = None
+        for i, r in enumerate(rows):
+            actor = _actor_state(s, r, t0)
+            m = masks_of(actor)
+            reach[i], route[i] = m.reachable, m.route
+            channels = raster_fn(s.lane_graph, signal_states, actor, grid)
+            if raster is None:
+                raster = torch.empty((len(rows), *channels.shape), dtype=raster_dtype)
+            raster[i] = torch.from_numpy(np.ascontiguousarray(channels))
+
+        b = len(rows)
+        parts.append(
+            TensorDict(
+                {
+                    keys.HISTORY: torch.from_numpy(history),
+                    keys.HISTORY_VALID: torch.from_numpy(history_valid),
+                    keys.NEIGHBOURS: torch.from_numpy(neighbours),
+                    keys.NEIGHBOURS_VALID: torch.from_numpy(nb_valid),
+                    keys.NEIGHBOURS_TYPE: torch.from_numpy(nb_type),
+                    keys.RASTER: raster,
+                    keys.REACHABLE_MASK: torch.from_numpy(reach),
+                    keys.ROUTE_MASK: torch.from_numpy(route),
+                    keys.FUTURE: torch.from_numpy(future.astype(np.float32)),
+                    keys.FUTURE_VALID: torch.from_numpy(future_valid),
+                    keys.ACTION_LABEL: torch.from_numpy(labels),
+                    keys.WORLD_POSE: torch.from_numpy(pose),
+                    keys.SCENARIO_INDEX: torch.full((b,), scenario_index, dtype=torch.int64),
+                    keys.TRACK_INDEX: torch.from_numpy(rows.astype(np.int64)),
+                    keys.TIME_INDEX: torch.full((b,), t0, dtype=torch.int64),
+                },
+                batch_size=[b],
+            )
+        )
+    if not parts:
+        counts.scenarios_without_samples = 1
+        return None, counts
+    out = torch.cat(parts) if len(parts) > 1 else parts[0]
+    counts.samples = out.batch_size[0]
+    return out, counts
+
+
+def _actor_state(s: Scenario, row: int, t: int) -> ActorState:
+    return ActorState(
+        position=s.positions[row, t].copy(),
+        heading=float(s.headings[row, t]),
+        length=float(s.box_sizes[row, 0]),
+        width=float(s.box_sizes[row, 1]),
+        speed=float(np.linalg.norm(s.velocities[row, t])),
+    )
