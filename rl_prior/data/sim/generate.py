@@ -39,8 +39,8 @@ class SimConfig:
 class SimStats:
     """Counts of the rule events recorded after the warm-up (what the traffic-rule tests measure)."""
 
-    red_faced: int = 0  # first in lane within 15 m of a red stop line (and reached the intersection later)
-    red_faced_by_runners: int = 0
+    red_faced: int = 0  # first in lane within 15 m of a red stop line
+    red_faced_by_runners: int = 0  # ... by red-light runners who reached the intersection in the recording
     red_entries_by_runners: int = 0
     red_entries_by_compliant: int = 0
     solid_sections: int = 0  # entries into a lane with a solid divider beside it
@@ -57,9 +57,9 @@ class SimStats:
         faced_runner: set[int] = set()
         crosser_in_section: set[int] = set()
         for kind, vid, info in events:
-            if kind == "red_faced" and vid in entered:
+            if kind == "red_faced":
                 st.red_faced += 1
-                if info["runner"]:
+                if info["runner"] and vid in entered:
                     st.red_faced_by_runners += 1
                     faced_runner.add(vid)
             elif kind == "red_entry":

@@ -3,8 +3,9 @@
 ``RuleVehicle`` is highway-env's ``IDMVehicle`` (IDM car following, MOBIL lane changes, its steering and
 bicycle dynamics) with what highway-env lacks added on top:
 
-- traffic signals: a red stop line is a stationary obstacle for IDM, and so is a yellow one the vehicle can
-  still stop at comfortably; red-light runners ignore signals;
+- traffic signals: a red stop line is a stationary obstacle for IDM; at a yellow the vehicle decides once
+  (stop if it can comfortably, else go on, even if it turns red before the line); red-light runners
+  ignore signals. Running a red = the front of the box crossing the stop line on red;
 - markings: lane changes only across dashed dividers (MOBIL, or mandatory towards the lanes of the planned
   turn); solid-line crossers also change lane once across a solid divider in each solid section they enter;
 - lane successors and turns from the layout (``LaneInfo``), and a lane search limited to the lanes around
@@ -71,6 +72,9 @@ class RuleVehicle(IDMVehicle):
         self._faced_red: set[LaneIndex] = set()
         self._solid_section: LaneIndex | None = None
         self._cross_at = np.inf
+        self._to_front = np.inf  # distance from the box front to the stop line ahead, last step
+        self._yellow_lane: LaneIndex | None = None
+        self._yellow_go = False
         self.randomize_behavior()
 
     # --- route -------------------------------------------------------------------------------------------
@@ -126,13 +130,18 @@ class RuleVehicle(IDMVehicle):
             if self.world.leader_on_lane(self, self.lane_index, s) is None:
                 self._faced_red.add(self.lane_index)
                 self.world.event("red_faced", self, runner=self.red_light_runner)
+        # crossing the stop line (the front of the box) on red is what running a red light means
+        if state is SignalState.RED and self._to_front >= 0.0 > to_front:
+            self.world.event("red_entry", self, runner=self.red_light_runner)
+        self._to_front = to_front
         if self.red_light_runner:
             return None
-        must_stop = state is SignalState.RED or (
-            state is SignalState.YELLOW
-            and self.speed**2 <= 2 * COMFORT_DECEL * max(to_front - STOP_GAP_M, 0.0)
-        )
-        if not must_stop or to_front < -0.5:
+        if state is SignalState.YELLOW and self._yellow_lane != self.lane_index:
+            # decided once, at the first yellow seen: stop if it comfortably can, else go (and keep going)
+            self._yellow_lane = self.lane_index
+            self._yellow_go = self.speed**2 > 2 * COMFORT_DECEL * max(to_front - STOP_GAP_M, 0.0)
+        committed = self._yellow_lane == self.lane_index and self._yellow_go
+        if state is SignalState.GREEN or committed or to_front < -0.5:
             return None
         return to_front - STOP_GAP_M + self.DISTANCE_WANTED
 
@@ -239,8 +248,6 @@ class RuleVehicle(IDMVehicle):
         info = layout.lanes[new]
         if info.signal is not None:
             self.world.event("movement", self, movement=info.movement)
-            if self.world.signal_states[info.signal] is SignalState.RED:
-                self.world.event("red_entry", self, runner=self.red_light_runner)
         mark = layout.divider(old, new)
         nxt_old = self.next_lane(old)
         if mark is None and nxt_old is not None:  # a lane change finished on the next section's lanes

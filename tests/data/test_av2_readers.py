@@ -1,0 +1,165 @@
+"""The Argoverse 2 readers on the real sample files (expected counts, frames, the test split, bad files)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import shapely
+
+from rl_prior.data import DataFormatError, ScenarioSource, load_all, load_av2_forecasting, load_av2_sensor_log
+from rl_prior.data.av2_forecasting import find_av2_forecasting
+from rl_prior.data.av2_sensor import find_av2_sensor_logs, quaternion_to_rotation, yaw_of
+from rl_prior.data.scenario import VEHICLE_TYPES
+from rl_prior.maps.av2_map import MapFormatError
+
+pytestmark = pytest.mark.av2
+
+VAL = "0a1e6f0a-1817-4a98-b02e-db8c9327d151"
+TRAIN = "0a0a2bb7-c4f4-44cd-958a-9ee15cb34aca"
+TEST = "0a0af725-fbc3-41de-b969-3be718f694e2"
+
+
+def _forecasting(av2_root: Path, sid: str) -> Path:
+    return av2_root / "forecasting" / sid
+
+
+@pytest.mark.parametrize(
+    ("sid", "tracks", "lanes", "city"),
+    [(VAL, 58, 71, "austin"), (TRAIN, 40, 53, "pittsburgh"), (TEST, 19, 134, "austin")],
+)
+def test_forecasting_counts(av2_root, sid, tracks, lanes, city):
+    s = load_av2_forecasting(_forecasting(av2_root, sid))
+    rows = pd.read_parquet(_forecasting(av2_root, sid) / f"scenario_{sid}.parquet")
+    assert (s.num_tracks, s.num_steps, len(s.lane_graph.segments), s.city) == (tracks, 110, lanes, city)
+    assert s.valid.sum() == len(rows)  # one valid step per row
+    assert s.track_ids[s.sdv_index] == "AV"
+    assert s.track_ids[s.focal_index] == rows["focal_track_id"].iloc[0]
+    # every row lands where it belongs
+    r = rows.sample(50, random_state=0)
+    idx = [s.track_ids.index(t) for t in r["track_id"]]
+    np.testing.assert_array_equal(s.positions[idx, r["timestep"]], r[["position_x", "position_y"]].to_numpy())
+    np.testing.assert_array_equal(s.headings[idx, r["timestep"]], r["heading"].to_numpy())
+
+
+def test_forecasting_test_split_is_past_only(av2_root):
+    s = load_av2_forecasting(_forecasting(av2_root, TEST))
+    assert s.split == "test" and not s.has_future
+    assert s.valid[:, :50].any() and not s.valid[:, 50:].any()
+    full = load_av2_forecasting(_forecasting(av2_root, VAL))
+    assert full.has_future and full.split == ""
+
+
+def test_full_dataset_layout(av2_root, tmp_path):
+    """``root/train|val|test/<id>/``: found per split, the split taken from the folder."""
+    for split, sid in (("train", TRAIN), ("val", VAL), ("test", TEST)):
+        (tmp_path / split).mkdir()
+        (tmp_path / split / sid).symlink_to(_forecasting(av2_root, sid), target_is_directory=True)
+    found = find_av2_forecasting(tmp_path)
+    assert [p.parent.name for p in found] == ["test", "train", "val"]
+    assert [load_av2_forecasting(p).split for p in found] == ["test", "train", "val"]
+    assert [p.name for p in find_av2_forecasting(tmp_path, ("train",))] == [TRAIN]
+
+
+def _copy_scenarios(av2_root: Path, dest: Path) -> Path:
+    root = dest / "forecasting"
+    for sid in (VAL, TRAIN, TEST):
+        shutil.copytree(_forecasting(av2_root, sid), root / sid)
+    return root
+
+
+def test_truncated_parquet_names_the_file_and_scan_skips_it(av2_root, tmp_path):
+    root = _copy_scenarios(av2_root, tmp_path)
+    bad = root / TRAIN / f"scenario_{TRAIN}.parquet"
+    bad.write_bytes(bad.read_bytes()[: bad.stat().st_size // 2])
+    with pytest.raises(DataFormatError, match=f"{bad}.*truncated"):
+        load_av2_forecasting(root / TRAIN)
+    scenarios, failures = load_all(ScenarioSource("av2_forecasting", root=str(tmp_path)))
+    assert sorted(s.scenario_id for s in scenarios) == sorted([VAL, TEST])
+    assert len(failures) == 1 and str(bad) in failures[0].error
+
+
+def test_missing_and_inconsistent_files(av2_root, tmp_path):
+    root = _copy_scenarios(av2_root, tmp_path)
+    archive = root / VAL / f"log_map_archive_{VAL}.json"
+    archive.write_text(archive.read_text()[:1000])
+    with pytest.raises(MapFormatError, match=str(archive)):
+        load_av2_forecasting(root / VAL)
+    archive.unlink()
+    with pytest.raises(DataFormatError, match=f"{archive}: map archive not found"):
+        load_av2_forecasting(root / VAL)
+    tracks = root / TRAIN / f"scenario_{TRAIN}.parquet"
+    df = pd.read_parquet(tracks)
+    pd.concat([df, df.iloc[:1]]).to_parquet(tracks)
+    with pytest.raises(DataFormatError, match="two rows for the same timestep"):
+        load_av2_forecasting(root / TRAIN)
+    df.drop(columns=["heading"]).to_parquet(tracks)
+    with pytest.raises(DataFormatError, match=r"missing columns \['heading'\]"):
+        load_av2_forecasting(root / TRAIN)
+
+
+def test_quaternion_yaw_closed_form():
+    theta = np.array([-3.0, -1.0, 0.0, 0.5, 2.5])
+    q = np.stack([np.cos(theta / 2), 0 * theta, 0 * theta, np.sin(theta / 2)], -1)
+    np.testing.assert_allclose(yaw_of(quaternion_to_rotation(q)), theta, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def sensor_logs(av2_root):
+    return [load_av2_sensor_log(p) for p in find_av2_sensor_logs(av2_root)]
+
+
+def test_sensor_logs_counts(sensor_logs):
+    assert [(s.city, s.num_steps, s.dt) for s in sensor_logs] == [("MIA", 157, 0.1), ("PIT", 156, 0.1)]
+    for s in sensor_logs:
+        assert s.track_ids[s.sdv_index] == "ego" and s.valid[s.sdv_index].all()
+
+
+def _moving_vehicle_points(s):
+    vehicle = np.isin(s.actor_types, [int(t) for t in VEHICLE_TYPES])
+    moving = np.linalg.norm(s.velocities, axis=-1) > 1.0
+    return s.positions[s.valid & vehicle[:, None] & moving]
+
+
+def test_sensor_tracks_land_on_the_map(sensor_logs):
+    """Moving vehicles composed into the city frame lie on the drivable area (>= 95 %, measured 98 % /
+    96 %) and inside lane polygons (>= 65 %, measured 70 % / 85 %); left in the ego frame almost none do."""
+    for s in sensor_logs:
+        pts = _moving_vehicle_points(s)
+        assert len(pts) > 1000
+        drivable = shapely.unary_union([shapely.Polygon(p) for p in s.lane_graph.drivable_areas])
+        lanes = shapely.unary_union([shapely.Polygon(seg.polygon) for seg in s.lane_graph.vehicle_segments()])
+        assert shapely.contains_xy(drivable, pts[:, 0], pts[:, 1]).mean() >= 0.95
+        assert shapely.contains_xy(lanes, pts[:, 0], pts[:, 1]).mean() >= 0.65
+        # the same points relative to the ego (no pose composition) miss the map
+        ego = s.positions[s.sdv_index][None].repeat(s.num_tracks, 0)[s.valid]
+        rel = s.positions[s.valid] - ego
+        assert shapely.contains_xy(drivable, rel[:, 0], rel[:, 1]).mean() < 0.2
+
+
+def test_sensor_headings_match_motion(sensor_logs):
+    """City-frame yaw (ego rotation composed with the cuboid's) points along the finite-difference motion."""
+    for s in sensor_logs:
+        speed = np.linalg.norm(s.velocities, axis=-1)
+        moving = s.valid & (speed > 3.0)
+        direction = np.arctan2(s.velocities[..., 1], s.velocities[..., 0])
+        err = np.abs((direction - s.headings + np.pi) % (2 * np.pi) - np.pi)[moving]
+        assert np.median(err) < 0.1
+
+
+def test_sensor_bad_files(av2_root, tmp_path):
+    log = find_av2_sensor_logs(av2_root)[1]
+    copy = tmp_path / log.name
+    shutil.copytree(log, copy)
+    poses = copy / "city_SE3_egovehicle.feather"
+    df = pd.read_feather(poses)
+    ann = pd.read_feather(copy / "annotations.feather")
+    df[df.timestamp_ns != ann.timestamp_ns.iloc[-1]].reset_index(drop=True).to_feather(poses)
+    with pytest.raises(DataFormatError, match=f"{poses}: no ego pose for 1 annotation timestamps"):
+        load_av2_sensor_log(copy)
+    poses.write_bytes(b"not a feather file")
+    with pytest.raises(DataFormatError, match=f"{poses}: unreadable or truncated"):
+        load_av2_sensor_log(copy)

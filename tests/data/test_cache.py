@@ -1,0 +1,83 @@
+"""The sample cache: built once, reused, keyed by the config; bad scenarios listed and skipped; the loader."""
+
+from __future__ import annotations
+
+import shutil
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from rl_prior import keys
+from rl_prior.data import SampleConfig, SampleDataset, ScenarioSource, SimConfig, build_cache, sample_loader
+
+from .test_samples import PRODUCERS
+
+SHORT_SIM = SimConfig(warmup_s=2.0, duration_s=6.5)  # the shortest that fits 1 s of history and 5 s ahead
+
+
+def test_cache_is_built_once_and_reused(tmp_path):
+    source = ScenarioSource("highway_env", num_scenarios=1, seed=1, sim=SHORT_SIM)
+    first = build_cache(source, cache_root=tmp_path, progress=False, **PRODUCERS)
+    assert first.built and first.num_samples > 0
+    assert first.manifest["counts"]["scenarios"] == 1 and first.manifest["failures"] == []
+    assert first.manifest["scenario_ids"] == ["multi_lane_road-1"]
+    files = {p: p.stat().st_mtime_ns for p in first.path.rglob("*") if p.is_file()}
+    start = time.perf_counter()
+    second = build_cache(source, cache_root=tmp_path, progress=False, **PRODUCERS)
+    assert not second.built and second.path == first.path and second.num_samples == first.num_samples
+    assert {
+        p: p.stat().st_mtime_ns for p in first.path.rglob("*") if p.is_file()
+    } == files  # nothing rewritten
+    assert time.perf_counter() - start < 1.0
+    # another config is another cache
+    other = build_cache(
+        source, SampleConfig(max_neighbours=4), cache_root=tmp_path, progress=False, **PRODUCERS
+    )
+    assert other.built and other.key != first.key and other.path != first.path
+    assert SampleDataset(other.path).samples[keys.NEIGHBOURS].shape[1] == 4
+
+
+def test_dataset_and_loader_read_the_cache(tmp_path):
+    source = ScenarioSource("highway_env", num_scenarios=1, sim=SHORT_SIM)
+    info = build_cache(source, cache_root=tmp_path, progress=False, **PRODUCERS)
+    ds = SampleDataset(info.path)
+    assert len(ds) == info.num_samples
+    one = ds[3]
+    assert one[keys.FUTURE].shape == (11, 2) and one[keys.HISTORY].shape == (11, 8)
+    batch = next(
+        iter(sample_loader(ds, batch_size=8, shuffle=True, generator=torch.Generator().manual_seed(0)))
+    )
+    assert batch.batch_size == torch.Size([8]) and batch[keys.REACHABLE_MASK].shape == (8, 200, 160)
+    idx = batch[keys.TRACK_INDEX], batch[keys.TIME_INDEX]
+    match = [
+        (ds.samples[keys.TRACK_INDEX] == i) & (ds.samples[keys.TIME_INDEX] == t)
+        for i, t in zip(*idx, strict=True)
+    ]
+    assert all(int(m.sum()) == 1 for m in match)
+    with pytest.raises(FileNotFoundError, match="not a complete sample cache"):
+        SampleDataset(tmp_path)
+
+
+@pytest.mark.av2
+def test_bad_scenario_is_listed_and_skipped(av2_root, tmp_path):
+    data = tmp_path / "av2"
+    for sid in ("0a1e6f0a-1817-4a98-b02e-db8c9327d151", "0a0a2bb7-c4f4-44cd-958a-9ee15cb34aca"):
+        shutil.copytree(av2_root / "forecasting" / sid, data / "forecasting" / sid)
+    bad = data / "forecasting" / "0a0a2bb7-c4f4-44cd-958a-9ee15cb34aca"
+    (bad / "scenario_0a0a2bb7-c4f4-44cd-958a-9ee15cb34aca.parquet").write_bytes(b"PAR1 truncated")
+    info = build_cache(
+        ScenarioSource("av2_forecasting", root=str(data)),
+        cache_root=tmp_path / "cache",
+        progress=False,
+        **PRODUCERS,
+    )
+    failures = info.manifest["failures"]
+    assert (
+        len(failures) == 1
+        and "scenario_0a0a2bb7" in failures[0]["error"]
+        and "truncated" in failures[0]["error"]
+    )
+    ds = SampleDataset(info.path)
+    assert set(np.unique(ds.samples[keys.SCENARIO_INDEX].numpy())) == {1}  # the good one (index 1 sorted)

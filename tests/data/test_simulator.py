@@ -1,0 +1,130 @@
+"""The highway-env simulator source: determinism, traffic rules and their violators, turning movements."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rl_prior.data import SimConfig, generate_scenarios, simulate
+from rl_prior.data.sim.generate import SimStats, simulate_with_stats
+from rl_prior.data.sim.layouts import four_way_intersection
+from rl_prior.data.sim.signals import SignalController
+from rl_prior.data.sim.world import TrafficConfig
+from rl_prior.maps.lane_graph import MarkType, SignalState
+
+INTERSECTION = ("four_way_intersection",)
+ROAD = ("multi_lane_road",)
+
+
+def _config(layouts, runners: float, crossers: float, **kw) -> SimConfig:
+    traffic = TrafficConfig(red_light_runner_fraction=runners, solid_line_crosser_fraction=crossers)
+    return SimConfig(layouts=layouts, traffic=traffic, **kw)
+
+
+def _stats(seeds, config) -> SimStats:
+    total = SimStats()
+    for seed in seeds:
+        total = total.merge(simulate_with_stats(seed, config)[1])
+    return total
+
+
+def test_same_seed_same_scenario():
+    config = SimConfig(warmup_s=2.0, duration_s=3.0)
+    a, b, c = simulate(3, config), simulate(3, config), simulate(5, config)
+    for name in ("positions", "headings", "velocities", "valid", "box_sizes"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert a.sdv_index == b.sdv_index and a.sdv_route == b.sdv_route
+    assert {k: v.tolist() for k, v in a.signal_states.items()} == {
+        k: v.tolist() for k, v in b.signal_states.items()
+    }
+    assert a.positions.shape != c.positions.shape or not np.array_equal(a.positions, c.positions)
+
+
+def test_signal_cycle():
+    """Each phase: green, then 3 s yellow, then 1.5 s all red; one phase green at a time."""
+    layout = four_way_intersection()
+    ctl = SignalController(layout.phases, list(layout.signals), offset_s=0.0)
+    assert ctl.cycle_s == pytest.approx(10 + 6 + 10 + 6 + 4 * 4.5)
+    assert ctl.states(0.0)[0] is SignalState.GREEN and ctl.states(0.0)[4] is SignalState.GREEN
+    assert ctl.states(0.0)[1] is SignalState.RED
+    assert ctl.states(10.5)[0] is SignalState.YELLOW and ctl.states(13.5)[0] is SignalState.RED
+    assert ctl.states(14.6)[1] is SignalState.GREEN and ctl.states(ctl.cycle_s + 0.1)[0] is SignalState.GREEN
+    for t in np.arange(0.0, ctl.cycle_s, 0.1):
+        green = [sig for sig, st in ctl.states(t).items() if st is not SignalState.RED]
+        assert len(green) in (0, 2)  # the two opposing approaches of one phase, or all red
+
+
+def test_export_holds_signals_markings_and_a_routed_sdv():
+    s = simulate(0, SimConfig(layouts=INTERSECTION, warmup_s=2.0, duration_s=3.0))
+    g = s.lane_graph
+    assert s.source == "highway_env" and s.num_steps == 30 and s.dt == 0.1
+    assert len(g.signals) == 8 and set(s.signal_states) == set(g.signals)
+    governed = {lane for sig in g.signals.values() for lane in sig.governed_lanes}
+    assert len(governed) == 4 * 4 and all(g.segments[lane].is_intersection for lane in governed)
+    marks = {m for seg in g.segments.values() for m in (seg.left_mark, seg.right_mark)}
+    assert {MarkType.DASHED_WHITE, MarkType.SOLID_WHITE, MarkType.DOUBLE_SOLID_YELLOW} <= marks
+    # successors continue where a lane ends
+    for seg in g.segments.values():
+        for nxt in seg.successors:
+            np.testing.assert_allclose(g.segments[nxt].centerline[0], seg.centerline[-1], atol=1e-6)
+    # the SDV route is a connected path (each lane follows the previous one or is beside it) through the box
+    route = s.sdv_route
+    for a, b in zip(route, route[1:], strict=False):
+        seg = g.segments[a]
+        assert b in seg.successors or b in (seg.left_neighbor, seg.right_neighbor)
+    assert any(g.segments[lane].is_intersection for lane in route)
+    road = simulate(1, SimConfig(layouts=ROAD, warmup_s=1.0, duration_s=1.0)).lane_graph
+    dividers = [seg.right_mark for seg in road.segments.values() if seg.right_neighbor is not None]
+    assert MarkType.SOLID_WHITE in dividers and MarkType.DASHED_WHITE in dividers
+
+
+def test_compliant_traffic_obeys_red_lights_and_solid_lines():
+    """No violators: vehicles face red lights and solid sections but never run a red or cross a solid line;
+    left, straight and right turns all occur."""
+    st = _stats([0, 2], _config(INTERSECTION, 0.0, 0.0, duration_s=20.0)).merge(
+        _stats([1], _config(ROAD, 0.0, 0.0, duration_s=10.0))
+    )
+    assert st.red_faced >= 5 and st.solid_sections >= 30  # the rules were exercised
+    assert st.red_entries_by_compliant == 0
+    assert st.solid_crossings_by_compliant == 0
+    assert min(st.movements[m] for m in ("left", "straight", "right")) > 0
+
+
+def test_violators_break_the_rules():
+    """All vehicles violators: most runners facing a red run it and most crossers entering a solid section
+    cross it (measured 87 % and 89 %; misses: the light turns green first, no gap before the section ends)."""
+    st = _stats([0], _config(INTERSECTION, 1.0, 1.0, duration_s=20.0)).merge(
+        _stats([1], _config(ROAD, 1.0, 1.0, duration_s=10.0))
+    )
+    assert st.red_faced_by_runners >= 10 and st.solid_sections_by_crossers >= 20
+    assert st.red_entries_by_runners / st.red_faced_by_runners >= 0.8
+    assert st.solid_crossings_by_crossers / st.solid_sections_by_crossers >= 0.8
+
+
+@pytest.mark.slow
+def test_violation_rates_match_the_configured_fractions():
+    """Fractions 0.2 (runners) and 0.3 (crossers): the measured rates, per vehicle facing a red and per
+    vehicle entering a solid section, match within 4 binomial standard errors, allowing the violators' own
+    miss rate (up to 15 %, see test_violators_break_the_rules)."""
+    p_red, p_solid = 0.2, 0.3
+    st = _stats(range(0, 12, 2), _config(INTERSECTION, p_red, p_solid, duration_s=60.0)).merge(
+        _stats(range(1, 6, 2), _config(ROAD, p_red, p_solid, duration_s=30.0))
+    )
+    for violations, n, p in (
+        (st.red_entries_by_runners, st.red_faced, p_red),
+        (st.solid_crossings_by_crossers, st.solid_sections, p_solid),
+    ):
+        assert n >= 100
+        rate, se = violations / n, np.sqrt(p * (1 - p) / n)
+        assert p * 0.85 - 4 * se <= rate <= p + 4 * se, (violations, n)
+    assert st.red_entries_by_compliant == 0 and st.solid_crossings_by_compliant == 0
+
+
+@pytest.mark.slow
+def test_parallel_generation_equals_sequential():
+    config = SimConfig(warmup_s=2.0, duration_s=2.0)
+    par = generate_scenarios([0, 1, 2], config, workers=2)
+    seq = generate_scenarios([0, 1, 2], config, workers=1)
+    for a, b in zip(par, seq, strict=True):
+        np.testing.assert_array_equal(a.positions, b.positions)
+        assert a.scenario_id == b.scenario_id
