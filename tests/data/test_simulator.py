@@ -103,21 +103,23 @@ def test_violators_break_the_rules():
 
 @pytest.mark.slow
 def test_violation_rates_match_the_configured_fractions():
-    """Fractions 0.2 (runners) and 0.3 (crossers): the measured rates, per vehicle facing a red and per
-    vehicle entering a solid section, match within 4 binomial standard errors, allowing the violators' own
-    miss rate (up to 15 %, see test_violators_break_the_rules)."""
-    p_red, p_solid = 0.2, 0.3
-    st = _stats(range(0, 12, 2), _config(INTERSECTION, p_red, p_solid, duration_s=60.0)).merge(
-        _stats(range(1, 6, 2), _config(ROAD, p_red, p_solid, duration_s=30.0))
-    )
-    for violations, n, p in (
-        (st.red_entries_by_runners, st.red_faced, p_red),
-        (st.solid_crossings_by_crossers, st.solid_sections, p_solid),
+    """Configured fractions 0.3 (red-light runners) and 0.3 (solid-line crossers). Measured: runs per red
+    faced (the first arrival of each red stretch per lane, see ``SimStats``) at the intersection, and
+    crossings per solid section entered on the free-flowing multi-lane road (intersection queues stop
+    crossers from changing lane). Both match within 3 binomial standard errors, allowing the violators' own
+    miss rate (up to 15 %, see test_violators_break_the_rules).
+    Measured earlier at 0.2 / 0.3 configured: 0.13 (n=84), 0.33 (n=171)."""
+    p = 0.3
+    red = _stats(range(0, 24, 2), _config(INTERSECTION, p, 0.0, duration_s=60.0))
+    solid = _stats(range(1, 8, 2), _config(ROAD, 0.0, p, duration_s=30.0))
+    for violations, n in (
+        (red.red_entries_by_runners, red.red_faced),
+        (solid.solid_crossings_by_crossers, solid.solid_sections),
     ):
         assert n >= 100
         rate, se = violations / n, np.sqrt(p * (1 - p) / n)
-        assert p * 0.85 - 4 * se <= rate <= p + 4 * se, (violations, n)
-    assert st.red_entries_by_compliant == 0 and st.solid_crossings_by_compliant == 0
+        assert p * 0.85 - 3 * se <= rate <= p + 3 * se, (violations, n)
+    assert red.red_entries_by_compliant == 0 and solid.solid_crossings_by_compliant == 0
 
 
 @pytest.mark.slow

@@ -37,29 +37,39 @@ class SimConfig:
 
 @dataclass
 class SimStats:
-    """Counts of the rule events recorded after the warm-up (what the traffic-rule tests measure)."""
+    """Counts of the rule events recorded after the warm-up (what the traffic-rule tests measure).
 
-    red_faced: int = 0  # first in lane within 15 m of a red stop line
-    red_faced_by_runners: int = 0  # ... by red-light runners who reached the intersection in the recording
-    red_entries_by_runners: int = 0
-    red_entries_by_compliant: int = 0
-    solid_sections: int = 0  # entries into a lane with a solid divider beside it
+    A red is "faced" by the first vehicle to come within 15 m of a red stop line in its lane during one red
+    stretch (later arrivals are left out: who follows depends on whether the first one ran it), at least
+    ``RESOLVE_S`` before the recording ends (time to reach the line). A solid section is "entered" by every
+    vehicle driving into a lane with a solid divider beside it.
+    """
+
+    red_faced: int = 0
+    red_faced_by_runners: int = 0
+    red_entries_by_runners: int = 0  # runners crossing the stop line on the red they faced
+    red_entries_by_compliant: int = 0  # any crossing of a stop line on red by a compliant vehicle
+    solid_sections: int = 0
     solid_sections_by_crossers: int = 0
-    solid_crossings_by_crossers: int = 0
-    solid_crossings_by_compliant: int = 0
+    solid_crossings_by_crossers: int = 0  # crossers crossing a solid line out of a section they entered
+    solid_crossings_by_compliant: int = 0  # any solid-line crossing by a compliant vehicle
     movements: Counter = field(default_factory=Counter)
 
+    RESOLVE_S = 3.0
+
     @classmethod
-    def from_events(cls, events: list[tuple[str, int, dict]]) -> SimStats:
+    def from_events(cls, events: list[tuple[str, int, dict]], end_t: float) -> SimStats:
         st = cls()
-        # a vehicle facing a red counts once it reached the intersection within the recording
-        entered = {vid for kind, vid, _ in events if kind == "movement"}
+        episodes: set = set()
         faced_runner: set[int] = set()
         crosser_in_section: set[int] = set()
         for kind, vid, info in events:
             if kind == "red_faced":
+                if info["episode"] in episodes or info["t"] > end_t - cls.RESOLVE_S:
+                    continue
+                episodes.add(info["episode"])
                 st.red_faced += 1
-                if info["runner"] and vid in entered:
+                if info["runner"]:
                     st.red_faced_by_runners += 1
                     faced_runner.add(vid)
             elif kind == "red_entry":
@@ -67,19 +77,19 @@ class SimStats:
                     st.red_entries_by_compliant += 1
                 elif vid in faced_runner:
                     st.red_entries_by_runners += 1
+                    faced_runner.discard(vid)
             elif kind == "solid_section":
                 st.solid_sections += 1
                 st.solid_sections_by_crossers += info["crosser"]
                 if info["crosser"]:
                     crosser_in_section.add(vid)
             elif kind == "solid_crossing":
-                if info["crosser"]:
-                    # only crossings out of a section whose entry was counted (not one entered in the warm-up)
-                    if info["exposed"] and vid in crosser_in_section:
-                        st.solid_crossings_by_crossers += 1
-                        crosser_in_section.discard(vid)
-                else:
+                if not info["crosser"]:
                     st.solid_crossings_by_compliant += 1
+                elif info["exposed"] and vid in crosser_in_section:
+                    # only crossings out of a section whose entry was counted (not one entered in the warm-up)
+                    st.solid_crossings_by_crossers += 1
+                    crosser_in_section.discard(vid)
             elif kind == "movement":
                 st.movements[info["movement"]] += 1
         return st
@@ -155,7 +165,7 @@ def simulate_with_stats(seed: int, config: SimConfig | None = None) -> tuple[Sce
         signal_states=signal_codes(states),
         sdv_route=tuple(ids[i] for i in route),
     )
-    return scenario, SimStats.from_events(world.events)
+    return scenario, SimStats.from_events(world.events, world.t)
 
 
 def simulate(seed: int, config: SimConfig | None = None) -> Scenario:

@@ -15,6 +15,15 @@ class SignalController:
         self.offset_s = offset_s
         self.cycle_s = sum(p.green_s + p.yellow_s + p.all_red_s for p in phases)
 
+    def red_episode(self, signal: int, t: float) -> int:
+        """Which red stretch of ``signal`` time ``t`` falls in: cycles counted from the signal's own green."""
+        start = 0.0
+        for phase in self.phases:
+            if signal in phase.signals:
+                break
+            start += phase.green_s + phase.yellow_s + phase.all_red_s
+        return int((t + self.offset_s - start) // self.cycle_s)
+
     def states(self, t: float) -> dict[int, SignalState]:
         out = dict.fromkeys(self.signal_ids, SignalState.RED)
         if not self.phases:

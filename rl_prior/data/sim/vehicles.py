@@ -129,7 +129,8 @@ class RuleVehicle(IDMVehicle):
         if state is SignalState.RED and to_front < RED_APPROACH_M and self.lane_index not in self._faced_red:
             if self.world.leader_on_lane(self, self.lane_index, s) is None:
                 self._faced_red.add(self.lane_index)
-                self.world.event("red_faced", self, runner=self.red_light_runner)
+                episode = (self.lane_index, self.world.signals.red_episode(signal, self.world.t))
+                self.world.event("red_faced", self, runner=self.red_light_runner, episode=episode)
         # crossing the stop line (the front of the box) on red is what running a red light means
         if state is SignalState.RED and self._to_front >= 0.0 > to_front:
             self.world.event("red_entry", self, runner=self.red_light_runner)

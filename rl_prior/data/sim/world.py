@@ -54,7 +54,7 @@ class World:
 
     def event(self, kind: str, vehicle: RuleVehicle, **info) -> None:
         if self.counting:
-            self.events.append((kind, vehicle.vehicle_id, info))
+            self.events.append((kind, vehicle.vehicle_id, {"t": self.t, **info}))
 
     # --- vehicles ------------------------------------------------------------------------------------------
     def _turn_for(self, lane: LaneIndex) -> str | None:
