@@ -6,7 +6,7 @@ priors (traffic rules, reachable lanes, SDV route, masks), rasterisation (input 
 are extrapolated from the per-core rate. Simulator: scenarios/s per core by layout, and samples/s with the
 same sample builder. Every rate is also given as a ratio to the issue's target of 10 scenarios/s/core.
 
-    python benchmarks/data_throughput.py [--repeats 3] [--sim-scenarios 4]
+    PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sim-scenarios 4]
 """
 
 from __future__ import annotations

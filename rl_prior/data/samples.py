@@ -23,7 +23,7 @@ from tensordict import TensorDict
 
 from rl_prior import keys
 from rl_prior.data.actions import action_labels
-from rl_prior.data.scenario import VEHICLE_TYPES, Scenario
+from rl_prior.data.scenario import VEHICLE_TYPES, ActorType, Scenario
 from rl_prior.geometry import world_to_actor, wrap_angle
 from rl_prior.grid import RasterGrid
 from rl_prior.maps.lane_graph import LaneGraph, SignalState
@@ -237,16 +237,15 @@ def build_samples(
     hist_stride = _steps(config.history_dt, s.dt, "history_dt")
     wp_stride = _steps(config.waypoint_dt, s.dt, "waypoint_dt")
     is_vehicle = np.isin(s.actor_types, [int(t) for t in VEHICLE_TYPES])
-    can_neighbour = s.actor_types != 5  # ActorType.STATIC
+    can_neighbour = s.actor_types != ActorType.STATIC
     grid = config.grid
-    raster_dtype = getattr(torch, config.raster_dtype)
-    parts: list[TensorDict] = []
+    per_time: list[dict[str, np.ndarray]] = []
     for t0 in times:
         hist_steps = t0 - hist_stride * np.arange(config.history_steps - 1, -1, -1)
         fut_steps = t0 + wp_stride * np.arange(config.num_waypoints)
         hist_valid = s.valid[:, np.clip(hist_steps, 0, None)] & (hist_steps >= 0)
-        fut_in = fut_steps < s.num_steps
-        fut_valid_all = s.valid[:, np.clip(fut_steps, None, s.num_steps - 1)] & fut_in
+        fut_st = np.clip(fut_steps, None, s.num_steps - 1)
+        fut_valid_all = s.valid[:, fut_st] & (fut_steps < s.num_steps)
         eligible = is_vehicle & s.valid[:, t0] & (hist_valid.sum(1) >= config.min_history_steps)
         if mode == "train":
             eligible &= fut_valid_all[:, 1:].any(1)
@@ -255,78 +254,104 @@ def build_samples(
             continue
         pose = np.concatenate([s.positions[rows, t0], s.headings[rows, t0, None]], -1)  # [B, 3]
         history, history_valid = _features(s, rows, hist_steps, pose)
-        # neighbours: the nearest other actors present at t0, in each sampled actor's frame
-        present = np.flatnonzero(s.valid[:, t0] & can_neighbour)
-        dist = np.linalg.norm(s.positions[present, t0][None] - pose[:, None, :2], axis=-1)  # [B, P]
-        dist[present[None, :] == rows[:, None]] = np.inf
-        dist[dist > config.neighbour_radius_m] = np.inf
-        n = config.max_neighbours
-        order = np.argsort(dist, axis=1, kind="stable")[:, :n]
-        if order.shape[1] < n:
-            order = np.pad(order, ((0, 0), (0, n - order.shape[1])))
-            dist = np.pad(dist, ((0, 0), (0, n - dist.shape[1])), constant_values=np.inf)
-        nb_rows = present[order] if len(present) else np.zeros_like(order)
-        nb_ok = np.isfinite(np.take_along_axis(dist, order, 1))  # [B, N]
-        neighbours, nb_valid = _features(
-            s, nb_rows, hist_steps, np.broadcast_to(pose[:, None], (*order.shape, 3))
-        )
-        nb_valid &= nb_ok[..., None]
-        neighbours[~nb_valid] = 0.0
-        nb_type = np.where(nb_ok, s.actor_types[nb_rows], -1).astype(np.int64)
-
-        fut_st = np.clip(fut_steps, None, s.num_steps - 1)
+        neighbours, nb_valid, nb_type = _neighbours(s, rows, t0, hist_steps, pose, can_neighbour, config)
         future = world_to_actor(s.positions[rows[:, None], fut_st], pose[:, None])  # [B, T, 2]
         future_heading = wrap_angle(s.headings[rows[:, None], fut_st] - pose[:, None, 2])
         future_valid = fut_valid_all[rows]
         future[~future_valid] = 0.0
-        labels = action_labels(future, future_heading, future_valid, config.waypoint_dt)
-
-        # map priors and raster: one producer per (scenario, t0), one call per actor
-        signal_states = s.signal_states_at(t0)
         sdv = s.sdv_index
-        sdv_future = np.where(fut_valid_all[sdv, :, None], s.positions[sdv, fut_st], np.nan)
-        masks_of = prior_factory(s.lane_graph, signal_states, _actor_state(s, sdv, t0), sdv_future, grid)
-        reach = np.zeros((len(rows), *grid.shape), dtype=bool)
-        route = np.zeros_like(reach)
-        raster = None
-        for i, r in enumerate(rows):
+        per_time.append(
+            {
+                "rows": rows,
+                "t0": np.full(len(rows), t0),
+                "pose": pose,
+                "history": history,
+                "history_valid": history_valid,
+                "neighbours": neighbours,
+                "nb_valid": nb_valid,
+                "nb_type": nb_type,
+                "future": future.astype(np.float32),
+                "future_valid": future_valid,
+                "labels": action_labels(future, future_heading, future_valid, config.waypoint_dt),
+                "sdv_future": np.where(fut_valid_all[sdv, :, None], s.positions[sdv, fut_st], np.nan),
+            }
+        )
+    if not per_time:
+        counts.scenarios_without_samples = 1
+        return None, counts
+    cat = {k: np.concatenate([p[k] for p in per_time]) for k in per_time[0] if k != "sdv_future"}
+    b = len(cat["rows"])
+
+    # map priors and raster, written into the batch: one producer per (scenario, t0), one call per actor
+    reach = np.zeros((b, *grid.shape), dtype=bool)
+    route = np.zeros_like(reach)
+    raster: np.ndarray | None = None
+    i = 0
+    for part in per_time:
+        t0 = int(part["t0"][0])
+        signal_states = s.signal_states_at(t0)
+        sdv_state = _actor_state(s, s.sdv_index, t0)
+        masks_of = prior_factory(s.lane_graph, signal_states, sdv_state, part["sdv_future"], grid)
+        for r in part["rows"]:
             actor = _actor_state(s, r, t0)
             m = masks_of(actor)
             reach[i], route[i] = m.reachable, m.route
             channels = raster_fn(s.lane_graph, signal_states, actor, grid)
             if raster is None:
-                raster = torch.empty((len(rows), *channels.shape), dtype=raster_dtype)
-            raster[i] = torch.from_numpy(np.ascontiguousarray(channels))
+                raster = np.empty((b, *channels.shape), dtype=np.dtype(config.raster_dtype))
+            raster[i] = channels
+            i += 1
 
-        b = len(rows)
-        parts.append(
-            TensorDict(
-                {
-                    keys.HISTORY: torch.from_numpy(history),
-                    keys.HISTORY_VALID: torch.from_numpy(history_valid),
-                    keys.NEIGHBOURS: torch.from_numpy(neighbours),
-                    keys.NEIGHBOURS_VALID: torch.from_numpy(nb_valid),
-                    keys.NEIGHBOURS_TYPE: torch.from_numpy(nb_type),
-                    keys.RASTER: raster,
-                    keys.REACHABLE_MASK: torch.from_numpy(reach),
-                    keys.ROUTE_MASK: torch.from_numpy(route),
-                    keys.FUTURE: torch.from_numpy(future.astype(np.float32)),
-                    keys.FUTURE_VALID: torch.from_numpy(future_valid),
-                    keys.ACTION_LABEL: torch.from_numpy(labels),
-                    keys.WORLD_POSE: torch.from_numpy(pose),
-                    keys.SCENARIO_INDEX: torch.full((b,), scenario_index, dtype=torch.int64),
-                    keys.TRACK_INDEX: torch.from_numpy(rows.astype(np.int64)),
-                    keys.TIME_INDEX: torch.full((b,), t0, dtype=torch.int64),
-                },
-                batch_size=[b],
-            )
-        )
-    if not parts:
-        counts.scenarios_without_samples = 1
-        return None, counts
-    out = torch.cat(parts) if len(parts) > 1 else parts[0]
-    counts.samples = out.batch_size[0]
+    out = TensorDict(
+        {
+            keys.HISTORY: torch.from_numpy(cat["history"]),
+            keys.HISTORY_VALID: torch.from_numpy(cat["history_valid"]),
+            keys.NEIGHBOURS: torch.from_numpy(cat["neighbours"]),
+            keys.NEIGHBOURS_VALID: torch.from_numpy(cat["nb_valid"]),
+            keys.NEIGHBOURS_TYPE: torch.from_numpy(cat["nb_type"]),
+            keys.RASTER: torch.from_numpy(raster),
+            keys.REACHABLE_MASK: torch.from_numpy(reach),
+            keys.ROUTE_MASK: torch.from_numpy(route),
+            keys.FUTURE: torch.from_numpy(cat["future"]),
+            keys.FUTURE_VALID: torch.from_numpy(cat["future_valid"]),
+            keys.ACTION_LABEL: torch.from_numpy(cat["labels"]),
+            keys.WORLD_POSE: torch.from_numpy(cat["pose"]),
+            keys.SCENARIO_INDEX: torch.full((b,), scenario_index, dtype=torch.int64),
+            keys.TRACK_INDEX: torch.from_numpy(cat["rows"].astype(np.int64)),
+            keys.TIME_INDEX: torch.from_numpy(cat["t0"].astype(np.int64)),
+        },
+        batch_size=[b],
+    )
+    counts.samples = b
     return out, counts
+
+
+def _neighbours(
+    s: Scenario,
+    rows: np.ndarray,
+    t0: int,
+    hist_steps: np.ndarray,
+    pose: np.ndarray,
+    can_neighbour: np.ndarray,
+    config: SampleConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``max_neighbours`` nearest other actors present at ``t0`` (within the radius), nearest first, in
+    each sampled actor's frame: ``(features [B, N, H, F], valid [B, N, H], type [B, N] (-1 = padding))``."""
+    present = np.flatnonzero(s.valid[:, t0] & can_neighbour)
+    dist = np.linalg.norm(s.positions[present, t0][None] - pose[:, None, :2], axis=-1)  # [B, P]
+    dist[present[None, :] == rows[:, None]] = np.inf
+    dist[dist > config.neighbour_radius_m] = np.inf
+    n = config.max_neighbours
+    if dist.shape[1] < n:
+        dist = np.pad(dist, ((0, 0), (0, n - dist.shape[1])), constant_values=np.inf)
+        present = np.pad(present, (0, n - len(present)))
+    order = np.argsort(dist, axis=1, kind="stable")[:, :n]
+    nb_rows = present[order]
+    ok = np.isfinite(np.take_along_axis(dist, order, 1))  # [B, N]
+    feats, valid = _features(s, nb_rows, hist_steps, np.broadcast_to(pose[:, None], (*order.shape, 3)))
+    valid &= ok[..., None]
+    feats[~valid] = 0.0
+    return feats, valid, np.where(ok, s.actor_types[nb_rows], -1).astype(np.int64)
 
 
 def _actor_state(s: Scenario, row: int, t: int) -> ActorState:

@@ -17,8 +17,11 @@ from rl_prior.data import (
     load_av2_forecasting,
     prediction_times,
 )
-from rl_prior.geometry import actor_to_world
-from rl_prior.maps.lane_graph import LaneGraph, LaneSegment
+from rl_prior.data.sim.generate import SimConfig, simulate
+from rl_prior.geometry import actor_to_world, world_to_actor
+from rl_prior.grid import lookup_mask
+from rl_prior.maps.lane_graph import LaneGraph, LaneSegment, SignalState
+from rl_prior.maps.raster import INPUT_CHANNELS
 
 VAL = "0a1e6f0a-1817-4a98-b02e-db8c9327d151"
 TEST = "0a0af725-fbc3-41de-b969-3be718f694e2"
@@ -177,3 +180,50 @@ def test_eligibility_needs_history():
         _scenario([track, track], valid), SampleConfig(prediction_stride_s=100.0), **PRODUCERS
     )
     assert td[keys.TRACK_INDEX].tolist() == [0]
+
+
+@pytest.mark.av2
+def test_samples_with_map_priors(av2_root):
+    """The default producers (rl_prior.maps) wired in, on both AV2 scenarios with a future: moving actors
+    stand in and drive into their reachable lanes, the SDV's logged future lies on its route (measured
+    1.0 / 0.75, 1.0 / 0.75, 0.96 / 0.78: the thresholds check the frames, the map-prior tests the priors)."""
+    config = SampleConfig()
+    for sid in (VAL, "0a0a2bb7-c4f4-44cd-958a-9ee15cb34aca"):
+        s = load_av2_forecasting(av2_root / "forecasting" / sid)
+        td, _ = build_samples(s, config)
+        assert td[keys.RASTER].shape[1:] == (len(INPUT_CHANNELS), *config.grid.shape)
+        assert td[keys.RASTER].dtype == torch.float16
+        moving = torch.linalg.vector_norm(td[keys.FUTURE][:, -1], dim=-1) > 5.0
+        inside, _ = lookup_mask(td[keys.REACHABLE_MASK], td[keys.FUTURE], config.grid)
+        valid = td[keys.FUTURE_VALID]
+        assert moving.sum() >= 5
+        assert inside[moving, 0].float().mean() >= 0.7
+        assert inside[moving][valid[moving]].float().mean() >= 0.7
+        sdv = td[keys.TRACK_INDEX] == s.sdv_index
+        on_route, _ = lookup_mask(td[keys.ROUTE_MASK][sdv], td[keys.FUTURE][sdv], config.grid)
+        assert on_route[valid[sdv]].float().mean() >= 0.7
+
+
+def test_simulated_red_lights_reach_the_priors():
+    """Simulator signals -> lane graph -> map priors: for every vehicle whose lane meets a stop line up to 8 m
+    ahead, the lane just past the line is unreachable at red and reachable at green (measured 21/21, 6/6)."""
+    config = SampleConfig(prediction_stride_s=100.0, min_history_steps=1)
+    seen = {SignalState.RED: [], SignalState.GREEN: []}
+    for seed in (0, 2):
+        s = simulate(seed, SimConfig(layouts=("four_way_intersection",), warmup_s=12.0, duration_s=6.5))
+        td, _ = build_samples(s, config)
+        states = s.signal_states_at(int(td[keys.TIME_INDEX][0]))
+        pose = td[keys.WORLD_POSE].numpy()
+        for sig_id, sig in s.lane_graph.signals.items():
+            for lane in sig.governed_lanes:
+                line = s.lane_graph.segments[lane].centerline
+                rel = world_to_actor(line[0][None], pose)  # the stop line in every actor's frame
+                for b in np.flatnonzero((rel[:, 0] > 0) & (rel[:, 0] < 8) & (np.abs(rel[:, 1]) < 1.0)):
+                    past = torch.tensor(world_to_actor(line[2], pose[b]), dtype=torch.float32).reshape(
+                        1, 1, 2
+                    )
+                    inside, _ = lookup_mask(td[keys.REACHABLE_MASK][b : b + 1], past, config.grid)
+                    if states[sig_id] in seen:
+                        seen[states[sig_id]].append(bool(inside))
+    assert len(seen[SignalState.RED]) >= 5 and len(seen[SignalState.GREEN]) >= 3
+    assert not any(seen[SignalState.RED]) and all(seen[SignalState.GREEN])
