@@ -1,10 +1,11 @@
 """Scenario -> sample throughput, single process (one core), printed as a table.
 
-AV2 forecasting: scenarios/s and samples/s per core with the time split into parsing (tracks + map), map
-priors (traffic rules, reachable lanes, SDV route, masks), rasterisation (input raster) and the rest
-(features, TensorDict assembly); the hours to preprocess the full AV2 training split (199,908 scenarios) on 16 cores
-are extrapolated from the per-core rate. Simulator: scenarios/s per core by layout, and samples/s with the
-same sample builder. Every rate is also given as a ratio to the issue's target of 10 scenarios/s/core.
+AV2 forecasting: scenarios/s and samples/s per core with the time split into parsing (tracks + map),
+map priors (traffic rules, reachable lanes, SDV route, masks), rasterisation (input raster) and the rest
+(features, TensorDict assembly); the hours to preprocess the full AV2 training split (199,908 scenarios)
+on 16 cores are extrapolated from the per-core rate. Simulator: scenarios/s per core by layout, and
+samples/s with the same sample builder. Every rate is also given as a ratio to the issue's target of
+10 scenarios/s/core.
 
     PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sim-scenarios 4]
 """
@@ -13,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 import time
+
+import torch
 
 from rl_prior.data import SampleConfig, SimConfig, build_samples, find_av2_forecasting, load_av2_forecasting
 from rl_prior.data.samples import map_input_raster, map_prior_factory
@@ -50,7 +53,7 @@ class Timed:
         return out
 
 
-def bench_av2(repeats: int, config: SampleConfig) -> list[tuple]:
+def bench_av2(repeats: int, config: SampleConfig, times: str) -> list[tuple]:
     dirs = find_av2_forecasting(av2_root())
     timer = Timed()
     parse = total = 0.0
@@ -74,7 +77,7 @@ def bench_av2(repeats: int, config: SampleConfig) -> list[tuple]:
     hours = AV2_TRAIN_SCENARIOS / (rate * 16) / 3600
     return [
         (
-            "av2_forecasting",
+            f"av2_forecasting, {times}",
             f"{len(dirs)} x {repeats}",
             f"{rate:.2f}",
             f"{n_samples / total:.1f}",
@@ -107,7 +110,7 @@ def bench_sim(n: int, config: SampleConfig) -> list[tuple]:
         rest = t_samples - timer.priors - timer.raster
         rows.append(
             (
-                f"sim {layout}",
+                f"sim {layout}, every 1 s",
                 f"{n}",
                 f"{n / total:.2f} ({n / t_sim:.2f} sim only)",
                 f"{n_samples / total:.1f}",
@@ -127,10 +130,13 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--sim-scenarios", type=int, default=4)
     args = p.parse_args()
+    torch.set_num_threads(1)  # per-core figures
     config = SampleConfig()
     # warm-up: imports, torch and OpenCV first calls
     build_samples(load_av2_forecasting(find_av2_forecasting(av2_root())[0]), config)
-    rows = bench_av2(args.repeats, config) + bench_sim(args.sim_scenarios, config)
+    rows = bench_av2(args.repeats, config, "every 1 s")
+    rows += bench_av2(args.repeats, SampleConfig(prediction_stride_s=100.0), "AV2 step 49 only")
+    rows += bench_sim(args.sim_scenarios, config)
     head = (
         "source",
         "scenarios",

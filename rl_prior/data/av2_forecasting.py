@@ -11,7 +11,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -69,7 +68,8 @@ def scenario_files(directory: str | Path) -> tuple[Path, Path]:
     return parquet, archive
 
 
-def _read_tracks(parquet: Path) -> pd.DataFrame:
+def _read_tracks(parquet: Path) -> dict[str, np.ndarray]:
+    """The needed columns as numpy arrays (straight from Arrow: no DataFrame on the hot path)."""
     try:
         table = pq.read_table(parquet)
     except (pa.ArrowException, OSError) as err:
@@ -77,9 +77,10 @@ def _read_tracks(parquet: Path) -> pd.DataFrame:
     missing = [c for c in REQUIRED_COLUMNS if c not in table.column_names]
     if missing:
         raise DataFormatError(f"{parquet}: missing columns {missing}")
-    return table.select(
-        list(REQUIRED_COLUMNS) + [c for c in ("num_timestamps",) if c in table.column_names]
-    ).to_pandas()
+    if table.num_rows == 0:
+        raise DataFormatError(f"{parquet}: no track rows")
+    names = [*REQUIRED_COLUMNS, *(c for c in ("num_timestamps",) if c in table.column_names)]
+    return {c: table.column(c).to_numpy() for c in names}
 
 
 def load_av2_forecasting(directory: str | Path, split: str | None = None) -> Scenario:
@@ -96,28 +97,34 @@ def load_av2_forecasting(directory: str | Path, split: str | None = None) -> Sce
     """
     directory = Path(directory)
     parquet, archive = scenario_files(directory)
-    df = _read_tracks(parquet)
-    if df.empty:
-        raise DataFormatError(f"{parquet}: no track rows")
-    for col in ("scenario_id", "city", "focal_track_id"):
-        if df[col].nunique() != 1:
-            raise DataFormatError(f"{parquet}: column {col} is not constant within the scenario")
-    values = df[["position_x", "position_y", "heading", "velocity_x", "velocity_y"]].to_numpy(np.float64)
+    col = _read_tracks(parquet)
+    for name in ("scenario_id", "city", "focal_track_id"):
+        if len(set(col[name])) != 1:
+            raise DataFormatError(f"{parquet}: column {name} is not constant within the scenario")
+    values = np.stack(
+        [
+            col[c].astype(np.float64)
+            for c in ("position_x", "position_y", "heading", "velocity_x", "velocity_y")
+        ],
+        1,
+    )
     if not np.isfinite(values).all():
         raise DataFormatError(f"{parquet}: non-finite positions, headings or velocities")
-    timestep = df["timestep"].to_numpy(np.int64)
+    timestep = col["timestep"].astype(np.int64)
     max_step = int(timestep.max())
-    num_steps = int(df["num_timestamps"].iloc[0]) if "num_timestamps" in df else max_step + 1
+    num_steps = int(col["num_timestamps"][0]) if "num_timestamps" in col else max_step + 1
     if timestep.min() < 0 or max_step >= num_steps:
         raise DataFormatError(
             f"{parquet}: timesteps span {timestep.min()}..{max_step}, expected 0..{num_steps - 1}"
         )
-    track_ids, track_row = np.unique(df["track_id"].to_numpy(str), return_inverse=True)
-    if len(np.unique(track_row * num_steps + timestep)) != len(df):
+    track_ids, first_row, track_row = np.unique(
+        col["track_id"].astype(str), return_index=True, return_inverse=True
+    )
+    if len(np.unique(track_row * num_steps + timestep)) != len(timestep):
         raise DataFormatError(f"{parquet}: a track has two rows for the same timestep")
     if SDV_TRACK_ID not in track_ids:
         raise DataFormatError(f"{parquet}: no SDV track (track_id == {SDV_TRACK_ID!r})")
-    focal = str(df["focal_track_id"].iloc[0])
+    focal = str(col["focal_track_id"][0])
 
     a = len(track_ids)
     positions = np.zeros((a, num_steps, 2))
@@ -129,7 +136,7 @@ def load_av2_forecasting(directory: str | Path, split: str | None = None) -> Sce
     velocities[track_row, timestep] = values[:, 3:5]
     valid[track_row, timestep] = True
 
-    type_names = df.groupby(track_row)["object_type"].first().to_numpy(str)
+    type_names = col["object_type"].astype(str)[first_row]
     unknown = sorted(set(type_names) - OBJECT_TYPES.keys())
     if unknown:
         raise DataFormatError(f"{parquet}: unknown object_type values {unknown}")
@@ -141,9 +148,9 @@ def load_av2_forecasting(directory: str | Path, split: str | None = None) -> Sce
         split = parent if parent in SPLITS else ("test" if max_step < AV2_OBSERVED_STEPS else "")
     track_list = [str(t) for t in track_ids]
     return Scenario(
-        scenario_id=str(df["scenario_id"].iloc[0]),
+        scenario_id=str(col["scenario_id"][0]),
         source="av2_forecasting",
-        city=str(df["city"].iloc[0]),
+        city=str(col["city"][0]),
         dt=AV2_DT,
         track_ids=track_list,
         actor_types=actor_types,

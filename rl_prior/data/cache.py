@@ -129,7 +129,7 @@ def build_cache(
     scenario_ids = [""] * len(items)
     bar = tqdm(total=len(jobs), desc=f"samples {source.kind}", unit="scenario", disable=not progress)
     if workers > 1:
-        pool = get_context("spawn").Pool(workers)
+        pool = get_context("spawn").Pool(workers, initializer=torch.set_num_threads, initargs=(1,))
         results = pool.imap_unordered(_build_one, jobs)
     else:
         pool, results = None, map(_build_one, jobs)

@@ -285,7 +285,7 @@ def build_samples(
     # map priors and raster, written into the batch: one producer per (scenario, t0), one call per actor
     reach = np.zeros((b, *grid.shape), dtype=bool)
     route = np.zeros_like(reach)
-    raster: np.ndarray | None = None
+    raster: torch.Tensor | None = None
     i = 0
     for part in per_time:
         t0 = int(part["t0"][0])
@@ -298,8 +298,8 @@ def build_samples(
             reach[i], route[i] = m.reachable, m.route
             channels = raster_fn(s.lane_graph, signal_states, actor, grid)
             if raster is None:
-                raster = np.empty((b, *channels.shape), dtype=np.dtype(config.raster_dtype))
-            raster[i] = channels
+                raster = torch.empty((b, *channels.shape), dtype=getattr(torch, config.raster_dtype))
+            raster[i].copy_(torch.from_numpy(channels))  # torch converts to float16 faster than numpy
             i += 1
 
     out = TensorDict(
@@ -309,7 +309,7 @@ def build_samples(
             keys.NEIGHBOURS: torch.from_numpy(cat["neighbours"]),
             keys.NEIGHBOURS_VALID: torch.from_numpy(cat["nb_valid"]),
             keys.NEIGHBOURS_TYPE: torch.from_numpy(cat["nb_type"]),
-            keys.RASTER: torch.from_numpy(raster),
+            keys.RASTER: raster,
             keys.REACHABLE_MASK: torch.from_numpy(reach),
             keys.ROUTE_MASK: torch.from_numpy(route),
             keys.FUTURE: torch.from_numpy(cat["future"]),
