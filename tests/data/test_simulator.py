@@ -91,13 +91,13 @@ def test_compliant_traffic_obeys_red_lights_and_solid_lines():
 
 
 def test_violators_break_the_rules():
-    """All vehicles violators: most runners facing a red run it and most crossers entering a solid section
-    cross it (measured 87 % and 89 %; misses: the light turns green first, no gap before the section ends)."""
-    st = _stats([0], _config(INTERSECTION, 1.0, 1.0, duration_s=20.0)).merge(
+    """All vehicles violators: every runner facing a red runs it, and most crossers entering a solid section
+    cross it (measured 17/17 and 61/68; a crosser misses when no gap opens before the section ends)."""
+    st = _stats([0, 2], _config(INTERSECTION, 1.0, 1.0, duration_s=20.0)).merge(
         _stats([1], _config(ROAD, 1.0, 1.0, duration_s=10.0))
     )
     assert st.red_faced_by_runners >= 10 and st.solid_sections_by_crossers >= 20
-    assert st.red_entries_by_runners / st.red_faced_by_runners >= 0.8
+    assert st.red_entries_by_runners / st.red_faced_by_runners >= 0.9
     assert st.solid_crossings_by_crossers / st.solid_sections_by_crossers >= 0.8
 
 
@@ -107,7 +107,7 @@ def test_violation_rates_match_the_configured_fractions():
     faced (the first arrival of each red stretch per lane, see ``SimStats``) at the intersection, and
     crossings per solid section entered on the free-flowing multi-lane road (intersection queues stop
     crossers from changing lane). Both match within 3 binomial standard errors, allowing the violators' own
-    miss rate (up to 15 %, see test_violators_break_the_rules).
+    miss rate (up to 15 % for crossers, see test_violators_break_the_rules).
     Measured earlier at 0.2 / 0.3 configured: 0.13 (n=84), 0.33 (n=171)."""
     p = 0.3
     red = _stats(range(0, 24, 2), _config(INTERSECTION, p, 0.0, duration_s=60.0))

@@ -24,6 +24,17 @@ class SignalController:
             start += phase.green_s + phase.yellow_s + phase.all_red_s
         return int((t + self.offset_s - start) // self.cycle_s)
 
+    def red_remaining(self, signal: int, t: float) -> float:
+        """Seconds until ``signal`` next turns green (0 if it is not red at ``t``)."""
+        if self.states(t)[signal] is not SignalState.RED:
+            return 0.0
+        start = 0.0
+        for phase in self.phases:
+            if signal in phase.signals:
+                break
+            start += phase.green_s + phase.yellow_s + phase.all_red_s
+        return (start - (t + self.offset_s)) % self.cycle_s
+
     def states(self, t: float) -> dict[int, SignalState]:
         out = dict.fromkeys(self.signal_ids, SignalState.RED)
         if not self.phases:

@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     from rl_prior.data.sim.world import World
 
 RED_APPROACH_M = 15.0  # a vehicle first in its lane within this distance of a red stop line "faces" the red
+RED_LASTING_S = 3.0  # ... if the red lasts at least this much longer (time to reach the line)
 STOP_GAP_M = 2.0  # a vehicle stopping at a line leaves this gap between its front and the line
 COMFORT_DECEL = 4.0  # m/s^2: a yellow is treated as red if stopping needs no more than this
 LANE_CHANGE_END_MARGIN_M = 25.0  # no compliant lane change starts this close to the end of a dashed section
@@ -126,8 +127,11 @@ class RuleVehicle(IDMVehicle):
             return None
         state = self.world.signal_states[signal]
         to_front = self.lane.length - s - self.LENGTH / 2
-        if state is SignalState.RED and to_front < RED_APPROACH_M and self.lane_index not in self._faced_red:
-            if self.world.leader_on_lane(self, self.lane_index, s) is None:
+        facing = state is SignalState.RED and 0.0 < to_front < RED_APPROACH_M
+        if facing and self.lane_index not in self._faced_red:
+            # a red faced: first in the lane, before the line, with the red lasting long enough to reach it
+            lasting = self.world.signals.red_remaining(signal, self.world.t) >= RED_LASTING_S
+            if lasting and self.world.leader_on_lane(self, self.lane_index, s) is None:
                 self._faced_red.add(self.lane_index)
                 episode = (self.lane_index, self.world.signals.red_episode(signal, self.world.t))
                 self.world.event("red_faced", self, runner=self.red_light_runner, episode=episode)
