@@ -39,12 +39,14 @@ class SimConfig:
 class SimStats:
     """Counts of the rule events recorded after the warm-up (what the traffic-rule tests measure).
 
-    A red is "faced" by the first vehicle to come within 15 m of a red stop line in its lane during one red
-    stretch (later arrivals are left out: who follows depends on whether the first one ran it), at least
-    ``RESOLVE_S`` before the recording ends (time to reach the line). A solid section is "entered" by every
-    vehicle driving into a lane with a solid divider beside it.
+    A red is "faced" by the first vehicle to arrive within 15 m of a red stop line, first in its lane, during
+    one red stretch lasting at least 3 s more (later arrivals are left out: whether they are first depends on
+    whether the one before ran the red; vehicles that stopped on the yellow did not arrive during the red), at
+    least ``RESOLVE_S`` before the recording ends (time to reach the line). A solid section is "entered" by
+    every vehicle driving into a lane with a solid divider beside it.
     """
 
+    red_near: int = 0  # vehicles at the head of their lane within 15 m of a red line (for compliance checks)
     red_faced: int = 0
     red_faced_by_runners: int = 0
     red_entries_by_runners: int = 0  # runners crossing the stop line on the red they faced
@@ -64,7 +66,9 @@ class SimStats:
         faced_runner: set[int] = set()
         crosser_in_section: set[int] = set()
         for kind, vid, info in events:
-            if kind == "red_faced":
+            if kind == "red_near":
+                st.red_near += 1
+            elif kind == "red_faced":
                 if info["episode"] in episodes or info["t"] > end_t - cls.RESOLVE_S:
                     continue
                 episodes.add(info["episode"])

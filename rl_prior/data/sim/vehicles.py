@@ -29,7 +29,7 @@ from rl_prior.maps.lane_graph import SignalState
 if TYPE_CHECKING:
     from rl_prior.data.sim.world import World
 
-RED_APPROACH_M = 15.0  # a vehicle first in its lane within this distance of a red stop line "faces" the red
+RED_APPROACH_M = 15.0  # a vehicle first in its lane arriving this close to a red stop line "faces" the red
 RED_LASTING_S = 3.0  # ... if the red lasts at least this much longer (time to reach the line)
 STOP_GAP_M = 2.0  # a vehicle stopping at a line leaves this gap between its front and the line
 COMFORT_DECEL = 4.0  # m/s^2: a yellow is treated as red if stopping needs no more than this
@@ -71,6 +71,7 @@ class RuleVehicle(IDMVehicle):
         self.solid_line_crosser = solid_line_crosser
         self.leaving = False
         self._faced_red: set[LaneIndex] = set()
+        self._near_red: set[LaneIndex] = set()
         self._solid_section: LaneIndex | None = None
         self._cross_at = np.inf
         self._to_front = np.inf  # distance from the box front to the stop line ahead, last step
@@ -127,14 +128,23 @@ class RuleVehicle(IDMVehicle):
             return None
         state = self.world.signal_states[signal]
         to_front = self.lane.length - s - self.LENGTH / 2
-        facing = state is SignalState.RED and 0.0 < to_front < RED_APPROACH_M
+        facing = state is SignalState.RED and 0.0 < to_front < RED_APPROACH_M <= self._to_front
         if facing and self.lane_index not in self._faced_red:
-            # a red faced: first in the lane, before the line, with the red lasting long enough to reach it
+            # a red faced: arriving within RED_APPROACH_M of the line during the red (not stopped there on the
+            # yellow: runners never are), first in the lane, with the red lasting long enough to reach it
             lasting = self.world.signals.red_remaining(signal, self.world.t) >= RED_LASTING_S
             if lasting and self.world.leader_on_lane(self, self.lane_index, s) is None:
                 self._faced_red.add(self.lane_index)
                 episode = (self.lane_index, self.world.signals.red_episode(signal, self.world.t))
                 self.world.event("red_faced", self, runner=self.red_light_runner, episode=episode)
+        near = (
+            state is SignalState.RED
+            and 0.0 < to_front < RED_APPROACH_M
+            and self.lane_index not in self._near_red
+        )
+        if near and self.world.leader_on_lane(self, self.lane_index, s) is None:
+            self._near_red.add(self.lane_index)  # at the head of the lane before a red line, for any reason
+            self.world.event("red_near", self, runner=self.red_light_runner)
         # crossing the stop line (the front of the box) on red is what running a red light means
         if state is SignalState.RED and self._to_front >= 0.0 > to_front:
             self.world.event("red_entry", self, runner=self.red_light_runner)
