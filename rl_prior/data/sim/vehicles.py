@@ -66,6 +66,7 @@ class RuleVehicle(IDMVehicle):
         self.lane = lane
         self.check_collisions = False
         self.vehicle_id = vehicle_id
+        self.s_on: dict[LaneIndex, float] = {}  # longitudinal coordinates this step, set by World
         self.turn = turn
         self.red_light_runner = red_light_runner
         self.solid_line_crosser = solid_line_crosser
@@ -177,7 +178,7 @@ class RuleVehicle(IDMVehicle):
                 self.MAX_STEERING_ANGLE,
             )
         )
-        s = self.lane.local_coordinates(self.position)[0]
+        s = self._s()
         target = self._target_speed(s)
         lanes = (
             [self.lane_index]
@@ -216,7 +217,7 @@ class RuleVehicle(IDMVehicle):
         if self.lane_index != self.target_lane_index:
             return  # a lane change (or the switch to the next lane) is under way
         info = self.world.layout.lanes[self.lane_index]
-        s = self.lane.local_coordinates(self.position)[0]
+        s = self._s()
         sides = [n for n in (info.left, info.right) if n is not None]
         if self.solid_line_crosser and self._solid_section == self.lane_index and s > self._cross_at:
             for side in sides:
@@ -245,9 +246,18 @@ class RuleVehicle(IDMVehicle):
                 return
 
     # --- state ---------------------------------------------------------------------------------------------
+    def _s(self) -> float:
+        """Longitudinal coordinate on the current lane (from the world's lane index of this step if there)."""
+        s = self.s_on.get(self.lane_index)
+        return self.lane.local_coordinates(self.position)[0] if s is None else s
+
     def on_state_update(self) -> None:
         layout = self.world.layout
         old = self.lane_index
+        if self.target_lane_index == old:
+            s, lat = self.lane.local_coordinates(self.position)
+            if abs(lat) < self.lane.width_at(s) / 4 and 0.0 <= s < self.lane.length - 1.0:
+                return  # well inside its lane, not at its end: no other lane can be closer
         candidates = {old, self.target_lane_index}
         for index in (old, self.target_lane_index):
             info = layout.lanes[index]

@@ -115,8 +115,9 @@ class World:
             lanes = (
                 [v.lane_index] if v.target_lane_index == v.lane_index else [v.lane_index, v.target_lane_index]
             )
+            v.s_on = {lane: self.layout.lane(lane).local_coordinates(v.position)[0] for lane in lanes}
             for lane in lanes:
-                occ[lane].append((self.layout.lane(lane).local_coordinates(v.position)[0], v))
+                occ[lane].append((v.s_on[lane], v))
         for entries in occ.values():
             entries.sort(key=lambda e: e[0])
         self.occupancy = occ
@@ -132,7 +133,9 @@ class World:
     def leader_gap(self, vehicle: RuleVehicle, lane: LaneIndex) -> tuple[float | None, float]:
         """Centre-to-centre distance along ``vehicle``'s path on ``lane`` (and the lanes it takes next) to the
         nearest vehicle ahead, and that vehicle's speed; ``(None, 0)`` if there is none."""
-        s = self.layout.lane(lane).local_coordinates(vehicle.position)[0]
+        s = vehicle.s_on.get(lane)
+        if s is None:
+            s = self.layout.lane(lane).local_coordinates(vehicle.position)[0]
         offset = 0.0
         for _ in range(LEADER_LOOKAHEAD_LANES + 1):
             found = self.leader_on_lane(vehicle, lane, s)
