@@ -120,18 +120,22 @@ def prior_reward_kernel(
     b_route: Tensor,
     out: Tensor,
     grid: RasterGrid,
-) -> tuple[Tensor, Tensor]:
+) -> tuple[Tensor, Tensor, Tensor]:
     """The hot loop of ``PriorReward`` on actor-major waypoints ``[B, L, T, 2]`` (coefficients ``[B, 1, T]``):
     per waypoint, two mask gathers and ``A + in_reach * B_reach + in_route * B_route`` (``out`` outside the
-    extent). Returns ``(reward [B, L, T], in_extent [B, L, T])``.
+    extent). Returns ``(reward [B, L, T], number of waypoints in the extent, all waypoints finite)``.
 
     Actor-major order keeps one actor's masks (2 x X*Y bytes) in cache while its S*T waypoints are looked up;
-    sample-major order would touch every actor's masks for every sample (tens of MB per pass).
+    sample-major order would touch every actor's masks for every sample (tens of MB per pass). The finiteness
+    flag and the count are reductions inside the loop (fused when compiled); a NaN waypoint is out of the
+    extent here (its gather index is redirected to 0), and the caller raises on the flag.
     """
     flat, in_extent = flat_pixel_index(points, grid, check=False, batch_first=True)
+    flat = torch.where(in_extent, flat, 0)
     in_reach = reach.reshape(-1)[flat].to(a.dtype)
     in_route = route.reshape(-1)[flat].to(a.dtype)
-    return torch.where(in_extent, a + in_reach * b_reach + in_route * b_route, out), in_extent
+    reward = torch.where(in_extent, a + in_reach * b_reach + in_route * b_route, out)
+    return reward, in_extent.sum(), torch.isfinite(points).all()
 
 
 @dataclass
@@ -145,10 +149,9 @@ class PriorReward:
 
     Both equations are affine in the two waypoint lookups, so the per-(actor, t) coefficients are computed
     once from the ground truth ([B, T], cheap) and each waypoint costs two gathers and a multiply-add:
-    ``r = A + in_reach * B_reach + in_route * B_route`` (Eq. 1: ``A = -r_d g``, ``B_reach = 2 r_d g``; Eq. 2
-    from its table). ``compile=True`` fuses that loop with ``torch.compile`` (several times faster on CPU;
-    the first call compiles for some seconds). The result is a (non-contiguous) view of an actor-major
-    buffer.
+    ``r = A + in_reach * B_reach + in_route * B_route`` (see ``coefficients``). ``compile=True`` fuses that
+    loop with ``torch.compile`` (about 2x faster on CPU; the first call compiles for some seconds). The
+    result is a (non-contiguous) view of an actor-major buffer.
     """
 
     grid: RasterGrid = field(default_factory=RasterGrid)
@@ -162,18 +165,24 @@ class PriorReward:
     def coefficients(
         self, sample: TensorDictBase, dtype: torch.dtype
     ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """``(A, B_reach, B_route, out_of_extent_value)``, each ``[B, T]``, from the ground truth."""
+        """``(A, B_reach, B_route, out_of_extent_value)``, each ``[B, T]``, from the ground truth.
+
+        Evaluated with the named equations at "waypoint outside" (``A``) and "waypoint inside" (``A + B``), so
+        Eq. 1 and Eq. 2 live in ``reachable_lanes_reward`` and ``sdv_route_reward`` only.
+        """
         c = self.config
         reach, route = sample.get(keys.REACHABLE_MASK), sample.get(keys.ROUTE_MASK)
         g_reach, _ = _ground_truth_lookup(sample, reach, self.grid)
         g_route, known = _ground_truth_lookup(sample, route, self.grid)
-        g_reach = g_reach.to(dtype)
-        known_f = known.to(dtype)
-        hit = torch.where(g_route, c.r_tp, c.r_fp).to(dtype)
-        miss = torch.where(g_route, c.r_fn, c.r_tn).to(dtype)
-        a = c.reach_weight * (-c.r_d) * g_reach + c.route_weight * known_f * miss
-        b_reach = c.reach_weight * 2.0 * c.r_d * g_reach
-        b_route = c.route_weight * known_f * (hit - miss)
+        no, yes = torch.zeros_like(g_reach), torch.ones_like(g_reach)
+        reach_out, reach_in = (reachable_lanes_reward(w, g_reach, c.r_d).to(dtype) for w in (no, yes))
+        route_out, route_in = (
+            sdv_route_reward(w, g_route, c.r_tp, c.r_fp, c.r_tn, c.r_fn).to(dtype) * known.to(dtype)
+            for w in (no, yes)
+        )
+        a = c.reach_weight * reach_out + c.route_weight * route_out
+        b_reach = c.reach_weight * (reach_in - reach_out)
+        b_route = c.route_weight * (route_in - route_out)
         out = a if c.out_of_extent == "outside" else torch.zeros_like(a)
         return a, b_reach, b_route, out
 
@@ -195,15 +204,16 @@ class PriorReward:
                 f"PriorReward: waypoints must be [..., B, T, 2] with [B, T] = {tuple(a.shape)}, "
                 f"got {tuple(waypoints.shape)}"
             )
-        check_finite(waypoints, "PriorReward: waypoints")
         actor_major = waypoints.to(dtype).movedim(-3, 0).contiguous()  # [B, ..., T, 2]
         lead = actor_major.shape[1:-2]
         actor_major = actor_major.reshape(a.shape[0], -1, a.shape[1], 2)  # [B, L, T, 2]
         a, b_reach, b_route, out = (c[:, None] for c in (a, b_reach, b_route, out))
-        reward, in_extent = self._kernel(actor_major, reach, route, a, b_reach, b_route, out, self.grid)
+        reward, n_in, finite = self._kernel(actor_major, reach, route, a, b_reach, b_route, out, self.grid)
+        if not bool(finite):
+            check_finite(waypoints, "PriorReward: waypoints")
+        self.counts.waypoints += reward.numel()
+        self.counts.out_of_extent += reward.numel() - int(n_in)
         reward = reward.reshape(a.shape[0], *lead, a.shape[-1]).movedim(0, -2)  # [..., B, T], a view
-        self.counts.waypoints += in_extent.numel()
-        self.counts.out_of_extent += in_extent.numel() - int(in_extent.sum())
         return reward
 
 
@@ -221,8 +231,7 @@ class ReachableLanesReward:
 
     def __call__(self, waypoints: Tensor, sample: TensorDictBase) -> Tensor:
         mask = sample.get(keys.REACHABLE_MASK)
-        gt_inside, _ = lookup_mask(mask, sample.get(keys.FUTURE), self.grid)
-        gt_inside = gt_inside & sample.get(keys.FUTURE_VALID)
+        gt_inside, _ = _ground_truth_lookup(sample, mask, self.grid)  # unlogged steps may hold NaN
         inside, _ = lookup_mask(mask, waypoints, self.grid)
         return reachable_lanes_reward(inside, gt_inside, self.r_d).to(waypoints.dtype)
 
