@@ -152,9 +152,16 @@ def build_cache(
         raise ValueError(
             f"build_cache: no samples from {source.kind} ({len(items)} items, {len(failures)} failed)"
         )
-    samples = torch.cat([parts[i] for i in sorted(parts)])
+    # write the parts into one preallocated memory-mapped TensorDict (no in-memory concatenation)
+    order = sorted(parts)
+    total = sum(parts[i].batch_size[0] for i in order)
     path.mkdir(parents=True, exist_ok=True)
-    samples.memmap_(prefix=path / "samples")
+    samples = parts[order[0]][:1].expand(total).memmap_like(prefix=path / "samples")
+    offset = 0
+    for i in order:
+        part = parts.pop(i)
+        samples[offset : offset + part.batch_size[0]] = part
+        offset += part.batch_size[0]
     manifest = {
         "key": key,
         "format": CACHE_FORMAT,

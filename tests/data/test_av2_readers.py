@@ -134,10 +134,9 @@ def test_sensor_tracks_land_on_the_map(sensor_logs):
         lanes = shapely.unary_union([shapely.Polygon(seg.polygon) for seg in s.lane_graph.vehicle_segments()])
         assert shapely.contains_xy(drivable, pts[:, 0], pts[:, 1]).mean() >= 0.95
         assert shapely.contains_xy(lanes, pts[:, 0], pts[:, 1]).mean() >= 0.65
-        # the same points relative to the ego (no pose composition) miss the map
-        ego = s.positions[s.sdv_index][None].repeat(s.num_tracks, 0)[s.valid]
-        rel = s.positions[s.valid] - ego
-        assert shapely.contains_xy(drivable, rel[:, 0], rel[:, 1]).mean() < 0.2
+        # the raw cuboid centres (ego frame, no pose composition) do not: the transform puts them there
+        raw = pd.read_feather(next(Path(s.path).glob("annotations*.feather")))[["tx_m", "ty_m"]].to_numpy()
+        assert shapely.contains_xy(drivable, raw[:, 0], raw[:, 1]).mean() < 0.05
 
 
 def test_sensor_headings_match_motion(sensor_logs):

@@ -10,7 +10,15 @@ import pytest
 import torch
 
 from rl_prior import keys
-from rl_prior.data import SampleConfig, SampleDataset, ScenarioSource, SimConfig, build_cache, sample_loader
+from rl_prior.data import (
+    SampleConfig,
+    SampleDataset,
+    ScenarioSource,
+    SimConfig,
+    build_cache,
+    build_samples,
+    sample_loader,
+)
 
 from .test_samples import PRODUCERS
 
@@ -44,6 +52,8 @@ def test_dataset_and_loader_read_the_cache(tmp_path):
     info = build_cache(source, cache_root=tmp_path, progress=False, **PRODUCERS)
     ds = SampleDataset(info.path)
     assert len(ds) == info.num_samples
+    direct, _ = build_samples(source.load(source.items()[0]), **PRODUCERS)
+    assert (ds.samples == direct).all()  # the memory-mapped copy holds exactly what the builder made
     one = ds[3]
     assert one[keys.FUTURE].shape == (11, 2) and one[keys.HISTORY].shape == (11, 8)
     batch = next(
