@@ -21,11 +21,24 @@ def _config(layouts, runners: float, crossers: float, **kw) -> SimConfig:
     return SimConfig(layouts=layouts, traffic=traffic, **kw)
 
 
-def _stats(seeds, config) -> SimStats:
+def _stats(seeds, config, min_gaps: list | None = None) -> SimStats:
     total = SimStats()
     for seed in seeds:
-        total = total.merge(simulate_with_stats(seed, config)[1])
+        scenario, stats = simulate_with_stats(seed, config)
+        total = total.merge(stats)
+        if min_gaps is not None:
+            min_gaps.append(_min_centre_distance(scenario))
     return total
+
+
+def _min_centre_distance(s) -> float:
+    """The smallest distance between two vehicle centres at one step (5 m long boxes touch below 5 m)."""
+    best = np.inf
+    for t in range(s.num_steps):
+        p = s.positions[s.valid[:, t], t]
+        d = np.linalg.norm(p[:, None] - p[None], axis=-1)
+        best = min(best, d[np.triu_indices(len(p), 1)].min(initial=np.inf))
+    return best
 
 
 def test_same_seed_same_scenario():
@@ -79,11 +92,13 @@ def test_export_holds_signals_markings_and_a_routed_sdv():
 
 
 def test_compliant_traffic_obeys_red_lights_and_solid_lines():
-    """No violators: vehicles face red lights and solid sections but never run a red or cross a solid line;
-    left, straight and right turns all occur."""
-    st = _stats([0, 2], _config(INTERSECTION, 0.0, 0.0, duration_s=20.0)).merge(
-        _stats([1], _config(ROAD, 0.0, 0.0, duration_s=10.0))
+    """No violators: vehicles face red lights and solid sections but never run a red or cross a solid line,
+    never collide; left, straight and right turns all occur."""
+    gaps: list[float] = []
+    st = _stats([0, 2], _config(INTERSECTION, 0.0, 0.0, duration_s=20.0), gaps).merge(
+        _stats([1], _config(ROAD, 0.0, 0.0, duration_s=10.0), gaps)
     )
+    assert min(gaps) > 3.0  # no two vehicles ever overlap (IDM gaps, MOBIL safety)
     assert st.red_near >= 5 and st.solid_sections >= 30  # the rules were exercised
     assert st.red_entries_by_compliant == 0
     assert st.solid_crossings_by_compliant == 0

@@ -36,7 +36,12 @@ class World:
         self.dt = dt
         self.traffic = traffic
         self.rng = np.random.default_rng(seed)
-        self.road = Road(network=layout.network, np_random=np.random.RandomState(seed % 2**32))
+        # connected lanes: MOBIL's safety check must see a follower still on the previous road section
+        self.road = Road(
+            network=layout.network,
+            np_random=np.random.RandomState(seed % 2**32),
+            neighbour_vehicles_connected_lanes=True,
+        )
         controller = SignalController(layout.phases, list(layout.signals))
         controller.offset_s = float(self.rng.uniform(0.0, controller.cycle_s)) if layout.phases else 0.0
         self.signals = controller
