@@ -24,12 +24,14 @@ from tensordict import TensorDict
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
+from rl_prior import keys
 from rl_prior.data.samples import (
     PriorFactory,
     RasterFn,
     SampleConfig,
     SampleCounts,
     build_samples,
+    dequantize_raster,
     map_input_raster,
     map_prior_factory,
 )
@@ -199,10 +201,17 @@ class SampleDataset(Dataset):
         return self.samples.batch_size[0]
 
     def __getitem__(self, index):
-        return self.samples[index]
+        return self._decode(self.samples[index])
 
     def __getitems__(self, indices: list[int]) -> TensorDict:
-        return self.samples[torch.as_tensor(indices, dtype=torch.long)]
+        return self._decode(self.samples[torch.as_tensor(indices, dtype=torch.long)])
+
+    @staticmethod
+    def _decode(td: TensorDict) -> TensorDict:
+        if td.get(keys.RASTER).dtype == torch.int8:  # stored quantised: one vectorised op per batch
+            td = td.clone(recurse=False)
+            td.set(keys.RASTER, dequantize_raster(td.get(keys.RASTER)))
+        return td
 
 
 def _batch_as_is(batch: TensorDict) -> TensorDict:

@@ -37,6 +37,12 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--prediction-stride", type=float, default=SampleConfig.prediction_stride_s, help="seconds"
     )
+    b.add_argument(
+        "--raster-dtype",
+        choices=("float16", "int8"),
+        default=SampleConfig.raster_dtype,
+        help="input-raster storage; int8 halves the cache (dequantised on read)",
+    )
     b.add_argument("--cache-root", default=None, help=f"default: $RL_PRIOR_CACHE or {default_cache_root()}")
     b.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1) - 1))
     b.add_argument("--no-progress", action="store_true")
@@ -50,7 +56,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     source = ScenarioSource(
         kind=args.source, root=args.root, num_scenarios=args.num_scenarios, seed=args.seed, **kwargs
     )
-    config = SampleConfig(prediction_stride_s=args.prediction_stride)
+    config = SampleConfig(prediction_stride_s=args.prediction_stride, raster_dtype=args.raster_dtype)
     info = build_cache(
         source,
         config,

@@ -32,6 +32,14 @@ HISTORY_FEATURES: tuple[str, ...] = ("x", "y", "cos_heading", "sin_heading", "vx
 """Per-step features of ``HISTORY`` and ``NEIGHBOURS`` in the sampled actor's frame (m, m/s); 0 if invalid."""
 
 
+RASTER_INT8_SCALE = 127.0
+
+
+def dequantize_raster(raster: torch.Tensor) -> torch.Tensor:
+    """An input raster stored as ``int8`` (see ``SampleConfig.raster_dtype``) as float16, else unchanged."""
+    return raster.to(torch.float16) / RASTER_INT8_SCALE if raster.dtype == torch.int8 else raster
+
+
 class MapPriorsUnavailableError(RuntimeError):
     """The default map-prior producers (``rl_prior.maps.priors`` / ``rl_prior.maps.raster``) are missing."""
 
@@ -142,7 +150,10 @@ class SampleConfig:
     max_neighbours: int = 16  # N nearest actors (any type but static) kept for interaction
     neighbour_radius_m: float = 50.0
     grid: RasterGrid = field(default_factory=RasterGrid)
-    raster_dtype: str = "float16"  # the input raster's storage type (its channels are 0/1 and cos/sin)
+    # the input raster's storage: "float16", or "int8" = round(127 * value) (its channels are 0/1 and cos/sin
+    # in [-1, 1]: 0 and 1 stay exact, cos/sin within 1/254), which halves the cache; ``dequantize_raster``
+    # (applied by ``SampleDataset``) turns it back into float16
+    raster_dtype: str = "float16"
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -299,7 +310,10 @@ def build_samples(
             channels = raster_fn(s.lane_graph, signal_states, actor, grid)
             if raster is None:
                 raster = torch.empty((b, *channels.shape), dtype=getattr(torch, config.raster_dtype))
-            raster[i].copy_(torch.from_numpy(channels))  # torch converts to float16 faster than numpy
+            values = torch.from_numpy(channels)
+            if raster.dtype == torch.int8:
+                values = torch.round(values * RASTER_INT8_SCALE)
+            raster[i].copy_(values)  # torch converts to float16 faster than numpy
             i += 1
 
     out = TensorDict(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shutil
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -91,3 +92,20 @@ def test_bad_scenario_is_listed_and_skipped(av2_root, tmp_path):
     )
     ds = SampleDataset(info.path)
     assert set(np.unique(ds.samples[keys.SCENARIO_INDEX].numpy())) == {1}  # the good one (index 1 sorted)
+
+
+@pytest.mark.av2
+def test_int8_raster_cache_reads_back_as_float16(tmp_path):
+    """``raster_dtype="int8"`` halves the raster on disk; the dataset returns it within 1/254 of float16."""
+    source = ScenarioSource("av2_forecasting")
+    config = SampleConfig(prediction_stride_s=100.0)
+    full = SampleDataset(build_cache(source, config, cache_root=tmp_path, progress=False).path)
+    small_info = build_cache(
+        source, replace(config, raster_dtype="int8"), cache_root=tmp_path, progress=False
+    )
+    small = SampleDataset(small_info.path)
+    assert small.samples[keys.RASTER].dtype == torch.int8
+    a, b = full[list(range(len(full)))], small[list(range(len(small)))]
+    assert b[keys.RASTER].dtype == torch.float16
+    assert (a[keys.RASTER].float() - b[keys.RASTER].float()).abs().max() <= 1 / 254 + 1e-3
+    assert torch.equal(a[keys.REACHABLE_MASK], b[keys.REACHABLE_MASK])

@@ -123,7 +123,7 @@ def test_violation_rates_match_the_configured_fractions():
     crossings per solid section entered on the free-flowing multi-lane road (intersection queues stop
     crossers from changing lane). Both match within 3 binomial standard errors, allowing the violators' own
     miss rate (up to 15 % for crossers, see test_violators_break_the_rules).
-    Measured: 0.30 (29/96) and 0.33 (57/171)."""
+    Measured: 0.30 (29/96) and 0.29 (51/173)."""
     p = 0.3
     red = _stats(range(0, 24, 2), _config(INTERSECTION, p, 0.0, duration_s=60.0))
     solid = _stats(range(1, 8, 2), _config(ROAD, 0.0, p, duration_s=30.0))
