@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import shapely
 from highway_env.road.lane import AbstractLane, CircularLane, LineType, StraightLane
 from highway_env.road.road import LaneIndex, RoadNetwork
 
@@ -50,6 +51,7 @@ class LaneInfo:
     signal: int | None = None  # the signal governing entry into this lane
     stop_line: bool = False  # the lane ends at a signalised stop line
     approach: bool = False  # on an approach road, where the lane must match the vehicle's turn
+    conflicts: list[LaneIndex] = field(default_factory=list)  # connectors whose paths cross this one
 
 
 @dataclass
@@ -156,6 +158,20 @@ class _Builder:
             self.lanes[out[i]].right = out[i + 1]
             self.lanes[out[i + 1]].left = out[i]
         return out
+
+
+def _mark_conflicts(b: _Builder, clearance: float = 2.5) -> None:
+    """Connectors from different approaches whose centrelines come within ``clearance`` of each other."""
+    conn = [i for i, info in b.lanes.items() if info.is_intersection]
+    lines = {}
+    for i in conn:
+        lane = b.network.get_lane(i)
+        s = np.linspace(0.0, lane.length, 30)
+        lines[i] = shapely.LineString([lane.position(si, 0.0) for si in s])
+    for a in conn:
+        for c in conn:
+            if a[0] != c[0] and lines[a].distance(lines[c]) < clearance:
+                b.lanes[a].conflicts.append(c)
 
 
 def _rot(angle: float) -> np.ndarray:
@@ -278,6 +294,7 @@ def four_way_intersection(
         b.lanes[near[c][-1]].successors.append(idx)
         b.lanes[idx].successors.append(exits[right_exit][-1])
         signals[2 * c].append(idx)
+    _mark_conflicts(b)
     phases = [
         Phase((0, 4), green_through_s),
         Phase((1, 5), green_left_s),

@@ -5,7 +5,9 @@ bicycle dynamics) with what highway-env lacks added on top:
 
 - traffic signals: a red stop line is a stationary obstacle for IDM; at a yellow the vehicle decides once
   (stop if it can comfortably, else go on, even if it turns red before the line); red-light runners
-  ignore signals. Running a red = the front of the box crossing the stop line on red;
+  ignore signals. Running a red = the front of the box crossing the stop line on red. No vehicle enters
+  the intersection while a connector crossing its own is occupied (protected phases never cause that, a
+  red-light runner in the box does; a runner also waits for a clear box before it runs);
 - markings: lane changes only across dashed dividers (MOBIL, or mandatory towards the lanes of the planned
   turn); solid-line crossers also change lane once across a solid divider in each solid section they enter;
 - lane successors and turns from the layout (``LaneInfo``), and a lane search limited to the lanes around
@@ -150,6 +152,10 @@ class RuleVehicle(IDMVehicle):
         if state is SignalState.RED and self._to_front >= 0.0 > to_front:
             self.world.event("red_entry", self, runner=self.red_light_runner)
         self._to_front = to_front
+        stop_gap = to_front - STOP_GAP_M + self.DISTANCE_WANTED
+        # nobody enters the box while a crossing path is taken (only violators ever make that happen)
+        if to_front > 0.0 and self._crossing_taken(nxt):
+            return stop_gap
         if self.red_light_runner:
             return None
         if state is SignalState.YELLOW and self._yellow_lane != self.lane_index:
@@ -159,7 +165,11 @@ class RuleVehicle(IDMVehicle):
         committed = self._yellow_lane == self.lane_index and self._yellow_go
         if state is SignalState.GREEN or committed or to_front < -0.5:
             return None
-        return to_front - STOP_GAP_M + self.DISTANCE_WANTED
+        return stop_gap
+
+    def _crossing_taken(self, connector: LaneIndex) -> bool:
+        occupancy = self.world.occupancy
+        return any(occupancy.get(c) for c in self.world.layout.lanes[connector].conflicts)
 
     def _target_speed(self, s: float) -> float:
         speed = min(self.target_speed, self.lane.speed_limit or np.inf)
