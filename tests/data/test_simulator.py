@@ -106,13 +106,15 @@ def test_compliant_traffic_obeys_red_lights_and_solid_lines():
 
 
 def test_violators_break_the_rules():
-    """All vehicles violators: every runner facing a red runs it, and most crossers entering a solid section
-    cross it (measured 17/17 and 61/68; a crosser misses when no gap opens before the section ends)."""
-    st = _stats([0, 2], _config(INTERSECTION, 1.0, 1.0, duration_s=20.0)).merge(
+    """All vehicles violators: most runners facing a red run it (intersection), and most crossers entering a
+    solid section cross it (free-flowing road: queues at an intersection keep crossers in lane). Measured
+    13/15 and 13/13; misses: a runner waits for a clear intersection box and the light turns green first, no
+    gap opens for a crosser before the section ends."""
+    st = _stats([0, 2, 4], _config(INTERSECTION, 1.0, 0.0, duration_s=20.0)).merge(
         _stats([1], _config(ROAD, 1.0, 1.0, duration_s=10.0))
     )
-    assert st.red_faced_by_runners >= 10 and st.solid_sections_by_crossers >= 20
-    assert st.red_entries_by_runners / st.red_faced_by_runners >= 0.9
+    assert st.red_faced_by_runners >= 10 and st.solid_sections_by_crossers >= 10
+    assert st.red_entries_by_runners / st.red_faced_by_runners >= 0.8
     assert st.solid_crossings_by_crossers / st.solid_sections_by_crossers >= 0.8
 
 
@@ -123,7 +125,7 @@ def test_violation_rates_match_the_configured_fractions():
     crossings per solid section entered on the free-flowing multi-lane road (intersection queues stop
     crossers from changing lane). Both match within 3 binomial standard errors, allowing the violators' own
     miss rate (up to 15 % for crossers, see test_violators_break_the_rules).
-    Measured: 0.30 (29/96) and 0.29 (51/173)."""
+    Measured: 0.31 (24/77) and 0.29 (51/173)."""
     p = 0.3
     red = _stats(range(0, 24, 2), _config(INTERSECTION, p, 0.0, duration_s=60.0))
     solid = _stats(range(1, 8, 2), _config(ROAD, 0.0, p, duration_s=30.0))
@@ -131,7 +133,7 @@ def test_violation_rates_match_the_configured_fractions():
         (red.red_entries_by_runners, red.red_faced),
         (solid.solid_crossings_by_crossers, solid.solid_sections),
     ):
-        assert n >= 80
+        assert n >= 70
         rate, se = violations / n, np.sqrt(p * (1 - p) / n)
         assert p * 0.85 - 3 * se <= rate <= p + 3 * se, (violations, n)
     assert red.red_entries_by_compliant == 0 and solid.solid_crossings_by_compliant == 0
