@@ -8,7 +8,7 @@ per-actor samples and their memory-mapped cache.
   ``sample_loader``: the on-disk cache and a DataLoader over it; ``python -m rl_prior.data build-cache``.
 """
 
-from rl_prior.data.actions import ActionLabel, action_labels
+from rl_prior.data.actions import action_labels
 from rl_prior.data.av2_forecasting import find_av2_forecasting, load_av2_forecasting
 from rl_prior.data.av2_sensor import find_av2_sensor_logs, load_av2_sensor_log
 from rl_prior.data.cache import SampleDataset, build_cache, cache_key, sample_loader
@@ -27,7 +27,6 @@ from rl_prior.data.sources import ScenarioSource, load_all
 
 __all__ = [
     "HISTORY_FEATURES",
-    "ActionLabel",
     "ActorState",
     "ActorType",
     "DataFormatError",

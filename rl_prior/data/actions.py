@@ -13,10 +13,9 @@ Thresholds (on the logged future, actor frame, over the horizon that is logged):
 
 from __future__ import annotations
 
-from enum import IntEnum
-
 import numpy as np
 
+from rl_prior.actions import Action
 from rl_prior.geometry import wrap_angle
 
 STATIONARY_DISPLACEMENT_M = 2.0
@@ -24,17 +23,7 @@ TURN_HEADING_RAD = np.pi / 6
 MIN_LABEL_HORIZON_S = 2.0
 
 
-class ActionLabel(IntEnum):
-    UNKNOWN = -1
-    STRAIGHT = 0
-    LEFT = 1
-    RIGHT = 2
-    STATIONARY = 3
-
-
-def action_labels(
-    future: np.ndarray, future_heading: np.ndarray, valid: np.ndarray, waypoint_dt: float
-) -> np.ndarray:
+def action_labels(future: np.ndarray, future_heading: np.ndarray, valid: np.ndarray, waypoint_dt: float) -> np.ndarray:
     """Labels ``[B]`` int64 of actor-frame futures.
 
     Args:
@@ -49,9 +38,9 @@ def action_labels(
     rows = np.arange(b)
     end = future[rows, np.maximum(last, 0)]
     turn = wrap_angle(future_heading[rows, np.maximum(last, 0)])
-    labels = np.full(b, ActionLabel.STRAIGHT, dtype=np.int64)
-    labels[turn > TURN_HEADING_RAD] = ActionLabel.LEFT
-    labels[turn < -TURN_HEADING_RAD] = ActionLabel.RIGHT
-    labels[np.linalg.norm(end, axis=-1) < STATIONARY_DISPLACEMENT_M] = ActionLabel.STATIONARY
-    labels[last * waypoint_dt < MIN_LABEL_HORIZON_S - 1e-9] = ActionLabel.UNKNOWN
+    labels = np.full(b, Action.STRAIGHT, dtype=np.int64)
+    labels[turn > TURN_HEADING_RAD] = Action.LEFT
+    labels[turn < -TURN_HEADING_RAD] = Action.RIGHT
+    labels[np.linalg.norm(end, axis=-1) < STATIONARY_DISPLACEMENT_M] = Action.STATIONARY
+    labels[last * waypoint_dt < MIN_LABEL_HORIZON_S - 1e-9] = Action.UNKNOWN
     return labels

@@ -102,10 +102,7 @@ def load_av2_forecasting(directory: str | Path, split: str | None = None) -> Sce
         if len(set(col[name])) != 1:
             raise DataFormatError(f"{parquet}: column {name} is not constant within the scenario")
     values = np.stack(
-        [
-            col[c].astype(np.float64)
-            for c in ("position_x", "position_y", "heading", "velocity_x", "velocity_y")
-        ],
+        [col[c].astype(np.float64) for c in ("position_x", "position_y", "heading", "velocity_x", "velocity_y")],
         1,
     )
     if not np.isfinite(values).all():
@@ -114,12 +111,8 @@ def load_av2_forecasting(directory: str | Path, split: str | None = None) -> Sce
     max_step = int(timestep.max())
     num_steps = int(col["num_timestamps"][0]) if "num_timestamps" in col else max_step + 1
     if timestep.min() < 0 or max_step >= num_steps:
-        raise DataFormatError(
-            f"{parquet}: timesteps span {timestep.min()}..{max_step}, expected 0..{num_steps - 1}"
-        )
-    track_ids, first_row, track_row = np.unique(
-        col["track_id"].astype(str), return_index=True, return_inverse=True
-    )
+        raise DataFormatError(f"{parquet}: timesteps span {timestep.min()}..{max_step}, expected 0..{num_steps - 1}")
+    track_ids, first_row, track_row = np.unique(col["track_id"].astype(str), return_index=True, return_inverse=True)
     if len(np.unique(track_row * num_steps + timestep)) != len(timestep):
         raise DataFormatError(f"{parquet}: a track has two rows for the same timestep")
     if SDV_TRACK_ID not in track_ids:

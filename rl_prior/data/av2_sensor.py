@@ -133,9 +133,7 @@ def load_av2_sensor_log(directory: str | Path) -> Scenario:
     stamps = np.unique(ann["timestamp_ns"].to_numpy(np.int64))
     missing = np.setdiff1d(stamps, poses.index.to_numpy())
     if len(missing):
-        raise DataFormatError(
-            f"{pose_path}: no ego pose for {len(missing)} annotation timestamps (first {missing[0]})"
-        )
+        raise DataFormatError(f"{pose_path}: no ego pose for {len(missing)} annotation timestamps (first {missing[0]})")
     step_f = (stamps - stamps[0]) / (SENSOR_DT * 1e9)
     steps = np.round(step_f).astype(np.int64)
     if np.abs(step_f - steps).max() > 0.25 or len(np.unique(steps)) != len(steps):
@@ -167,9 +165,7 @@ def load_av2_sensor_log(directory: str | Path) -> Scenario:
 
     grouped = ann.groupby(track_row)
     categories = grouped["category"].first().to_numpy(str)
-    actor_types = np.array(
-        [CATEGORIES.get(c, ActorType.STATIC) for c in categories] + [ActorType.VEHICLE], np.int8
-    )
+    actor_types = np.array([CATEGORIES.get(c, ActorType.STATIC) for c in categories] + [ActorType.VEHICLE], np.int8)
     sizes = grouped[["length_m", "width_m"]].median().to_numpy(np.float64)
     box_sizes = np.concatenate([sizes, [[4.9, 2.0]]])  # the AV2 ego (a Ford Fusion-sized car)
     city = maps[0].stem.split("____")[-1].split("_")[0] if "____" in maps[0].stem else ""
@@ -198,6 +194,4 @@ def find_av2_sensor_logs(root: str | Path) -> list[Path]:
         root = root / "sensor_logs"
     if not root.is_dir():
         raise DataFormatError(f"{root}: AV2 sensor-log root not found")
-    return sorted(
-        d for d in root.iterdir() if d.is_dir() and any((d / f).is_file() for f in ANNOTATION_FILES)
-    )
+    return sorted(d for d in root.iterdir() if d.is_dir() and any((d / f).is_file() for f in ANNOTATION_FILES))

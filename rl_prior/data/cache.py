@@ -151,9 +151,7 @@ def build_cache(
             pool.close()
             pool.join()
     if not parts:
-        raise ValueError(
-            f"build_cache: no samples from {source.kind} ({len(items)} items, {len(failures)} failed)"
-        )
+        raise ValueError(f"build_cache: no samples from {source.kind} ({len(items)} items, {len(failures)} failed)")
     # write the parts into one preallocated memory-mapped TensorDict (no in-memory concatenation)
     order = sorted(parts)
     total = sum(parts[i].batch_size[0] for i in order)

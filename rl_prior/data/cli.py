@@ -23,20 +23,14 @@ from rl_prior.data.sources import SOURCES, ScenarioSource
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m rl_prior.data", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
-    b = sub.add_parser(
-        "build-cache", help="build the per-actor sample cache of a scenario source (or reuse it)"
-    )
+    b = sub.add_parser("build-cache", help="build the per-actor sample cache of a scenario source (or reuse it)")
     b.add_argument("--source", choices=SOURCES, default="highway_env")
-    b.add_argument(
-        "--root", default=None, help="AV2 data root (default: $RL_PRIOR_DATA_ROOT or ../shared/data/av2)"
-    )
+    b.add_argument("--root", default=None, help="AV2 data root (default: $RL_PRIOR_DATA_ROOT or ../shared/data/av2)")
     b.add_argument("--split", action="append", default=None, help="AV2 forecasting split(s), repeatable")
     b.add_argument("--num-scenarios", type=int, default=100, help="simulator: scenarios to generate")
     b.add_argument("--seed", type=int, default=0, help="simulator: first seed")
     b.add_argument("--mode", choices=("train", "inference"), default="train")
-    b.add_argument(
-        "--prediction-stride", type=float, default=SampleConfig.prediction_stride_s, help="seconds"
-    )
+    b.add_argument("--prediction-stride", type=float, default=SampleConfig.prediction_stride_s, help="seconds")
     b.add_argument(
         "--raster-dtype",
         choices=("float16", "int8"),

@@ -176,9 +176,7 @@ class SampleCounts:
 def _steps(seconds: float, dt: float, what: str) -> int:
     n = seconds / dt
     if abs(n - round(n)) > 1e-6 or round(n) < 1:
-        raise ValueError(
-            f"SampleConfig: {what} {seconds} s is not a positive multiple of the scenario dt {dt} s"
-        )
+        raise ValueError(f"SampleConfig: {what} {seconds} s is not a positive multiple of the scenario dt {dt} s")
     return round(n)
 
 
@@ -202,9 +200,7 @@ def prediction_times(scenario: Scenario, config: SampleConfig, mode: str = "trai
     return list(range(anchor - ((anchor - first) // stride) * stride, last + 1, stride))
 
 
-def _features(
-    s: Scenario, rows: np.ndarray, steps: np.ndarray, pose: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def _features(s: Scenario, rows: np.ndarray, steps: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``HISTORY_FEATURES`` of tracks ``rows [...]`` at ``steps [H]`` in the frames ``pose [..., 3]``.
 
     Returns ``(features [..., H, F] float32, valid [..., H] bool)``; indices out of range are invalid."""
@@ -218,9 +214,7 @@ def _features(
     v = s.velocities[rows[..., None], st]
     vx, vy = c * v[..., 0] + sn * v[..., 1], -sn * v[..., 0] + c * v[..., 1]
     box = np.broadcast_to(s.box_sizes[rows][..., None, :], (*valid.shape, 2))
-    feats = np.concatenate(
-        [xy, np.cos(dh)[..., None], np.sin(dh)[..., None], vx[..., None], vy[..., None], box], -1
-    )
+    feats = np.concatenate([xy, np.cos(dh)[..., None], np.sin(dh)[..., None], vx[..., None], vy[..., None], box], -1)
     feats[~valid] = 0.0
     return feats.astype(np.float32), valid
 

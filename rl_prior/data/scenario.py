@@ -129,9 +129,7 @@ class Scenario:
             if sig_id not in self.lane_graph.signals:
                 raise DataFormatError(f"{where}: signal states for unknown signal {sig_id}")
             if states.shape != (t,):
-                raise DataFormatError(
-                    f"{where}: signal {sig_id} states have shape {states.shape}, expected ({t},)"
-                )
+                raise DataFormatError(f"{where}: signal {sig_id} states have shape {states.shape}, expected ({t},)")
         if self.observed_steps is None:
             self.observed_steps = t
         if not 0 < self.observed_steps <= t:

@@ -36,14 +36,10 @@ def test_cache_is_built_once_and_reused(tmp_path):
     start = time.perf_counter()
     second = build_cache(source, cache_root=tmp_path, progress=False, **PRODUCERS)
     assert not second.built and second.path == first.path and second.num_samples == first.num_samples
-    assert {
-        p: p.stat().st_mtime_ns for p in first.path.rglob("*") if p.is_file()
-    } == files  # nothing rewritten
+    assert {p: p.stat().st_mtime_ns for p in first.path.rglob("*") if p.is_file()} == files  # nothing rewritten
     assert time.perf_counter() - start < 1.0
     # another config is another cache
-    other = build_cache(
-        source, SampleConfig(max_neighbours=4), cache_root=tmp_path, progress=False, **PRODUCERS
-    )
+    other = build_cache(source, SampleConfig(max_neighbours=4), cache_root=tmp_path, progress=False, **PRODUCERS)
     assert other.built and other.key != first.key and other.path != first.path
     assert SampleDataset(other.path).samples[keys.NEIGHBOURS].shape[1] == 4
 
@@ -57,14 +53,11 @@ def test_dataset_and_loader_read_the_cache(tmp_path):
     assert (ds.samples == direct).all()  # the memory-mapped copy holds exactly what the builder made
     one = ds[3]
     assert one[keys.FUTURE].shape == (11, 2) and one[keys.HISTORY].shape == (11, 8)
-    batch = next(
-        iter(sample_loader(ds, batch_size=8, shuffle=True, generator=torch.Generator().manual_seed(0)))
-    )
+    batch = next(iter(sample_loader(ds, batch_size=8, shuffle=True, generator=torch.Generator().manual_seed(0))))
     assert batch.batch_size == torch.Size([8]) and batch[keys.REACHABLE_MASK].shape == (8, 200, 160)
     idx = batch[keys.TRACK_INDEX], batch[keys.TIME_INDEX]
     match = [
-        (ds.samples[keys.TRACK_INDEX] == i) & (ds.samples[keys.TIME_INDEX] == t)
-        for i, t in zip(*idx, strict=True)
+        (ds.samples[keys.TRACK_INDEX] == i) & (ds.samples[keys.TIME_INDEX] == t) for i, t in zip(*idx, strict=True)
     ]
     assert all(int(m.sum()) == 1 for m in match)
     with pytest.raises(FileNotFoundError, match="not a complete sample cache"):
@@ -85,11 +78,7 @@ def test_bad_scenario_is_listed_and_skipped(av2_root, tmp_path):
         **PRODUCERS,
     )
     failures = info.manifest["failures"]
-    assert (
-        len(failures) == 1
-        and "scenario_0a0a2bb7" in failures[0]["error"]
-        and "truncated" in failures[0]["error"]
-    )
+    assert len(failures) == 1 and "scenario_0a0a2bb7" in failures[0]["error"] and "truncated" in failures[0]["error"]
     ds = SampleDataset(info.path)
     assert set(np.unique(ds.samples[keys.SCENARIO_INDEX].numpy())) == {1}  # the good one (index 1 sorted)
 
@@ -100,9 +89,7 @@ def test_int8_raster_cache_reads_back_as_float16(tmp_path):
     source = ScenarioSource("av2_forecasting")
     config = SampleConfig(prediction_stride_s=100.0)
     full = SampleDataset(build_cache(source, config, cache_root=tmp_path, progress=False).path)
-    small_info = build_cache(
-        source, replace(config, raster_dtype="int8"), cache_root=tmp_path, progress=False
-    )
+    small_info = build_cache(source, replace(config, raster_dtype="int8"), cache_root=tmp_path, progress=False)
     small = SampleDataset(small_info.path)
     assert small.samples[keys.RASTER].dtype == torch.int8
     a, b = full[list(range(len(full)))], small[list(range(len(small)))]

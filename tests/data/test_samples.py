@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from rl_prior import keys
+from rl_prior.actions import Action
 from rl_prior.data import (
-    ActionLabel,
     ActorType,
     PriorMasks,
     SampleConfig,
@@ -122,9 +122,7 @@ def _scenario(tracks: list[tuple[np.ndarray, np.ndarray]], valid: np.ndarray | N
     )
 
 
-def _arc(
-    radius: float, speed: float, sign: float, t: np.ndarray, start: float
-) -> tuple[np.ndarray, np.ndarray]:
+def _arc(radius: float, speed: float, sign: float, t: np.ndarray, start: float) -> tuple[np.ndarray, np.ndarray]:
     """Straight along +x until ``start`` s, then a circle of ``radius`` turning left (+1) or right (-1)."""
     s = speed * np.clip(t - start, 0, None)
     phi = s / radius
@@ -152,23 +150,19 @@ def test_action_labels_on_hand_made_tracks():
     assert (td[keys.TIME_INDEX] == 49).all()
     labels = dict(zip(td[keys.TRACK_INDEX].tolist(), td[keys.ACTION_LABEL].tolist(), strict=True))
     assert labels == {
-        0: ActionLabel.STRAIGHT,
-        1: ActionLabel.LEFT,
-        2: ActionLabel.RIGHT,
-        3: ActionLabel.STATIONARY,
-        4: ActionLabel.STATIONARY,
-        5: ActionLabel.STRAIGHT,
-        6: ActionLabel.STRAIGHT,
-        7: ActionLabel.UNKNOWN,
+        0: Action.STRAIGHT,
+        1: Action.LEFT,
+        2: Action.RIGHT,
+        3: Action.STATIONARY,
+        4: Action.STATIONARY,
+        5: Action.STRAIGHT,
+        6: Action.STRAIGHT,
+        7: Action.UNKNOWN,
     }
     # the left turn, in the actor frame, ends up ahead and to the left
     left_future = td[keys.FUTURE][td[keys.TRACK_INDEX] == 1][0]
     assert left_future[-1, 0] > 10 and left_future[-1, 1] > 10
-    assert (
-        td[keys.FUTURE].dtype == torch.float32
-        and td[keys.FUTURE_VALID][7, 2]
-        and not td[keys.FUTURE_VALID][7, 3]
-    )
+    assert td[keys.FUTURE].dtype == torch.float32 and td[keys.FUTURE_VALID][7, 2] and not td[keys.FUTURE_VALID][7, 3]
 
 
 def test_eligibility_needs_history():
@@ -176,9 +170,7 @@ def test_eligibility_needs_history():
     track = (np.stack([10 * t, 0 * t], -1), 0 * t)
     valid = np.ones((2, 110), bool)
     valid[1, :46] = False  # 4 history steps before step 49: fewer than min_history_steps = 5
-    td, _ = build_samples(
-        _scenario([track, track], valid), SampleConfig(prediction_stride_s=100.0), **PRODUCERS
-    )
+    td, _ = build_samples(_scenario([track, track], valid), SampleConfig(prediction_stride_s=100.0), **PRODUCERS)
     assert td[keys.TRACK_INDEX].tolist() == [0]
 
 
@@ -219,9 +211,7 @@ def test_simulated_red_lights_reach_the_priors():
                 line = s.lane_graph.segments[lane].centerline
                 rel = world_to_actor(line[0][None], pose)  # the stop line in every actor's frame
                 for b in np.flatnonzero((rel[:, 0] > 0) & (rel[:, 0] < 8) & (np.abs(rel[:, 1]) < 1.0)):
-                    past = torch.tensor(world_to_actor(line[2], pose[b]), dtype=torch.float32).reshape(
-                        1, 1, 2
-                    )
+                    past = torch.tensor(world_to_actor(line[2], pose[b]), dtype=torch.float32).reshape(1, 1, 2)
                     inside, _ = lookup_mask(td[keys.REACHABLE_MASK][b : b + 1], past, config.grid)
                     if states[sig_id] in seen:
                         seen[states[sig_id]].append(bool(inside))

@@ -47,9 +47,7 @@ def test_same_seed_same_scenario():
     for name in ("positions", "headings", "velocities", "valid", "box_sizes"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
     assert a.sdv_index == b.sdv_index and a.sdv_route == b.sdv_route
-    assert {k: v.tolist() for k, v in a.signal_states.items()} == {
-        k: v.tolist() for k, v in b.signal_states.items()
-    }
+    assert {k: v.tolist() for k, v in a.signal_states.items()} == {k: v.tolist() for k, v in b.signal_states.items()}
     assert a.positions.shape != c.positions.shape or not np.array_equal(a.positions, c.positions)
 
 

@@ -185,9 +185,7 @@ def _choose_sdv(world: World):
     else:
         pool = [v for v in world.vehicles if v.lane_index[0] in ("r0", "r1")]
     # the SDV obeys the rules; a violator turned compliant mid-way could be past the point of stopping
-    pool = (
-        [v for v in pool if not (v.red_light_runner or v.solid_line_crosser)] or pool or list(world.vehicles)
-    )
+    pool = [v for v in pool if not (v.red_light_runner or v.solid_line_crosser)] or pool or list(world.vehicles)
     return pool[int(world.rng.integers(len(pool)))]
 
 

@@ -185,9 +185,7 @@ def _arc(center: np.ndarray, start: np.ndarray, end: np.ndarray, turn_left: bool
     radius = float(np.linalg.norm(start - center))
     phi0 = float(np.arctan2(*(start - center)[::-1]))
     phi1 = phi0 + (np.pi / 2 if turn_left else -np.pi / 2)
-    lane = CircularLane(
-        center, radius, phi0, phi1, clockwise=turn_left, line_types=(LineType.NONE,) * 2, **kw
-    )
+    lane = CircularLane(center, radius, phi0, phi1, clockwise=turn_left, line_types=(LineType.NONE,) * 2, **kw)
     if np.linalg.norm(lane.position(lane.length, 0) - end) > 1e-6:
         raise AssertionError(f"connector arc does not end at {end}")
     return lane
@@ -219,9 +217,7 @@ def four_way_intersection(
         raise ValueError("four_way_intersection: needs at least 2 lanes per approach")
     w = lane_width
     half = n * w + corner_margin  # half-size of the intersection box; the stop lines lie on its sides
-    xs = [
-        (i + 0.5) * w for i in range(n)
-    ]  # canonical approach (from the south, heading north), leftmost first
+    xs = [(i + 0.5) * w for i in range(n)]  # canonical approach (from the south, heading north), leftmost first
     b = _Builder()
     dashed = [MarkType.DASHED_WHITE] * (n - 1)
     solid = [MarkType.SOLID_WHITE] * (n - 1)

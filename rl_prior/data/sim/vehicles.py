@@ -140,11 +140,7 @@ class RuleVehicle(IDMVehicle):
                 self._faced_red.add(self.lane_index)
                 episode = (self.lane_index, self.world.signals.red_episode(signal, self.world.t))
                 self.world.event("red_faced", self, runner=self.red_light_runner, episode=episode)
-        near = (
-            state is SignalState.RED
-            and 0.0 < to_front < RED_APPROACH_M
-            and self.lane_index not in self._near_red
-        )
+        near = state is SignalState.RED and 0.0 < to_front < RED_APPROACH_M and self.lane_index not in self._near_red
         if near and self.world.leader_on_lane(self, self.lane_index, s) is None:
             self._near_red.add(self.lane_index)  # at the head of the lane before a red line, for any reason
             self.world.event("red_near", self, runner=self.red_light_runner)

@@ -117,9 +117,7 @@ class World:
         """Per lane, the vehicles on it (or changing into it) sorted by their longitudinal coordinate."""
         occ: dict[LaneIndex, list[tuple[float, RuleVehicle]]] = defaultdict(list)
         for v in self.vehicles:
-            lanes = (
-                [v.lane_index] if v.target_lane_index == v.lane_index else [v.lane_index, v.target_lane_index]
-            )
+            lanes = [v.lane_index] if v.target_lane_index == v.lane_index else [v.lane_index, v.target_lane_index]
             v.s_on = {lane: self.layout.lane(lane).local_coordinates(v.position)[0] for lane in lanes}
             for lane in lanes:
                 occ[lane].append((v.s_on[lane], v))
@@ -127,9 +125,7 @@ class World:
             entries.sort(key=lambda e: e[0])
         self.occupancy = occ
 
-    def leader_on_lane(
-        self, vehicle: RuleVehicle, lane: LaneIndex, s: float
-    ) -> tuple[float, RuleVehicle] | None:
+    def leader_on_lane(self, vehicle: RuleVehicle, lane: LaneIndex, s: float) -> tuple[float, RuleVehicle] | None:
         for s_other, other in self.occupancy.get(lane, ()):
             if other is not vehicle and s_other > s:
                 return s_other, other
