@@ -33,9 +33,9 @@ class Timed:
         self.priors = 0.0
         self.raster = 0.0
 
-    def prior_factory(self, *args):
+    def prior_factory(self, *args, **kwargs):
         t = time.perf_counter()
-        masks_of = map_prior_factory(*args)
+        masks_of = map_prior_factory(*args, **kwargs)
         self.priors += time.perf_counter() - t
 
         def timed(actor):

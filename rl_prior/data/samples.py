@@ -57,10 +57,13 @@ class ActorState:
 
 @dataclass(frozen=True)
 class PriorMasks:
-    """The paper's prior inputs in the actor frame: reachable lanes and SDV route, ``[X, Y]`` bool each."""
+    """The paper's prior inputs in the actor frame: reachable lanes and SDV route, ``[X, Y]`` bool each; with
+    ``distance_fields`` also the relaxations' fields ``[X, Y]`` float32 metres (else None)."""
 
     reachable: np.ndarray
     route: np.ndarray
+    centerline_distance: np.ndarray | None = None
+    reachable_distance: np.ndarray | None = None
 
 
 class PriorFactory(Protocol):
@@ -77,6 +80,7 @@ class PriorFactory(Protocol):
         sdv: ActorState,
         sdv_future: np.ndarray,
         grid: RasterGrid,
+        distance_fields: bool = False,
     ) -> Callable[[ActorState], PriorMasks]: ...
 
 
@@ -94,9 +98,10 @@ def map_prior_factory(
     sdv: ActorState,
     sdv_future: np.ndarray,
     grid: RasterGrid,
+    distance_fields: bool = False,
 ) -> Callable[[ActorState], PriorMasks]:
     """The default ``PriorFactory``: ``rl_prior.maps.priors.ScenarioPriors`` (traffic rules, lane association,
-    reachable lanes, SDV route, rasterised on ``grid``)."""
+    reachable lanes, SDV route, rasterised on ``grid``; the relaxations' distance fields when asked)."""
     try:
         from rl_prior.maps.priors import MapPriorConfig, ScenarioPriors
     except ImportError as err:
@@ -113,12 +118,12 @@ def map_prior_factory(
         sdv_length=sdv.length,
         sdv_width=sdv.width,
         sdv_speed=sdv.speed,
-        config=MapPriorConfig(grid=grid),
+        config=MapPriorConfig(grid=grid, distance_fields=distance_fields),
     )
 
     def actor_masks(actor: ActorState) -> PriorMasks:
         p = scene.actor(actor.position, actor.heading, actor.length, actor.width, actor.speed)
-        return PriorMasks(reachable=p.reachable_mask, route=p.route_mask)
+        return PriorMasks(p.reachable_mask, p.route_mask, p.centerline_distance, p.reachable_distance)
 
     return actor_masks
 
@@ -153,6 +158,7 @@ class SampleConfig:
     # the input raster's storage: "float16", or "int8" = round(127 * value) (its channels are 0/1 and cos/sin
     # in [-1, 1]: 0 and 1 stay exact, cos/sin within 1/254), which halves the cache; ``dequantize_raster``
     # (applied by ``SampleDataset``) turns it back into float16
+    distance_fields: bool = False  # also store the relaxed priors' distance fields (float16, 64 KB each)
     raster_dtype: str = "float16"
 
     def to_dict(self) -> dict:
@@ -290,17 +296,23 @@ def build_samples(
     # map priors and raster, written into the batch: one producer per (scenario, t0), one call per actor
     reach = np.zeros((b, *grid.shape), dtype=bool)
     route = np.zeros_like(reach)
+    field_keys = (keys.CENTERLINE_DISTANCE, keys.REACHABLE_DISTANCE) if config.distance_fields else ()
+    fields = {k: torch.empty((b, *grid.shape), dtype=torch.float16) for k in field_keys}
     raster: torch.Tensor | None = None
     i = 0
     for part in per_time:
         t0 = int(part["t0"][0])
         signal_states = s.signal_states_at(t0)
         sdv_state = _actor_state(s, s.sdv_index, t0)
-        masks_of = prior_factory(s.lane_graph, signal_states, sdv_state, part["sdv_future"], grid)
+        extra = {"distance_fields": True} if config.distance_fields else {}  # factories without fields still fit
+        masks_of = prior_factory(s.lane_graph, signal_states, sdv_state, part["sdv_future"], grid, **extra)
         for r in part["rows"]:
             actor = _actor_state(s, r, t0)
             m = masks_of(actor)
             reach[i], route[i] = m.reachable, m.route
+            if fields:
+                fields[keys.CENTERLINE_DISTANCE][i].copy_(torch.from_numpy(m.centerline_distance))
+                fields[keys.REACHABLE_DISTANCE][i].copy_(torch.from_numpy(m.reachable_distance))
             channels = raster_fn(s.lane_graph, signal_states, actor, grid)
             if raster is None:
                 raster = torch.empty((b, *channels.shape), dtype=getattr(torch, config.raster_dtype))
@@ -330,6 +342,7 @@ def build_samples(
         },
         batch_size=[b],
     )
+    out.update(fields)
     counts.samples = b
     return out, counts
 

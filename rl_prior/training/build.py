@@ -40,6 +40,7 @@ def build_data(cfg: TrainConfig, progress: bool = True) -> RunData:
         history_steps=d.history_steps,
         num_waypoints=cfg.model.num_waypoints,
         prediction_stride_s=d.prediction_stride_s,
+        distance_fields=cfg.objective.prior == "relaxed",  # the relaxations' fields, only where used
     )
     info = build_cache(source, sample_cfg, mode="train", cache_root=d.cache_root, workers=d.workers, progress=progress)
     samples = SampleDataset(info.path).samples

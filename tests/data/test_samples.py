@@ -217,3 +217,16 @@ def test_simulated_red_lights_reach_the_priors():
                         seen[states[sig_id]].append(bool(inside))
     assert len(seen[SignalState.RED]) >= 5 and len(seen[SignalState.GREEN]) >= 3
     assert not any(seen[SignalState.RED]) and all(seen[SignalState.GREEN])
+
+
+def test_distance_fields_are_stored_when_asked():
+    """The relaxed priors' fields: zero inside the reachable lanes, growing outside; the centerline field is
+    zero somewhere near the actor's own lane centre."""
+    scenario = simulate(3, SimConfig(duration_s=8.0))
+    td, _ = build_samples(scenario, SampleConfig(distance_fields=True, prediction_stride_s=4.0))
+    reach = td.get(keys.REACHABLE_MASK)
+    field = td.get(keys.REACHABLE_DISTANCE).float()
+    assert (field[reach] == 0).all() and (field[~reach] > 0).all()
+    centre = td.get(keys.CENTERLINE_DISTANCE).float()
+    assert torch.isfinite(centre).all() and (centre.flatten(1).amin(1) < 0.5).all()
+    assert keys.REACHABLE_DISTANCE not in build_samples(scenario, SampleConfig(prediction_stride_s=4.0))[0].keys(True)
