@@ -252,7 +252,7 @@ def sample_field(field_: Tensor, points: Tensor, grid: RasterGrid) -> Tensor:
     p = points.reshape(n_lead, b, t, 2).permute(1, 0, 2, 3).reshape(b, n_lead * t, 1, 2)
     gx = 2.0 * (p[..., 1] - grid.y_min) / (grid.y_max - grid.y_min) - 1.0  # width axis: y (columns)
     gy = 2.0 * (p[..., 0] - grid.x_min) / (grid.x_max - grid.x_min) - 1.0  # height axis: x (rows)
-    g = torch.stack([gx, gy], -1).to(field_.dtype if field_.is_floating_point() else points.dtype)
+    g = torch.stack([gx, gy], -1)  # in the points' dtype: fields may be stored as float16
     values = F.grid_sample(field_[:, None].to(g.dtype), g, mode="bilinear", padding_mode="border", align_corners=False)
     return values.reshape(b, n_lead, t).permute(1, 0, 2).reshape(*lead, b, t)
 
