@@ -1,5 +1,5 @@
-"""Shared by the map-prior benchmarks: the AV2 samples' vehicles (through the tests' minimal track reader) and
-their real prior masks."""
+"""Shared by the map-prior benchmarks: the AV2 samples' vehicles (read by the library's AV2 readers, shaped as
+in the tests) and their real prior masks."""
 
 from __future__ import annotations
 
@@ -10,9 +10,8 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests"))
 sys.path.insert(0, str(REPO))
 
-from av2_tracks import scenario_files, sensor_log_vehicles, vehicles_at_prediction_time  # noqa: E402
+from av2_tracks import av2_samples  # noqa: E402
 
-from rl_prior.maps.av2_map import load_av2_map  # noqa: E402
 from rl_prior.paths import av2_root  # noqa: E402
 
 
@@ -21,13 +20,7 @@ def av2_scenes(root: Path | None = None):
     root = root or av2_root()
     if not (root / "forecasting").is_dir():
         raise SystemExit(f"AV2 samples not found at {root} (set RL_PRIOR_DATA_ROOT)")
-    out = []
-    for d in sorted((root / "forecasting").iterdir()):
-        parquet, archive = scenario_files(d)
-        out.append((d.name, load_av2_map(archive), vehicles_at_prediction_time(parquet)))
-    for d in sorted((root / "sensor_logs").iterdir()):
-        out.append((d.name, load_av2_map(next((d / "map").glob("log_map_archive_*.json"))), sensor_log_vehicles(d)))
-    return out
+    return av2_samples(root)
 
 
 def prediction_time(track_id: str) -> str:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import shapely
 import torch
-from av2_tracks import scenario_files, sensor_log_vehicles, vehicles_at_prediction_time
+from av2_tracks import av2_samples, map_archives
 
 from rl_prior.geometry import world_to_actor
 from rl_prior.grid import RasterGrid, lookup_mask
@@ -30,23 +30,13 @@ MOVING = 1.0  # m/s
 
 
 def _maps(root: Path):
-    for d in sorted((root / "forecasting").iterdir()):
-        yield d.name, scenario_files(d)[1]
-    for d in sorted((root / "sensor_logs").iterdir()):
-        yield d.name, next((d / "map").glob("log_map_archive_*.json"))
+    yield from map_archives(root)
 
 
 @pytest.fixture(scope="module")
 def scenes(av2_root):
     """(name, lane graph, vehicles with their logged futures) for every sample with tracks."""
-    out = []
-    for d in sorted((av2_root / "forecasting").iterdir()):
-        parquet, archive = scenario_files(d)
-        out.append((d.name, load_av2_map(archive), vehicles_at_prediction_time(parquet)))
-    for d in sorted((av2_root / "sensor_logs").iterdir()):
-        archive = next((d / "map").glob("log_map_archive_*.json"))
-        out.append((d.name, load_av2_map(archive), sensor_log_vehicles(d)))
-    return out
+    return av2_samples(av2_root)
 
 
 def test_every_vehicle_lane_segment_gets_a_polygon(av2_root):
