@@ -73,5 +73,7 @@ def av2_samples(root: Path) -> list[tuple[str, LaneGraph, list[VehicleState]]]:
 def map_archives(root: Path) -> list[tuple[str, Path]]:
     """``(name, map archive)`` of every AV2 sample."""
     forecasting = [(d.name, next(d.glob("log_map_archive_*.json"))) for d in sorted((root / "forecasting").iterdir())]
-    sensor = [(d.name, next((d / "map").glob("log_map_archive_*.json"))) for d in sorted((root / "sensor_logs").iterdir())]
+    sensor = [
+        (d.name, next((d / "map").glob("log_map_archive_*.json"))) for d in sorted((root / "sensor_logs").iterdir())
+    ]
     return forecasting + sensor
