@@ -112,6 +112,11 @@ def _logger(cfg: TrainConfig, run_dir: Path):
     cls = {"csv": CSVLogger, "tensorboard": TensorboardLogger}.get(cfg.logger)
     if cls is None:
         raise ValueError(f"logger must be csv, tensorboard or none, got {cfg.logger!r}")
+    if cfg.logger == "tensorboard":
+        try:
+            import tensorboard  # noqa: F401
+        except ImportError as err:
+            raise ImportError("logger=tensorboard needs TensorBoard: pip install 'rl_prior[tensorboard]'") from err
     return cls(exp_name="logs", log_dir=str(run_dir))
 
 
