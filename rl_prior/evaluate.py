@@ -34,8 +34,14 @@ def evaluate_policy(
     batch_size: int = 64,
     device: torch.device | str = "cpu",
     seed: int = 0,
+    figures: int = 0,
+    figure_dir: str | Path | None = None,
+    credit: str | None = None,
 ) -> dict:
-    """Metrics of ``policy`` on ``samples[index]``, batched by whole scenes, with a fixed sampling seed."""
+    """Metrics of ``policy`` on ``samples[index]``, batched by whole scenes, with a fixed sampling seed; with
+    ``figures > 0`` also that many forecast figures (moving actors of the first batch) in ``figure_dir``."""
+    from rl_prior.actions import MOVING_ACTIONS
+    from rl_prior.metrics import plot_batch_actor
     from rl_prior.training.batching import SceneBatchSampler
 
     was_training = policy.training
@@ -45,7 +51,13 @@ def evaluate_policy(
     for local in SceneBatchSampler(scene_of[index], batch_size, seed).epoch_batches(0):
         batch = policy(samples[index[local]].to(device))
         dist = TrajectoryMixture(*(batch.get(k) for k in keys.MIXTURE_PARAMS))
-        metrics.update(dist.sample_smooth((num_samples,), generator=generator), dist, batch)
+        samples_ = dist.sample_smooth((num_samples,), generator=generator)
+        metrics.update(samples_, dist, batch)
+        if figures > 0 and figure_dir is not None:
+            moving = torch.isin(batch.get(keys.ACTION_LABEL), torch.tensor([int(a) for a in MOVING_ACTIONS]))
+            for i in torch.nonzero(moving).squeeze(-1)[:figures].tolist():
+                plot_batch_actor(batch, samples_, i, grid, Path(figure_dir) / f"forecast_{i:03d}.png", credit=credit)
+            figures = 0
     policy.train(was_training)
     return metrics.compute()
 
@@ -81,13 +93,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("runs", nargs="+", help="run directories (with checkpoint.pt)")
     parser.add_argument("--out", default=None, help="where to write forecasting.md/.csv (default: the first run)")
     parser.add_argument("--samples", type=int, default=50)
+    parser.add_argument("--figures", type=int, default=4, help="forecast figures per run (run_dir/figures)")
     args = parser.parse_args(argv)
     rows, sources = {}, set()
     for run in args.runs:
         policy, cfg, data = load_run(run)
         sources.add(cfg.data.source)
+        credit = AV2_CREDIT if cfg.data.source.startswith("av2") else None
         rows[cfg.experiment] = evaluate_policy(
-            policy, data.samples, data.val_index, data.scene_of, data.grid, args.samples, cfg.data.batch_size
+            policy,
+            data.samples,
+            data.val_index,
+            data.scene_of,
+            data.grid,
+            args.samples,
+            cfg.data.batch_size,
+            figures=args.figures,
+            figure_dir=Path(run) / "figures",
+            credit=credit,
         )
         (Path(run) / "metrics.json").write_text(json.dumps(rows[cfg.experiment], indent=1))
     print(format_metrics(rows))
