@@ -91,6 +91,7 @@ class TrainConfig:
     progress: bool = True  # progress bar
     evaluate: bool = True  # evaluate on the held-out scenarios at the end
     eval_samples: int = 50  # smooth samples per actor for the metrics
+    eval_figures: int = 4  # forecast figures of held-out actors written to run_dir/figures
     data: DataConfig = field(default_factory=DataConfig)
     model: ModelSection = field(default_factory=ModelSection)
     objective: ObjectiveSection = field(default_factory=ObjectiveSection)
