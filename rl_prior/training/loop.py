@@ -228,7 +228,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     bar.close()
     result = TrainResult(str(run_dir), step, history)
     if cfg.evaluate and info.is_main and len(data.val_index):
-        from rl_prior.evaluate import evaluate_policy
+        from rl_prior.evaluate import AV2_CREDIT, evaluate_policy
 
         result.metrics = evaluate_policy(
             policy,
@@ -240,6 +240,9 @@ def train(cfg: TrainConfig) -> TrainResult:
             cfg.data.batch_size,
             device,
             seed=cfg.seed,
+            figures=cfg.eval_figures,
+            figure_dir=run_dir / "figures",
+            credit=AV2_CREDIT if cfg.data.source.startswith("av2") else None,
         )
         (run_dir / "metrics.json").write_text(json.dumps(result.metrics, indent=1, default=_json_default))
     return result
