@@ -66,6 +66,8 @@ def test_prior_lowers_final_lane_error_against_the_same_run_without_it(tmp_path,
     for experiment in ("mtp_only", "reinforce_reach_route"):
         result = train(config(tmp_path / experiment, cache_root, f"experiment={experiment}", *common))
         fle[experiment] = result.metrics["fle/all"]
+        figures = sorted((tmp_path / experiment / "figures").glob("forecast_*.png"))
+        assert len(figures) == 4 and all(f.stat().st_size > 10_000 for f in figures)
     print("final lane error (all moving actors, held-out scenarios):", fle)
     assert fle["reinforce_reach_route"] < fle["mtp_only"]
 
