@@ -20,13 +20,14 @@ import time
 
 import torch
 from tensordict import TensorDict
-from tensordict.nn import InteractionType, TensorDictModule
-from torchrl.modules import ProbabilisticActor, ValueOperator
+from tensordict.nn import TensorDictModule
+from torchrl.modules import ValueOperator
 from torchrl.objectives import ReinforceLoss
 
 from rl_prior import keys
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.grid import RasterGrid
+from rl_prior.models import make_actor
 from rl_prior.objectives import EstimatorConfig, MTPLoss, PriorForecastObjective, PriorPolicyGradientLoss, total_loss
 from rl_prior.objectives.prior_pg import sample_baseline
 from rl_prior.rewards import ReachableLanesReward
@@ -101,16 +102,7 @@ def main() -> None:
     batch = lane_batch(b, t, grid, args.in_dim)
 
     # ---- stock TorchRL path
-    actor = ProbabilisticActor(
-        policy,
-        in_keys={"logits": keys.LOGITS, "loc": keys.LOC, "scale_tril": keys.SCALE_TRIL},
-        out_keys=[keys.ACTION],
-        distribution_class=TrajectoryMixture,
-        distribution_kwargs={"validate_args": False},
-        num_samples=s,
-        default_interaction_type=InteractionType.RANDOM,
-        return_log_prob=False,
-    )
+    actor = make_actor(policy, num_samples=s)  # the library's ProbabilisticActor over TrajectoryMixture
     critic = ValueOperator(torch.nn.Linear(args.in_dim, 1), in_keys=[keys.HISTORY])
     stock_loss = ReinforceLoss(actor, critic, functional=False)
 
