@@ -52,6 +52,24 @@ def _name(fn: object) -> str:
     return f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', type(fn).__qualname__)}"
 
 
+def cache_spec(
+    source: ScenarioSource,
+    config: SampleConfig,
+    mode: str,
+    prior_factory: PriorFactory = map_prior_factory,
+    raster_fn: RasterFn = map_input_raster,
+) -> dict:
+    """What the cache contents depend on: hashed into the key and recorded in the manifest."""
+    return {
+        "format": CACHE_FORMAT,
+        "source": source.describe(),
+        "config": config.to_dict(),
+        "mode": mode,
+        "prior_factory": _name(prior_factory),
+        "raster_fn": _name(raster_fn),
+    }
+
+
 def cache_key(
     source: ScenarioSource,
     config: SampleConfig,
@@ -60,14 +78,7 @@ def cache_key(
     raster_fn: RasterFn = map_input_raster,
 ) -> str:
     """Hex digest identifying the cache contents."""
-    spec = {
-        "format": CACHE_FORMAT,
-        "source": source.describe(),
-        "config": config.to_dict(),
-        "mode": mode,
-        "prior_factory": _name(prior_factory),
-        "raster_fn": _name(raster_fn),
-    }
+    spec = cache_spec(source, config, mode, prior_factory, raster_fn)
     return hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()[:20]
 
 
@@ -164,12 +175,7 @@ def build_cache(
         offset += part.batch_size[0]
     manifest = {
         "key": key,
-        "format": CACHE_FORMAT,
-        "source": source.describe(),
-        "config": config.to_dict(),
-        "mode": mode,
-        "prior_factory": _name(prior_factory),
-        "raster_fn": _name(raster_fn),
+        **cache_spec(source, config, mode, prior_factory, raster_fn),
         "num_samples": samples.batch_size[0],
         "counts": asdict(totals),
         "failures": failures,
