@@ -62,10 +62,6 @@ def evaluate_policy(
     return metrics.compute()
 
 
-def format_metrics(rows: dict[str, dict]) -> str:
-    return format_table(rows)
-
-
 def load_run(run_dir: str | Path, device: torch.device | str = "cpu"):
     """``(policy, config, data)`` of a finished or interrupted run."""
     from omegaconf import OmegaConf
@@ -113,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
             credit=credit,
         )
         (Path(run) / "metrics.json").write_text(json.dumps(rows[cfg.experiment], indent=1))
-    print(format_metrics(rows))
+    print(format_table(rows))
     if any(source.startswith("av2") for source in sources):
         print(AV2_CREDIT)  # the data licence asks derived tables to carry it
     out = Path(args.out or args.runs[0])

@@ -34,9 +34,9 @@ def _main(cfg: DictConfig) -> None:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     result = train(to_train_config(cfg))
     if result.metrics is not None:
-        from rl_prior.evaluate import format_metrics
+        from rl_prior.metrics import format_table
 
-        print(format_metrics({cfg.experiment: result.metrics}))
+        print(format_table({cfg.experiment: result.metrics}))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import torch
 from omegaconf import OmegaConf
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tqdm import tqdm
 
 from rl_prior import keys
@@ -249,11 +248,4 @@ def train(cfg: TrainConfig) -> TrainResult:
 
 
 def _json_default(x):
-    if isinstance(x, float) and math.isnan(x):
-        return None
-    if isinstance(x, torch.Tensor):
-        return x.tolist()
-    return str(x)
-
-
-__all__ = ["NonFiniteError", "TrainResult", "train", "TensorDict"]
+    return x.tolist() if isinstance(x, torch.Tensor) else str(x)
