@@ -7,7 +7,8 @@
 
 from envs.gym_env import GYM_ID, PriorForecastGymEnv, register_gym_env
 from envs.prior_forecast import PriorForecastEnv, broadcast_to_samples
-from envs.sample_contract import SampleContract, WaypointReward
+from envs.sample_contract import SampleContract
+from rl_prior.rewards import WaypointReward
 
 register_gym_env()
 

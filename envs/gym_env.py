@@ -2,7 +2,8 @@
 
 Same contract as ``PriorForecastEnv`` (``envs.sample_contract``) and the same reward callable; the ground
 truth and the prior stay inside the env. An episode: ``reset`` draws an actor (seeded, uniformly) from the
-given samples and returns its ``context`` as a ``spaces.Dict``; ``step(trajectory [T, 2])`` returns the scalar
+given samples and returns its observation (what the policy reads: ``context`` and ``keys.OBSERVED_META``) as
+a nested ``spaces.Dict``; ``step(trajectory [T, 2])`` returns the scalar
 reward ``sum_t r_t`` and ``terminated=True``; ``info["waypoint_reward"]`` holds the ``[T]`` terms.
 """
 
@@ -17,9 +18,8 @@ from gymnasium import spaces
 from tensordict import TensorDictBase
 
 from envs.sample_contract import SampleContract, WaypointReward
-from rl_prior import keys
 from rl_prior.grid import RasterGrid
-from rl_prior.rewards import ReachableLanesReward
+from rl_prior.rewards import REACHABLE_LANES_ONLY, PriorReward
 
 GYM_ID = "rl_prior/PriorForecast-v0"
 
@@ -47,7 +47,7 @@ class PriorForecastGymEnv(gym.Env):
         samples: per-actor samples ``[N]`` (see ``envs.sample_contract``) the actors are drawn from.
         T: number of waypoints of an action.
         grid: the actor-frame raster grid of the ``prior`` masks (default ``RasterGrid()``).
-        reward: the waypoint reward callable (default ``ReachableLanesReward(grid)``, paper Eq. 1).
+        reward: the waypoint reward callable (default ``PriorReward(grid, REACHABLE_LANES_ONLY)``, paper Eq. 1).
 
     ``reset(seed=..., options={"actor": i})`` picks actor ``i`` instead of drawing one.
 
@@ -80,10 +80,15 @@ class PriorForecastGymEnv(gym.Env):
         grid: RasterGrid | None = None,
         reward: WaypointReward | None = None,
     ) -> None:
+        if not isinstance(samples, TensorDictBase):
+            raise TypeError(
+                f"{GYM_ID}: samples must be a TensorDict of per-actor samples [N] (e.g. SampleDataset(path)[:]), "
+                f"got {type(samples).__name__}: gym.make({GYM_ID!r}, samples=..., T=..., grid=...)"
+            )
         grid = grid if grid is not None else RasterGrid()
         self.contract = SampleContract(samples, T, grid)
         self.samples = samples.cpu()
-        self.reward_fn: WaypointReward = reward if reward is not None else ReachableLanesReward(grid)
+        self.reward_fn: WaypointReward = reward if reward is not None else PriorReward(grid, REACHABLE_LANES_ONLY)
         self.observation_space = self._context_space()
         self.action_space = _box(torch.Size((T, 2)), self.contract.action_dtype)
         self._actor: TensorDictBase | None = None  # [1], the current episode's sample
@@ -92,7 +97,7 @@ class PriorForecastGymEnv(gym.Env):
         tree: dict[str, Any] = {}
         # nested as the sample is (("context", "history") -> {"context": {"history": Box}}), so the wrapped
         # env's keys are rl_prior.keys' and one policy module serves both environments
-        for key in self.contract.context_keys:
+        for key in self.contract.observation_keys:
             node = tree
             for part in key[:-1]:
                 node = node.setdefault(part, {})
@@ -108,7 +113,7 @@ class PriorForecastGymEnv(gym.Env):
         def to_numpy(td: TensorDictBase) -> dict[str, Any]:
             return {k: to_numpy(v) if isinstance(v, TensorDictBase) else v.numpy().copy() for k, v in td.items()}
 
-        return to_numpy(self._actor[0].select(keys.CONTEXT))
+        return to_numpy(self._actor[0].select(*self.contract.observation_keys))
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

@@ -5,10 +5,11 @@ trajectory (``action [..., T, 2]``, actor frame), and the episode ends with the 
 ``r(y, x) = sum_t r_t(y_t, x)`` (paper section III).
 
 How the per-actor sample is held between ``reset`` and ``step``: it travels in the tensordict, like
-``PendulumEnv``'s parameters. ``reset(sample)`` returns the sample's ``context`` entries as the observation
-(``observation_spec``) and all its other entries (``prior``, ``ground_truth``, ...) as state
-(``state_spec``): inputs that ``step`` reads back but that are no observation, so a policy reading
-``context`` never sees the ground truth. Nothing is copied: ``reset`` and ``step`` pass views through.
+``PendulumEnv``'s parameters. ``reset(sample)`` returns what the policy reads as the observation
+(``observation_spec``: the ``context`` entries and ``keys.OBSERVED_META``) and all the other entries
+(``prior``, ``ground_truth``, ...) as state (``state_spec``): inputs that ``step`` reads back but that are
+no observation, so a policy never sees the ground truth. Nothing is copied: ``reset`` and ``step`` pass
+views through.
 
 ``S`` samples per actor: broadcast the reset tensordict ``[B]`` to ``[S, B]`` with ``broadcast_to_samples``
 (a stride-0 view, not S copies) and step it. ``step`` recognises the broadcast (stride 0 along the leading
@@ -19,7 +20,7 @@ samples really differ along ``S`` is also correct, through a flattened ``[S*B]``
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torch import Tensor
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
@@ -27,7 +28,7 @@ from torchrl.envs import EnvBase
 from envs.sample_contract import SampleContract, WaypointReward
 from rl_prior import keys
 from rl_prior.grid import RasterGrid
-from rl_prior.rewards import ReachableLanesReward
+from rl_prior.rewards import REACHABLE_LANES_ONLY, PriorReward
 
 
 def broadcast_to_samples(tensordict: TensorDictBase, action: Tensor) -> TensorDictBase:
@@ -72,9 +73,11 @@ class PriorForecastEnv(EnvBase):
         T: number of waypoints of an action.
         grid: the actor-frame raster grid of the ``prior`` masks (default ``RasterGrid()``).
         reward: ``(waypoints [..., B, T, 2], sample [B]) -> [..., B, T]``; default
-            ``ReachableLanesReward(grid)`` (paper Eq. 1).
+            ``PriorReward(grid, REACHABLE_LANES_ONLY)`` (paper Eq. 1).
         seed: seed of the actor draws of ``reset()`` without a tensordict.
         device: the env's device (default: the example's).
+        batch_size: the env's batch shape (default ``[]``: one actor per ``reset()`` draw); a TorchRL
+            collector resets this many actors at a time. A ``reset(sample)`` takes the sample's batch.
 
     Examples:
         Two actors on a lane 4 m wide along +x; the ground truth drives down its centre at 5 m/s:
@@ -109,11 +112,12 @@ class PriorForecastEnv(EnvBase):
         *,
         seed: int | None = None,
         device: torch.device | str | None = None,
+        batch_size: tuple[int, ...] | torch.Size = (),
     ) -> None:
-        super().__init__(device=device if device is not None else example.device)
+        super().__init__(device=device if device is not None else example.device, batch_size=torch.Size(batch_size))
         grid = grid if grid is not None else RasterGrid()
         self.contract = SampleContract(example, T, grid)
-        self.reward_fn: WaypointReward = reward if reward is not None else ReachableLanesReward(grid)
+        self.reward_fn: WaypointReward = reward if reward is not None else PriorReward(grid, REACHABLE_LANES_ONLY)
         self.actors = example.to(self.device) if self.device is not None else example
         self._make_spec()
         # evaluate the reward once on the example (a zero trajectory as the action): a reward that cannot
@@ -125,7 +129,7 @@ class PriorForecastEnv(EnvBase):
 
     def _make_spec(self) -> None:
         c, T = self.contract, self.contract.T
-        self.observation_spec = c.spec(c.context_keys, self.device)
+        self.observation_spec = c.spec(c.observation_keys, self.device)
         self.state_spec = c.spec(c.state_keys, self.device)
         self.action_spec = Unbounded(shape=(T, 2), dtype=c.action_dtype, device=self.device)
         self.reward_spec = Composite(
@@ -164,7 +168,7 @@ class PriorForecastEnv(EnvBase):
             batch_size = tensordict.batch_size if tensordict is not None else self.batch_size
             tensordict = self.draw_actors(batch_size)
         c.check_sample(tensordict)
-        out = tensordict.select(*c.context_keys, *c.state_keys)
+        out = tensordict.select(*c.observation_keys, *c.state_keys)
         not_done = torch.zeros((*tensordict.batch_size, 1), dtype=torch.bool, device=self.device)
         out.set(keys.DONE, not_done)
         out.set(keys.TERMINATED, not_done.clone())
@@ -174,19 +178,15 @@ class PriorForecastEnv(EnvBase):
         c = self.contract
         action = tensordict.get(keys.ACTION, None)
         c.check_action(action, tensordict.batch_size)
-        c.check_sample(tensordict.select(*c.context_keys, strict=False), c.context_keys)
+        c.check_sample(tensordict.select(*c.observation_keys, strict=False), c.observation_keys, values=False)
         waypoint_reward = self._waypoint_rewards(action, tensordict.select(*c.state_keys, strict=False))
         done = torch.ones((*tensordict.batch_size, 1), dtype=torch.bool, device=action.device)
-        return TensorDict(
-            {
-                keys.CONTEXT: tensordict.get(keys.CONTEXT),
-                keys.REWARD: waypoint_reward.sum(-1, keepdim=True),
-                keys.WAYPOINT_REWARD: waypoint_reward,
-                keys.DONE: done,
-                keys.TERMINATED: done.clone(),
-            },
-            batch_size=tensordict.batch_size,
-        )
+        out = tensordict.select(*c.observation_keys)  # the observation after the step: unchanged
+        out.set(keys.REWARD, waypoint_reward.sum(-1, keepdim=True))
+        out.set(keys.WAYPOINT_REWARD, waypoint_reward)
+        out.set(keys.DONE, done)
+        out.set(keys.TERMINATED, done.clone())
+        return out
 
     def _waypoint_rewards(self, action: Tensor, sample: TensorDictBase) -> Tensor:
         """``r_t`` of ``action [*batch, T, 2]`` given state ``sample [*batch]``; the reward sees ``[B]``."""

@@ -2,10 +2,11 @@
 
 A per-actor sample is a TensorDict of batch shape ``[B]`` (keys in ``rl_prior.keys``):
 
-- ``context``: what the policy reads (its observation);
-- every other key (``prior``, ``ground_truth``, ``meta``, ...): what only the reward may read. The
+- the observation, whatever the policy reads: every ``context`` entry and the ``keys.OBSERVED_META``
+  entries present (world pose, scenario and time index: the interaction graph's inputs);
+- every other key (``prior``, ``ground_truth``, the rest of ``meta``): what only the reward may read. The
   stateless environments carry these entries in the tensordict from ``reset`` to ``step`` as *state*,
-  outside the observation, so a policy reading ``context`` never sees the ground truth.
+  outside the observation, so a policy never sees the ground truth.
 
 ``SampleContract`` is built once from an example sample; both ``PriorForecastEnv`` (TorchRL) and
 ``PriorForecastGymEnv`` (gymnasium) check every sample, action and reward against it, so their error
@@ -22,6 +23,7 @@ from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
 
 from rl_prior import keys
 from rl_prior.grid import RasterGrid
+from rl_prior.keys import key_name
 from rl_prior.rewards import WaypointReward
 
 
@@ -29,11 +31,6 @@ def _all_finite(x: Tensor) -> bool:
     """``isfinite(x).all()`` at the cost of a sum: NaN and inf propagate through it, and an overflowing
     (but finite) sum falls back to the exact test."""
     return bool(torch.isfinite(x.sum())) or bool(torch.isfinite(x).all())
-
-
-def key_name(key: NestedKey) -> str:
-    """``("ground_truth", "future")`` -> ``"ground_truth.future"``, for error messages."""
-    return ".".join(key) if isinstance(key, tuple) else key
 
 
 def leaf_spec(per_actor: Tensor) -> TensorSpec:
@@ -60,9 +57,11 @@ class SampleContract:
         self.T = T
         self.grid = grid
         leaf_keys = list(example.keys(include_nested=True, leaves_only=True))
-        self.context_keys = [k for k in leaf_keys if isinstance(k, tuple) and k[0] == keys.CONTEXT]
-        self.state_keys = [k for k in leaf_keys if k not in self.context_keys]
-        if not self.context_keys:
+        self.observation_keys = [
+            k for k in leaf_keys if (isinstance(k, tuple) and k[0] == keys.CONTEXT) or k in keys.OBSERVED_META
+        ]
+        self.state_keys = [k for k in leaf_keys if k not in self.observation_keys]
+        if not any(k[0] == keys.CONTEXT for k in self.observation_keys):
             raise KeyError(f"example sample has no '{keys.CONTEXT}' entries: the policy would observe nothing")
         for key in (keys.FUTURE, keys.FUTURE_VALID):
             if key not in self.state_keys:
@@ -94,8 +93,11 @@ class SampleContract:
         return spec
 
     # ---- checks ------------------------------------------------------------------------------------
-    def check_sample(self, sample: TensorDictBase, sample_keys: list[NestedKey] | None = None) -> None:
-        """Keys present, with their dtypes and per-actor shapes (after the batch dims); ground truth finite.
+    def check_sample(
+        self, sample: TensorDictBase, sample_keys: list[NestedKey] | None = None, *, values: bool = True
+    ) -> None:
+        """Keys present, with their dtypes and per-actor shapes (after the batch dims); with ``values``, the
+        ground truth and the observed features finite.
 
         ``sample_keys``: the entries to check (default: all of the contract).
         """
@@ -115,8 +117,27 @@ class SampleContract:
                 raise ValueError(
                     f"sample '{key_name(key)}' has per-actor shape {tuple(got)}, expected {tuple(shape)}{t_hint}"
                 )
+        if not values:
+            return
         if keys.FUTURE in sample_keys:
             self.check_ground_truth(sample)
+        self.check_observation_finite(sample, [k for k in sample_keys if k in self.observation_keys])
+
+    @staticmethod
+    def check_observation_finite(sample: TensorDictBase, observation_keys: list[NestedKey]) -> None:
+        """A NaN or inf in what the policy reads would poison the whole batch's gradients: refuse it, naming
+        the key. (Invalid history steps are stored as finite fill; only the ground truth may hold NaN.) The
+        map raster is skipped: the library draws it from bounded channels, and it is the largest entry."""
+        for key in observation_keys:
+            if key == keys.RASTER:
+                continue
+            value = sample.get(key)
+            if value.is_floating_point() and not _all_finite(value):
+                bad = (~torch.isfinite(value)).reshape(value.shape[: sample.batch_dims].numel(), -1).any(-1)
+                raise ValueError(
+                    f"sample '{key_name(key)}' has non-finite values (NaN or inf) for {int(bad.sum())} actor(s): "
+                    "the policy observes it"
+                )
 
     @staticmethod
     def check_ground_truth(sample: TensorDictBase) -> None:

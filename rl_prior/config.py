@@ -2,8 +2,9 @@
 
 Hydra composes ``configs/train.yaml`` (and an ``experiment=...`` file per row of the paper's ablation) onto
 this schema, so a misspelt key fails with Hydra's "Key 'x' not in 'TrainConfig'" before anything runs.
-The library's own config objects (``ModelConfig``, ``EstimatorConfig``, ``PriorRewardConfig``, ...) are built
-from these by ``rl_prior.training.build``.
+One config per concept: the sections of the library's own objects *are* the library's frozen dataclasses
+(``model``: ``ModelConfig``; ``objective.reward``: ``PriorRewardConfig``, signed; ``objective.estimator``:
+``EstimatorConfig``), each with its defaults and validation in one place.
 """
 
 from __future__ import annotations
@@ -11,6 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
+
+from rl_prior.data.samples import SampleConfig
+from rl_prior.models.predictor import ModelConfig
+from rl_prior.objectives.estimators import EstimatorConfig
+from rl_prior.rewards import PriorRewardConfig
 
 
 @dataclass
@@ -23,50 +30,21 @@ class DataConfig:
     cache_root: str | None = None  # sample cache; default: $RL_PRIOR_CACHE or .cache/samples
     workers: int = 2  # processes building the cache
     batch_size: int = 64  # actors per optimisation step (global, across processes)
-    history_steps: int = 11  # past states per actor including the present
-    prediction_stride_s: float = 1.0  # seconds between prediction times taken from one scenario
-
-
-@dataclass
-class ModelSection:
-    width: int = 64  # feature width
-    raster_depth: int = 4  # stride-2 conv layers over the raster
-    interaction_rounds: int = 2  # graph-propagation rounds over the actors of a scene
-    num_modes: int = 16  # K
-    num_waypoints: int = 11  # T (0..5 s every 0.5 s)
-    sigma_min: float = 0.1  # metres
-    reconstruction: bool = False  # auxiliary reachable-lanes reconstruction head (paper ablation)
-
-
-@dataclass
-class RewardSection:
-    route: bool = True  # add the SDV-route term (Eq. 2) to the reachable-lanes term (Eq. 1)
-    r_d: float = 1.0  # Eq. 1 magnitude (paper: 1)
-    r_tp: float = 1.0  # Eq. 2 true positive, a reward (paper magnitude 1)
-    r_fp: float = 1.0  # Eq. 2 false positive, applied as a penalty (paper magnitude 1)
-    r_tn: float = 0.1  # Eq. 2 true negative, a reward (paper 0.1)
-    r_fn: float = 1.0  # Eq. 2 false negative, applied as a penalty (paper magnitude 1)
-
-
-@dataclass
-class EstimatorSection:
-    num_samples: int = 48  # S per actor (a multiple of K for Rao-Blackwell)
-    estimator: str = "waypoint"  # trajectory | waypoint
-    baseline: str = "leave_one_out"  # none | mean (biased) | leave_one_out | critic
-    rao_blackwell_modes: bool = False  # stratify over modes, exact mode-weight gradient
-    normalize_advantage: bool = False  # biased step-size heuristic
+    history_steps: int = SampleConfig.history_steps  # past states per actor including the present
+    prediction_stride_s: float = SampleConfig.prediction_stride_s  # s between prediction times of one scenario
+    raster_dtype: str = SampleConfig.raster_dtype  # input raster storage in the cache: float16 | int8 (half size)
 
 
 @dataclass
 class ObjectiveSection:
     beta: float = 0.1  # weight of L_symmetric (paper 0.1)
     gamma: float = 0.1  # weight of the prior term (paper 0.1)
-    prior: str = "reinforce"  # none | reinforce | relaxed | reconstruction
+    prior: str = "reinforce"  # none | reinforce | relaxed | reconstruction (the last adds the model's head)
     relaxed_field: str = "reachable"  # relaxed prior: reachable (distance to the lanes) | centerline
-    relaxed_on: str = "reparam"  # relaxed prior applied to: mean | reparam (reparameterised samples)
+    relaxed_on: str = "reparam"  # relaxed prior applied to: mean | reparam (estimator.num_samples rsamples)
     reconstruction_weight: float = 1.0  # weight of the per-pixel cross-entropy of the reconstruction head
-    reward: RewardSection = field(default_factory=RewardSection)
-    estimator: EstimatorSection = field(default_factory=EstimatorSection)
+    reward: PriorRewardConfig = field(default_factory=PriorRewardConfig)  # Eq. 1 + Eq. 2, signed
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)  # REINFORCE options
 
 
 @dataclass
@@ -86,18 +64,39 @@ class TrainConfig:
     run_dir: str = "runs/${experiment}"  # checkpoints, logs, metrics
     resume: bool = True  # continue from run_dir/checkpoint.pt when it exists
     checkpoint_every: int = 100  # steps between atomic checkpoints (and at the end)
-    log_every: int = 10  # steps between logged scalars
+    log_every: int = 10  # steps between logged scalars (and the estimator-variance diagnostic)
     logger: str = "csv"  # csv | tensorboard | none
     progress: bool = True  # progress bar
     evaluate: bool = True  # evaluate on the held-out scenarios at the end
     eval_samples: int = 50  # smooth samples per actor for the metrics
     eval_figures: int = 4  # forecast figures of held-out actors written to run_dir/figures
     data: DataConfig = field(default_factory=DataConfig)
-    model: ModelSection = field(default_factory=ModelSection)
+    model: ModelConfig = field(default_factory=ModelConfig)  # sizes; shapes of the inputs come from the samples
     objective: ObjectiveSection = field(default_factory=ObjectiveSection)
     optim: OptimSection = field(default_factory=OptimSection)
 
 
+def _writable(node: DictConfig) -> DictConfig:
+    """Clear the read-only flag OmegaConf puts on frozen dataclass sections, so that Hydra can compose
+    overrides onto them (the typed checks stay; ``to_object`` builds the frozen dataclasses again)."""
+    OmegaConf.set_readonly(node, None)
+    for key in node:
+        child = node._get_node(key)
+        if isinstance(child, DictConfig):
+            _writable(child)
+    return node
+
+
+def schema() -> DictConfig:
+    """``TrainConfig`` as a structured OmegaConf config that overrides can be merged onto."""
+    return _writable(OmegaConf.structured(TrainConfig))
+
+
+def to_container(cfg: TrainConfig) -> dict:
+    """``cfg`` as plain data (what a checkpoint stores, and compares on resume)."""
+    return OmegaConf.to_container(_writable(OmegaConf.structured(cfg)))
+
+
 def register_configs() -> None:
     """Register the schema as ``train_schema`` (``configs/train.yaml`` lists it first in its defaults)."""
-    ConfigStore.instance().store(name="train_schema", node=TrainConfig)
+    ConfigStore.instance().store(name="train_schema", node=schema())

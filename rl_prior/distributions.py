@@ -15,6 +15,9 @@ import torch.nn.functional as F
 from torch import Tensor
 from torch.distributions import Distribution, constraints
 
+SIGMA_MIN = 0.1
+"""Metres: the floor of every waypoint standard deviation (the one default; ``ModelConfig.sigma_min``)."""
+
 _LOG_2PI = math.log(2.0 * math.pi)
 
 
@@ -177,7 +180,7 @@ class TrajectoryMixture(Distribution):
         cls,
         mode_scores: Tensor,
         waypoint_params: Tensor,
-        sigma_min: float = 0.05,
+        sigma_min: float = SIGMA_MIN,
         rho_max: float = 0.95,
         validate_args: bool | None = None,
     ) -> TrajectoryMixture:
@@ -196,7 +199,7 @@ class TrajectoryMixture(Distribution):
 
     @staticmethod
     def raw_to_params(
-        waypoint_params: Tensor, sigma_min: float = 0.05, rho_max: float = 0.95
+        waypoint_params: Tensor, sigma_min: float = SIGMA_MIN, rho_max: float = 0.95
     ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``(loc [..., 2], sigma_x, sigma_y, rho)`` from raw ``[..., 5]`` head outputs (see ``from_raw``)."""
         if not 0.0 < rho_max < 1.0:

@@ -12,21 +12,29 @@ import json
 from pathlib import Path
 
 import torch
+from omegaconf import OmegaConf
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
 from torch import Tensor
 
 from rl_prior import keys
+from rl_prior.actions import MOVING_ACTIONS
+from rl_prior.config import TrainConfig, schema
+from rl_prior.data import SampleDataset
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.grid import RasterGrid
-from rl_prior.metrics import ForecastMetrics, format_table, write_table
-
-AV2_CREDIT = "Argoverse 2 data (c) 2022 Argo AI, LLC, CC BY-NC-SA 4.0"
+from rl_prior.metrics import ForecastMetrics, format_table, plot_batch_actor, write_table
+from rl_prior.metrics.figure import AV2_CREDIT
+from rl_prior.training.batching import SceneBatchSampler
+from rl_prior.training.build import build_policy
+from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint
+from rl_prior.training.data import RunData, build_data
 
 
 @torch.no_grad()
 def evaluate_policy(
     policy: torch.nn.Module,
-    samples: TensorDictBase,
+    samples: TensorDictBase | SampleDataset,
     index: Tensor,
     scene_of: Tensor,
     grid: RasterGrid,
@@ -37,13 +45,9 @@ def evaluate_policy(
     figures: int = 0,
     figure_dir: str | Path | None = None,
     credit: str | None = None,
-) -> dict:
+) -> dict[str, float | int]:
     """Metrics of ``policy`` on ``samples[index]``, batched by whole scenes, with a fixed sampling seed; with
     ``figures > 0`` also that many forecast figures (moving actors of the first batch) in ``figure_dir``."""
-    from rl_prior.actions import MOVING_ACTIONS
-    from rl_prior.metrics import plot_batch_actor
-    from rl_prior.training.batching import SceneBatchSampler
-
     was_training = policy.training
     policy.eval()
     metrics = ForecastMetrics(grid)
@@ -62,25 +66,17 @@ def evaluate_policy(
     return metrics.compute()
 
 
-def load_run(run_dir: str | Path, device: torch.device | str = "cpu"):
-    """``(policy, config, data)`` of a finished or interrupted run."""
-    from omegaconf import OmegaConf
-
-    from rl_prior.config import TrainConfig
-    from rl_prior.training.build import build_data, build_objective
-    from rl_prior.training.checkpoint import load_checkpoint
-    from rl_prior.training.loop import CHECKPOINT
-
+def load_run(run_dir: str | Path, device: torch.device | str = "cpu") -> tuple[TensorDictModule, TrainConfig, RunData]:
+    """``(policy, config, data)`` of a finished or interrupted run (its critic, if any, is not needed)."""
     path = Path(run_dir) / CHECKPOINT
     state = load_checkpoint(path)
     if state is None:
         raise FileNotFoundError(f"{path}: no checkpoint (train first: rl-prior train run_dir={run_dir})")
-    cfg: TrainConfig = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), state["config"]))
+    cfg: TrainConfig = OmegaConf.to_object(OmegaConf.merge(schema(), state["config"]))
     data = build_data(cfg, progress=False)
-    objective, critic = build_objective(cfg, data.samples[data.val_index[:2]], data.grid)
-    policy = objective.policy
-    model = torch.nn.ModuleDict({"policy": policy, **({"critic": critic} if critic is not None else {})})
-    model.load_state_dict(state["model"])
+    policy = build_policy(cfg, data.samples[data.val_index[:2]])
+    prefix = "policy."
+    policy.load_state_dict({k[len(prefix) :]: v for k, v in state["model"].items() if k.startswith(prefix)})
     return policy.to(device), cfg, data
 
 

@@ -8,10 +8,14 @@ only the reward and the losses may read:
 - ``prior``: the prior inputs of the reward (reachable-lanes and SDV-route masks in the actor frame).
 - ``ground_truth``: the logged future (actor frame) and its validity, and the high-level action label.
 - ``meta``: provenance and the actor's world pose (dataset city frame), for metrics, plots and error messages.
+  The policy's interaction graph reads three of them (``OBSERVED_META``: world pose, scenario and time index,
+  i.e. where the actor is and which actors share its scene), so the environments observe those too.
 - ``policy``: the mixture parameters written by the policy head (see ``rl_prior.distributions``).
 
 Shapes: samples carry the leading sample dim first, ``[S, B, T, 2]``; mixture parameters are ``[B, K, T, ...]``.
 """
+
+from tensordict.utils import NestedKey
 
 CONTEXT = "context"
 PRIOR = "prior"
@@ -43,7 +47,8 @@ WORLD_POSE = (META, "world_pose")  # [B, 3] (x, y, heading) of the actor frame i
 SCENARIO_INDEX = (META, "scenario_index")  # [B] int64
 TRACK_INDEX = (META, "track_index")  # [B] int64
 TIME_INDEX = (META, "time_index")  # [B] int64, prediction time step within the scenario
-BATCH_POSITION = (META, "batch_position")  # [B] int64, position in the global batch (set by the trainer)
+OBSERVED_META = (WORLD_POSE, SCENARIO_INDEX, TIME_INDEX)  # observed with ``context``: the policy reads them
+
 
 # policy head output: the parameters of rl_prior.distributions.TrajectoryMixture
 LOGITS = (POLICY, "logits")  # [B, K]
@@ -57,4 +62,9 @@ REWARD = "reward"  # [..., B, 1] sum over t of the waypoint rewards
 WAYPOINT_REWARD = "waypoint_reward"  # [..., B, T]
 DONE = "done"
 TERMINATED = "terminated"
-TRUNCATED = "truncated"
+SAMPLE_MODE = "sample_mode"  # [S, B] int64: the mixture mode each sampled trajectory was drawn from
+
+
+def key_name(key: NestedKey) -> str:
+    """``("ground_truth", "future")`` -> ``"ground_truth.future"``, for error messages."""
+    return ".".join(key) if isinstance(key, tuple) else key

@@ -1,33 +1,32 @@
-"""The prior rewards of the paper (section III), as pure functions over tensors of any leading shape.
+"""The prior reward of the paper (section III), ``r(y, x) = sum_t r_reach(y_t, x) + r_route(y_t, x)``.
 
-``r(y, x) = sum_t r_reach(y_t, x) + r_route(y_t, x)``. Waypoints are actor-frame ``[..., B, T, 2]``; the
-prior masks and the ground truth come from the per-actor sample (see ``rl_prior.keys``).
+Waypoints are actor-frame ``[..., B, T, 2]``; the prior masks and the ground truth come from the per-actor
+sample (see ``rl_prior.keys``). Eq. 1 lives in ``reachable_lanes_reward`` and Eq. 2 in ``sdv_route_reward``,
+and ``PriorReward`` is the one implementation every consumer calls (the training step through
+``envs.PriorForecastEnv``, the gymnasium env, the benchmarks); the metrics read the same masks with the
+same convention (``rl_prior.grid.lookup_mask``).
 
-What is unknown earns nothing: a ground-truth waypoint that is not valid (not logged) or lies outside the
-raster extent is treated as "not in reach" for Eq. 1 (which then gives 0) and as "unknown" for Eq. 2 (0, not
-a true negative). A predicted waypoint outside the raster extent is, by default (``out_of_extent="ignore"``),
-given no reward and no penalty; ``"outside"`` treats it as outside both masks instead. The callables count
-such waypoints (``counts``).
+The raster's edges, one convention: a predicted waypoint outside the raster extent is outside both masks
+(so where the ground truth is inside the reachable lanes it earns ``-r_d``, as the final lane error counts
+it). What is unknown earns nothing: a ground-truth waypoint that is not valid (not logged) or lies outside
+the extent is "not in reach" for Eq. 1 (which then gives 0) and "unknown" for Eq. 2 (0, not a true
+negative). ``PriorReward.counts`` counts the predicted waypoints outside the extent.
 
-The relaxed priors of the paper's ablations (distance to the nearest reachable centerline; distance to the
-reachable lanes when outside them) are distance fields sampled bilinearly, differentiable in the waypoints.
+The relaxed (differentiable) priors of the ablations live in ``rl_prior.objectives.relaxed``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
 
 import torch
-import torch.nn.functional as F
 from tensordict import TensorDictBase
 from torch import Tensor
 
 from rl_prior import keys
-from rl_prior.grid import RasterGrid, check_finite, flat_pixel_index, lookup_mask
-
-OutOfExtent = Literal["ignore", "outside"]
+from rl_prior.grid import RasterGrid, check_finite, lookup_mask
+from rl_prior.reward_kernel import prior_reward_kernel
 
 WaypointReward = Callable[[Tensor, TensorDictBase], Tensor]
 """The reward slot: ``(waypoints [..., B, T, 2] actor frame, sample [B]) -> waypoint rewards [..., B, T]``."""
@@ -40,7 +39,8 @@ def reachable_lanes_reward(waypoint_inside: Tensor, ground_truth_inside: Tensor,
     ``-r_d`` if ``y_t not in reach(x)`` and ``y_t^gt in reach(x)``; ``0`` otherwise.
 
     Args:
-        waypoint_inside: ``[..., B, T]`` bool, predicted waypoint inside the reachable lanes.
+        waypoint_inside: ``[..., B, T]`` bool, predicted waypoint inside the reachable lanes (False outside
+            the raster extent).
         ground_truth_inside: ``[B, T]`` (or broadcastable) bool, ground-truth waypoint inside them.
     """
     sign = waypoint_inside.to(torch.get_default_dtype()) * 2.0 - 1.0
@@ -59,8 +59,7 @@ def sdv_route_reward(
 
     ``r_route(y_t, x) = r_tp`` if ``y_t in route`` and ``y_t^gt in route``; ``r_fp`` if ``y_t in route`` and
     ``y_t^gt not in route``; ``r_tn`` if neither; ``r_fn`` if ``y_t not in route`` and ``y_t^gt in route``.
-    The paper lists the magnitudes ``r_tp = r_fp = r_fn = 1``, ``r_tn = 0.1``; false positives and false
-    negatives are penalties, hence the signed defaults.
+    Values are signed (see ``PriorRewardConfig``).
 
     Args:
         waypoint_in_route: ``[..., B, T]`` bool.
@@ -75,22 +74,34 @@ def sdv_route_reward(
 
 @dataclass(frozen=True)
 class PriorRewardConfig:
-    """Weights of ``r = reach_weight * r_reach + route_weight * r_route`` (paper appendix defaults)."""
+    """Weights of ``r = reach_weight * r_reach + route_weight * r_route`` (paper appendix defaults).
 
-    r_d: float = 1.0  # Eq. 1
-    r_tp: float = 1.0  # Eq. 2, true positive (reward)
-    r_fp: float = -1.0  # Eq. 2, false positive (penalty)
-    r_tn: float = 0.1  # Eq. 2, true negative (reward)
-    r_fn: float = -1.0  # Eq. 2, false negative (penalty)
+    The signs live here and only here: rewards are positive, penalties negative. The paper lists the
+    magnitudes ``r_d = r_tp = r_fp = r_fn = 1``, ``r_tn = 0.1``, with false positives and false negatives
+    as penalties; a sign the other way round is refused.
+    """
+
+    r_d: float = 1.0  # Eq. 1: +r_d inside, -r_d outside, where the ground truth is inside
+    r_tp: float = 1.0  # Eq. 2, true positive (a reward, >= 0)
+    r_fp: float = -1.0  # Eq. 2, false positive (a penalty, <= 0)
+    r_tn: float = 0.1  # Eq. 2, true negative (a reward, >= 0)
+    r_fn: float = -1.0  # Eq. 2, false negative (a penalty, <= 0)
     reach_weight: float = 1.0  # 0 disables Eq. 1
     route_weight: float = 1.0  # 0 disables Eq. 2 (the "REINFORCE reachable" row of the paper's tables)
-    out_of_extent: OutOfExtent = "ignore"  # predicted waypoints outside the raster: "ignore" or "outside"
 
     def __post_init__(self) -> None:
-        if self.out_of_extent not in ("ignore", "outside"):
-            raise ValueError(
-                f"PriorRewardConfig.out_of_extent must be 'ignore' or 'outside', got {self.out_of_extent!r}"
-            )
+        for name in ("r_d", "r_tp", "r_tn", "reach_weight", "route_weight"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"PriorRewardConfig.{name} is a reward (>= 0), got {getattr(self, name)}")
+        for name in ("r_fp", "r_fn"):
+            if getattr(self, name) > 0:
+                raise ValueError(
+                    f"PriorRewardConfig.{name} is a penalty: give it negative (paper: -1), got {getattr(self, name)}"
+                )
+
+
+REACHABLE_LANES_ONLY = PriorRewardConfig(route_weight=0.0)
+"""Eq. 1 alone (no SDV route needed in the sample): the environments' default."""
 
 
 @dataclass
@@ -104,8 +115,9 @@ class RewardCounts:
         self.waypoints = self.out_of_extent = 0
 
 
-def _ground_truth_lookup(sample: TensorDictBase, mask: Tensor, grid: RasterGrid) -> tuple[Tensor, Tensor]:
-    """``(gt_inside, gt_known)``, both ``[B, T]``: known = logged and inside the raster extent."""
+def ground_truth_inside(sample: TensorDictBase, mask: Tensor, grid: RasterGrid) -> tuple[Tensor, Tensor]:
+    """``(inside, known)``, both ``[B, T]``: the ground truth inside ``mask``, and known = logged and inside
+    the raster extent (unlogged steps may hold NaN; they are never looked up)."""
     future = sample.get(keys.FUTURE)
     valid = sample.get(keys.FUTURE_VALID)
     inside, in_extent = lookup_mask(mask, torch.where(valid[..., None], future, torch.zeros_like(future)), grid)
@@ -113,47 +125,32 @@ def _ground_truth_lookup(sample: TensorDictBase, mask: Tensor, grid: RasterGrid)
     return inside & known, known
 
 
-def prior_reward_kernel(
-    points: Tensor,
-    reach: Tensor,
-    route: Tensor,
-    a: Tensor,
-    b_reach: Tensor,
-    b_route: Tensor,
-    out: Tensor,
-    grid: RasterGrid,
-) -> tuple[Tensor, Tensor, Tensor]:
-    """The hot loop of ``PriorReward`` on actor-major waypoints ``[B, L, T, 2]`` (coefficients ``[B, 1, T]``):
-    per waypoint, two mask gathers and ``A + in_reach * B_reach + in_route * B_route`` (``out`` outside the
-    extent). Returns ``(reward [B, L, T], number of waypoints in the extent, all waypoints finite)``.
-
-    Actor-major order keeps one actor's masks (2 x X*Y bytes) in cache while its S*T waypoints are looked up;
-    sample-major order would touch every actor's masks for every sample (tens of MB per pass). The finiteness
-    flag and the count are reductions inside the loop (fused when compiled); a NaN waypoint is out of the
-    extent here (its gather index is redirected to 0), and the caller raises on the flag.
-    """
-    flat, in_extent = flat_pixel_index(points, grid, check=False, batch_first=True)
-    flat = torch.where(in_extent, flat, 0)
-    in_reach = reach.reshape(-1)[flat].to(a.dtype)
-    in_route = route.reshape(-1)[flat].to(a.dtype)
-    reward = torch.where(in_extent, a + in_reach * b_reach + in_route * b_route, out)
-    return reward, in_extent.sum(), torch.isfinite(points).all()
-
-
 @dataclass
 class PriorReward:
-    """The paper's reward ``r_reach + r_route`` per waypoint, by indexing waypoints into each actor's
-    reachable-lanes and SDV-route masks.
+    """The paper's reward ``reach_weight * r_reach + route_weight * r_route`` per waypoint, by indexing
+    waypoints into each actor's reachable-lanes and SDV-route masks.
 
     Callable as ``reward(waypoints [..., B, T, 2], sample [B]) -> waypoint_rewards [..., B, T]``: the reward
-    slot of ``envs.PriorForecastEnv``. Reads ``keys.REACHABLE_MASK``, ``keys.ROUTE_MASK``, ``keys.FUTURE``,
-    ``keys.FUTURE_VALID``.
+    slot of ``envs.PriorForecastEnv``. Reads ``keys.REACHABLE_MASK``, ``keys.FUTURE``, ``keys.FUTURE_VALID``
+    and, when ``route_weight > 0``, ``keys.ROUTE_MASK``.
 
     Both equations are affine in the two waypoint lookups, so the per-(actor, t) coefficients are computed
     once from the ground truth ([B, T], cheap) and each waypoint costs two gathers and a multiply-add:
     ``r = A + in_reach * B_reach + in_route * B_route`` (see ``coefficients``). ``compile=True`` fuses that
     loop with ``torch.compile`` (about 2x faster on CPU; the first call compiles for some seconds). The
     result is a (non-contiguous) view of an actor-major buffer.
+
+    Examples:
+        One actor on a lane 4 m wide along +x (Eq. 1 only); the last waypoint leaves the raster extent:
+
+        >>> from tensordict import TensorDict
+        >>> grid = RasterGrid(x_min=0, x_max=10, y_min=-5, y_max=5, resolution=1.0)
+        >>> sample = TensorDict({keys.REACHABLE_MASK: (grid.pixel_centers()[..., 1].abs() < 2)[None],
+        ...     keys.FUTURE: torch.tensor([[[1.0, 0.0], [5.0, 0.0], [9.0, 0.0]]]),
+        ...     keys.FUTURE_VALID: torch.ones(1, 3, dtype=torch.bool)}, batch_size=[1])
+        >>> reward = PriorReward(grid, REACHABLE_LANES_ONLY)
+        >>> reward(torch.tensor([[[1.0, 0.0], [5.0, 3.0], [12.0, 0.0]]]), sample)
+        tensor([[ 1., -1., -1.]])
     """
 
     grid: RasterGrid = field(default_factory=RasterGrid)
@@ -164,29 +161,29 @@ class PriorReward:
     def __post_init__(self) -> None:
         self._kernel = torch.compile(prior_reward_kernel) if self.compile else prior_reward_kernel
 
-    def coefficients(self, sample: TensorDictBase, dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """``(A, B_reach, B_route, out_of_extent_value)``, each ``[B, T]``, from the ground truth.
+    def coefficients(self, sample: TensorDictBase, dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor]:
+        """``(A, B_reach, B_route)``, each ``[B, T]``, from the ground truth.
 
         Evaluated with the named equations at "waypoint outside" (``A``) and "waypoint inside" (``A + B``), so
         Eq. 1 and Eq. 2 live in ``reachable_lanes_reward`` and ``sdv_route_reward`` only.
         """
         c = self.config
-        reach, route = sample.get(keys.REACHABLE_MASK), sample.get(keys.ROUTE_MASK)
-        g_reach, _ = _ground_truth_lookup(sample, reach, self.grid)
-        g_route, known = _ground_truth_lookup(sample, route, self.grid)
+        g_reach, known = ground_truth_inside(sample, sample.get(keys.REACHABLE_MASK), self.grid)
         no, yes = torch.zeros_like(g_reach), torch.ones_like(g_reach)
         reach_out, reach_in = (reachable_lanes_reward(w, g_reach, c.r_d).to(dtype) for w in (no, yes))
+        a = c.reach_weight * reach_out
+        b_reach = c.reach_weight * (reach_in - reach_out)
+        if c.route_weight == 0:
+            return a, b_reach, torch.zeros_like(a)
+        g_route, _ = ground_truth_inside(sample, sample.get(keys.ROUTE_MASK), self.grid)
         route_out, route_in = (
             sdv_route_reward(w, g_route, c.r_tp, c.r_fp, c.r_tn, c.r_fn).to(dtype) * known.to(dtype) for w in (no, yes)
         )
-        a = c.reach_weight * reach_out + c.route_weight * route_out
-        b_reach = c.reach_weight * (reach_in - reach_out)
-        b_route = c.route_weight * (route_in - route_out)
-        out = a if c.out_of_extent == "outside" else torch.zeros_like(a)
-        return a, b_reach, b_route, out
+        return a + c.route_weight * route_out, b_reach, c.route_weight * (route_in - route_out)
 
-    def __call__(self, waypoints: Tensor, sample: TensorDictBase) -> Tensor:
-        reach, route = sample.get(keys.REACHABLE_MASK), sample.get(keys.ROUTE_MASK)
+    def _masks(self, sample: TensorDictBase) -> tuple[Tensor, Tensor]:
+        reach = sample.get(keys.REACHABLE_MASK)
+        route = sample.get(keys.ROUTE_MASK) if self.config.route_weight != 0 else reach
         if reach.shape != route.shape:
             raise ValueError(
                 f"PriorReward: reachable mask {tuple(reach.shape)} and route mask {tuple(route.shape)} differ"
@@ -195,8 +192,12 @@ class PriorReward:
             raise ValueError(
                 f"PriorReward: masks must be [B, {self.grid.shape[0]}, {self.grid.shape[1]}], got {tuple(reach.shape)}"
             )
+        return reach, route
+
+    def __call__(self, waypoints: Tensor, sample: TensorDictBase) -> Tensor:
+        reach, route = self._masks(sample)
         dtype = waypoints.dtype if waypoints.is_floating_point() else torch.get_default_dtype()
-        a, b_reach, b_route, out = self.coefficients(sample, dtype)
+        a, b_reach, b_route = self.coefficients(sample, dtype)
         if waypoints.dim() < 3 or waypoints.shape[-3:] != (*a.shape, 2):
             raise ValueError(
                 f"PriorReward: waypoints must be [..., B, T, 2] with [B, T] = {tuple(a.shape)}, "
@@ -205,75 +206,10 @@ class PriorReward:
         actor_major = waypoints.to(dtype).movedim(-3, 0).contiguous()  # [B, ..., T, 2]
         lead = actor_major.shape[1:-2]
         actor_major = actor_major.reshape(a.shape[0], -1, a.shape[1], 2)  # [B, L, T, 2]
-        a, b_reach, b_route, out = (c[:, None] for c in (a, b_reach, b_route, out))
-        reward, n_in, finite = self._kernel(actor_major, reach, route, a, b_reach, b_route, out, self.grid)
+        a, b_reach, b_route = (c[:, None] for c in (a, b_reach, b_route))
+        reward, n_in, finite = self._kernel(actor_major, reach, route, a, b_reach, b_route, self.grid)
         if not bool(finite):
             check_finite(waypoints, "PriorReward: waypoints")
         self.counts.waypoints += reward.numel()
         self.counts.out_of_extent += reward.numel() - int(n_in)
-        reward = reward.reshape(a.shape[0], *lead, a.shape[-1]).movedim(0, -2)  # [..., B, T], a view
-        return reward
-
-
-@dataclass
-class ReachableLanesReward:
-    """Eq. 1 alone, by indexing waypoints into each actor's reachable-lanes mask.
-
-    Callable as ``reward(waypoints [..., B, T, 2], sample [B]) -> waypoint_rewards [..., B, T]``: the reward
-    slot of ``envs.PriorForecastEnv``. A waypoint outside the raster extent is "not inside"; Eq. 1 then gives
-    ``-r_d`` only where the ground truth is inside, which the raster cannot show at that waypoint's pixel.
-    """
-
-    grid: RasterGrid = field(default_factory=RasterGrid)
-    r_d: float = 1.0
-
-    def __call__(self, waypoints: Tensor, sample: TensorDictBase) -> Tensor:
-        mask = sample.get(keys.REACHABLE_MASK)
-        gt_inside, _ = _ground_truth_lookup(sample, mask, self.grid)  # unlogged steps may hold NaN
-        inside, _ = lookup_mask(mask, waypoints, self.grid)
-        return reachable_lanes_reward(inside, gt_inside, self.r_d).to(waypoints.dtype)
-
-
-def sample_field(field_: Tensor, points: Tensor, grid: RasterGrid) -> Tensor:
-    """Bilinear sample of per-actor fields ``[B, X, Y]`` at actor-frame ``points [..., B, T, 2]`` ->
-    ``[..., B, T]``, differentiable in ``points`` (``grid_sample``; outside the extent the border value).
-
-    Pixel ``(i, j)`` holds the value at its centre, matching ``grid_sample(align_corners=False)`` with the
-    normalised coordinate -1 at the grid's lower edge and +1 at its upper edge.
-    """
-    b, nx, ny = field_.shape
-    if tuple(field_.shape[-2:]) != grid.shape or points.shape[-1] != 2 or points.shape[-3] != b:
-        raise ValueError(
-            f"sample_field: field must be [B, {grid.shape[0]}, {grid.shape[1]}] and points [..., B, T, 2], "
-            f"got {tuple(field_.shape)} and {tuple(points.shape)}"
-        )
-    lead, t = points.shape[:-3], points.shape[-2]
-    n_lead = lead.numel()
-    p = points.reshape(n_lead, b, t, 2).permute(1, 0, 2, 3).reshape(b, n_lead * t, 1, 2)
-    gx = 2.0 * (p[..., 1] - grid.y_min) / (grid.y_max - grid.y_min) - 1.0  # width axis: y (columns)
-    gy = 2.0 * (p[..., 0] - grid.x_min) / (grid.x_max - grid.x_min) - 1.0  # height axis: x (rows)
-    g = torch.stack([gx, gy], -1)  # in the points' dtype: fields may be stored as float16
-    values = F.grid_sample(field_[:, None].to(g.dtype), g, mode="bilinear", padding_mode="border", align_corners=False)
-    return values.reshape(b, n_lead, t).permute(1, 0, 2).reshape(*lead, b, t)
-
-
-@dataclass
-class RelaxedPriorLoss:
-    """A differentiable relaxation of the reachable-lanes prior, per waypoint (paper, "Differentiable
-    relaxations"): the distance field ``field_key`` sampled at the waypoints, a loss to minimise.
-
-    ``keys.CENTERLINE_DISTANCE``: distance to the nearest centerline of any reachable lane.
-    ``keys.REACHABLE_DISTANCE``: distance to the reachable lanes when outside them, zero inside.
-    As Eq. 1, it applies only where the ground-truth waypoint is inside the reachable lanes (``gated``).
-    """
-
-    field_key: tuple[str, str] = keys.REACHABLE_DISTANCE
-    grid: RasterGrid = field(default_factory=RasterGrid)
-    gated: bool = True
-
-    def __call__(self, waypoints: Tensor, sample: TensorDictBase) -> Tensor:
-        distance = sample_field(sample.get(self.field_key), waypoints, self.grid)
-        if not self.gated:
-            return distance
-        gt_inside, _ = _ground_truth_lookup(sample, sample.get(keys.REACHABLE_MASK), self.grid)
-        return distance * gt_inside.to(distance.dtype)
+        return reward.reshape(a.shape[0], *lead, a.shape[-1]).movedim(0, -2)  # [..., B, T], a view

@@ -13,7 +13,7 @@ import sys
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from rl_prior.config import TrainConfig, register_configs
+from rl_prior.config import TrainConfig, register_configs, schema
 from rl_prior.paths import REPO_ROOT
 
 CONFIG_DIR = str(REPO_ROOT / "configs")
@@ -24,7 +24,7 @@ def to_train_config(cfg: DictConfig) -> TrainConfig:
     """The typed config. Merging onto the schema rejects keys that ``+key=value`` overrides force-added
     (Hydra lets those past the struct flag) with "Key 'x' not in '<Section>'"."""
     plain = OmegaConf.to_container(cfg, resolve=False)  # a plain dict, so the schema checks every key again
-    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), plain))
+    return OmegaConf.to_object(OmegaConf.merge(schema(), plain))
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="train")

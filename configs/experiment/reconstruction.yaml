@@ -1,8 +1,7 @@
 # @package _global_
 # Row "Reach. / Reconstruction": an auxiliary head reconstructs the reachable-lanes mask (per-pixel cross-entropy).
+# objective.prior=reconstruction alone switches the model's head on.
 experiment: reconstruction
-model:
-  reconstruction: true
 objective:
   prior: reconstruction
   reconstruction_weight: 1.0

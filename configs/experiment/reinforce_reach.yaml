@@ -1,7 +1,7 @@
 # @package _global_
-# Row "Reach. / REINFORCE": the exact reachable-lanes reward (Eq. 1) by policy gradient.
+# Row "Reach. / REINFORCE": the exact reachable-lanes reward (Eq. 1) by policy gradient, no route term.
 experiment: reinforce_reach
 objective:
   prior: reinforce
   reward:
-    route: false
+    route_weight: 0.0

@@ -1,8 +1,9 @@
 """The predictor: context encoders -> graph propagation over the scene -> MTP head -> ``TrajectoryMixture``.
 
-Wrapped as a TensorDict module reading ``context`` (and the poses and scene ids under ``meta``, for the
-interaction graph) and writing the mixture parameters under ``policy``; ``make_actor`` makes it the TorchRL
-policy ``ProbabilisticActor(..., distribution_class=TrajectoryMixture)``.
+Wrapped as a TensorDict module reading the observation, ``context`` and ``keys.OBSERVED_META`` (the world
+poses and scene ids of the interaction graph), and writing the mixture parameters under ``policy``;
+``make_actor`` makes it the TorchRL policy ``ProbabilisticActor(..., distribution_class=TrajectoryMixture)``.
+Batched ``[B]`` or one unbatched actor (as gymnasium and TorchRL's ``GymEnv`` give it).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from torch import Tensor, nn
 from torchrl.modules import ProbabilisticActor
 
 from rl_prior import keys
-from rl_prior.distributions import TrajectoryMixture
+from rl_prior.distributions import SIGMA_MIN, TrajectoryMixture
 from rl_prior.models.encoders import HistoryEncoder, NeighbourEncoder, RasterEncoder
 from rl_prior.models.interaction import GraphPropagation
 
@@ -25,19 +26,23 @@ RECONSTRUCTION_LOGITS = (keys.POLICY, "reachable_logits")  # [B, X/4, Y/4] auxil
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Sizes of the predictor (defaults train on CPU in minutes)."""
+    """Sizes of the predictor (defaults train on CPU in minutes); the ``model`` section of the training config.
+
+    The trainer takes ``num_features``, ``history_steps`` and ``raster_channels`` from the samples and
+    ``reconstruction`` from ``objective.prior`` (``rl_prior.training.build.model_config``).
+    """
 
     num_modes: int = 16  # K
-    num_waypoints: int = 11  # T
-    num_features: int = 8  # F of the history (rl_prior.data.HISTORY_FEATURES)
-    history_steps: int = 11  # H of the history
-    raster_channels: int = 8  # C of the input raster (rl_prior.maps.raster.INPUT_CHANNELS)
+    num_waypoints: int = 11  # T (0..5 s every 0.5 s)
+    num_features: int = 8  # F of the history (rl_prior.data.HISTORY_FEATURES); training: from the samples
+    history_steps: int = 11  # H of the history; training: from the samples
+    raster_channels: int = 8  # C of the input raster (rl_prior.maps.raster.INPUT_CHANNELS); training: samples
     width: int = 64  # feature width everywhere
     raster_depth: int = 4  # stride-2 conv layers of the raster CNN
-    interaction_rounds: int = 2  # graph-propagation rounds (0: no actor-actor interaction)
-    reconstruction: bool = False  # the auxiliary reachable-lanes reconstruction head (ablation)
-    sigma_min: float = 0.1  # metres, floor of the waypoint standard deviations
-    rho_max: float = 0.95
+    interaction_rounds: int = 2  # graph-propagation rounds over the actors of a scene (0: no interaction)
+    reconstruction: bool = False  # the auxiliary reachable-lanes reconstruction head (ablation); training: set
+    sigma_min: float = SIGMA_MIN  # metres, floor of the waypoint standard deviations
+    rho_max: float = 0.95  # bound of the waypoint correlation coefficients
     step_scale: float = 2.0  # metres per unit of the head's per-waypoint displacement output
 
 
@@ -81,6 +86,11 @@ class ForecastNet(nn.Module):
         scenario_index: Tensor,
         time_index: Tensor,
     ) -> tuple[Tensor, ...]:
+        if history.dim() == 2:  # one unbatched actor (a gymnasium observation): a batch of one
+            batched = (history, history_valid, neighbours, neighbours_valid, raster, world_pose)
+            extra = (scenario_index, time_index)
+            out = self(*(x.unsqueeze(0) for x in batched), *(x.reshape(1) for x in extra))
+            return tuple(x.squeeze(0) for x in out)
         c = self.config
         h_actor = self.history(history, history_valid)
         h_nb = self.neighbours(neighbours, neighbours_valid)
@@ -108,10 +118,9 @@ POLICY_IN_KEYS = [
     keys.NEIGHBOURS,
     keys.NEIGHBOURS_VALID,
     keys.RASTER,
-    keys.WORLD_POSE,
-    keys.SCENARIO_INDEX,
-    keys.TIME_INDEX,
+    *keys.OBSERVED_META,
 ]
+"""What the policy reads: all of it is observation in both environments."""
 
 
 def make_policy(config: ModelConfig) -> TensorDictModule:

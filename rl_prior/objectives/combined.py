@@ -1,5 +1,5 @@
 """The combined objective ``L = beta * L_symmetric + gamma * L_prior`` (paper section IV; no detection term
-``alpha * L_det`` here: the predictor consumes tracked states)."""
+``alpha * L_det`` here: the predictor consumes tracked states), plus the ablations' terms."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ from collections.abc import Sequence
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 from torchrl.objectives import LossModule
 
@@ -24,29 +23,39 @@ def total_loss(losses: TensorDictBase) -> Tensor:
 
 
 class PriorForecastObjective(torch.nn.Module):
-    """Runs the policy once on the actor batch, then every loss on its output.
+    """Every loss of one training step, on what the policy and the environment wrote.
 
-    ``policy`` writes the mixture parameters; ``mtp`` and ``prior`` may each be None (the MTP-only baseline,
-    or a prior-only study); ``extra`` holds further loss modules (relaxed priors, reconstruction). Returns the
-    union of their terms; ``total_loss`` sums the ``loss_*`` ones.
+    ``forward(actors, stepped)``: ``actors [B]`` is the reset tensordict after the policy's one forward (the
+    mixture parameters, the ground truth, the prior masks); ``stepped [S, B]`` is ``env.step`` of its ``S``
+    samples (``action``, ``("next", "waypoint_reward")``), needed only when there is a ``prior`` loss.
+    ``mtp`` and ``prior`` may each be None (the MTP-only baseline, or a prior-only study); ``extra`` holds
+    further per-actor losses (relaxed priors, reconstruction). Returns the union of their terms;
+    ``total_loss`` sums the ``loss_*`` ones.
     """
 
     def __init__(
         self,
-        policy: TensorDictModuleBase,
         mtp: MTPLoss | None = None,
         prior: PriorPolicyGradientLoss | None = None,
         extra: Sequence[LossModule] = (),
     ) -> None:
         super().__init__()
-        self.losses = torch.nn.ModuleList([m for m in (mtp, prior, *extra) if m is not None])
-        if not len(self.losses):
+        self.per_actor = torch.nn.ModuleList([m for m in (mtp, *extra) if m is not None])
+        if prior is None and not len(self.per_actor):
             raise ValueError("PriorForecastObjective needs at least one loss")
-        self.policy, self.mtp, self.prior = policy, mtp, prior
+        self.mtp, self.prior = mtp, prior
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        tensordict = self.policy(tensordict)
+    @property
+    def needs_samples(self) -> bool:
+        """True when ``forward`` needs the stepped samples (a REINFORCE prior term)."""
+        return self.prior is not None
+
+    def forward(self, actors: TensorDictBase, stepped: TensorDictBase | None = None) -> TensorDict:
         out = TensorDict({}, batch_size=[])
-        for loss in self.losses:
-            out.update(loss(tensordict))
+        for loss in self.per_actor:
+            out.update(loss(actors))
+        if self.prior is not None:
+            if stepped is None:
+                raise ValueError("the prior loss needs the stepped [S, B] samples: forward(actors, env.step(...))")
+            out.update(self.prior(stepped))
         return out

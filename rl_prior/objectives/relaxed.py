@@ -1,8 +1,11 @@
-"""The paper's ablation baselines for the prior: differentiable relaxations and the reconstruction head.
+"""The paper's ablation baselines for the prior, in one module: differentiable relaxations of the
+reachable-lanes prior and the reconstruction head.
 
-- ``RelaxedPriorObjective``: a distance field of the reachable lanes (distance to the nearest reachable
-  centerline, or to the reachable surface when outside it) sampled at waypoints, minimised either on the
-  distribution's mean ("Mean") or on reparameterised samples ("Reparam"), gradients through the samples.
+- ``sample_field`` / ``RelaxedPriorLoss``: a distance field of the reachable lanes (distance to the nearest
+  reachable centerline, or to the reachable surface when outside it) sampled bilinearly at waypoints,
+  differentiable in the waypoints.
+- ``RelaxedPriorObjective``: that per-waypoint loss minimised either on the distribution's mean ("Mean") or
+  on reparameterised samples ("Reparam"), gradients through the samples.
 - ``ReconstructionLoss``: a per-pixel cross-entropy of an auxiliary head reconstructing the reachable-lanes
   mask ("Reconstruction"), which only shapes the features.
 """
@@ -10,8 +13,9 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+import torch
 import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
@@ -20,17 +24,63 @@ from torchrl.objectives import LossModule
 
 from rl_prior import keys
 from rl_prior.distributions import TrajectoryMixture
+from rl_prior.grid import RasterGrid
+from rl_prior.objectives.reduction import Reduction, reduce_actors
+from rl_prior.rewards import ground_truth_inside
 
 FieldLoss = Callable[[Tensor, TensorDictBase], Tensor]
 """``(waypoints [..., B, T, 2], sample [B]) -> per-waypoint loss [..., B, T]``, e.g. ``RelaxedPriorLoss``."""
 
+RELAXED_FIELDS: dict[str, tuple[str, str]] = {
+    "reachable": keys.REACHABLE_DISTANCE,
+    "centerline": keys.CENTERLINE_DISTANCE,
+}
+"""The relaxations by name (``objective.relaxed_field``): the distance field each samples."""
 
-def _reduce_actors(per_actor: Tensor, reduction: str) -> Tensor:
-    if reduction == "mean":
-        return per_actor.mean()
-    if reduction == "sum":
-        return per_actor.sum()
-    raise ValueError(f"reduction must be 'mean' or 'sum', got {reduction!r}")
+
+def sample_field(field_: Tensor, points: Tensor, grid: RasterGrid) -> Tensor:
+    """Bilinear sample of per-actor fields ``[B, X, Y]`` at actor-frame ``points [..., B, T, 2]`` ->
+    ``[..., B, T]``, differentiable in ``points`` (``grid_sample``; outside the extent the border value).
+
+    Pixel ``(i, j)`` holds the value at its centre, matching ``grid_sample(align_corners=False)`` with the
+    normalised coordinate -1 at the grid's lower edge and +1 at its upper edge.
+    """
+    b, nx, ny = field_.shape
+    if tuple(field_.shape[-2:]) != grid.shape or points.shape[-1] != 2 or points.shape[-3] != b:
+        raise ValueError(
+            f"sample_field: field must be [B, {grid.shape[0]}, {grid.shape[1]}] and points [..., B, T, 2], "
+            f"got {tuple(field_.shape)} and {tuple(points.shape)}"
+        )
+    lead, t = points.shape[:-3], points.shape[-2]
+    n_lead = lead.numel()
+    p = points.reshape(n_lead, b, t, 2).permute(1, 0, 2, 3).reshape(b, n_lead * t, 1, 2)
+    gx = 2.0 * (p[..., 1] - grid.y_min) / (grid.y_max - grid.y_min) - 1.0  # width axis: y (columns)
+    gy = 2.0 * (p[..., 0] - grid.x_min) / (grid.x_max - grid.x_min) - 1.0  # height axis: x (rows)
+    g = torch.stack([gx, gy], -1)  # in the points' dtype: fields may be stored as float16
+    values = F.grid_sample(field_[:, None].to(g.dtype), g, mode="bilinear", padding_mode="border", align_corners=False)
+    return values.reshape(b, n_lead, t).permute(1, 0, 2).reshape(*lead, b, t)
+
+
+@dataclass
+class RelaxedPriorLoss:
+    """A differentiable relaxation of the reachable-lanes prior, per waypoint (paper, "Differentiable
+    relaxations"): the distance field ``field_key`` sampled at the waypoints, a loss to minimise.
+
+    ``keys.CENTERLINE_DISTANCE``: distance to the nearest centerline of any reachable lane.
+    ``keys.REACHABLE_DISTANCE``: distance to the reachable lanes when outside them, zero inside.
+    As Eq. 1, it applies only where the ground-truth waypoint is inside the reachable lanes (``gated``).
+    """
+
+    field_key: tuple[str, str] = keys.REACHABLE_DISTANCE
+    grid: RasterGrid = field(default_factory=RasterGrid)
+    gated: bool = True
+
+    def __call__(self, waypoints: Tensor, sample: TensorDictBase) -> Tensor:
+        distance = sample_field(sample.get(self.field_key), waypoints, self.grid)
+        if not self.gated:
+            return distance
+        gt_inside, _ = ground_truth_inside(sample, sample.get(keys.REACHABLE_MASK), self.grid)
+        return distance * gt_inside.to(distance.dtype)
 
 
 class RelaxedPriorObjective(LossModule):
@@ -38,6 +88,8 @@ class RelaxedPriorObjective(LossModule):
 
     @dataclass
     class _AcceptedKeys:
+        """Keys read by the loss; change them with ``set_keys(name=key)``."""
+
         logits: NestedKey = keys.LOGITS
         loc: NestedKey = keys.LOC
         scale_tril: NestedKey = keys.SCALE_TRIL
@@ -45,13 +97,19 @@ class RelaxedPriorObjective(LossModule):
     default_keys = _AcceptedKeys
 
     def __init__(
-        self, field_loss: FieldLoss, *, on: str = "reparam", num_samples: int = 16, gamma: float = 0.1
+        self,
+        field_loss: FieldLoss,
+        *,
+        on: str = "reparam",
+        num_samples: int = 16,
+        gamma: float = 0.1,
+        reduction: Reduction = "mean",
     ) -> None:
         super().__init__()
         if on not in ("mean", "reparam"):
             raise ValueError(f"RelaxedPriorObjective: on must be 'mean' or 'reparam', got {on!r}")
         self.field_loss, self.on, self.num_samples, self.gamma = field_loss, on, num_samples, float(gamma)
-        self.reduction = "mean"
+        self.reduction = reduction
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         k = self.tensor_keys
@@ -60,22 +118,22 @@ class RelaxedPriorObjective(LossModule):
             per_actor = self.field_loss(dist.mean, tensordict).sum(-1)
         else:
             per_actor = self.field_loss(dist.rsample((self.num_samples,)), tensordict).sum(-1).mean(0)
-        loss = self.gamma * _reduce_actors(per_actor, self.reduction)
+        loss = self.gamma * reduce_actors(per_actor, self.reduction)
         return TensorDict({"loss_relaxed": loss, "relaxed_distance": per_actor.mean().detach()}, batch_size=[])
 
 
 class ReconstructionLoss(LossModule):
     """``weight * BCE(head logits, reachable mask max-pooled to the head's resolution)`` per pixel."""
 
-    def __init__(self, logits_key: NestedKey, weight: float = 1.0) -> None:
+    def __init__(self, logits_key: NestedKey, weight: float = 1.0, reduction: Reduction = "mean") -> None:
         super().__init__()
         self.logits_key, self.weight = logits_key, float(weight)
-        self.reduction = "mean"
+        self.reduction = reduction
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         logits = tensordict.get(self.logits_key)  # [B, X', Y']
         mask = tensordict.get(keys.REACHABLE_MASK).float()[:, None]
         target = F.adaptive_max_pool2d(mask, logits.shape[-2:])[:, 0]
         per_actor = F.binary_cross_entropy_with_logits(logits, target, reduction="none").mean((-2, -1))
-        loss = self.weight * _reduce_actors(per_actor, self.reduction)
+        loss = self.weight * reduce_actors(per_actor, self.reduction)
         return TensorDict({"loss_reconstruction": loss}, batch_size=[])

@@ -45,3 +45,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any] | None:
     except Exception as err:  # torch raises several types for truncated or foreign files
         msg = f"{path}: unreadable checkpoint ({type(err).__name__}: {err}); delete it to start over"
         raise RuntimeError(msg) from err
+
+
+CHECKPOINT = "checkpoint.pt"
+"""The file name of a run directory's checkpoint."""

@@ -14,11 +14,10 @@ from dataclasses import dataclass
 
 import torch
 import torch.distributed as dist
-from tensordict import TensorDictBase
 from torch import Tensor
 
-from rl_prior import keys
 from rl_prior.distributions import TrajectoryMixture
+from rl_prior.objectives.estimators import stratified_modes
 
 
 @dataclass(frozen=True)
@@ -51,10 +50,10 @@ def global_sum(x: Tensor, info: DistInfo) -> Tensor:
 
 
 class GlobalNoiseSampler:
-    """The prior estimator's sampler (``PriorPolicyGradientLoss(sampler=...)``) with noise fixed per actor.
+    """The S samples per actor of the prior estimator, with noise fixed per actor across processes.
 
-    ``set_batch(step, global_batch_size)`` before each step; the tensordict carries each actor's position in
-    the global batch under ``keys.BATCH_POSITION``.
+    ``set_batch(step, global_batch_size)`` before each step; ``draw(dist, positions, S, stratified)`` then
+    gives the samples of the actors at ``positions`` of the global batch, and the mode each was drawn from.
     """
 
     def __init__(self, seed: int) -> None:
@@ -65,18 +64,21 @@ class GlobalNoiseSampler:
     def set_batch(self, step: int, global_batch_size: int) -> None:
         self.step, self.global_batch = step, global_batch_size
 
-    def __call__(
-        self, dist_: TrajectoryMixture, tensordict: TensorDictBase, num_samples: int, stratified: bool
-    ) -> Tensor:
+    def draw(
+        self, dist_: TrajectoryMixture, positions: Tensor, num_samples: int, stratified: bool
+    ) -> tuple[Tensor, Tensor]:
+        """``(samples [S, B, T, 2], modes [S, B])``; ``stratified``: ``S / K`` samples from every mode
+        (``TrajectoryMixture.sample_stratified``), else ``S`` samples of the mixture."""
         g = torch.Generator(device=dist_.loc.device).manual_seed(self.seed * 1_000_003 + self.step)
-        pos = tensordict.get(keys.BATCH_POSITION).to(dist_.loc.device)
+        pos = positions.to(dist_.loc.device)
         k, t = dist_.num_modes, dist_.num_waypoints
         kw = {"dtype": dist_.loc.dtype, "device": dist_.loc.device, "generator": g}
         if stratified:
             n = num_samples // k
             eps = torch.randn((n, self.global_batch, k, t, 2), **kw)[:, pos]
-            return dist_.sample_stratified(n, eps=eps)
+            modes = stratified_modes(n * k, k).to(pos.device)[:, None].expand(n * k, len(pos))
+            return dist_.sample_stratified(n, eps=eps), modes
         u = torch.rand((num_samples, self.global_batch), **kw)[:, pos]
         eps = torch.randn((num_samples, self.global_batch, t, 2), **kw)[:, pos]
         with torch.no_grad():
-            return dist_.sample_from_noise(u, eps)
+            return dist_.sample_from_noise(u, eps), dist_.modes_from_uniform(u)

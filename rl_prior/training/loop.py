@@ -1,10 +1,13 @@
-"""The training run, top to bottom: data -> policy and losses -> steps -> checkpoints -> evaluation.
+"""The training run, top to bottom: data -> environment, policy and losses -> steps -> checkpoints -> evaluation.
 
-One optimisation step: a global batch of whole scenes; this process's scenes go through the policy once;
-the MTP loss and the prior loss (its rewards from the environment's step) are summed over actors and divided
-by the global counts; backward, clip, Adam. Every ``checkpoint_every`` steps (and at the end) the full state
-(model, critic, optimiser, RNG, batch position) is written atomically; ``resume`` continues from it, and a
-resumed run ends bit-for-bit where an uninterrupted one does.
+One optimisation step (``step_losses``), in one direction, as a TorchRL user expects: a global batch of whole
+scenes; this process's scenes -> ``env.reset`` (observation and state) -> the policy, one forward (the
+mixture parameters) -> S samples per actor -> ``env.step`` on their stride-0 ``[S, B]`` view (the waypoint
+rewards) -> the losses, which read the action, ``("next", "waypoint_reward")`` and the mixture parameters.
+They are summed over actors and divided by the global counts; backward, clip, Adam. Every
+``checkpoint_every`` steps (and at the end) the full state (model, critic, optimiser, RNG, batch position) is
+written atomically; ``resume`` continues from it, and a resumed run ends bit-for-bit where an uninterrupted
+one does.
 """
 
 from __future__ import annotations
@@ -12,23 +15,32 @@ from __future__ import annotations
 import json
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
+from torch import Tensor
 from tqdm import tqdm
 
+from envs import PriorForecastEnv, broadcast_to_samples
 from rl_prior import keys
-from rl_prior.config import TrainConfig
+from rl_prior.config import TrainConfig, to_container
+from rl_prior.distributions import TrajectoryMixture
+from rl_prior.evaluate import evaluate_policy
+from rl_prior.metrics.figure import AV2_CREDIT
+from rl_prior.objectives import PriorForecastObjective, PriorPolicyGradientLoss, split_half_variance
 from rl_prior.training.batching import BatchPosition, SceneBatchSampler, shard_by_scene
-from rl_prior.training.build import build_data, build_objective
-from rl_prior.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from rl_prior.training.build import build_env, build_objective, build_policy
+from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from rl_prior.training.data import build_data
 from rl_prior.training.distributed import DistInfo, GlobalNoiseSampler, global_sum, init_distributed
 
 log = logging.getLogger(__name__)
-CHECKPOINT = "checkpoint.pt"
+
+Sampler = Callable[[TrajectoryMixture], tuple[Tensor, Tensor]]
+"""``dist [B] -> (samples [S, B, T, 2], modes [S, B])``: the S samples per actor of a step."""
 
 
 class NonFiniteError(FloatingPointError):
@@ -77,7 +89,8 @@ def non_finite_rows(td: TensorDictBase) -> torch.Tensor:
     return torch.nonzero(bad).squeeze(-1)
 
 
-def check_finite(losses: TensorDictBase, batch: TensorDictBase, step: int) -> None:
+def check_losses_finite(losses: TensorDictBase, batch: TensorDictBase, step: int) -> None:
+    """Raise ``NonFiniteError`` naming the samples at fault when a ``loss_*`` term is NaN or inf."""
     for name, value in losses.items():
         if name.startswith("loss_") and not torch.isfinite(value).all():
             rows = non_finite_rows(batch.select(keys.CONTEXT, keys.GROUND_TRUTH, keys.POLICY, strict=False))
@@ -103,7 +116,46 @@ def normalised_terms(losses: TensorDictBase, batch: TensorDictBase, info: DistIn
     return terms
 
 
-def _logger(cfg: TrainConfig, run_dir: Path):
+def step_losses(
+    batch: TensorDictBase,
+    env: PriorForecastEnv,
+    policy: torch.nn.Module,
+    objective: PriorForecastObjective,
+    sample: Sampler,
+) -> tuple[TensorDict, TensorDictBase, TensorDictBase | None]:
+    """The losses of one step on ``batch [B]``: ``(losses, actors [B], stepped [S, B] or None)``.
+
+    ``actors`` is the reset tensordict with the policy's output; ``stepped`` the environment's step of the S
+    samples (None when no loss needs them, e.g. MTP only).
+    """
+    actors = policy(env.reset(batch))  # observation + state in; one forward writes the mixture parameters
+    stepped = None
+    if objective.needs_samples:
+        dist = TrajectoryMixture(*(actors.get(k) for k in keys.MIXTURE_PARAMS))
+        action, modes = sample(dist)  # [S, B, T, 2] and the mode each sample was drawn from
+        stepped = broadcast_to_samples(actors, action).set(keys.SAMPLE_MODE, modes)  # stride-0 [S, B] view
+        stepped = env.step(stepped)  # ("next", "waypoint_reward") [S, B, T]
+    return objective(actors, stepped), actors, stepped
+
+
+def estimator_variance(prior: PriorPolicyGradientLoss, stepped: TensorDictBase) -> Tensor:
+    """The split-half estimate of the prior estimator's variance on one step's samples (a diagnostic)."""
+    k = prior.tensor_keys
+    baseline_value = None
+    if prior.critic is not None:
+        with torch.no_grad():
+            baseline_value = prior.critic(stepped[0].copy()).get(k.value)
+    return split_half_variance(
+        prior.distribution(stepped),
+        stepped.get(k.action),
+        stepped.get(k.waypoint_reward),
+        prior.config,
+        baseline_value=baseline_value,
+        sample_modes=stepped.get(k.sample_mode, None),
+    )
+
+
+def _logger(cfg: TrainConfig, run_dir: Path):  # noqa: ANN202 (a TorchRL logger or None)
     if cfg.logger == "none":
         return None
     from torchrl.record.loggers import CSVLogger, TensorboardLogger
@@ -134,22 +186,26 @@ def train(cfg: TrainConfig) -> TrainResult:
     if len(data.train_index) == 0:
         raise ValueError(f"no training samples in {data.cache_path}")
     example = data.samples[data.train_index[:2]].to(device)
-    noise = GlobalNoiseSampler(cfg.seed)
-    objective, critic = build_objective(cfg, example, data.grid, sampler=noise)
-    objective.to(device)
-    policy = objective.policy
+    env = build_env(cfg, example, data.grid)
+    policy = build_policy(cfg, example).to(device)
+    objective = build_objective(cfg, example, data.grid).to(device)
+    prior = objective.prior
+    critic = prior.critic if prior is not None else None
     model = torch.nn.ModuleDict({"policy": policy, **({"critic": critic} if critic is not None else {})})
     params = list(model.parameters())
+    forward = policy
     if info.world_size > 1:  # DDP averages the gradients of policy and critic across processes in backward
-        objective.policy = torch.nn.parallel.DistributedDataParallel(policy)
+        forward = torch.nn.parallel.DistributedDataParallel(policy)
         if critic is not None:
-            objective.prior.critic = torch.nn.parallel.DistributedDataParallel(critic)
+            prior.critic = torch.nn.parallel.DistributedDataParallel(critic)
     optimizer = torch.optim.Adam(params, lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
+    noise = GlobalNoiseSampler(cfg.seed)
+    estimator = cfg.objective.estimator
 
     step, position = 0, BatchPosition(0, 0)
     state = load_checkpoint(run_dir / CHECKPOINT) if cfg.resume else None
     if state is not None:
-        if state["config"] != OmegaConf.to_container(OmegaConf.structured(cfg)):
+        if state["config"] != to_container(cfg):
             raise ValueError(
                 f"{run_dir / CHECKPOINT}: written by a different config; use another run_dir or resume=false"
             )
@@ -170,19 +226,22 @@ def train(cfg: TrainConfig) -> TrainResult:
         global_index = data.train_index[local]
         mine = shard_by_scene(global_index, data.scene_of, info.rank, info.world_size)
         batch = data.samples[global_index[mine]].to(device)
-        batch.set(keys.BATCH_POSITION, mine.to(device))
         noise.set_batch(step, len(global_index))
 
-        if objective.prior is not None:  # the split-half variance estimate, on logged steps only
-            objective.prior.log_variance = (step + 1) % cfg.log_every == 0
+        def sample(dist: TrajectoryMixture, mine: Tensor = mine) -> tuple[Tensor, Tensor]:
+            return noise.draw(dist, mine, estimator.num_samples, estimator.rao_blackwell_modes)
+
         try:
-            losses = objective(batch)
+            losses, actors, stepped = step_losses(batch, env, forward, objective, sample)
         except ValueError as err:  # e.g. the mixture rejecting non-finite parameters: name the inputs at fault
             rows = non_finite_rows(batch.select(keys.CONTEXT, keys.GROUND_TRUTH, strict=False))
             if not len(rows):
                 raise
             raise NonFiniteError(f"step {step}: {err}; non-finite inputs in samples {sample_ids(batch, rows)}") from err
-        check_finite(losses, batch, step)
+        check_losses_finite(losses, actors, step)
+        logged = (step + 1) % cfg.log_every == 0 or step + 1 == cfg.optim.steps
+        if logged and stepped is not None:
+            losses.set("estimator_variance", estimator_variance(prior, stepped))
         terms = normalised_terms(losses, batch, info)
         loss = torch.stack(list(terms.values())).sum()
         optimizer.zero_grad(set_to_none=True)
@@ -196,7 +255,7 @@ def train(cfg: TrainConfig) -> TrainResult:
         step += 1
         position = BatchPosition(position.epoch, position.index + 1)
 
-        if step % cfg.log_every == 0 or step == cfg.optim.steps:
+        if logged:
             row = {"step": step, "loss": float(global_sum(loss.detach(), info)), "grad_norm": float(grad_norm)}
             row.update({k: float(v.detach()) for k, v in losses.items() if v.numel() == 1})  # this process's
             row.update({k: float(global_sum(v.detach(), info)) for k, v in terms.items()})  # global means
@@ -219,7 +278,7 @@ def train(cfg: TrainConfig) -> TrainResult:
                     "optimizer": optimizer.state_dict(),
                     "rng": rng_state(),
                     "history": history,
-                    "config": OmegaConf.to_container(OmegaConf.structured(cfg)),
+                    "config": to_container(cfg),
                     "model_config": asdict(policy.module.config),
                     "cache_path": data.cache_path,
                 },
@@ -227,8 +286,6 @@ def train(cfg: TrainConfig) -> TrainResult:
     bar.close()
     result = TrainResult(str(run_dir), step, history)
     if cfg.evaluate and info.is_main and len(data.val_index):
-        from rl_prior.evaluate import AV2_CREDIT, evaluate_policy
-
         result.metrics = evaluate_policy(
             policy,
             data.samples,
@@ -247,5 +304,5 @@ def train(cfg: TrainConfig) -> TrainResult:
     return result
 
 
-def _json_default(x):
+def _json_default(x: object) -> object:
     return x.tolist() if isinstance(x, torch.Tensor) else str(x)

@@ -1,0 +1,65 @@
+"""The training data of a run: the configured source's sample cache, split by scenario."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from rl_prior import keys
+from rl_prior.config import TrainConfig
+from rl_prior.data import SampleConfig, SampleDataset, ScenarioSource, build_cache
+from rl_prior.grid import RasterGrid
+from rl_prior.models import scene_ids
+
+
+@dataclass
+class RunData:
+    """The cached samples split by scenario into training and held-out sets."""
+
+    samples: SampleDataset  # all samples, memory-mapped; ``samples[index]`` is a decoded batch [len(index)]
+    train_index: Tensor  # [N_train] sample indices
+    val_index: Tensor  # [N_val]
+    scene_of: Tensor  # [N] scene id per sample
+    cache_path: str
+    grid: RasterGrid
+
+
+def sample_config(cfg: TrainConfig) -> SampleConfig:
+    """The per-actor samples a run trains on (the relaxations' distance fields only where used)."""
+    d = cfg.data
+    return SampleConfig(
+        history_steps=d.history_steps,
+        num_waypoints=cfg.model.num_waypoints,
+        prediction_stride_s=d.prediction_stride_s,
+        distance_fields=cfg.objective.prior == "relaxed",
+        raster_dtype=d.raster_dtype,
+    )
+
+
+def build_data(cfg: TrainConfig, progress: bool = True) -> RunData:
+    """Build (or reuse) the sample cache of the configured source and split it by scenario.
+
+    Batches are read through ``SampleDataset`` (``samples[index]``), which decodes what the cache stores
+    compactly (an ``int8`` raster, for one); only the integer provenance is read column-wise, for the split.
+    """
+    d = cfg.data
+    source = ScenarioSource(kind=d.source, root=d.root, num_scenarios=d.num_scenarios, seed=d.scenario_seed)
+    config = sample_config(cfg)
+    info = build_cache(source, config, mode="train", cache_root=d.cache_root, workers=d.workers, progress=progress)
+    dataset = SampleDataset(info.path)
+    scenario = dataset.samples.get(keys.SCENARIO_INDEX)
+    scenarios = torch.unique(scenario)
+    g = torch.Generator().manual_seed(cfg.seed)
+    perm = scenarios[torch.randperm(len(scenarios), generator=g)]
+    n_val = max(1, round(d.val_fraction * len(scenarios))) if len(scenarios) > 1 and d.val_fraction > 0 else 0
+    is_val = torch.isin(scenario, perm[:n_val])
+    return RunData(
+        samples=dataset,
+        train_index=torch.nonzero(~is_val).squeeze(-1),
+        val_index=torch.nonzero(is_val).squeeze(-1),
+        scene_of=scene_ids(scenario, dataset.samples.get(keys.TIME_INDEX)),
+        cache_path=str(info.path),
+        grid=config.grid,
+    )
