@@ -1,7 +1,7 @@
 """Overhead of ``PriorForecastEnv.step`` over calling its reward function directly.
 
 S samples of B actors, T waypoints, on the default actor-frame grid (``RasterGrid()``, 200 x 160 pixels):
-``env.step(broadcast_to_samples(td, actions))`` against ``ReachableLanesReward(grid)(actions, sample)``,
+``env.step(broadcast_to_samples(td, actions))`` against ``PriorReward(grid, REACHABLE_LANES_ONLY)(actions, sample)``,
 in one process, median of repeated runs. The masks are random lane bands (the reward's cost does not depend
 on what the lanes look like); the context holds a history and a coarse input raster so that a copy of the
 per-actor sample along S would show.
@@ -23,7 +23,7 @@ from tensordict import TensorDict
 from envs import PriorForecastEnv, broadcast_to_samples
 from rl_prior import keys
 from rl_prior.grid import RasterGrid
-from rl_prior.rewards import ReachableLanesReward
+from rl_prior.rewards import REACHABLE_LANES_ONLY, PriorReward
 
 
 def random_samples(B: int, T: int, grid: RasterGrid, generator: torch.Generator) -> TensorDict:
@@ -74,7 +74,7 @@ def main() -> None:
     generator = torch.Generator().manual_seed(0)
     grid = RasterGrid()
     sample = random_samples(args.B, args.T, grid, generator)
-    reward = ReachableLanesReward(grid)
+    reward = PriorReward(grid, REACHABLE_LANES_ONLY)
     env = PriorForecastEnv(sample, T=args.T, grid=grid, reward=reward, seed=0)
     actions = sample.get(keys.FUTURE) + 2.0 * torch.randn(args.S, args.B, args.T, 2, generator=generator)
     reset_td = env.reset(sample)

@@ -21,7 +21,7 @@ from rl_prior.actions import Action
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.grid import RasterGrid
 from rl_prior.metrics import ForecastMetrics, evaluation_samples
-from rl_prior.rewards import ReachableLanesReward
+from rl_prior.rewards import REACHABLE_LANES_ONLY, PriorReward
 
 
 def main() -> None:
@@ -47,7 +47,7 @@ def main() -> None:
     samples = evaluation_samples(dist, args.S)
     metrics = ForecastMetrics(grid)
     no_route = ForecastMetrics(grid, route=False)
-    reward = ReachableLanesReward(grid)
+    reward = PriorReward(grid, REACHABLE_LANES_ONLY)
 
     sample_ms, update_ms, no_dist_ms, no_route_ms, reward_ms = median_ms(
         [
@@ -67,7 +67,7 @@ def main() -> None:
         ("ForecastMetrics.update(samples, dist, batch)", update_ms),
         ("  without the NLLs (dist=None)", no_dist_ms),
         ("  without route precision/recall", no_route_ms),
-        ("ReachableLanesReward(samples, batch), for scale", reward_ms),
+        ("PriorReward(grid, REACHABLE_LANES_ONLY)(samples, batch), for scale", reward_ms),
     ):
         print(f"{what:<52} {ms:>10.2f} {ms / sample_ms:>7.2f}")
 

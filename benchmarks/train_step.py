@@ -5,8 +5,10 @@ actor-frame masks. Compared in one process, interleaved, median of repeated step
 
 - stock: ``ProbabilisticActor(num_samples=S)`` samples, then ``ReinforceLoss`` re-runs the policy on the
   ``[S, B]`` batch to get log-probs (advantage = leave-one-out, given to it precomputed);
-- ours: one policy forward, ``PriorPolicyGradientLoss`` with the same estimator (trajectory, leave-one-out:
-  checked here to give the same gradient on the same samples), and with the library default and Rao-Blackwell;
+- ours: the training loop's own step (``rl_prior.training.loop.step_losses``: ``env.reset`` -> one policy
+  forward -> S samples -> ``env.step`` on the stride-0 ``[S, B]`` view -> ``PriorPolicyGradientLoss``) with the
+  same estimator (trajectory, leave-one-out: checked here to give the same gradient on the same samples), and
+  with the library default and Rao-Blackwell;
 - MTP only vs MTP + prior (the library default): the prior's overhead.
 
 Run: ``python benchmarks/train_step.py`` (``--help`` for sizes).
@@ -24,13 +26,23 @@ from tensordict.nn import TensorDictModule
 from torchrl.modules import ValueOperator
 from torchrl.objectives import ReinforceLoss
 
+from envs import PriorForecastEnv
 from rl_prior import keys
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.grid import RasterGrid
 from rl_prior.models import make_actor
-from rl_prior.objectives import EstimatorConfig, MTPLoss, PriorForecastObjective, PriorPolicyGradientLoss, total_loss
-from rl_prior.objectives.prior_pg import sample_baseline
-from rl_prior.rewards import ReachableLanesReward
+from rl_prior.objectives import (
+    EstimatorConfig,
+    MTPLoss,
+    PriorForecastObjective,
+    PriorPolicyGradientLoss,
+    policy_gradient_surrogate,
+    sample_baseline,
+    stratified_modes,
+    total_loss,
+)
+from rl_prior.rewards import REACHABLE_LANES_ONLY, PriorReward
+from rl_prior.training.loop import step_losses
 
 
 class MixtureHead(torch.nn.Module):
@@ -95,7 +107,7 @@ def main() -> None:
     torch.manual_seed(0)
     b, k, t, s = args.batch, args.modes, args.waypoints, args.samples
     grid = RasterGrid()
-    reward = ReachableLanesReward(grid)
+    reward = PriorReward(grid, REACHABLE_LANES_ONLY)
     head = MixtureHead(args.in_dim, k, t, args.hidden)
     policy = TensorDictModule(head, in_keys=[keys.HISTORY], out_keys=list(keys.MIXTURE_PARAMS))
     opt = torch.optim.Adam(head.parameters(), lr=1e-4)
@@ -120,14 +132,22 @@ def main() -> None:
         loss.backward()
         opt.step()
 
+    env = PriorForecastEnv(batch, T=t, grid=grid, reward=reward)
+
     def ours(config: EstimatorConfig | None, mtp: bool = True):
-        prior = None if config is None else PriorPolicyGradientLoss(reward, config, gamma=0.1)
-        objective = PriorForecastObjective(policy, MTPLoss(0.1) if mtp else None, prior)
+        prior = None if config is None else PriorPolicyGradientLoss(config, gamma=0.1)
+        objective = PriorForecastObjective(MTPLoss(0.1) if mtp else None, prior)
+
+        def sample(dist: TrajectoryMixture) -> tuple[torch.Tensor, torch.Tensor]:
+            if config.rao_blackwell_modes:
+                n = config.num_samples // k
+                return dist.sample_stratified(n), stratified_modes(n * k, k)[:, None].expand(n * k, b)
+            return dist.sample((config.num_samples,)), torch.zeros(config.num_samples, b, dtype=torch.long)
 
         def step() -> None:
-            out = objective(batch.clone(False))
+            losses, _, _ = step_losses(batch.clone(False), env, policy, objective, sample)
             opt.zero_grad()
-            total_loss(out).backward()
+            total_loss(losses).backward()
             opt.step()
 
         return step
@@ -140,11 +160,10 @@ def main() -> None:
     adv = returns - sample_baseline(returns, "leave_one_out")
     td_stock = td.exclude(*keys.MIXTURE_PARAMS).set("advantage", adv.unsqueeze(-1)).set("value_target", adv[..., None])
     g_stock = torch.autograd.grad(stock_loss(td_stock)["loss_actor"], list(head.parameters()))
-    from rl_prior.objectives import policy_gradient_surrogate
-
     params = policy(batch.clone(False))
     dist = TrajectoryMixture(*(params.get(key) for key in keys.MIXTURE_PARAMS))
-    surrogate = policy_gradient_surrogate(dist, samples, reward(samples, batch), baseline="leave_one_out")
+    same = EstimatorConfig(s, "trajectory", "leave_one_out")
+    surrogate = policy_gradient_surrogate(dist, samples, reward(samples, batch), same)
     g_ours = torch.autograd.grad(surrogate, list(head.parameters()))
     max_rel = max(((a - c).norm() / c.norm().clamp_min(1e-12)).item() for a, c in zip(g_ours, g_stock, strict=True))
 

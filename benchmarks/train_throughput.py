@@ -14,28 +14,33 @@ import time
 import torch
 from hydra import compose, initialize_config_dir
 
-from rl_prior import keys
 from rl_prior.objectives import total_loss
 from rl_prior.train import CONFIG_DIR, to_train_config
-from rl_prior.training.build import build_data, build_objective
+from rl_prior.training.build import build_env, build_objective, build_policy
+from rl_prior.training.data import RunData, build_data
 from rl_prior.training.distributed import GlobalNoiseSampler
+from rl_prior.training.loop import step_losses
 
 
-def make_step(experiment: str, overrides: list[str], data, device: torch.device):
+def make_step(experiment: str, overrides: list[str], data: RunData, device: torch.device):  # noqa: ANN201
+    """The training loop's own step (``step_losses``, then backward and Adam) for ``experiment``."""
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         cfg = to_train_config(compose("train", overrides=[f"experiment={experiment}", *overrides]))
     example = data.samples[data.train_index[:2]].to(device)
-    noise = GlobalNoiseSampler(0)
-    objective, critic = build_objective(cfg, example, data.grid, sampler=noise)
-    objective.to(device)
-    params = list(objective.parameters())
-    opt = torch.optim.Adam(params, lr=1e-4)
+    env = build_env(cfg, example, data.grid)
+    policy = build_policy(cfg, example).to(device)
+    objective = build_objective(cfg, example, data.grid).to(device)
+    opt = torch.optim.Adam([*policy.parameters(), *objective.parameters()], lr=1e-4)
+    noise, est = GlobalNoiseSampler(0), cfg.objective.estimator
 
-    def step(batch) -> None:
+    def step(batch) -> None:  # noqa: ANN001
         noise.set_batch(0, batch.batch_size[0])
-        out = objective(batch)
+        positions = torch.arange(batch.batch_size[0], device=device)
+        losses, _, _ = step_losses(
+            batch, env, policy, objective, lambda d: noise.draw(d, positions, est.num_samples, est.rao_blackwell_modes)
+        )
         opt.zero_grad()
-        total_loss(out).backward()
+        total_loss(losses).backward()
         opt.step()
 
     return step
@@ -60,7 +65,6 @@ def main() -> None:
     print("|---|---|---:|---:|---:|")
     for device in devices:
         batch = data.samples[data.train_index[: args.batch]].to(device)
-        batch.set(keys.BATCH_POSITION, torch.arange(batch.batch_size[0], device=device))
         steps = {
             "MTP only": make_step("mtp_only", overrides, data, device),
             f"MTP + REINFORCE prior (S={args.samples})": make_step("reinforce_reach_route", overrides, data, device),

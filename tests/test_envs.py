@@ -27,7 +27,7 @@ import envs.prior_forecast
 from envs import GYM_ID, PriorForecastEnv, PriorForecastGymEnv, broadcast_to_samples
 from rl_prior import keys
 from rl_prior.grid import RasterGrid
-from rl_prior.rewards import ReachableLanesReward, reachable_lanes_reward
+from rl_prior.rewards import REACHABLE_LANES_ONLY, PriorReward, PriorRewardConfig, reachable_lanes_reward
 
 T = 6
 
@@ -65,7 +65,7 @@ class RecordingReward:
     """The default reward, recording what it was called with (to see that S copies are never made)."""
 
     def __init__(self) -> None:
-        self.inner = ReachableLanesReward(GRID)
+        self.inner = PriorReward(GRID, REACHABLE_LANES_ONLY)
         self.calls: list[tuple[torch.Size, torch.Size, int]] = []
 
     def __call__(self, waypoints: torch.Tensor, sample: TensorDict) -> torch.Tensor:
@@ -92,7 +92,7 @@ def test_eq1_truth_table() -> None:
 
 
 def test_reachable_lanes_reward_by_hand_any_leading_shape(sample: TensorDict) -> None:
-    reward = ReachableLanesReward(GRID, r_d=0.5)
+    reward = PriorReward(GRID, PriorRewardConfig(r_d=0.5, route_weight=0.0))
     assert torch.equal(reward(HAND_ACTION, sample), 0.5 * HAND_WAYPOINT_REWARD)
     stacked = torch.stack([HAND_ACTION, sample.get(keys.FUTURE)])  # [S=2, B, T, 2]
     assert torch.equal(reward(stacked, sample), 0.5 * torch.stack([HAND_WAYPOINT_REWARD, GT_WAYPOINT_REWARD]))
@@ -299,7 +299,7 @@ def test_gym_step_rewards_by_hand(sample: TensorDict, actor: int) -> None:
 
 def test_gym_shares_the_reward_with_the_torchrl_env(sample: TensorDict) -> None:
     # a custom reward reaches both envs through the same slot and gives the same numbers
-    reward = ReachableLanesReward(GRID, r_d=3.0)
+    reward = PriorReward(GRID, PriorRewardConfig(r_d=3.0, route_weight=0.0))
     batched = PriorForecastEnv(sample, T=T, grid=GRID, reward=reward)
     expected = batched.step(batched.reset(sample).set(keys.ACTION, HAND_ACTION))["next", keys.REWARD]
     env = make_gym(sample, reward=reward)

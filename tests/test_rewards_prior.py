@@ -1,24 +1,20 @@
-"""Eq. 1 and Eq. 2 case by case, the combined PriorReward against them, out-of-extent handling, bad input, and
-the relaxed (differentiable) priors' gradients."""
+"""Eq. 1 and Eq. 2 case by case, the combined PriorReward against them, the raster edges (one convention for
+training, both environments and the metrics), the signs of the config, bad input."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
-from hand_maps import LANE_WIDTH, two_lane_road
 from tensordict import TensorDict
 
 from rl_prior import keys
 from rl_prior.grid import RasterGrid
-from rl_prior.maps import MarkType
-from rl_prior.maps.raster import centerline_distance_field, lane_mask, reachable_distance_field
 from rl_prior.rewards import (
+    REACHABLE_LANES_ONLY,
     PriorReward,
     PriorRewardConfig,
-    RelaxedPriorLoss,
     reachable_lanes_reward,
-    sample_field,
     sdv_route_reward,
 )
 
@@ -100,19 +96,100 @@ def test_unlogged_ground_truth_earns_nothing():
     assert PriorReward(grid=GRID)(wp, _sample(reach, route, future, valid)).abs().sum() == 0
 
 
-@pytest.mark.parametrize("treatment", ["ignore", "outside"])
-def test_out_of_extent_waypoints_are_configurable_and_counted(treatment):
+def test_out_of_extent_waypoints_are_outside_both_masks_and_counted():
     reach, route = _quadrant_masks()
     future = T_([[QUADRANTS[(True, True)], QUADRANTS[(False, False)]]])  # gt: in both / in neither
     wp = T_([[[50.0, 0.0], [0.0, -80.0]]])  # both waypoints outside the 20 m x 10 m extent
-    reward = PriorReward(grid=GRID, config=PriorRewardConfig(out_of_extent=treatment))
+    reward = PriorReward(grid=GRID)
     out = reward(wp, _sample(reach, route, future, torch.ones(1, 2, dtype=torch.bool)))
-    # "outside": treated as outside both masks -> Eq.1 -1 + Eq.2 false negative -1 ; true negative +0.1
-    expected = [0.0, 0.0] if treatment == "ignore" else [-2.0, 0.1]
-    assert out[0].tolist() == pytest.approx(expected)
+    # outside both masks: Eq. 1 -1 + Eq. 2 false negative -1 where the truth is in both; true negative +0.1
+    assert out[0].tolist() == pytest.approx([-2.0, 0.1])
     assert reward.counts.out_of_extent == 2 and reward.counts.waypoints == 2
     reward.counts.reset()
     assert reward.counts.waypoints == 0
+
+
+EDGE_GRID = RasterGrid(x_min=0.0, x_max=10.0, y_min=-5.0, y_max=5.0, resolution=1.0)  # 10 x 10 pixels
+
+
+def _edge_sample(t: int) -> TensorDict:
+    """Everything reachable; the ground truth at x = 0.5, 1.5, ... m, inside the extent and the lanes."""
+    nx, ny = EDGE_GRID.shape
+    future = torch.stack([torch.arange(float(t)) % 10 + 0.5, torch.zeros(t)], -1)[None]
+    return TensorDict(
+        {
+            keys.HISTORY: torch.zeros(1, 4, 2),
+            keys.REACHABLE_MASK: torch.ones(1, nx, ny, dtype=torch.bool),
+            keys.FUTURE: future,
+            keys.FUTURE_VALID: torch.ones(1, t, dtype=torch.bool),
+            keys.ACTION_LABEL: torch.zeros(1, dtype=torch.long),
+        },
+        batch_size=[1],
+    )
+
+
+# waypoints just inside and just outside each edge of the extent, the ground truth inside (closed form:
+# +r_d inside, -r_d outside, whatever the raster holds beyond its edge)
+EDGE_CASES = [
+    ((0.0, 0.0), 1.0),  # the lower x edge belongs to the first row
+    ((-1e-3, 0.0), -1.0),
+    ((9.999, 0.0), 1.0),
+    ((10.0, 0.0), -1.0),  # the upper x edge is outside (rows cover [x_min + i res, x_min + (i+1) res))
+    ((5.0, -5.0), 1.0),
+    ((5.0, -5.001), -1.0),
+    ((5.0, 4.999), 1.0),
+    ((5.0, 5.0), -1.0),
+    ((200.0, 300.0), -1.0),
+]
+
+
+def test_eq1_at_the_raster_edges_is_the_same_for_reward_envs_and_metrics():
+    import gymnasium as gym
+
+    import envs
+    from envs import PriorForecastEnv
+    from rl_prior.metrics.forecasting import per_actor_metrics
+
+    t = len(EDGE_CASES)
+    sample = _edge_sample(t)
+    r_d = 2.0
+    reward = PriorReward(EDGE_GRID, PriorRewardConfig(r_d=r_d, route_weight=0.0))
+    points = torch.tensor([p for p, _ in EDGE_CASES])  # [T, 2]: one trajectory through every case
+    expected = torch.tensor([r_d * e for _, e in EDGE_CASES])
+    torch.testing.assert_close(reward(points[None], sample)[0], expected)  # training's reward
+    env = PriorForecastEnv(sample, T=t, grid=EDGE_GRID, reward=reward)  # the TorchRL env
+    stepped = env.step(env.reset(sample).set(keys.ACTION, points[None]))
+    torch.testing.assert_close(stepped.get(("next", keys.WAYPOINT_REWARD))[0], expected)
+    gym_env = gym.make(envs.GYM_ID, samples=sample, T=t, grid=EDGE_GRID)  # the gymnasium env (default Eq. 1)
+    gym_env.reset(seed=0)
+    info = gym_env.step(points.numpy())[-1]
+    np.testing.assert_allclose(info["waypoint_reward"], expected.numpy() / r_d)
+    # the metrics: the final lane error counts the 5 s waypoint outside the lanes exactly where Eq. 1 is -r_d
+    for i, (_, sign) in enumerate(EDGE_CASES):
+        final = sample.clone()
+        final.set(keys.FUTURE, sample.get(keys.FUTURE)[:, [i]])
+        final.set(keys.FUTURE_VALID, torch.ones(1, 1, dtype=torch.bool))
+        fle = per_actor_metrics(points[None, None, [i]], None, final, EDGE_GRID, route=False)["fle"]
+        assert fle.item() == (1.0 if sign < 0 else 0.0), EDGE_CASES[i]
+
+
+def test_reward_signs_live_in_the_config():
+    assert PriorRewardConfig().r_fp < 0 and PriorRewardConfig().r_fn < 0  # paper: penalties
+    for name in ("r_fp", "r_fn"):
+        with pytest.raises(ValueError, match=f"{name} is a penalty"):
+            PriorRewardConfig(**{name: 1.0})
+    for name in ("r_d", "r_tp", "r_tn", "route_weight"):
+        with pytest.raises(ValueError, match=f"{name} is a reward"):
+            PriorRewardConfig(**{name: -1.0})
+    assert REACHABLE_LANES_ONLY.route_weight == 0.0
+
+
+def test_reachable_lanes_only_needs_no_route_mask():
+    sample = _edge_sample(10).exclude(keys.HISTORY)
+    out = PriorReward(EDGE_GRID, REACHABLE_LANES_ONLY)(sample.get(keys.FUTURE)[None], sample)
+    assert torch.equal(out, torch.ones(1, 1, 10))
+    with pytest.raises(KeyError):
+        PriorReward(EDGE_GRID)(sample.get(keys.FUTURE)[None], sample)  # Eq. 2 reads the route mask
 
 
 def test_bad_reward_input_raises():
@@ -125,8 +202,6 @@ def test_bad_reward_input_raises():
         reward(torch.zeros(1, 3, 2), sample)
     with pytest.raises(ValueError, match="masks must be"):
         PriorReward(grid=RasterGrid())(torch.zeros(1, 2, 2), sample)
-    with pytest.raises(ValueError, match="out_of_extent"):
-        PriorRewardConfig(out_of_extent="clip")
 
 
 def test_reward_random_batch_matches_per_waypoint_reference():
@@ -147,16 +222,15 @@ def test_reward_random_batch_matches_per_waypoint_reference():
     for si in range(s):
         for bi in range(b):
             for ti in range(t):
-                w_in, w_reach = look(reach[bi], wp[si, bi, ti])
+                _, w_reach = look(reach[bi], wp[si, bi, ti])
                 _, w_route = look(route[bi], wp[si, bi, ti])
                 g_in, g_reach = look(reach[bi], future[bi, ti])
                 _, g_route = look(route[bi], future[bi, ti])
                 known = g_in and bool(valid[bi, ti])
-                expected = 0.0
-                if w_in:
-                    expected += float(reachable_lanes_reward(T_(w_reach), T_(g_reach and known)))
-                    if known:
-                        expected += float(sdv_route_reward(T_(w_route), T_(g_route)))
+                # outside the extent is outside both masks (look gives w_reach = w_route = False there)
+                expected = float(reachable_lanes_reward(T_(w_reach), T_(g_reach and known)))
+                if known:
+                    expected += float(sdv_route_reward(T_(w_route), T_(g_route)))
                 assert out[si, bi, ti].item() == pytest.approx(expected, abs=1e-6)
 
 
@@ -172,64 +246,3 @@ def test_compiled_reward_agrees_with_eager():
     # another sample count, and no sample dim at all (a recompile with dynamic shapes)
     for points in (wp[:2], wp[0]):
         torch.testing.assert_close(compiled(points, sample), PriorReward(grid=GRID)(points, sample))
-
-
-def test_sample_field_is_exact_at_pixel_centres_and_bilinear_between():
-    g = torch.Generator().manual_seed(2)
-    field = torch.rand(2, *GRID.shape, generator=g, dtype=torch.float64)
-    centres = GRID.pixel_centers(torch.float64)
-    pts = torch.stack([centres[3, 4], centres[10, 7], centres[[3, 4], [3, 3]].mean(0)])[None, :, :]  # [1, 3, 2]
-    pts = pts.expand(2, 3, 2)[None]  # [S=1, B=2, T=3, 2]
-    out = sample_field(field, pts, GRID)
-    assert out.shape == (1, 2, 3)
-    torch.testing.assert_close(out[0, :, 0], field[:, 3, 4])
-    torch.testing.assert_close(out[0, :, 1], field[:, 10, 7])
-    torch.testing.assert_close(out[0, :, 2], 0.5 * (field[:, 3, 3] + field[:, 4, 3]))
-
-
-def _lane_fields():
-    """The left lane of a two-lane road as the reachable set, in the frame of an actor on it at x = 30."""
-    graph = two_lane_road(MarkType.SOLID_WHITE, MarkType.SOLID_WHITE)
-    pose = np.array([30.0, LANE_WIDTH / 2, 0.0])
-    mask = lane_mask(graph, [1], pose, GRID)
-    return mask, reachable_distance_field(mask, GRID), centerline_distance_field(graph, [1], pose, GRID)
-
-
-def test_distance_fields_have_the_closed_form_values():
-    mask, reach_d, centre_d = _lane_fields()
-    # actor frame: lane 1 spans y in [-1.75, 1.75]; its centerline is y = 0
-    assert mask[:, 6:14].all() and not mask[:, :6].any() and not mask[:, 14:].any()  # y centres -1.75 .. 1.75
-    assert (reach_d[mask] == 0).all()
-    centres_y = GRID.pixel_centers().numpy()[0, :, 1]
-    # pixel-centre distances: outside, to the nearest inside pixel centre (the edge pixels at y = +-1.75)
-    np.testing.assert_allclose(reach_d[20, 18], abs(centres_y[18]) - 1.75, atol=1e-3)
-    np.testing.assert_allclose(centre_d[20], np.abs(centres_y), atol=0.26)  # within half a pixel
-
-
-def test_relaxation_gradients_point_back_toward_the_lanes():
-    mask, reach_d, centre_d = _lane_fields()
-    reach_mask = torch.from_numpy(mask)[None]
-    b = 1
-    sample = TensorDict(
-        {
-            keys.REACHABLE_MASK: reach_mask,
-            keys.ROUTE_MASK: reach_mask,
-            keys.REACHABLE_DISTANCE: torch.from_numpy(reach_d)[None],
-            keys.CENTERLINE_DISTANCE: torch.from_numpy(centre_d)[None],
-            keys.FUTURE: torch.zeros(b, 4, 2),  # the ground truth stays on the lane
-            keys.FUTURE_VALID: torch.ones(b, 4, dtype=torch.bool),
-        },
-        batch_size=[b],
-    )
-    # waypoints left and right of the lane, and (for the centerline relaxation) on the lane off-centre
-    wp = torch.tensor([[[[2.0, 3.6], [5.0, -4.1], [1.0, 1.1], [-3.0, -1.2]]]], requires_grad=True)
-    for key, rows in ((keys.REACHABLE_DISTANCE, [0, 1]), (keys.CENTERLINE_DISTANCE, [0, 1, 2, 3])):
-        loss = RelaxedPriorLoss(field_key=key, grid=GRID)(wp, sample)
-        (grad,) = torch.autograd.grad(loss.sum(), wp)
-        for r in rows:
-            toward_lane = -np.sign(wp[0, 0, r, 1].item())  # the centerline is at y = 0
-            step = -grad[0, 0, r]  # gradient descent direction on the loss
-            assert step[1].item() * toward_lane > 0, (key, r, grad[0, 0, r])
-            assert abs(step[0].item()) < 1e-6 + 0.2 * abs(step[1].item())  # mostly lateral
-        if key == keys.REACHABLE_DISTANCE:
-            assert grad[0, 0, 2:].abs().max() == 0  # inside the lane: zero loss, zero gradient
