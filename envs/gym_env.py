@@ -55,6 +55,7 @@ class PriorForecastGymEnv(gym.Env):
         One actor on a lane 4 m wide along +x, its ground truth down the centre at 5 m/s:
 
         >>> from tensordict import TensorDict
+        >>> from rl_prior import keys
         >>> grid = RasterGrid(x_min=-10, x_max=40, y_min=-10, y_max=10, resolution=1.0)
         >>> future = torch.stack([torch.arange(6.0) * 2.5, torch.zeros(6)], -1)
         >>> samples = TensorDict(

@@ -21,42 +21,19 @@ from torch import Tensor
 from torch.special import ndtr
 
 from rl_prior.distributions import TrajectoryMixture
-from rl_prior.objectives.prior_pg import policy_gradient_surrogate
+from rl_prior.objectives.estimators import EstimatorConfig, policy_gradient_surrogate, stratified_modes
 
 
-@dataclass(frozen=True)
-class EstimatorOption:
-    """One configuration of ``policy_gradient_surrogate``."""
-
-    estimator: str = "trajectory"
-    baseline: str = "none"
-    rao_blackwell_modes: bool = False
-    normalize_advantage: bool = False
-
-    @property
-    def name(self) -> str:
-        parts = [self.estimator, self.baseline]
-        if self.rao_blackwell_modes:
-            parts.append("rao_blackwell")
-        if self.normalize_advantage:
-            parts.append("normalized")
-        return "/".join(parts)
-
-    @property
-    def unbiased(self) -> bool:
-        """False for the options documented as biased (plain mean baseline, advantage normalisation)."""
-        return self.baseline != "mean" and not self.normalize_advantage
-
-
-def all_options() -> list[EstimatorOption]:
-    """Every estimator x baseline x Rao-Blackwell combination, plus normalisation on the common default."""
+def all_options() -> list[EstimatorConfig]:
+    """Every estimator x baseline x Rao-Blackwell combination, plus normalisation on the common default (the
+    study's own ``num_samples`` argument sets S; the options' ``num_samples`` is not read)."""
     opts = [
-        EstimatorOption(e, b, rb)
+        EstimatorConfig(estimator=e, baseline=b, rao_blackwell_modes=rb)
         for rb in (False, True)
         for e in ("trajectory", "waypoint")
         for b in ("none", "mean", "leave_one_out", "critic")
     ]
-    return opts + [EstimatorOption("waypoint", "leave_one_out", False, True)]
+    return opts + [EstimatorConfig(estimator="waypoint", baseline="leave_one_out", normalize_advantage=True)]
 
 
 @dataclass
@@ -130,7 +107,7 @@ class IndicatorToy:
         (-self.expected_waypoint_rewards(p).sum()).backward()
         return torch.cat([p[k].grad.reshape(-1) for k in self.params])
 
-    def estimate_gradients(self, option: EstimatorOption, num_samples: int, replicates: int, seed: int) -> Tensor:
+    def estimate_gradients(self, option: EstimatorConfig, num_samples: int, replicates: int, seed: int) -> Tensor:
         """``[replicates, P]`` independent estimates of ``grad E[-sum_t r_t]`` with ``option``.
 
         The ``"critic"`` baseline uses the exact ``E[r_t]`` (a perfectly fitted critic), detached.
@@ -138,8 +115,10 @@ class IndicatorToy:
         torch.manual_seed(seed)
         p = {k: v.expand(replicates, *v.shape).clone().requires_grad_(True) for k, v in self.params.items()}
         dist = self.distribution(p)
+        modes = None
         if option.rao_blackwell_modes:
             samples = dist.sample_stratified(num_samples // self.num_modes)
+            modes = stratified_modes(samples.shape[0], self.num_modes)
         else:
             samples = dist.sample((num_samples,))
         baseline_value = None
@@ -147,14 +126,7 @@ class IndicatorToy:
             with torch.no_grad():
                 baseline_value = self.expected_waypoint_rewards(self.params).expand(replicates, -1)
         surrogate = policy_gradient_surrogate(
-            dist,
-            samples,
-            self.waypoint_rewards(samples),
-            estimator=option.estimator,
-            baseline=option.baseline,
-            rao_blackwell_modes=option.rao_blackwell_modes,
-            normalize_advantage=option.normalize_advantage,
-            baseline_value=baseline_value,
+            dist, samples, self.waypoint_rewards(samples), option, baseline_value=baseline_value, sample_modes=modes
         )
         surrogate.backward()
         # the surrogate is the mean over replicates: undo the 1/R
@@ -165,21 +137,16 @@ class IndicatorToy:
 class EstimatorStats:
     """Bias and variance of one option's estimates against the exact gradient."""
 
-    option: EstimatorOption
+    option: EstimatorConfig
     mean: Tensor  # [P]
     standard_error: Tensor  # [P]
     variance_trace: float  # trace of the covariance of one estimate
     exact: Tensor  # [P]
     along_exact_z: float  # z-score of the bias projected on the exact gradient's direction
 
-    @property
-    def z_scores(self) -> Tensor:
-        """Per-coordinate ``(mean - exact) / standard error``."""
-        return (self.mean - self.exact) / self.standard_error
-
 
 def estimator_stats(
-    toy: IndicatorToy, option: EstimatorOption, num_samples: int = 48, replicates: int = 4000, seed: int = 0
+    toy: IndicatorToy, option: EstimatorConfig, num_samples: int = 48, replicates: int = 4000, seed: int = 0
 ) -> tuple[EstimatorStats, Tensor]:
     """Replicate ``option`` and summarise; returns the stats and the raw ``[replicates, P]`` estimates."""
     est = toy.estimate_gradients(option, num_samples, replicates, seed)

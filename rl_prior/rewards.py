@@ -25,6 +25,7 @@ from tensordict import TensorDictBase
 from torch import Tensor
 
 from rl_prior import keys
+from rl_prior.keys import key_name
 from rl_prior.grid import RasterGrid, check_finite, lookup_mask
 from rl_prior.reward_kernel import prior_reward_kernel
 
@@ -182,6 +183,10 @@ class PriorReward:
         return a + c.route_weight * route_out, b_reach, c.route_weight * (route_in - route_out)
 
     def _masks(self, sample: TensorDictBase) -> tuple[Tensor, Tensor]:
+        needed = [keys.REACHABLE_MASK] + ([keys.ROUTE_MASK] if self.config.route_weight != 0 else [])
+        missing = [key_name(k) for k in needed if sample.get(k, None) is None]
+        if missing:
+            raise KeyError(f"PriorReward: the sample has no {missing} (Eq. 2 needs the route mask: route_weight > 0)")
         reach = sample.get(keys.REACHABLE_MASK)
         route = sample.get(keys.ROUTE_MASK) if self.config.route_weight != 0 else reach
         if reach.shape != route.shape:

@@ -18,17 +18,21 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torchrl.modules import ValueOperator
 
+from envs import PriorForecastEnv, broadcast_to_samples
 from rl_prior import keys
 from rl_prior.distributions import TrajectoryMixture
-from rl_prior.estimator_study import EstimatorOption, IndicatorToy, all_options, estimator_stats
+from rl_prior.estimator_study import IndicatorToy, all_options, estimator_stats
 from rl_prior.objectives import (
     EstimatorConfig,
     MTPLoss,
     PriorForecastObjective,
     PriorPolicyGradientLoss,
     policy_gradient_surrogate,
+    split_half_variance,
+    stratified_modes,
     total_loss,
 )
+from rl_prior.training.loop import step_losses
 
 S, R = 48, 4000
 TOYS = {name: IndicatorToy(reward=name, num_modes=2, num_waypoints=3, seed=0) for name in ("halfplane", "box")}
@@ -38,7 +42,7 @@ TOYS = {name: IndicatorToy(reward=name, num_modes=2, num_waypoints=3, seed=0) fo
 def stats():
     cache = {}
 
-    def get(toy_name: str, option: EstimatorOption):
+    def get(toy_name: str, option: EstimatorConfig):
         key = (toy_name, option)
         if key not in cache:
             cache[key] = estimator_stats(TOYS[toy_name], option, num_samples=S, replicates=R, seed=1)
@@ -83,19 +87,43 @@ def test_mean_baseline_is_biased_by_exactly_s_minus_one_over_s(stats, toy_name, 
 
 
 def test_normalized_advantage_is_biased_and_documented(stats):
-    opt = EstimatorOption("waypoint", "leave_one_out", normalize_advantage=True)
+    opt = EstimatorConfig(estimator="waypoint", baseline="leave_one_out", normalize_advantage=True)
     assert not opt.unbiased
     st, _ = stats("halfplane", opt)
     assert abs(st.along_exact_z) > 10  # rescales each actor's gradient: not an estimate of the gradient
 
 
 VARIANCE_FACTORS = [  # (option, reference, stated minimum factor of variance reduction)
-    (EstimatorOption("trajectory", "leave_one_out"), EstimatorOption("trajectory", "none"), 1.3),
-    (EstimatorOption("trajectory", "critic"), EstimatorOption("trajectory", "none"), 1.3),
-    (EstimatorOption("waypoint", "none"), EstimatorOption("trajectory", "none"), 3.0),
-    (EstimatorOption("waypoint", "leave_one_out"), EstimatorOption("trajectory", "none"), 4.0),
-    (EstimatorOption("waypoint", "leave_one_out"), EstimatorOption("waypoint", "none"), 1.1),
-    (EstimatorOption("waypoint", "critic"), EstimatorOption("waypoint", "none"), 1.1),
+    (
+        EstimatorConfig(estimator="trajectory", baseline="leave_one_out"),
+        EstimatorConfig(estimator="trajectory", baseline="none"),
+        1.3,
+    ),
+    (
+        EstimatorConfig(estimator="trajectory", baseline="critic"),
+        EstimatorConfig(estimator="trajectory", baseline="none"),
+        1.3,
+    ),
+    (
+        EstimatorConfig(estimator="waypoint", baseline="none"),
+        EstimatorConfig(estimator="trajectory", baseline="none"),
+        3.0,
+    ),
+    (
+        EstimatorConfig(estimator="waypoint", baseline="leave_one_out"),
+        EstimatorConfig(estimator="trajectory", baseline="none"),
+        4.0,
+    ),
+    (
+        EstimatorConfig(estimator="waypoint", baseline="leave_one_out"),
+        EstimatorConfig(estimator="waypoint", baseline="none"),
+        1.1,
+    ),
+    (
+        EstimatorConfig(estimator="waypoint", baseline="critic"),
+        EstimatorConfig(estimator="waypoint", baseline="none"),
+        1.1,
+    ),
 ]
 
 
@@ -109,8 +137,8 @@ def test_variance_reduction_factor(stats, toy_name, option, reference, factor):
 @pytest.mark.parametrize("toy_name", list(TOYS))
 def test_rao_blackwell_reduces_mode_weight_gradient_variance(stats, toy_name):
     """The exact mode-weight term: the logits' gradient variance drops >= 2x (measured 6.5x / 2.9x)."""
-    _, plain = stats(toy_name, EstimatorOption("trajectory", "none"))
-    _, rb = stats(toy_name, EstimatorOption("trajectory", "none", rao_blackwell_modes=True))
+    _, plain = stats(toy_name, EstimatorConfig(estimator="trajectory", baseline="none"))
+    _, rb = stats(toy_name, EstimatorConfig(estimator="trajectory", baseline="none", rao_blackwell_modes=True))
     k = TOYS[toy_name].num_modes
     assert plain[:, :k].var(0).sum() / rb[:, :k].var(0).sum() > 2.0
 
@@ -134,15 +162,43 @@ def test_surrogate_bad_input():
     with pytest.raises(ValueError, match="non-finite"):
         policy_gradient_surrogate(d, y, torch.full_like(r, float("nan")))
     with pytest.raises(ValueError, match="unknown estimator"):
-        policy_gradient_surrogate(d, y, r, estimator="bogus")
+        EstimatorConfig(estimator="bogus")
     with pytest.raises(ValueError, match="unknown baseline"):
-        policy_gradient_surrogate(d, y, r, baseline="bogus")
+        EstimatorConfig(baseline="bogus")
     with pytest.raises(ValueError, match="needs baseline_value"):
-        policy_gradient_surrogate(d, y, r, baseline="critic")
+        policy_gradient_surrogate(d, y, r, EstimatorConfig(baseline="critic"))
+    rb = EstimatorConfig(rao_blackwell_modes=True)
     with pytest.raises(ValueError, match="multiple of K"):
-        policy_gradient_surrogate(d, d.sample((7,)), torch.zeros(7, 3, 4), rao_blackwell_modes=True)
+        policy_gradient_surrogate(d, d.sample((7,)), torch.zeros(7, 3, 4), rb, sample_modes=stratified_modes(7, 2))
     with pytest.raises(ValueError, match="at least 2 samples"):
-        policy_gradient_surrogate(d, d.sample((1,)), torch.zeros(1, 3, 4), baseline="leave_one_out")
+        policy_gradient_surrogate(d, d.sample((1,)), torch.zeros(1, 3, 4), EstimatorConfig(baseline="leave_one_out"))
+
+
+def test_normalize_advantage_with_one_sample_is_refused_not_nan():
+    d = simple_dist()
+    with pytest.raises(ValueError, match="normalize_advantage .* num_samples >= 2"):
+        EstimatorConfig(num_samples=1, normalize_advantage=True)
+    one = EstimatorConfig(baseline="none", normalize_advantage=True)  # S is what the samples say
+    with pytest.raises(ValueError, match="normalize_advantage needs at least 2 samples"):
+        policy_gradient_surrogate(d, d.sample((1,)), torch.ones(1, 3, 4), one)
+    # per mode with Rao-Blackwell: S = K = 2 is one sample per mode
+    rb = EstimatorConfig(baseline="none", normalize_advantage=True, rao_blackwell_modes=True)
+    y = d.sample_stratified(1)
+    with pytest.raises(ValueError, match="normalize_advantage needs at least 2 samples"):
+        policy_gradient_surrogate(d, y, torch.ones(2, 3, 4), rb, sample_modes=stratified_modes(2, 2))
+
+
+def test_rao_blackwell_rejects_samples_that_are_not_stratified():
+    d = simple_dist()
+    rb = EstimatorConfig(rao_blackwell_modes=True)
+    y, r = d.sample_stratified(4), torch.rand(8, 3, 4)
+    policy_gradient_surrogate(d, y, r, rb, sample_modes=stratified_modes(8, 2))  # accepted
+    with pytest.raises(ValueError, match="needs sample_modes"):
+        policy_gradient_surrogate(d, y, r, rb)
+    # mixture samples: their modes follow p(a|x), not s % K
+    u, eps = d.draw_noise((8,))
+    with pytest.raises(ValueError, match="needs stratified samples"):
+        policy_gradient_surrogate(d, d.sample_from_noise(u, eps), r, rb, sample_modes=d.modes_from_uniform(u))
 
 
 def test_leave_one_out_equals_rescaled_mean_baseline():
@@ -151,8 +207,8 @@ def test_leave_one_out_equals_rescaled_mean_baseline():
     d = TrajectoryMixture(d.logits, loc, d.scale_tril)
     y = d.sample((10,))
     r = torch.rand(10, 3, 4)
-    (g_mean,) = torch.autograd.grad(policy_gradient_surrogate(d, y, r, baseline="mean"), loc)
-    (g_loo,) = torch.autograd.grad(policy_gradient_surrogate(d, y, r, baseline="leave_one_out"), loc)
+    (g_mean,) = torch.autograd.grad(policy_gradient_surrogate(d, y, r, EstimatorConfig(baseline="mean")), loc)
+    (g_loo,) = torch.autograd.grad(policy_gradient_surrogate(d, y, r, EstimatorConfig(baseline="leave_one_out")), loc)
     assert torch.allclose(g_loo, g_mean * 10 / 9, atol=1e-5)
 
 
@@ -161,7 +217,7 @@ def test_constant_reward_has_zero_gradient_with_baseline():
     loc = d.loc.clone().requires_grad_(True)
     d = TrajectoryMixture(d.logits, loc, d.scale_tril)
     y = d.sample((6,))
-    (g,) = torch.autograd.grad(policy_gradient_surrogate(d, y, torch.ones(6, 3, 4), baseline="leave_one_out"), loc)
+    (g,) = torch.autograd.grad(policy_gradient_surrogate(d, y, torch.ones(6, 3, 4), EstimatorConfig()), loc)
     assert g.abs().max() < 1e-6
 
 
@@ -198,17 +254,25 @@ def policy_and_batch(b=32, k=4, t=5, hidden=32):
         },
         [b],
     )
-    return policy, td
+    return policy, td, PriorForecastEnv(td, T=t, reward=HalfPlaneReward())
+
+
+def mixture_samples(s: int):
+    """The loop's sampler slot: ``s`` samples of the mixture (the modes are read only by Rao-Blackwell)."""
+
+    def sample(dist: TrajectoryMixture) -> tuple[torch.Tensor, torch.Tensor]:
+        return dist.sample((s,)), torch.zeros(s, *dist.batch_shape, dtype=torch.long)
+
+    return sample
 
 
 def test_prior_loss_raises_expected_reward_under_training():
-    policy, td = policy_and_batch()
-    prior = PriorPolicyGradientLoss(HalfPlaneReward(), EstimatorConfig(num_samples=16), gamma=1.0)
-    objective = PriorForecastObjective(policy, prior=prior)
+    policy, td, env = policy_and_batch()
+    objective = PriorForecastObjective(prior=PriorPolicyGradientLoss(EstimatorConfig(num_samples=16), gamma=1.0))
     opt = torch.optim.Adam(policy.parameters(), lr=3e-3)
     first = None
     for _ in range(60):
-        out = objective(td.clone())
+        out, _, _ = step_losses(td, env, policy, objective, mixture_samples(16))
         first = out["reward_mean"].item() if first is None else first
         opt.zero_grad()
         total_loss(out).backward()
@@ -217,77 +281,89 @@ def test_prior_loss_raises_expected_reward_under_training():
 
 
 def test_combined_objective_terms_and_critic():
-    policy, td = policy_and_batch()
+    policy, td, env = policy_and_batch()
     critic = ValueOperator(
         torch.nn.Sequential(torch.nn.Linear(6, 32), torch.nn.Tanh(), torch.nn.Linear(32, 5)), in_keys=[keys.HISTORY]
     )
-    prior = PriorPolicyGradientLoss(
-        HalfPlaneReward(), EstimatorConfig(num_samples=16, baseline="critic"), gamma=0.1, critic=critic
-    )
-    objective = PriorForecastObjective(policy, mtp=MTPLoss(beta=0.1), prior=prior)
-    out = objective(td.clone())
+    prior = PriorPolicyGradientLoss(EstimatorConfig(num_samples=16, baseline="critic"), gamma=0.1, critic=critic)
+    objective = PriorForecastObjective(mtp=MTPLoss(beta=0.1), prior=prior)
+    out, _, _ = step_losses(td, env, policy, objective, mixture_samples(16))
     assert {"loss_symmetric", "loss_prior", "loss_value"} <= set(out.keys())
     opt = torch.optim.Adam(critic.parameters(), lr=1e-2)
     first = out["loss_value"].item()
     for _ in range(100):
-        out = objective(td.clone())
+        out, _, _ = step_losses(td, env, policy, objective, mixture_samples(16))
         opt.zero_grad()
         out["loss_value"].backward()
         opt.step()
     assert out["loss_value"].item() < 0.5 * first
     with pytest.raises(ValueError, match="needs a critic"):
-        PriorPolicyGradientLoss(HalfPlaneReward(), EstimatorConfig(baseline="critic"))
+        PriorPolicyGradientLoss(EstimatorConfig(baseline="critic"))
+    with pytest.raises(ValueError, match="needs the stepped"):
+        objective(policy(env.reset(td)))
 
 
 def test_one_policy_forward_whatever_s():
-    policy, td = policy_and_batch()
+    policy, td, env = policy_and_batch()
     calls = []
     policy.module.register_forward_hook(lambda *a: calls.append(1))
     for s in (4, 64):
         calls.clear()
-        objective = PriorForecastObjective(
-            policy, MTPLoss(), PriorPolicyGradientLoss(HalfPlaneReward(), EstimatorConfig(s))
-        )
-        objective(td.clone())
+        objective = PriorForecastObjective(MTPLoss(), PriorPolicyGradientLoss(EstimatorConfig(s)))
+        step_losses(td, env, policy, objective, mixture_samples(s))
         assert len(calls) == 1
 
 
-def test_prior_loss_takes_rewards_from_the_environment_step():
-    """The env path (``env.step`` on [S, B] stride-0 views) and the reward-callable path agree exactly."""
-    from envs import PriorForecastEnv
-    from rl_prior.rewards import ReachableLanesReward
-    from tests.lane_samples import GRID, two_lane_samples
+def test_prior_loss_reads_the_stepped_tensordict_through_its_keys():
+    """The loss's value and gradient are the surrogate's on the env's samples and rewards; renamed keys work."""
+    policy, td, env = policy_and_batch(b=8)
+    actors = policy(env.reset(td))
+    dist = TrajectoryMixture(*(actors.get(k) for k in keys.MIXTURE_PARAMS))
+    samples = dist.sample((12,))
+    stepped = env.step(broadcast_to_samples(actors, samples))  # a stride-0 [S, B] view
+    assert stepped.get(keys.LOC).stride(0) == 0
+    rewards = stepped.get(("next", keys.WAYPOINT_REWARD))
+    assert torch.equal(rewards, HalfPlaneReward()(samples, td))
+    config = EstimatorConfig(num_samples=12)
+    loss = PriorPolicyGradientLoss(config, gamma=1.0)(stepped)["loss_prior"]
+    expected = policy_gradient_surrogate(dist, samples, rewards, config)
+    torch.testing.assert_close(loss, expected)
+    renamed = stepped.rename_key_(("next", keys.WAYPOINT_REWARD), ("next", "my_reward"))
+    other = PriorPolicyGradientLoss(config, gamma=1.0)
+    other.set_keys(waypoint_reward=("next", "my_reward"))
+    torch.testing.assert_close(other(renamed)["loss_prior"], expected)
+    with pytest.raises(ValueError, match=r"reads a stepped \[S, B\] tensordict"):
+        other(renamed[0])
+    differing = renamed.clone()
+    differing.get(keys.LOC)[1] += 1.0  # the samples of an actor no longer share one policy output
+    with pytest.raises(ValueError, match="must share one policy output"):
+        other(differing)
 
-    sample = two_lane_samples(T=6)
-    env = PriorForecastEnv(sample, T=6, grid=GRID)
-    td = env.reset(sample)
-    b, k = sample.batch_size[0], 3
-    td.set(keys.LOGITS, torch.zeros(b, k))
-    td.set(keys.LOC, sample[keys.FUTURE].unsqueeze(1).expand(b, k, 6, 2) + torch.tensor([0.0, 1.0]))
-    td.set(keys.SCALE_TRIL, torch.eye(2).expand(b, k, 6, 2, 2) * 2.0)
-    dist = TrajectoryMixture(td[keys.LOGITS], td[keys.LOC], td[keys.SCALE_TRIL])
-    samples = dist.sample((20,))
-    via_env = PriorPolicyGradientLoss(env).waypoint_rewards(td, samples)
-    via_fn = PriorPolicyGradientLoss(ReachableLanesReward(GRID)).waypoint_rewards(td, samples)
-    assert via_env.shape == (20, b, 6)
-    assert torch.equal(via_env, via_fn)
-    assert (via_env != 0).any()
+
+def test_objectives_know_no_environment_and_no_sampler():
+    """The loss modules only read tensordicts: nothing in rl_prior/objectives steps an env or draws noise."""
+    from pathlib import Path
+
+    import rl_prior.objectives as objectives
+
+    for path in Path(objectives.__file__).parent.glob("*.py"):
+        text = path.read_text()
+        for word in ("EnvBase", "import envs", "from envs", "sampler", "Sampler", "GlobalNoise"):
+            assert word not in text, (path.name, word)
 
 
 @pytest.mark.parametrize(
     "option",
     [
-        EstimatorOption("trajectory", "none"),
-        EstimatorOption("waypoint", "leave_one_out"),
-        EstimatorOption("waypoint", "leave_one_out", rao_blackwell_modes=True),
+        EstimatorConfig(estimator="trajectory", baseline="none"),
+        EstimatorConfig(estimator="waypoint", baseline="leave_one_out"),
+        EstimatorConfig(estimator="waypoint", baseline="leave_one_out", rao_blackwell_modes=True),
     ],
     ids=lambda o: o.name,
 )
 def test_split_half_variance_estimates_the_replicate_variance(option):
     """The logged ``estimator_variance`` (two halves of one batch's samples) against the trace of the covariance
     over independent replicates, w.r.t. the mixture parameters; within 15 % (R = 3000 replicates)."""
-    from rl_prior.objectives.prior_pg import split_half_variance
-
     toy = IndicatorToy(reward="halfplane", num_modes=2, num_waypoints=3, seed=0)
     r, s = 3000, 48
     base = toy.distribution(toy.params)
@@ -295,23 +371,18 @@ def test_split_half_variance_estimates_the_replicate_variance(option):
         x.detach().expand(r, *x.shape).clone().requires_grad_(True) for x in (base.logits, base.loc, base.scale_tril)
     ]
     dist = TrajectoryMixture(*params, validate_args=False)
-    options = {
-        "estimator": option.estimator,
-        "baseline": option.baseline,
-        "rao_blackwell_modes": option.rao_blackwell_modes,
-        "normalize_advantage": False,
-        "baseline_value": None,
-    }
+    modes = stratified_modes(s, 2) if option.rao_blackwell_modes else None
 
     def draw():
         return dist.sample_stratified(s // 2) if option.rao_blackwell_modes else dist.sample((s,))
 
     torch.manual_seed(0)
     samples = draw()
-    estimate = split_half_variance(dist, samples, toy.waypoint_rewards(samples), options) * r  # per actor
+    estimate = split_half_variance(dist, samples, toy.waypoint_rewards(samples), option, sample_modes=modes) * r
     torch.manual_seed(1)
     samples = draw()
-    g = torch.autograd.grad(policy_gradient_surrogate(dist, samples, toy.waypoint_rewards(samples), **options), params)
+    surrogate = policy_gradient_surrogate(dist, samples, toy.waypoint_rewards(samples), option, sample_modes=modes)
+    g = torch.autograd.grad(surrogate, params)
     per_actor = torch.cat([x.reshape(r, -1) for x in g], 1) * r
     replicate = per_actor.var(0).sum()
     assert abs(estimate / replicate - 1) < 0.15, (float(estimate), float(replicate))
