@@ -128,24 +128,27 @@ class PriorForecastEnv(EnvBase):
         self.set_seed(seed)
 
     def _make_spec(self) -> None:
-        c, T = self.contract, self.contract.T
-        self.observation_spec = c.spec(c.observation_keys, self.device)
-        self.state_spec = c.spec(c.state_keys, self.device)
-        self.action_spec = Unbounded(shape=(T, 2), dtype=c.action_dtype, device=self.device)
-        self.reward_spec = Composite(
+        """Per-actor specs, expanded to the env's batch shape (``[]`` unless ``batch_size`` was given)."""
+        c, T, lead = self.contract, self.contract.T, tuple(self.batch_size)
+        reward = Composite(
             {
                 keys.REWARD: Unbounded(shape=(1,), dtype=c.action_dtype, device=self.device),
                 keys.WAYPOINT_REWARD: Unbounded(shape=(T,), dtype=c.action_dtype, device=self.device),
             },
             shape=(),
         )
-        self.done_spec = Composite(
+        done = Composite(
             {
                 keys.DONE: Categorical(2, shape=(1,), dtype=torch.bool, device=self.device),
                 keys.TERMINATED: Categorical(2, shape=(1,), dtype=torch.bool, device=self.device),
             },
             shape=(),
         )
+        self.observation_spec = c.spec(c.observation_keys, self.device).expand(*lead)
+        self.state_spec = c.spec(c.state_keys, self.device).expand(*lead)
+        self.action_spec = Unbounded(shape=(*lead, T, 2), dtype=c.action_dtype, device=self.device)
+        self.reward_spec = reward.expand(*lead)
+        self.done_spec = done.expand(*lead)
 
     @property
     def reward_key(self) -> str:

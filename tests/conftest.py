@@ -20,3 +20,41 @@ def av2_root() -> Path:
             pytest.fail("CI: " + msg)
         pytest.skip(msg)
     return root
+
+
+# a training run small enough for the fast tests: two simulated scenarios, a tiny model, few samples
+TINY_TRAINING = [
+    "data.num_scenarios=2",
+    "data.batch_size=16",
+    "data.workers=1",
+    "model.width=16",
+    "model.raster_depth=2",
+    "model.interaction_rounds=1",
+    "objective.estimator.num_samples=16",
+    "progress=false",
+    "logger=none",
+    "threads=2",
+    "eval_samples=8",
+    "eval_figures=0",
+]
+
+
+@pytest.fixture(scope="session")
+def sim_cache_root(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """A sample cache directory shared by the fast training tests (built by the first run that needs it)."""
+    return str(tmp_path_factory.mktemp("sim_cache"))
+
+
+@pytest.fixture
+def tiny_config(sim_cache_root: str, tmp_path: Path):  # noqa: ANN201 (a config factory)
+    """``tiny_config(*overrides)``: the ``TrainConfig`` of a tiny run in ``tmp_path/run`` on the shared cache."""
+    from hydra import compose, initialize_config_dir
+
+    from rl_prior.train import CONFIG_DIR, to_train_config
+
+    def make(*overrides: str):  # noqa: ANN202
+        base = [*TINY_TRAINING, f"data.cache_root={sim_cache_root}", f"run_dir={tmp_path / 'run'}"]
+        with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+            return to_train_config(compose("train", overrides=[*base, *overrides]))
+
+    return make
