@@ -164,7 +164,7 @@ class PriorForecastEnv(EnvBase):
         index = torch.randint(len(self.actors), tuple(batch_size), generator=self.rng, device=self.rng.device)
         return self.actors[index.to(self.actors.device)]
 
-    def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
+    def _reset(self, tensordict: TensorDictBase | None, **kwargs: object) -> TensorDictBase:
         c = self.contract
         if tensordict is None or not any(k in tensordict.keys(True, True) for k in c.shapes):
             # no sample given (or only reset flags): draw actors from the example sample

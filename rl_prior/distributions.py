@@ -75,7 +75,16 @@ class _MixtureLogProb(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, y, loc, inv00, inv11, c, const, per_waypoint: bool):  # noqa: D102
+    def forward(  # noqa: D102
+        ctx: torch.autograd.function.FunctionCtx,
+        y: Tensor,
+        loc: Tensor,
+        inv00: Tensor,
+        inv11: Tensor,
+        c: Tensor,
+        const: Tensor,
+        per_waypoint: bool,
+    ) -> Tensor:
         d0 = y[..., None, :, 0] - loc[..., 0]  # [*S, ..., K, T]
         d1 = y[..., None, :, 1] - loc[..., 1]
         z0 = d0 * inv00
@@ -101,7 +110,7 @@ class _MixtureLogProb(torch.autograd.Function):
 
     @staticmethod
     @torch.autograd.function.once_differentiable
-    def backward(ctx, grad_out):  # noqa: D102
+    def backward(ctx: torch.autograd.function.FunctionCtx, grad_out: Tensor) -> tuple[Tensor | None, ...]:  # noqa: D102
         d0, d1, z0, z1, w, inv00, inv11, c = ctx.saved_tensors
         loc_shape, small_shape, const_shape = ctx.shapes
         g = grad_out[..., None, :] if ctx.per_waypoint else grad_out[..., None, None]
@@ -363,7 +372,9 @@ class TrajectoryMixture(Distribution):
             y = y.movedim(-3, 1)  # [n, K, ..., T, 2]
             return y.reshape(n * k, *self.batch_shape, self.num_waypoints, 2)
 
-    def expand(self, batch_shape: torch.Size | tuple[int, ...], _instance=None) -> TrajectoryMixture:
+    def expand(
+        self, batch_shape: torch.Size | tuple[int, ...], _instance: TrajectoryMixture | None = None
+    ) -> TrajectoryMixture:
         batch_shape = torch.Size(batch_shape)
         return TrajectoryMixture(
             self.logits.expand(*batch_shape, self.num_modes),

@@ -25,8 +25,8 @@ from tensordict import TensorDictBase
 from torch import Tensor
 
 from rl_prior import keys
-from rl_prior.keys import key_name
 from rl_prior.grid import RasterGrid, check_finite, lookup_mask
+from rl_prior.keys import key_name
 from rl_prior.reward_kernel import prior_reward_kernel
 
 WaypointReward = Callable[[Tensor, TensorDictBase], Tensor]

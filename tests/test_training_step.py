@@ -37,7 +37,9 @@ TERMS = {  # the loss terms each kind of experiment must log
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
 def test_every_experiment_config_runs_a_few_steps(tiny_config, experiment: str) -> None:
-    cfg = tiny_config(f"experiment={experiment}", "optim.steps=2", "log_every=1", "evaluate=false")
+    # Rao-Blackwell with a leave-one-out baseline needs 2 samples per mode: S = 2 K
+    samples = ["objective.estimator.num_samples=32"] if "rao_blackwell" in experiment else []
+    cfg = tiny_config(f"experiment={experiment}", "optim.steps=2", "log_every=1", "evaluate=false", *samples)
     result = train(cfg)
     assert result.steps == 2 and len(result.history) == 2
     expected = set(TERMS[cfg.objective.prior])
@@ -165,3 +167,17 @@ def test_eval_reads_batches_through_the_dataset(run_data) -> None:
     _, data = run_data
     assert Path(data.cache_path).is_dir()
     assert len(data.samples) == len(data.train_index) + len(data.val_index) == len(data.scene_of)
+
+
+def test_the_readme_library_snippet_runs(run_data) -> None:
+    """README's "As a library" block, executed on real samples with the predictor: it is the loop's step."""
+    cfg, data = run_data
+    text = (REPO_ROOT / "README.md").read_text()
+    block = text.split("## As a library", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    sample = _samples(data)
+    policy = build_policy(cfg, sample)
+    namespace = {"sample": sample, "grid": data.grid, "policy": policy}
+    exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102
+    losses = namespace["objective"](namespace["actors"], namespace["stepped"])
+    assert {"loss_symmetric", "loss_prior"} <= set(losses.keys())
+    assert all(p.grad is not None for p in policy.parameters() if p.requires_grad)

@@ -12,7 +12,9 @@ import shapely
 from shapely import STRtree
 
 if TYPE_CHECKING:
-    from rl_prior.maps.lane_graph import LaneGraph
+    from collections.abc import Sequence
+
+    from rl_prior.maps.lane_graph import LaneGraph, LaneSegment
 
 
 def lane_polygon(left: np.ndarray, right: np.ndarray) -> shapely.Geometry:
@@ -99,7 +101,9 @@ class LaneIndex:
         return v / max(float(np.linalg.norm(v)), 1e-12)
 
 
-def _direction_quads(segments, piece_m: float = 4.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _direction_quads(
+    segments: Sequence[LaneSegment], piece_m: float = 4.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every lane cut into quads about ``piece_m`` long along its boundaries resampled to a common parameter.
 
     Returns ``quads [Q, 4, 2]`` (world frame), ``direction [Q, 2]`` (unit direction of travel of each quad)

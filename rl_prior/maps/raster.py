@@ -82,7 +82,7 @@ def fill_polygons(polygons_world: Iterable[np.ndarray], pose: np.ndarray, grid: 
 
 
 def draw_polylines(
-    lines_world: Iterable[np.ndarray], pose: np.ndarray, grid: RasterGrid, img: np.ndarray, value
+    lines_world: Iterable[np.ndarray], pose: np.ndarray, grid: RasterGrid, img: np.ndarray, value: float
 ) -> None:
     """Draw world-frame polylines 1 pixel wide into ``img`` (in place)."""
     px = _many_to_pixels(list(lines_world), pose, grid)

@@ -1,0 +1,51 @@
+"""Evaluation of trained runs: metrics on held-out scenes, seeded, from a checkpoint; no import cycle with
+the training loop."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import torch
+
+from rl_prior.evaluate import evaluate_policy, load_run, main
+from rl_prior.metrics import CELLS
+from rl_prior.paths import REPO_ROOT
+from rl_prior.training.build import build_policy
+from rl_prior.training.data import build_data
+from rl_prior.training.loop import train
+
+
+def test_evaluate_does_not_import_the_training_loop() -> None:
+    code = "import sys, rl_prior.evaluate; print('rl_prior.training.loop' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", code], cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "False"
+
+
+def test_evaluate_policy_is_seeded_and_in_range(tiny_config) -> None:
+    cfg = tiny_config("experiment=mtp_only")
+    data = build_data(cfg, progress=False)
+    policy = build_policy(cfg, data.samples[data.val_index[:2]])
+    args = (policy, data.samples, data.val_index, data.scene_of, data.grid, 8, 16)
+    first, again = evaluate_policy(*args, seed=3), evaluate_policy(*args, seed=3)
+    assert first == again
+    assert first != evaluate_policy(*args, seed=4)  # the samples, not only the seed's name, change
+    assert 0.0 <= first["fle/all"] <= 1.0 and first["min_ade/all"] <= first["mean_ade/all"]
+    assert all(f"fle/{c}" in first for c in CELLS)
+    assert policy.training  # evaluation restores the mode it found
+
+
+def test_a_run_is_loaded_and_evaluated_from_its_checkpoint(tiny_config, tmp_path, capsys) -> None:
+    cfg = tiny_config("experiment=estimator_waypoint_critic", "optim.steps=1", "evaluate=false")
+    train(cfg)
+    policy, loaded, data = load_run(cfg.run_dir)
+    assert loaded == cfg
+    state = torch.load(f"{cfg.run_dir}/checkpoint.pt", weights_only=False)["model"]
+    for name, value in policy.state_dict().items():
+        assert torch.equal(value, state[f"policy.{name}"]), name
+    assert main([cfg.run_dir, "--samples", "8", "--figures", "0", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "forecasting.md").read_text().count(cfg.experiment) == 1
+    assert cfg.experiment in capsys.readouterr().out
+    assert math.isfinite(len(data.val_index))

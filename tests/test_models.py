@@ -1,0 +1,116 @@
+"""The predictor and the critic: shapes, the mixture's constraints, the actor-frame origin, interaction only
+within a scene, independence from batch composition, unbatched input, the reconstruction head."""
+
+from __future__ import annotations
+
+import inspect
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from rl_prior import keys
+from rl_prior.distributions import SIGMA_MIN, TrajectoryMixture
+from rl_prior.models import POLICY_IN_KEYS, RECONSTRUCTION_LOGITS, HistoryCritic, ModelConfig, make_critic, make_policy
+from rl_prior.models.encoders import masked_max
+from rl_prior.models.interaction import relative_poses, scene_adjacency
+
+CONFIG = ModelConfig(num_modes=3, num_waypoints=5, num_features=4, history_steps=6, raster_channels=2, width=16,
+                     raster_depth=2, interaction_rounds=2)  # fmt: skip
+XY = (32, 24)  # raster pixels
+
+
+def observation(b: int, scenario: list[int], seed: int = 0) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+    c = CONFIG
+    return TensorDict(
+        {
+            keys.HISTORY: torch.randn(b, c.history_steps, c.num_features, generator=g),
+            keys.HISTORY_VALID: torch.ones(b, c.history_steps, dtype=torch.bool),
+            keys.NEIGHBOURS: torch.randn(b, 4, c.history_steps, c.num_features, generator=g),
+            keys.NEIGHBOURS_VALID: torch.rand(b, 4, c.history_steps, generator=g) > 0.3,
+            keys.RASTER: torch.rand(b, c.raster_channels, *XY, generator=g).half(),
+            keys.WORLD_POSE: torch.randn(b, 3, generator=g, dtype=torch.float64) * 20,
+            keys.SCENARIO_INDEX: torch.tensor(scenario),
+            keys.TIME_INDEX: torch.zeros(b, dtype=torch.long),
+        },
+        batch_size=[b],
+    )
+
+
+@pytest.fixture
+def policy():  # noqa: ANN201
+    torch.manual_seed(0)
+    return make_policy(CONFIG)
+
+
+def test_policy_reads_only_observation_and_writes_a_valid_mixture(policy) -> None:
+    assert set(policy.in_keys) == set(POLICY_IN_KEYS)
+    td = policy(observation(4, [0, 0, 1, 1]))
+    k, t = CONFIG.num_modes, CONFIG.num_waypoints
+    logits, loc, tril = (td.get(key) for key in keys.MIXTURE_PARAMS)
+    assert logits.shape == (4, k) and loc.shape == (4, k, t, 2) and tril.shape == (4, k, t, 2, 2)
+    torch.testing.assert_close(loc[..., 0, :], torch.zeros(4, k, 2))  # the present: the actor-frame origin
+    assert (tril[..., 0, 1] == 0).all()  # lower triangular
+    assert (tril[..., 0, 0] >= CONFIG.sigma_min).all()  # sigma_x = A_00 is floored
+    sigma_y = torch.linalg.vector_norm(tril[..., 1, :], dim=-1)
+    assert (sigma_y >= CONFIG.sigma_min - 1e-6).all()
+    dist = TrajectoryMixture(logits, loc, tril)
+    assert torch.isfinite(dist.log_prob(dist.sample())).all()
+
+
+def test_interaction_stays_within_a_scene(policy) -> None:
+    base = observation(4, [0, 0, 1, 1])
+    changed = base.clone()
+    changed.get(keys.HISTORY)[3] += 5.0  # an actor of scene 1
+    a, b = policy(base.clone()).get(keys.LOC), policy(changed).get(keys.LOC)
+    torch.testing.assert_close(a[:2], b[:2])  # scene 0 does not see it
+    assert not torch.allclose(a[2], b[2])  # its scene-mate does
+
+
+def test_an_actor_does_not_depend_on_which_other_scenes_share_its_batch(policy) -> None:
+    both = observation(4, [0, 0, 1, 1])
+    alone = both[:2].clone()
+    torch.testing.assert_close(policy(both.clone()).get(keys.LOC)[:2], policy(alone).get(keys.LOC))
+
+
+def test_one_unbatched_actor_equals_a_batch_of_one(policy) -> None:
+    one = observation(1, [7])
+    torch.testing.assert_close(policy(one[0].clone()).get(keys.LOC), policy(one.clone()).get(keys.LOC)[0])
+
+
+def test_reconstruction_head_outputs_a_quarter_resolution_map() -> None:
+    td = make_policy(ModelConfig(**{**CONFIG.__dict__, "reconstruction": True}))(observation(2, [0, 1]))
+    assert td.get(RECONSTRUCTION_LOGITS).shape == (2, XY[0] // 4, XY[1] // 4)
+
+
+def test_sigma_min_has_one_default() -> None:
+    assert ModelConfig().sigma_min == SIGMA_MIN
+    for fn in (TrajectoryMixture.from_raw, TrajectoryMixture.raw_to_params):
+        assert inspect.signature(fn).parameters["sigma_min"].default == SIGMA_MIN
+
+
+def test_critic_writes_expected_waypoint_rewards_from_the_history() -> None:
+    critic = make_critic(CONFIG)
+    td = critic(observation(3, [0, 0, 0]))
+    assert td.get("state_value").shape == (3, CONFIG.num_waypoints)
+    assert isinstance(critic.module, HistoryCritic)
+    with pytest.raises(ValueError, match="expected 6 history steps"):
+        critic.module(torch.zeros(2, 5, 4), torch.ones(2, 5, dtype=torch.bool))
+
+
+def test_relative_poses_closed_form() -> None:
+    # actor 1 is 10 m ahead of actor 0 (heading +y) and turned 90 degrees left (heading -x): seen from
+    # actor 1, actor 0 is 10 m to its left, turned 90 degrees right
+    pose = torch.tensor([[0.0, 0.0, math.pi / 2], [0.0, 10.0, math.pi]], dtype=torch.float64)
+    rel = relative_poses(pose)
+    expected = torch.tensor([[10 / 50, 0.0, 0.0, 1.0], [0.0, 10 / 50, 0.0, -1.0]], dtype=torch.float64)
+    torch.testing.assert_close(torch.stack([rel[0, 1], rel[1, 0]]), expected, atol=1e-12, rtol=0)
+    assert torch.equal(scene_adjacency(torch.tensor([3, 3, 4])), torch.tensor([[0, 1, 0], [1, 0, 0], [0, 0, 0]]).bool())
+
+
+def test_masked_max_ignores_invalid_entries_and_is_zero_when_none_is_valid() -> None:
+    x = torch.tensor([[[1.0], [5.0], [3.0]], [[2.0], [9.0], [4.0]]])
+    valid = torch.tensor([[True, False, True], [False, False, False]])
+    assert masked_max(x, valid, dim=1).flatten().tolist() == [3.0, 0.0]
