@@ -298,14 +298,6 @@ class TrajectoryMixture(Distribution):
         cdf = torch.cumsum(self.mode_probs.detach(), -1)
         return (cdf < u.unsqueeze(-1)).sum(-1).clamp_max(self.num_modes - 1)
 
-    def sample_modes(
-        self, sample_shape: torch.Size | tuple[int, ...] = (), generator: torch.Generator | None = None
-    ) -> Tensor:
-        """Mode indices ``a ~ Categorical(p(a | x))``, ``[*sample_shape, ...]``."""
-        shape = torch.Size(sample_shape) + self.batch_shape
-        u = torch.rand(shape, dtype=self.loc.dtype, device=self.loc.device, generator=generator)
-        return self.modes_from_uniform(u)
-
     def _gather_mode(self, modes: Tensor) -> tuple[Tensor, Tensor]:
         """``loc`` and ``scale_tril`` of the chosen modes ``[*S, ...]`` -> ``[*S, ..., T, 2(, 2)]``."""
         shape = modes.shape

@@ -23,7 +23,7 @@ from rl_prior.config import TrainConfig, schema
 from rl_prior.data import SampleDataset
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.grid import RasterGrid
-from rl_prior.metrics import ForecastMetrics, format_table, plot_batch_actor, write_table
+from rl_prior.metrics import ForecastMetrics, evaluation_samples, format_table, plot_batch_actor, write_table
 from rl_prior.metrics.figure import AV2_CREDIT
 from rl_prior.training.batching import SceneBatchSampler
 from rl_prior.training.build import build_policy
@@ -55,7 +55,7 @@ def evaluate_policy(
     for local in SceneBatchSampler(scene_of[index], batch_size, seed).epoch_batches(0):
         batch = policy(samples[index[local]].to(device))
         dist = TrajectoryMixture(*(batch.get(k) for k in keys.MIXTURE_PARAMS))
-        samples_ = dist.sample_smooth((num_samples,), generator=generator)
+        samples_ = evaluation_samples(dist, num_samples, generator=generator)
         metrics.update(samples_, dist, batch)
         if figures > 0 and figure_dir is not None:
             moving = torch.isin(batch.get(keys.ACTION_LABEL), torch.tensor([int(a) for a in MOVING_ACTIONS]))

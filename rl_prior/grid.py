@@ -46,18 +46,6 @@ class RasterGrid:
             round((self.y_max - self.y_min) / self.resolution),
         )
 
-    def pixel_index(self, points: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Integer pixel of each actor-frame point ``[..., 2]``.
-
-        Returns ``(row, col, in_extent)``; row and col are clamped into the grid so they can always be used
-        as gather indices, and ``in_extent`` says which points really fall inside it.
-        """
-        nx, ny = self.shape
-        row = torch.floor((points[..., 0] - self.x_min) / self.resolution).long()
-        col = torch.floor((points[..., 1] - self.y_min) / self.resolution).long()
-        in_extent = (row >= 0) & (row < nx) & (col >= 0) & (col < ny)
-        return row.clamp_(0, nx - 1), col.clamp_(0, ny - 1), in_extent
-
     def pixel_centers(self, dtype: torch.dtype = torch.float32) -> Tensor:
         """Actor-frame centres of all pixels, ``[X, Y, 2]``."""
         nx, ny = self.shape

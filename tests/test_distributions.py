@@ -78,7 +78,8 @@ def test_sample_moments_match_parameters(method):
     assert ((y.mean(0) - ref.mean).abs() < 5 * se).all()
     # the mode frequencies and per-mode covariance: assign samples to modes by the sampler's own draw
     torch.manual_seed(1)
-    modes = d.sample_modes((n,))
+    u, _ = d.draw_noise((n,))
+    modes = d.modes_from_uniform(u)
     freq = torch.stack([(modes == k).double().mean(0) for k in range(3)], -1)
     assert (freq - d.mode_probs).abs().max() < 5 * math.sqrt(0.25 / n)
     # the full mixture covariance of waypoint 0 matches the closed form

@@ -33,7 +33,7 @@ def test_evaluate_policy_is_seeded_and_in_range(tiny_config) -> None:
     assert first == again
     assert first != evaluate_policy(*args, seed=4)  # the samples, not only the seed's name, change
     assert 0.0 <= first["fle/all"] <= 1.0 and first["min_ade/all"] <= first["mean_ade/all"]
-    assert all(f"fle/{c}" in first for c in CELLS)
+    assert all(f"count/fle/{c}" in first for c in CELLS)
     assert policy.training  # evaluation restores the mode it found
 
 

@@ -13,7 +13,7 @@ import torch
 from av2_tracks import av2_samples, map_archives
 
 from rl_prior.geometry import world_to_actor
-from rl_prior.grid import RasterGrid, lookup_mask
+from rl_prior.grid import RasterGrid, flat_pixel_index, lookup_mask
 from rl_prior.maps import (
     INPUT_CHANNELS,
     LaneType,
@@ -118,7 +118,7 @@ def test_moving_vehicles_logged_future_lies_in_their_reachable_lanes(scenes):
             on_lane = shapely.contains_xy(any_lane, future[ok, 0], future[ok, 1])
             n_all, in_all = n_all + ok.sum(), in_all + inside.sum()
             local = world_to_actor(future[ok], np.array([*v.position, v.heading]))
-            n_out += int((~grid.pixel_index(torch.from_numpy(local))[2]).sum())
+            n_out += int((~flat_pixel_index(torch.from_numpy(local)[None], grid)[1]).sum())
             if priors.association.lanes:
                 n_on, in_on = n_on + ok.sum(), in_on + inside.sum()
                 n_lane, in_lane = n_lane + on_lane.sum(), in_lane + (inside & on_lane).sum()

@@ -37,8 +37,8 @@ TERMS = {  # the loss terms each kind of experiment must log
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
 def test_every_experiment_config_runs_a_few_steps(tiny_config, experiment: str) -> None:
-    # Rao-Blackwell with a leave-one-out baseline needs 2 samples per mode: S = 2 K
-    samples = ["objective.estimator.num_samples=32"] if "rao_blackwell" in experiment else []
+    # Rao-Blackwell with a leave-one-out baseline needs 2 samples per mode, and its logged variance 2 per half
+    samples = ["objective.estimator.num_samples=64"] if "rao_blackwell" in experiment else []
     cfg = tiny_config(f"experiment={experiment}", "optim.steps=2", "log_every=1", "evaluate=false", *samples)
     result = train(cfg)
     assert result.steps == 2 and len(result.history) == 2

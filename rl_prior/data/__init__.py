@@ -15,7 +15,6 @@ from rl_prior.data.cache import SampleDataset, build_cache, cache_key, sample_lo
 from rl_prior.data.samples import (
     HISTORY_FEATURES,
     ActorState,
-    MapPriorsUnavailableError,
     PriorMasks,
     SampleConfig,
     build_samples,
@@ -30,7 +29,6 @@ __all__ = [
     "ActorState",
     "ActorType",
     "DataFormatError",
-    "MapPriorsUnavailableError",
     "PriorMasks",
     "SampleConfig",
     "SampleDataset",

@@ -40,10 +40,6 @@ def dequantize_raster(raster: torch.Tensor) -> torch.Tensor:
     return raster.to(torch.float16) / RASTER_INT8_SCALE if raster.dtype == torch.int8 else raster
 
 
-class MapPriorsUnavailableError(RuntimeError):
-    """The default map-prior producers (``rl_prior.maps.priors`` / ``rl_prior.maps.raster``) are missing."""
-
-
 @dataclass(frozen=True)
 class ActorState:
     """An actor at the prediction time, world frame: box centre, heading, box size, speed."""
@@ -102,13 +98,8 @@ def map_prior_factory(
 ) -> Callable[[ActorState], PriorMasks]:
     """The default ``PriorFactory``: ``rl_prior.maps.priors.ScenarioPriors`` (traffic rules, lane association,
     reachable lanes, SDV route, rasterised on ``grid``; the relaxations' distance fields when asked)."""
-    try:
-        from rl_prior.maps.priors import MapPriorConfig, ScenarioPriors
-    except ImportError as err:
-        raise MapPriorsUnavailableError(
-            "rl_prior.maps.priors.ScenarioPriors is not available (the map-priors part is missing); "
-            "pass prior_factory=... to build samples without it"
-        ) from err
+    from rl_prior.maps.priors import MapPriorConfig, ScenarioPriors  # deferred: the maps import the data types
+
     scene = ScenarioPriors(
         graph,
         signal_states,
@@ -132,13 +123,8 @@ def map_input_raster(
     graph: LaneGraph, signal_states: Mapping[int, SignalState], actor: ActorState, grid: RasterGrid
 ) -> np.ndarray:
     """The default ``RasterFn``: ``rl_prior.maps.raster.input_raster``."""
-    try:
-        from rl_prior.maps.raster import input_raster
-    except ImportError as err:
-        raise MapPriorsUnavailableError(
-            "rl_prior.maps.raster.input_raster is not available (the map-priors part is missing); "
-            "pass raster_fn=... to build samples without it"
-        ) from err
+    from rl_prior.maps.raster import input_raster
+
     return input_raster(graph, signal_states, actor.position, actor.heading, grid)
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from rl_prior.maps.lane_graph import LaneGraph, LaneSegment, LaneType, MarkType
 from rl_prior.maps.lane_index import resample_polyline
 
-__all__ = ["MapFormatError", "load_av2_map", "midpoint_centerline", "resample_polyline"]
+__all__ = ["MapFormatError", "load_av2_map", "midpoint_centerline"]
 
 
 class MapFormatError(ValueError):

@@ -94,12 +94,6 @@ class LaneIndex:
         heading = float(np.arctan2(ab[k, 1], ab[k, 0]))
         return float(arc[k] + t[k] * np.sqrt(denom[k])), float(d[k]), heading
 
-    def heading_at_end(self, lane: int, end: bool) -> np.ndarray:
-        """Unit direction of travel at the start (``end=False``) or end of a lane's centerline."""
-        line = self.centerlines[self.position[lane]]
-        v = line[-1] - line[-2] if end else line[1] - line[0]
-        return v / max(float(np.linalg.norm(v)), 1e-12)
-
 
 def _direction_quads(
     segments: Sequence[LaneSegment], piece_m: float = 4.0

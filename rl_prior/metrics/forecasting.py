@@ -42,6 +42,7 @@ from rl_prior import keys
 from rl_prior.actions import MOVING_ACTIONS, Action
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.grid import RasterGrid, lookup_mask
+from rl_prior.keys import key_name
 
 NUM_EVAL_SAMPLES = 50
 """Samples per actor for every evaluation (paper section V-A)."""
@@ -53,13 +54,11 @@ CELLS = (*(a.label for a in MOVING_ACTIONS), "all")
 """The breakdown cells of every metric: straight, left, right and all (the three together)."""
 
 
-def evaluation_samples(dist: TrajectoryMixture, num_samples: int = NUM_EVAL_SAMPLES) -> Tensor:
+def evaluation_samples(
+    dist: TrajectoryMixture, num_samples: int = NUM_EVAL_SAMPLES, generator: torch.Generator | None = None
+) -> Tensor:
     """The samples every metric is computed on: ``num_samples`` smooth samples per actor, ``[S, B, T, 2]``."""
-    return dist.sample_smooth((num_samples,))
-
-
-def _name(key: NestedKey) -> str:
-    return ".".join(key) if isinstance(key, tuple) else key
+    return dist.sample_smooth((num_samples,), generator=generator)
 
 
 def _describe_actors(batch: TensorDictBase, bad: Tensor) -> str:
@@ -76,12 +75,12 @@ def _describe_actors(batch: TensorDictBase, bad: Tensor) -> str:
 
 def _require(batch: TensorDictBase, key: NestedKey, shape: tuple[int, ...], dtype: torch.dtype | None) -> Tensor:
     if key not in batch.keys(include_nested=True):
-        raise KeyError(f"forecast metrics: the batch has no {_name(key)}")
+        raise KeyError(f"forecast metrics: the batch has no {key_name(key)}")
     value = batch.get(key)
     if tuple(value.shape) != shape:
-        raise ValueError(f"forecast metrics: {_name(key)} must be {list(shape)}, got {list(value.shape)}")
+        raise ValueError(f"forecast metrics: {key_name(key)} must be {list(shape)}, got {list(value.shape)}")
     if dtype is not None and value.dtype != dtype:
-        raise TypeError(f"forecast metrics: {_name(key)} must be {dtype}, got {value.dtype}")
+        raise TypeError(f"forecast metrics: {key_name(key)} must be {dtype}, got {value.dtype}")
     return value
 
 
@@ -123,11 +122,12 @@ def per_actor_metrics(
     valid = _require(batch, keys.FUTURE_VALID, (B, T), torch.bool)
     action = _require(batch, keys.ACTION_LABEL, (B,), None)
     if action.is_floating_point() or action.dtype == torch.bool:
-        raise TypeError(f"forecast metrics: {_name(keys.ACTION_LABEL)} must be an integer tensor, got {action.dtype}")
+        name = key_name(keys.ACTION_LABEL)
+        raise TypeError(f"forecast metrics: {name} must be an integer tensor, got {action.dtype}")
     known = torch.isin(action, torch.tensor([int(a) for a in Action], device=action.device))
     if not known.all():
         raise ValueError(
-            f"forecast metrics: {_name(keys.ACTION_LABEL)} values {action[~known].unique().tolist()} are not "
+            f"forecast metrics: {key_name(keys.ACTION_LABEL)} values {action[~known].unique().tolist()} are not "
             f"rl_prior.actions.Action codes {[int(a) for a in Action]} ({_describe_actors(batch, ~known)})"
         )
     bad_truth = (valid & ~torch.isfinite(future).all(-1)).any(-1)
@@ -252,6 +252,7 @@ class ForecastMetrics:
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from rl_prior import keys
+from rl_prior.keys import key_name
         >>> from rl_prior.distributions import TrajectoryMixture
         >>> from rl_prior.grid import RasterGrid
         >>> grid = RasterGrid(x_min=-5.0, x_max=5.0, y_min=-5.0, y_max=5.0, resolution=1.0)

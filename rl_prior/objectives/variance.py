@@ -27,11 +27,10 @@ def split_half_variance(
     NaN when the halves are too small for the baseline, or the parameters need no gradient.
     """
     s = samples.shape[0]
-    half = s // 2
-    if config.rao_blackwell_modes:
-        half = (s // dist.num_modes // 2) * dist.num_modes
+    per_stratum = s // dist.num_modes // 2 if config.rao_blackwell_modes else s // 2  # samples per half (per mode)
+    half = per_stratum * dist.num_modes if config.rao_blackwell_modes else per_stratum
     needs_two = config.baseline in ("mean", "leave_one_out") or config.normalize_advantage
-    if half < (2 if needs_two else 1):
+    if per_stratum < (2 if needs_two else 1):
         return torch.full((), float("nan"))
     params = [p for p in (dist.logits, dist.loc, dist.scale_tril) if p.requires_grad]
     if not params:
