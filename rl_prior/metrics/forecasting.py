@@ -252,7 +252,6 @@ class ForecastMetrics:
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from rl_prior import keys
-from rl_prior.keys import key_name
         >>> from rl_prior.distributions import TrajectoryMixture
         >>> from rl_prior.grid import RasterGrid
         >>> grid = RasterGrid(x_min=-5.0, x_max=5.0, y_min=-5.0, y_max=5.0, resolution=1.0)
