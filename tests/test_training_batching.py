@@ -5,7 +5,6 @@ from __future__ import annotations
 import pytest
 import torch
 
-from rl_prior import keys
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.training.batching import BatchPosition, SceneBatchSampler, shard_by_scene
 from rl_prior.training.checkpoint import load_checkpoint, save_checkpoint
@@ -67,15 +66,17 @@ def test_global_noise_gives_each_actor_the_same_samples_whatever_the_split():
     dist = TrajectoryMixture(torch.randn(b, k), torch.randn(b, k, t, 2), torch.eye(2).expand(b, k, t, 2, 2) * 0.5)
     sampler = GlobalNoiseSampler(seed=7)
     sampler.set_batch(step=3, global_batch_size=b)
-    from tensordict import TensorDict
-
-    whole = sampler(dist, TensorDict({keys.BATCH_POSITION: torch.arange(b)}, [b]), 8, False)
+    whole, modes = sampler.draw(dist, torch.arange(b), 8, False)
     rows = torch.tensor([4, 1, 5])
     part_dist = TrajectoryMixture(dist.logits[rows], dist.loc[rows], dist.scale_tril[rows])
-    part = sampler(part_dist, TensorDict({keys.BATCH_POSITION: rows}, [3]), 8, False)
-    assert torch.equal(part, whole[:, rows])
-    strat = sampler(dist, TensorDict({keys.BATCH_POSITION: torch.arange(b)}, [b]), 8, True)
-    strat_part = sampler(part_dist, TensorDict({keys.BATCH_POSITION: rows}, [3]), 8, True)
+    part, part_modes = sampler.draw(part_dist, rows, 8, False)
+    assert torch.equal(part, whole[:, rows]) and torch.equal(part_modes, modes[:, rows])
+    strat, strat_modes = sampler.draw(dist, torch.arange(b), 8, True)
+    strat_part, _ = sampler.draw(part_dist, rows, 8, True)
     assert torch.equal(strat_part, strat[:, rows])
+    assert torch.equal(strat_modes, (torch.arange(8) % k)[:, None].expand(8, b))  # sample s from mode s % K
     sampler.set_batch(step=4, global_batch_size=b)
-    assert not torch.equal(sampler(dist, TensorDict({keys.BATCH_POSITION: torch.arange(b)}, [b]), 8, False), whole)
+    assert not torch.equal(sampler.draw(dist, torch.arange(b), 8, False)[0], whole)
+    # the modes returned are those the samples were drawn from: each sample is its mode's mean + scaled noise
+    means = dist.loc.expand(8, b, k, t, 2).gather(2, modes[..., None, None, None].expand(8, b, 1, t, 2))[:, :, 0]
+    assert ((whole - means).abs().amax((-2, -1)) < 5.0).all()
