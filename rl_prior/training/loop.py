@@ -121,18 +121,19 @@ def step_losses(
     env: PriorForecastEnv,
     policy: torch.nn.Module,
     objective: PriorForecastObjective,
-    sample: Sampler,
+    draw: Sampler,
 ) -> tuple[TensorDict, TensorDictBase, TensorDictBase | None]:
     """The losses of one step on ``batch [B]``: ``(losses, actors [B], stepped [S, B] or None)``.
 
-    ``actors`` is the reset tensordict with the policy's output; ``stepped`` the environment's step of the S
-    samples (None when no loss needs them, e.g. MTP only).
+    ``draw(dist)`` gives the S samples per actor and their modes; ``actors`` is the reset tensordict with the
+    policy's output; ``stepped`` the environment's step of the samples (None when no loss needs them, e.g.
+    MTP only).
     """
     actors = policy(env.reset(batch))  # observation + state in; one forward writes the mixture parameters
     stepped = None
     if objective.needs_samples:
         dist = TrajectoryMixture(*(actors.get(k) for k in keys.MIXTURE_PARAMS))
-        action, modes = sample(dist)  # [S, B, T, 2] and the mode each sample was drawn from
+        action, modes = draw(dist)  # [S, B, T, 2] and the mode each sample was drawn from
         stepped = broadcast_to_samples(actors, action).set(keys.SAMPLE_MODE, modes)  # stride-0 [S, B] view
         stepped = env.step(stepped)  # ("next", "waypoint_reward") [S, B, T]
     return objective(actors, stepped), actors, stepped
@@ -228,11 +229,11 @@ def train(cfg: TrainConfig) -> TrainResult:
         batch = data.samples[global_index[mine]].to(device)
         noise.set_batch(step, len(global_index))
 
-        def sample(dist: TrajectoryMixture, mine: Tensor = mine) -> tuple[Tensor, Tensor]:
+        def draw(dist: TrajectoryMixture, mine: Tensor = mine) -> tuple[Tensor, Tensor]:
             return noise.draw(dist, mine, estimator.num_samples, estimator.rao_blackwell_modes)
 
         try:
-            losses, actors, stepped = step_losses(batch, env, forward, objective, sample)
+            losses, actors, stepped = step_losses(batch, env, forward, objective, draw)
         except ValueError as err:  # e.g. the mixture rejecting non-finite parameters: name the inputs at fault
             rows = non_finite_rows(batch.select(keys.CONTEXT, keys.GROUND_TRUTH, strict=False))
             if not len(rows):
