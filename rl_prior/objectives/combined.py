@@ -26,7 +26,7 @@ class PriorForecastObjective(torch.nn.Module):
     """Every loss of one training step, on what the policy and the environment wrote.
 
     ``forward(actors, stepped)``: ``actors [B]`` is the reset tensordict after the policy's one forward (the
-    mixture parameters, the ground truth, the prior masks); ``stepped [S, B]`` is ``env.step`` of its ``S``
+    mixture parameters, the ground truth, the prior masks); ``stepped [S, B]`` is the environment's step of its ``S``
     samples (``action``, ``("next", "waypoint_reward")``), needed only when there is a ``prior`` loss.
     ``mtp`` and ``prior`` may each be None (the MTP-only baseline, or a prior-only study); ``extra`` holds
     further per-actor losses (relaxed priors, reconstruction). Returns the union of their terms;
@@ -56,6 +56,6 @@ class PriorForecastObjective(torch.nn.Module):
             out.update(loss(actors))
         if self.prior is not None:
             if stepped is None:
-                raise ValueError("the prior loss needs the stepped [S, B] samples: forward(actors, env.step(...))")
+                raise ValueError("the prior loss needs the stepped [S, B] samples: forward(actors, stepped)")
             out.update(self.prior(stepped))
         return out
