@@ -386,3 +386,14 @@ def test_split_half_variance_estimates_the_replicate_variance(option):
     per_actor = torch.cat([x.reshape(r, -1) for x in g], 1) * r
     replicate = per_actor.var(0).sum()
     assert abs(estimate / replicate - 1) < 0.15, (float(estimate), float(replicate))
+
+
+def test_split_half_variance_is_nan_when_a_half_has_too_few_samples_per_mode():
+    d = simple_dist()
+    d = TrajectoryMixture(d.logits, d.loc.clone().requires_grad_(True), d.scale_tril)
+    y, r = d.sample_stratified(2), torch.rand(4, 3, 4)  # S = 4, K = 2: one sample per mode in each half
+    modes = stratified_modes(4, 2)
+    loo = EstimatorConfig(baseline="leave_one_out", rao_blackwell_modes=True)
+    assert torch.isnan(split_half_variance(d, y, r, loo, sample_modes=modes))
+    plain = EstimatorConfig(baseline="none", rao_blackwell_modes=True)
+    assert split_half_variance(d, y, r, plain, sample_modes=modes) >= 0
