@@ -15,12 +15,14 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from rl_prior.data.scenario import DEFAULT_BOX_SIZE, ActorType, DataFormatError, Scenario
+from rl_prior.data.validation import check_tracks
 from rl_prior.maps.av2_map import load_av2_map
 
 AV2_DT = 0.1
 AV2_OBSERVED_STEPS = 50
 SDV_TRACK_ID = "AV"
 SPLITS = ("train", "val", "test")
+LAYOUT = "<root>/<scenario id>/scenario_<id>.parquet (+ log_map_archive_<id>.json), or <root>/train|val|test/<id>/"
 
 OBJECT_TYPES: dict[str, ActorType] = {
     "vehicle": ActorType.VEHICLE,
@@ -60,7 +62,9 @@ def scenario_files(directory: str | Path) -> tuple[Path, Path]:
     if not parquet.is_file():
         found = sorted(directory.glob("scenario_*.parquet"))
         if len(found) != 1:
-            raise DataFormatError(f"{parquet}: tracks file not found")
+            nested = any(directory.glob("*/scenario_*.parquet"))
+            hint = " (its subfolders hold scenarios: an extra folder level?)" if nested else ""
+            raise DataFormatError(f"{parquet}: tracks file not found{hint}; expected layout {LAYOUT}")
         parquet = found[0]
         archive = directory / f"log_map_archive_{parquet.stem.removeprefix('scenario_')}.json"
     if not archive.is_file():
@@ -136,6 +140,7 @@ def load_av2_forecasting(directory: str | Path, split: str | None = None) -> Sce
     actor_types = np.array([OBJECT_TYPES[n] for n in type_names], dtype=np.int8)
     box_sizes = np.array([DEFAULT_BOX_SIZE[ActorType(t)] for t in actor_types], dtype=np.float64)
 
+    check_tracks(str(parquet), track_ids.tolist(), positions, headings, valid, AV2_DT, velocities)
     if split is None:
         parent = directory.parent.name
         split = parent if parent in SPLITS else ("test" if max_step < AV2_OBSERVED_STEPS else "")
@@ -163,12 +168,26 @@ def load_av2_forecasting(directory: str | Path, split: str | None = None) -> Sce
 
 def find_av2_forecasting(root: str | Path, splits: tuple[str, ...] = SPLITS) -> list[Path]:
     """Scenario directories under ``root``: ``root/<split>/<id>/`` for a full download (only ``splits``),
-    else ``root/<id>/`` or ``root/forecasting/<id>/`` (the samples). Sorted, so the order is stable."""
+    else ``root/<id>/`` or ``root/forecasting/<id>/`` (the samples). Sorted, so the order is stable.
+
+    Every non-hidden subfolder is listed, with or without its parquet: one that is not a scenario fails to
+    load naming the file and the expected layout, so the cache build counts and reports it instead of it
+    vanishing. A root with no subfolder at all raises, naming the root and the layout."""
     root = Path(root)
     if (root / "forecasting").is_dir() and not any((root / s).is_dir() for s in SPLITS):
         root = root / "forecasting"
     if not root.is_dir():
         raise DataFormatError(f"{root}: AV2 forecasting root not found")
-    split_dirs = [root / s for s in splits if (root / s).is_dir()]
-    parents = split_dirs or [root]
-    return sorted(d for p in parents for d in p.iterdir() if d.is_dir() and any(d.glob("scenario_*.parquet")))
+    unknown = [s for s in splits if s not in SPLITS]
+    if unknown:
+        raise DataFormatError(f"{root}: unknown AV2 split(s) {unknown}; the official ones are {SPLITS}")
+    parents = [root]
+    if any((root / s).is_dir() for s in SPLITS):  # a full download: only the asked splits
+        parents = [root / s for s in splits if (root / s).is_dir()]
+        if not parents:
+            present = [s for s in SPLITS if (root / s).is_dir()]
+            raise DataFormatError(f"{root}: none of the splits {list(splits)} present (found {present})")
+    found = sorted(d for p in parents for d in p.iterdir() if d.is_dir() and not d.name.startswith("."))
+    if not found:
+        raise DataFormatError(f"{root}: no scenario folders; expected layout {LAYOUT}")
+    return found

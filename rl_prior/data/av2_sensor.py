@@ -18,6 +18,7 @@ import pyarrow as pa
 import pyarrow.feather as feather
 
 from rl_prior.data.scenario import ActorType, DataFormatError, Scenario
+from rl_prior.data.validation import check_tracks, check_unit_quaternions
 from rl_prior.maps.av2_map import load_av2_map
 
 EGO_TRACK_ID = "ego"
@@ -27,6 +28,9 @@ ANNOTATION_COLUMNS = ("timestamp_ns", "track_uuid", "category", "length_m", "wid
 ANNOTATION_COLUMNS += ("tx_m", "ty_m", "tz_m")
 POSE_COLUMNS = ("timestamp_ns", "qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m")
 SENSOR_DT = 0.1
+SPLITS = ("train", "val", "test")
+LAYOUT = "<root>/<log id>/annotations.feather + city_SE3_egovehicle.feather + map/log_map_archive_*.json"
+MAX_BOX_M = 30.0  # a cuboid side above this (the longest AV2 cuboids are ~12 m buses) is corruption
 
 CATEGORIES: dict[str, ActorType] = {
     "REGULAR_VEHICLE": ActorType.VEHICLE,
@@ -53,7 +57,8 @@ CATEGORIES: dict[str, ActorType] = {
 
 
 def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
-    """Unit quaternions ``[N, 4]`` as ``(qw, qx, qy, qz)`` -> rotation matrices ``[N, 3, 3]``."""
+    """Unit quaternions ``[N, 4]`` as ``(qw, qx, qy, qz)`` -> rotation matrices ``[N, 3, 3]``. The readers have
+    checked the norms (``check_unit_quaternions``); the division only removes rounding."""
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     return np.stack(
@@ -121,7 +126,7 @@ def load_av2_sensor_log(directory: str | Path) -> Scenario:
         raise DataFormatError(f"{directory}: sensor log directory not found")
     ann_path = next((directory / f for f in ANNOTATION_FILES if (directory / f).is_file()), None)
     if ann_path is None:
-        raise DataFormatError(f"{directory}: none of {ANNOTATION_FILES} found")
+        raise DataFormatError(f"{directory}: none of {ANNOTATION_FILES} found; expected layout {LAYOUT}")
     maps = sorted((directory / "map").glob("log_map_archive_*.json"))
     if len(maps) != 1:
         raise DataFormatError(f"{directory / 'map'}: expected one log_map_archive_*.json, found {len(maps)}")
@@ -130,6 +135,14 @@ def load_av2_sensor_log(directory: str | Path) -> Scenario:
     pose_path = directory / POSE_FILE
     poses = _read_feather(pose_path, POSE_COLUMNS).drop_duplicates("timestamp_ns").set_index("timestamp_ns")
 
+    check_unit_quaternions(str(ann_path), ann[["qw", "qx", "qy", "qz"]].to_numpy(), _row_names(ann))
+    check_unit_quaternions(str(pose_path), poses[["qw", "qx", "qy", "qz"]].to_numpy(), _row_names(poses))
+    box = ann[["length_m", "width_m"]].to_numpy(np.float64)
+    if not ((box > 0) & (box <= MAX_BOX_M)).all():
+        i = int(np.flatnonzero(~((box > 0) & (box <= MAX_BOX_M)).all(1))[0])
+        raise DataFormatError(
+            f"{ann_path}: {_row_names(ann)[i]}: box size {box[i].tolist()} m not in (0, {MAX_BOX_M:g}]"
+        )
     stamps = np.unique(ann["timestamp_ns"].to_numpy(np.int64))
     missing = np.setdiff1d(stamps, poses.index.to_numpy())
     if len(missing):
@@ -163,6 +176,15 @@ def load_av2_sensor_log(directory: str | Path) -> Scenario:
     headings[-1, steps] = yaw_of(r_ego)
     valid[-1, steps] = True
 
+    check_tracks(
+        str(ann_path),
+        [str(u) for u in uuids] + [EGO_TRACK_ID],
+        positions,
+        headings,
+        valid,
+        SENSOR_DT,
+        heading_steps=False,
+    )
     grouped = ann.groupby(track_row)
     categories = grouped["category"].first().to_numpy(str)
     actor_types = np.array([CATEGORIES.get(c, ActorType.STATIC) for c in categories] + [ActorType.VEHICLE], np.int8)
@@ -187,11 +209,25 @@ def load_av2_sensor_log(directory: str | Path) -> Scenario:
     )
 
 
+def _row_names(df: pd.DataFrame) -> list[str]:
+    """``track <uuid> timestamp <ns>`` per row (the pose file has no track: ``ego``), for error messages."""
+    stamps = df["timestamp_ns"] if "timestamp_ns" in df.columns else df.index
+    tracks = df["track_uuid"] if "track_uuid" in df.columns else [EGO_TRACK_ID] * len(df)
+    return [f"track {t!r} timestamp {int(s)}" for t, s in zip(tracks, stamps, strict=True)]
+
+
 def find_av2_sensor_logs(root: str | Path) -> list[Path]:
-    """Log folders under ``root`` (or ``root/sensor_logs``): those holding an annotations file. Sorted."""
+    """Log folders under ``root`` (or ``root/sensor_logs``, or its ``train|val|test`` folders). Sorted.
+
+    Every non-hidden subfolder is listed, annotated or not: one without annotations fails to load naming the
+    expected layout, so the cache build counts and reports it. A root with no subfolder raises."""
     root = Path(root)
     if (root / "sensor_logs").is_dir():
         root = root / "sensor_logs"
     if not root.is_dir():
         raise DataFormatError(f"{root}: AV2 sensor-log root not found")
-    return sorted(d for d in root.iterdir() if d.is_dir() and any((d / f).is_file() for f in ANNOTATION_FILES))
+    parents = [root / s for s in SPLITS if (root / s).is_dir()] or [root]
+    found = sorted(d for p in parents for d in p.iterdir() if d.is_dir() and not d.name.startswith("."))
+    if not found:
+        raise DataFormatError(f"{root}: no sensor-log folders; expected layout {LAYOUT}")
+    return found

@@ -162,3 +162,95 @@ def test_sensor_bad_files(av2_root, tmp_path):
     poses.write_bytes(b"not a feather file")
     with pytest.raises(DataFormatError, match=f"{poses}: unreadable or truncated"):
         load_av2_sensor_log(copy)
+
+
+# --- corruption a checksum-less file lets through (issue rows 3, 4, 13) ------------------------------------
+
+
+def test_zeroed_parquet_bytes_raise_or_stay_within_the_stated_tolerances(av2_root, tmp_path):
+    """64 zeroed bytes anywhere in the parquet (every 1999th offset): the reader either raises naming the
+    file, or every position is within ``MAX_STEP_MISMATCH_M`` and every heading within
+    ``MAX_HEADING_STEP_RAD`` of the intact file (logged velocities are not guaranteed: zero is plausible)."""
+    from rl_prior.data.validation import MAX_HEADING_STEP_RAD, MAX_STEP_MISMATCH_M
+
+    src = _forecasting(av2_root, TRAIN)
+    copy = tmp_path / TRAIN
+    shutil.copytree(src, copy)
+    parquet = copy / f"scenario_{TRAIN}.parquet"
+    intact, ref = parquet.read_bytes(), load_av2_forecasting(src)
+    raised = 0
+    for offset in range(0, len(intact) - 64, 1999):
+        parquet.write_bytes(intact[:offset] + bytes(64) + intact[offset + 64 :])
+        try:
+            s = load_av2_forecasting(copy)
+        except DataFormatError as err:
+            assert str(parquet) in str(err)
+            raised += 1
+            continue
+        assert s.valid.shape == ref.valid.shape and (s.valid == ref.valid).all(), offset
+        assert np.abs(s.positions - ref.positions).max() <= MAX_STEP_MISMATCH_M, offset
+        dh = np.abs((s.headings - ref.headings + np.pi) % (2 * np.pi) - np.pi)
+        assert dh.max() <= MAX_HEADING_STEP_RAD, offset
+    assert raised >= 10  # the probe: most corruptions are caught (measured 59 of 98 at stride 997)
+
+
+def test_position_off_by_a_kilometre_names_file_track_and_step(av2_root, tmp_path):
+    root = _copy_scenarios(av2_root, tmp_path)
+    tracks = root / VAL / f"scenario_{VAL}.parquet"
+    df = pd.read_parquet(tracks)
+    row = df.index[(df.track_id == "AV") & (df.timestep == 30)][0]
+    df.loc[row, "position_x"] += 1410.0
+    df.to_parquet(tracks)
+    with pytest.raises(DataFormatError, match=rf"{tracks}: track 'AV' step 29: position step disagrees"):
+        load_av2_forecasting(root / VAL)
+
+
+def test_non_unit_quaternion_is_rejected_not_rescaled(av2_root, tmp_path):
+    from rl_prior.data.validation import QUATERNION_NORM_TOLERANCE
+
+    log = find_av2_sensor_logs(av2_root)[1]
+    copy = tmp_path / log.name
+    shutil.copytree(log, copy)
+    ann_path = copy / "annotations.feather"
+    ann = pd.read_feather(ann_path)
+    row = int(np.argmax(np.abs(ann.qz.to_numpy())))  # zeroing its largest component changes the yaw most
+    uuid, stamp = ann.track_uuid[row], ann.timestamp_ns[row]
+    ann.loc[row, "qw"] *= 1 + 0.5 * QUATERNION_NORM_TOLERANCE  # within tolerance: accepted
+    ann.to_feather(ann_path)
+    load_av2_sensor_log(copy)
+    ann.loc[row, "qz"] = 0.0
+    ann.to_feather(ann_path)
+    with pytest.raises(DataFormatError, match=rf"{ann_path}: track '{uuid}' timestamp {stamp}: quaternion norm"):
+        load_av2_sensor_log(copy)
+
+
+def test_missing_files_and_extra_levels_are_counted_with_the_expected_layout(av2_root, tmp_path):
+    root = _copy_scenarios(av2_root, tmp_path)
+    (root / TRAIN / f"scenario_{TRAIN}.parquet").unlink()
+    scenarios, failures = load_all(ScenarioSource("av2_forecasting", root=str(tmp_path)))
+    assert len(scenarios) == 2 and len(failures) == 1
+    assert TRAIN in failures[0].error and "tracks file not found; expected layout" in failures[0].error
+
+    nested = tmp_path / "nested"
+    shutil.copytree(_forecasting(av2_root, VAL), nested / "extra" / VAL)
+    scenarios, failures = load_all(ScenarioSource("av2_forecasting", root=str(nested)))
+    assert scenarios == [] and len(failures) == 1 and "an extra folder level?" in failures[0].error
+    with pytest.raises(DataFormatError, match=f"{tmp_path / 'empty'}: no scenario folders; expected layout"):
+        (tmp_path / "empty").mkdir()
+        find_av2_forecasting(tmp_path / "empty")
+
+    logs = tmp_path / "sensor"
+    for log in find_av2_sensor_logs(av2_root):
+        shutil.copytree(log, logs / log.name)
+    (logs / log.name / "annotations.feather").unlink()
+    scenarios, failures = load_all(ScenarioSource("av2_sensor", root=str(logs)))
+    assert len(scenarios) == 1 and len(failures) == 1 and "expected layout" in failures[0].error
+
+
+def test_unknown_or_absent_splits_are_named(av2_root, tmp_path):
+    (tmp_path / "train").mkdir()
+    (tmp_path / "train" / TRAIN).symlink_to(_forecasting(av2_root, TRAIN), target_is_directory=True)
+    with pytest.raises(DataFormatError, match=r"unknown AV2 split\(s\) \['validation'\]"):
+        find_av2_forecasting(tmp_path, ("validation",))
+    with pytest.raises(DataFormatError, match=r"none of the splits \['val'\] present \(found \['train'\]\)"):
+        find_av2_forecasting(tmp_path, ("val",))
