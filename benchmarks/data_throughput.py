@@ -8,6 +8,7 @@ samples/s with the same sample builder. Every rate is also given as a ratio to t
 10 scenarios/s/core.
 
     PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sim-scenarios 4]
+    PYTHONPATH=. python benchmarks/data_throughput.py --storage   # cache bytes per sample, decoding rate
 """
 
 from __future__ import annotations
@@ -125,12 +126,65 @@ def bench_sim(n: int, config: SampleConfig) -> list[tuple]:
     return rows
 
 
+# --- cache storage: bytes per sample and decoding rate (issue 10) ---------------------------------------
+
+
+def _dense_bytes(td) -> int:
+    return sum(v.numel() * v.element_size() for v in td.values(include_nested=True, leaves_only=True))
+
+
+def bench_storage(batch: int = 64, repeats: int = 5) -> None:
+    """The compact cache (``rl_prior.data.storage``) of the AV2 samples with the default ``SampleConfig``:
+    bytes per sample on disk against the dense arrays it decodes to, the full-training-split estimate, and
+    batches/s of decoding against gathering the same batch from a dense in-memory TensorDict."""
+    import tempfile
+    from pathlib import Path
+
+    from rl_prior.data import ScenarioSource, build_cache
+    from rl_prior.data.cache import SampleDataset
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for dtype in ("float16", "int8"):
+            info = build_cache(
+                ScenarioSource("av2_forecasting"), SampleConfig(raster_dtype=dtype), cache_root=tmp, progress=False
+            )
+            ds = SampleDataset(info.path)
+            n = len(ds)
+            disk = sum(f.stat().st_size for f in Path(info.path).rglob("*") if f.is_file())
+            dense = ds[:]
+            per_dense = _dense_bytes(dense) / n
+            per_disk = disk / n
+            per_scenario = n / info.manifest["counts"]["scenarios"]
+            full_gb = per_disk * per_scenario * AV2_TRAIN_SCENARIOS / 1e9
+            idx = torch.randperm(n, generator=torch.Generator().manual_seed(0))[:batch]
+            t = time.perf_counter()
+            for _ in range(repeats):
+                ds.samples[idx]
+            t_decode = (time.perf_counter() - t) / repeats
+            t = time.perf_counter()
+            for _ in range(repeats):
+                dense[idx]
+            t_dense = (time.perf_counter() - t) / repeats
+            print(
+                f"raster {dtype}: {n} samples, {per_disk / 1e3:.1f} KB/sample on disk vs {per_dense / 1e3:.0f} KB "
+                f"dense ({per_dense / per_disk:.0f}x smaller, {per_disk / 65536:.2f} of the 64 KB target); "
+                f"{per_scenario:.1f} samples/scenario -> full AV2 train split ({AV2_TRAIN_SCENARIOS:,} scenarios) "
+                f"{full_gb:.0f} GB; batch of {batch}: decode {t_decode * 1e3:.1f} ms "
+                f"({batch / t_decode:.0f} samples/s/core), dense gather {t_dense * 1e3:.1f} ms "
+                f"(decode / gather {t_decode / t_dense:.1f}x)"
+            )
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--sim-scenarios", type=int, default=4)
+    p.add_argument("--storage", action="store_true", help="only the cache-storage section")
     args = p.parse_args()
     torch.set_num_threads(1)  # per-core figures
+    if args.storage:
+        bench_storage()
+        return
     config = SampleConfig()
     # warm-up: imports, torch and OpenCV first calls
     build_samples(load_av2_forecasting(find_av2_forecasting(av2_root())[0]), config)

@@ -191,3 +191,9 @@ def find_av2_forecasting(root: str | Path, splits: tuple[str, ...] = SPLITS) -> 
     if not found:
         raise DataFormatError(f"{root}: no scenario folders; expected layout {LAYOUT}")
     return found
+
+
+def input_files(directory: str | Path) -> list[Path]:
+    """The files ``load_av2_forecasting(directory)`` reads (those present), for the cache's content identity."""
+    directory = Path(directory)
+    return sorted([*directory.glob("scenario_*.parquet"), *directory.glob("log_map_archive_*.json")])

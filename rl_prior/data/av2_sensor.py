@@ -231,3 +231,10 @@ def find_av2_sensor_logs(root: str | Path) -> list[Path]:
     if not found:
         raise DataFormatError(f"{root}: no sensor-log folders; expected layout {LAYOUT}")
     return found
+
+
+def input_files(directory: str | Path) -> list[Path]:
+    """The files ``load_av2_sensor_log(directory)`` reads (those present), for the cache's content identity."""
+    directory = Path(directory)
+    named = [directory / f for f in (*ANNOTATION_FILES, POSE_FILE) if (directory / f).is_file()]
+    return sorted([*named, *(directory / "map").glob("log_map_archive_*.json")])

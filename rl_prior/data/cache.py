@@ -1,10 +1,12 @@
 """The on-disk sample cache: built once per (source, config) into a tensordict memory-mapped directory.
 
-``<cache_root>/<kind>-<key>/`` holds ``samples/`` (the memory-mapped TensorDict, batch ``[num_samples]``) and
+``<cache_root>/<kind>-<key>/`` holds the samples in the compact form of ``rl_prior.data.storage`` and
 ``manifest.json`` (the key's inputs, the scenario ids by ``SCENARIO_INDEX``, the counts and the skipped
 scenarios with their errors). The manifest is written last, so a folder with one is complete; ``build_cache``
-returns at once when it exists. The key is a hash of the source description, the ``SampleConfig``, the mode,
-the names of the prior/raster producers and ``CACHE_FORMAT``.
+returns at once when it exists. The key (``cache_key``) hashes what determines the contents: the source
+description without knobs that do not matter for it, the ``SampleConfig``, the mode, the names of the
+prior/raster producers, ``CACHE_FORMAT``, and for file sources the sizes and modification times of every
+input file, so a repaired or replaced file makes a new cache (the stale one is named in a warning).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import logging
 import os
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -24,23 +27,31 @@ from tensordict import TensorDict
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
-from rl_prior import keys
+from rl_prior.data import av2_forecasting, av2_sensor
 from rl_prior.data.samples import (
     PriorFactory,
     RasterFn,
     SampleConfig,
     SampleCounts,
     build_samples,
-    dequantize_raster,
     map_input_raster,
     map_prior_factory,
 )
 from rl_prior.data.sources import ScenarioSource
+from rl_prior.data.storage import StoredSamples, encode, storage_layout, write_blobs
+from rl_prior.locks import file_lock
 from rl_prior.paths import REPO_ROOT
 
 log = logging.getLogger(__name__)
-CACHE_FORMAT = 1  # bump when the sample layout changes
+CACHE_FORMAT = 2  # bump when the stored sample layout changes (2: compact storage, rl_prior.data.storage)
 MANIFEST = "manifest.json"
+# Sources whose items are files: their content identity is the files' sizes and modification times, and the
+# simulator's knobs (``num_scenarios``, ``seed``) do not change what they hold.
+INPUT_FILES: dict[str, Callable[[str], list[Path]]] = {
+    "av2_forecasting": av2_forecasting.input_files,
+    "av2_sensor": av2_sensor.input_files,
+}
+SIMULATOR_KNOBS = ("num_scenarios", "seed")
 
 
 def default_cache_root() -> Path:
@@ -52,6 +63,32 @@ def _name(fn: object) -> str:
     return f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', type(fn).__qualname__)}"
 
 
+def _digest(obj: object, n: int) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:n]
+
+
+def source_identity(source: ScenarioSource) -> dict:
+    """``source.describe()`` without the knobs that do not determine a file source's scenarios."""
+    d = source.describe()
+    if source.kind in INPUT_FILES:
+        for knob in SIMULATOR_KNOBS:
+            d.pop(knob, None)
+    return d
+
+
+def input_fingerprints(source: ScenarioSource, items: list) -> list[str]:
+    """Per item, a digest of the names, sizes and modification times (ns) of the files its reader reads;
+    empty for a generated source (its description identifies it)."""
+    files_of = INPUT_FILES.get(source.kind)
+    if files_of is None:
+        return []
+    out = []
+    for item in items:
+        stats = [(f.name, f.stat().st_size, f.stat().st_mtime_ns) for f in files_of(str(item))]
+        out.append(_digest(stats, 16))
+    return out
+
+
 def cache_spec(
     source: ScenarioSource,
     config: SampleConfig,
@@ -59,10 +96,10 @@ def cache_spec(
     prior_factory: PriorFactory = map_prior_factory,
     raster_fn: RasterFn = map_input_raster,
 ) -> dict:
-    """What the cache contents depend on: hashed into the key and recorded in the manifest."""
+    """What the cache contents depend on besides the input files: hashed into the key, kept in the manifest."""
     return {
         "format": CACHE_FORMAT,
-        "source": source.describe(),
+        "source": source_identity(source),
         "config": config.to_dict(),
         "mode": mode,
         "prior_factory": _name(prior_factory),
@@ -76,10 +113,14 @@ def cache_key(
     mode: str,
     prior_factory: PriorFactory = map_prior_factory,
     raster_fn: RasterFn = map_input_raster,
+    items: list | None = None,
 ) -> str:
-    """Hex digest identifying the cache contents."""
-    spec = cache_spec(source, config, mode, prior_factory, raster_fn)
-    return hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()[:20]
+    """``<spec digest>-<inputs digest>``: the one key of a cache, used by ``build_cache`` (so by both
+    ``build-cache`` and training). A changed input file changes the second part only, which is how a stale
+    cache of the same spec is recognised."""
+    items = source.items() if items is None else items
+    spec = _digest(cache_spec(source, config, mode, prior_factory, raster_fn), 12)
+    return f"{spec}-{_digest(input_fingerprints(source, items), 8)}"
 
 
 @dataclass
@@ -91,7 +132,7 @@ class CacheInfo:
     manifest: dict
 
 
-def _build_one(job: tuple) -> tuple[int, TensorDict | None, dict, str | None, str]:
+def _build_one(job: tuple) -> tuple[int, TensorDict | None, list[bytes], dict, str | None, str, dict | None]:
     index, item, source, config, mode, prior_factory, raster_fn = job
     try:
         scenario = source.load(item)
@@ -103,9 +144,34 @@ def _build_one(job: tuple) -> tuple[int, TensorDict | None, dict, str | None, st
             prior_factory=prior_factory,
             raster_fn=raster_fn,
         )
-        return index, td, asdict(counts), None, scenario.scenario_id
+        dense, blobs = encode(td) if td is not None else (None, [])
+        layout = storage_layout(td) if td is not None else None
+        return index, dense, blobs, asdict(counts), None, scenario.scenario_id, layout
     except ValueError as err:  # DataFormatError, MapFormatError, bad geometry: report and skip
-        return index, None, asdict(SampleCounts()), f"{type(err).__name__}: {err}", ""
+        return index, None, [], asdict(SampleCounts()), f"{type(err).__name__}: {err}", "", None
+
+
+def _report_stale(path: Path, items: list, inputs: list[str]) -> list[str]:
+    """Caches of the same spec built from other input files: logged with the items that changed."""
+    spec = path.name.rsplit("-", 1)[0]
+    stale = []
+    for other in sorted(path.parent.glob(f"{spec}-*")):
+        if other == path or not (other / MANIFEST).is_file():
+            continue
+        old = json.loads((other / MANIFEST).read_text())
+        before = dict(zip(old.get("items", []), old.get("inputs", []), strict=False))
+        changed = [str(i) for i, d in zip(items, inputs, strict=True) if before.get(str(i), d) != d]
+        changed += [i for i in before if i not in set(map(str, items))]
+        log.warning(
+            "sample cache %s is stale: %d input item(s) changed, added or removed since it was built (first: %s); "
+            "building %s (delete the stale one to free its space)",
+            other,
+            len(changed) + len([i for i in items if str(i) not in before]),
+            changed[:3],
+            path,
+        )
+        stale.append(str(other))
+    return stale
 
 
 def build_cache(
@@ -118,28 +184,50 @@ def build_cache(
     progress: bool = True,
     prior_factory: PriorFactory = map_prior_factory,
     raster_fn: RasterFn = map_input_raster,
+    lock_timeout_s: float | None = None,
 ) -> CacheInfo:
     """Build the cache of ``source`` under ``cache_root`` (``default_cache_root()``), or reuse it.
 
     Scenarios are loaded and turned into samples in ``workers`` processes (the producers must be picklable:
     module-level functions); a scenario that fails is listed in the manifest with its error and skipped.
+    The build holds an advisory lock (``<cache>.lock``): a second builder of the same key waits for it
+    (``lock_timeout_s``: at most that long) and then reuses its result; only the lock holder ever removes a
+    half-written folder (left by a killed build).
     """
     config = config or SampleConfig()
-    key = cache_key(source, config, mode, prior_factory, raster_fn)
+    items = source.items()
+    key = cache_key(source, config, mode, prior_factory, raster_fn, items)
     path = Path(cache_root or default_cache_root()) / f"{source.kind}-{key}"
     manifest_path = path / MANIFEST
     if manifest_path.is_file():
         manifest = json.loads(manifest_path.read_text())
         return CacheInfo(path, key, manifest["num_samples"], False, manifest)
-    if path.exists():  # an interrupted build
-        shutil.rmtree(path)
+    with file_lock(path.parent / (path.name + ".lock"), f"sample cache {path}", timeout_s=lock_timeout_s):
+        if manifest_path.is_file():  # another process built it while we waited
+            manifest = json.loads(manifest_path.read_text())
+            return CacheInfo(path, key, manifest["num_samples"], False, manifest)
+        if path.exists():  # left by a killed build (we hold the lock: nobody is writing it)
+            log.warning("removing the incomplete sample cache %s (a build was interrupted)", path)
+            shutil.rmtree(path)
+        inputs = input_fingerprints(source, items)
+        stale = _report_stale(path, items, inputs)
+        manifest = _build(source, config, mode, prior_factory, raster_fn, items, path, workers, progress)
+        manifest.update({"key": key, "inputs": inputs, "replaces": stale})
+        tmp = path / (MANIFEST + ".tmp")
+        tmp.write_text(json.dumps(manifest, indent=1, default=str))
+        tmp.rename(manifest_path)
+    return CacheInfo(path, key, manifest["num_samples"], True, manifest)
+
+
+def _build(source, config, mode, prior_factory, raster_fn, items, path, workers, progress) -> dict:
+    """Samples of every item into ``path``: the dense part memory-mapped, the map planes as blobs."""
     start = time.perf_counter()
-    items = source.items()
     jobs = [(i, item, source, config, mode, prior_factory, raster_fn) for i, item in enumerate(items)]
-    parts: dict[int, TensorDict] = {}
+    parts: dict[int, tuple[TensorDict, list[bytes]]] = {}
     totals = SampleCounts()
     failures: list[dict] = []
     scenario_ids = [""] * len(items)
+    layout = None
     bar = tqdm(total=len(jobs), desc=f"samples {source.kind}", unit="scenario", disable=not progress)
     if workers > 1:
         pool = get_context("spawn").Pool(workers, initializer=torch.set_num_threads, initargs=(1,))
@@ -147,14 +235,15 @@ def build_cache(
     else:
         pool, results = None, map(_build_one, jobs)
     try:
-        for index, td, counts, error, scenario_id in results:
+        for index, dense, blobs, counts, error, scenario_id, part_layout in results:
             totals.add(SampleCounts(**counts))
             scenario_ids[index] = scenario_id
             if error is not None:
                 failures.append({"item": str(items[index]), "error": error})
                 log.warning("skipping scenario %s: %s", items[index], error)
-            elif td is not None:
-                parts[index] = td
+            elif dense is not None:
+                parts[index] = (dense, blobs)
+                layout = layout or part_layout
             bar.update()
     finally:
         bar.close()
@@ -162,20 +251,27 @@ def build_cache(
             pool.close()
             pool.join()
     if not parts:
-        raise ValueError(f"build_cache: no samples from {source.kind} ({len(items)} items, {len(failures)} failed)")
+        where = source_identity(source).get("root", source.kind)
+        first = "; ".join(f"{f['item']}: {f['error']}" for f in failures[:2])
+        raise ValueError(
+            f"build_cache: no samples from {source.kind} at {where} ({len(items)} items, {len(failures)} failed, "
+            f"{totals.skipped_no_future} without a future, {totals.scenarios_without_samples} without an "
+            f"eligible actor){'; first failures: ' + first if first else ''}"
+        )
     # write the parts into one preallocated memory-mapped TensorDict (no in-memory concatenation)
     order = sorted(parts)
-    total = sum(parts[i].batch_size[0] for i in order)
+    total = sum(parts[i][0].batch_size[0] for i in order)
     path.mkdir(parents=True, exist_ok=True)
-    samples = parts[order[0]][:1].expand(total).memmap_like(prefix=path / "samples")
+    samples = parts[order[0]][0][:1].expand(total).memmap_like(prefix=path / "samples")
+    write_blobs(path, [parts[i][1] for i in order])
     offset = 0
     for i in order:
-        part = parts.pop(i)
+        part = parts.pop(i)[0]
         samples[offset : offset + part.batch_size[0]] = part
         offset += part.batch_size[0]
-    manifest = {
-        "key": key,
+    return {
         **cache_spec(source, config, mode, prior_factory, raster_fn),
+        "storage": layout,
         "num_samples": samples.batch_size[0],
         "counts": asdict(totals),
         "failures": failures,
@@ -183,15 +279,12 @@ def build_cache(
         "items": [str(i) for i in items],
         "build_seconds": time.perf_counter() - start,
     }
-    tmp = path / (MANIFEST + ".tmp")
-    tmp.write_text(json.dumps(manifest, indent=1, default=str))
-    tmp.rename(manifest_path)
-    return CacheInfo(path, key, manifest["num_samples"], True, manifest)
 
 
 class SampleDataset(Dataset):
-    """Samples of a built cache, memory-mapped. ``dataset[i]`` is one sample; ``dataset[[i, j, ...]]`` (and
-    ``__getitems__``, which ``DataLoader`` uses for a batch) one batched TensorDict by a single gather."""
+    """Samples of a built cache. ``dataset[i]`` is one sample; ``dataset[[i, j, ...]]`` (and ``__getitems__``,
+    which ``DataLoader`` uses for a batch) one batched TensorDict. ``dataset.samples`` (``StoredSamples``)
+    indexes the same way and gives the dense index keys without decoding."""
 
     def __init__(self, cache_dir: str | Path) -> None:
         cache_dir = Path(cache_dir)
@@ -199,23 +292,21 @@ class SampleDataset(Dataset):
             raise FileNotFoundError(f"{cache_dir}: not a complete sample cache (no {MANIFEST})")
         self.path = cache_dir
         self.manifest = json.loads((cache_dir / MANIFEST).read_text())
-        self.samples = TensorDict.load_memmap(cache_dir / "samples")
+        if self.manifest.get("format") != CACHE_FORMAT:
+            raise ValueError(
+                f"{cache_dir}: sample cache format {self.manifest.get('format')}, this code reads {CACHE_FORMAT}; "
+                "rebuild it (python -m rl_prior.data build-cache ..., or train, which builds it)"
+            )
+        self.samples = StoredSamples(cache_dir, self.manifest["storage"])
 
     def __len__(self) -> int:
-        return self.samples.batch_size[0]
+        return len(self.samples)
 
     def __getitem__(self, index):
-        return self._decode(self.samples[index])
+        return self.samples[index]
 
     def __getitems__(self, indices: list[int]) -> TensorDict:
-        return self._decode(self.samples[torch.as_tensor(indices, dtype=torch.long)])
-
-    @staticmethod
-    def _decode(td: TensorDict) -> TensorDict:
-        if td.get(keys.RASTER).dtype == torch.int8:  # stored quantised: one vectorised op per batch
-            td = td.clone(recurse=False)
-            td.set(keys.RASTER, dequantize_raster(td.get(keys.RASTER)))
-        return td
+        return self.samples[torch.as_tensor(indices, dtype=torch.long)]
 
 
 def _batch_as_is(batch: TensorDict) -> TensorDict:

@@ -50,7 +50,7 @@ def test_dataset_and_loader_read_the_cache(tmp_path):
     ds = SampleDataset(info.path)
     assert len(ds) == info.num_samples
     direct, _ = build_samples(source.load(source.items()[0]), **PRODUCERS)
-    assert (ds.samples == direct).all()  # the memory-mapped copy holds exactly what the builder made
+    assert (ds.samples[:] == direct).all()  # the compact stored copy decodes to exactly what the builder made
     one = ds[3]
     assert one[keys.FUTURE].shape == (11, 2) and one[keys.HISTORY].shape == (11, 8)
     batch = next(iter(sample_loader(ds, batch_size=8, shuffle=True, generator=torch.Generator().manual_seed(0))))
@@ -91,7 +91,7 @@ def test_int8_raster_cache_reads_back_as_float16(tmp_path):
     full = SampleDataset(build_cache(source, config, cache_root=tmp_path, progress=False).path)
     small_info = build_cache(source, replace(config, raster_dtype="int8"), cache_root=tmp_path, progress=False)
     small = SampleDataset(small_info.path)
-    assert small.samples[keys.RASTER].dtype == torch.int8
+    assert small.manifest["storage"]["raster_dtype"] == "int8"
     a, b = full[list(range(len(full)))], small[list(range(len(small)))]
     assert b[keys.RASTER].dtype == torch.float16
     assert (a[keys.RASTER].float() - b[keys.RASTER].float()).abs().max() <= 1 / 254 + 1e-3

@@ -1,0 +1,127 @@
+"""The compact on-disk form of samples: the map planes compressed per sample, everything else memory-mapped.
+
+A sample's input raster ``[C, X, Y]`` and its prior masks ``[X, Y]`` are >95 % of its bytes as dense arrays
+(about 0.5 MB with the default grid) but almost all zeros or constant regions. They are stored as one zlib
+blob per sample (the raster in its ``SampleConfig.raster_dtype`` bytes, then the two masks bit-packed) in a
+flat ``blobs.bin`` with ``blob_offsets.npy`` ``[N + 1]``; the other keys stay a memory-mapped TensorDict.
+``StoredSamples`` indexes like that TensorDict and returns decoded samples (raster float16, masks bool), so
+consumers see the same keys, shapes and dtypes as from ``build_samples``. Measured on the AV2 samples
+(``benchmarks/data_throughput.py --storage``, see BENCHMARKS.md): ~9 KB per sample instead of ~0.5 MB.
+"""
+
+from __future__ import annotations
+
+import zlib
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from rl_prior import keys
+from rl_prior.data.samples import dequantize_raster
+
+ENCODED_KEYS = (keys.RASTER, keys.REACHABLE_MASK, keys.ROUTE_MASK)
+BLOBS = "blobs.bin"
+OFFSETS = "blob_offsets.npy"
+ZLIB_LEVEL = 6  # measured: 1.9x smaller than level 1 and faster to decode (fewer bytes to inflate)
+
+
+def storage_layout(td: TensorDictBase) -> dict:
+    """What decoding needs (recorded in the manifest): the raster's shape and stored dtype, the grid shape."""
+    raster = td.get(keys.RASTER)
+    return {
+        "raster_shape": list(raster.shape[1:]),
+        "raster_dtype": str(raster.dtype).removeprefix("torch."),
+        "grid_shape": list(td.get(keys.REACHABLE_MASK).shape[1:]),
+        "codec": f"zlib-{ZLIB_LEVEL}",
+    }
+
+
+def encode(td: TensorDictBase) -> tuple[TensorDictBase, list[bytes]]:
+    """Split a batch ``[B]`` from ``build_samples`` into its dense part (``ENCODED_KEYS`` removed) and one
+    compressed blob per sample."""
+    raster = td.get(keys.RASTER).numpy()
+    reach = np.packbits(td.get(keys.REACHABLE_MASK).numpy().reshape(len(raster), -1), axis=1)
+    route = np.packbits(td.get(keys.ROUTE_MASK).numpy().reshape(len(raster), -1), axis=1)
+    blobs = [
+        zlib.compress(raster[i].tobytes() + reach[i].tobytes() + route[i].tobytes(), ZLIB_LEVEL)
+        for i in range(len(raster))
+    ]
+    return td.exclude(*ENCODED_KEYS), blobs
+
+
+def write_blobs(path: Path, parts: list[list[bytes]]) -> np.ndarray:
+    """Write the blobs of all parts, in order, to ``path / BLOBS``; returns and saves the offsets ``[N + 1]``."""
+    sizes = np.array([len(b) for part in parts for b in part], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    with open(path / BLOBS, "wb") as f:
+        for part in parts:
+            for blob in part:
+                f.write(blob)
+    np.save(path / OFFSETS, offsets)
+    return offsets
+
+
+class StoredSamples:
+    """The samples of a cache folder, indexed like a ``[N]`` TensorDict: ``samples[i]``, ``samples[index]``
+    (a LongTensor, list or slice) return decoded TensorDicts; ``samples.get(key)`` a dense key's whole column
+    (the index keys, without decoding anything). Picklable: the files are reopened in each process."""
+
+    def __init__(self, path: str | Path, layout: dict) -> None:
+        self.path = Path(path)
+        self.layout = layout
+        self.dense = TensorDict.load_memmap(self.path / "samples")
+        self.offsets = np.load(self.path / OFFSETS)
+        self._blobs: np.memmap | None = None
+        if len(self.offsets) != self.dense.batch_size[0] + 1:
+            raise ValueError(f"{self.path}: {len(self.offsets) - 1} blobs for {self.dense.batch_size[0]} samples")
+
+    def __getstate__(self) -> dict:
+        return {"path": self.path, "layout": self.layout}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["path"], state["layout"])
+
+    @property
+    def batch_size(self) -> torch.Size:
+        return self.dense.batch_size
+
+    def __len__(self) -> int:
+        return self.dense.batch_size[0]
+
+    def get(self, key):
+        if key in ENCODED_KEYS:
+            return self[:].get(key)
+        return self.dense.get(key)
+
+    def __getitem__(self, index) -> TensorDictBase:
+        if isinstance(index, tuple | str):
+            return self.get(index)
+        if isinstance(index, int | np.integer) or (isinstance(index, torch.Tensor) and index.dim() == 0):
+            return self[torch.tensor([int(index)])][0]
+        rows = torch.arange(len(self))[index] if isinstance(index, slice) else torch.as_tensor(index).long()
+        rows = torch.where(rows < 0, rows + len(self), rows)
+        out = self.dense[rows]
+        out.update(self._decode(rows.numpy()))
+        return out
+
+    def _decode(self, rows: np.ndarray) -> dict:
+        if self._blobs is None:
+            self._blobs = np.memmap(self.path / BLOBS, dtype=np.uint8, mode="r")
+        c, x, y = self.layout["raster_shape"]
+        gx, gy = self.layout["grid_shape"]
+        dtype = np.dtype(self.layout["raster_dtype"])
+        n_raster, n_mask = c * x * y * dtype.itemsize, (gx * gy + 7) // 8
+        raster = np.empty((len(rows), c, x, y), dtype=dtype)
+        masks = np.empty((len(rows), 2, n_mask), dtype=np.uint8)
+        for i, r in enumerate(rows):
+            raw = zlib.decompress(self._blobs[self.offsets[r] : self.offsets[r + 1]])
+            raster[i] = np.frombuffer(raw, dtype, count=c * x * y).reshape(c, x, y)
+            masks[i] = np.frombuffer(raw, np.uint8, offset=n_raster).reshape(2, n_mask)
+        bits = np.unpackbits(masks, axis=2, count=gx * gy).astype(bool).reshape(len(rows), 2, gx, gy)
+        return {
+            keys.RASTER: dequantize_raster(torch.from_numpy(raster)),
+            keys.REACHABLE_MASK: torch.from_numpy(bits[:, 0]),
+            keys.ROUTE_MASK: torch.from_numpy(bits[:, 1]),
+        }
