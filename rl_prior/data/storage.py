@@ -2,8 +2,8 @@
 
 A sample's input raster ``[C, X, Y]`` and its prior masks ``[X, Y]`` are >95 % of its bytes as dense arrays
 (about 0.5 MB with the default grid) but almost all zeros or constant regions. They are stored as one zlib
-blob per sample (the raster in its ``SampleConfig.raster_dtype`` bytes, then the two masks bit-packed) in a
-flat ``blobs.bin`` with ``blob_offsets.npy`` ``[N + 1]``; the other keys stay a memory-mapped TensorDict.
+blob per sample (``encode``: binary planes bit-packed, the others in ``SampleConfig.raster_dtype``; lossless)
+in a flat ``blobs.bin`` with ``blob_offsets.npy`` ``[N + 1]``; the other keys stay a memory-mapped TensorDict.
 ``StoredSamples`` indexes like that TensorDict and returns decoded samples (raster float16, masks bool), so
 consumers see the same keys, shapes and dtypes as from ``build_samples``. Measured on the AV2 samples
 (``benchmarks/data_throughput.py --storage``, see BENCHMARKS.md): ~9 KB per sample instead of ~0.5 MB.
@@ -19,11 +19,12 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from rl_prior import keys
-from rl_prior.data.samples import dequantize_raster
+from rl_prior.data.samples import RASTER_INT8_SCALE, dequantize_raster
 
 ENCODED_KEYS = (keys.RASTER, keys.REACHABLE_MASK, keys.ROUTE_MASK)
 BLOBS = "blobs.bin"
 OFFSETS = "blob_offsets.npy"
+FLOAT16_ONE_BITS = np.uint16(0x3C00)
 ZLIB_LEVEL = 6  # measured: 1.9x smaller than level 1 and faster to decode (fewer bytes to inflate)
 
 
@@ -38,16 +39,28 @@ def storage_layout(td: TensorDictBase) -> dict:
     }
 
 
+def _one(dtype: np.dtype) -> float:
+    """The "on" value of a binary raster channel in its stored dtype (int8 quantises 1 to 127)."""
+    return RASTER_INT8_SCALE if dtype == np.int8 else 1.0
+
+
 def encode(td: TensorDictBase) -> tuple[TensorDictBase, list[bytes]]:
     """Split a batch ``[B]`` from ``build_samples`` into its dense part (``ENCODED_KEYS`` removed) and one
-    compressed blob per sample."""
+    compressed blob per sample: a flag byte per raster channel (1: binary, stored as packed bits; 0: stored in
+    its dtype), the channels, then the two masks as packed bits. Bit-packing the binary planes first makes
+    the inflated payload ~3x smaller, so decoding is ~3x faster than zlib over the dense raster."""
     raster = td.get(keys.RASTER).numpy()
-    reach = np.packbits(td.get(keys.REACHABLE_MASK).numpy().reshape(len(raster), -1), axis=1)
-    route = np.packbits(td.get(keys.ROUTE_MASK).numpy().reshape(len(raster), -1), axis=1)
-    blobs = [
-        zlib.compress(raster[i].tobytes() + reach[i].tobytes() + route[i].tobytes(), ZLIB_LEVEL)
-        for i in range(len(raster))
-    ]
+    one = _one(raster.dtype)
+    b = len(raster)
+    masks = np.stack([td.get(keys.REACHABLE_MASK).numpy(), td.get(keys.ROUTE_MASK).numpy()], 1).reshape(b, 2, -1)
+    binary = ((raster == 0) | (raster == one)).reshape(*raster.shape[:2], -1).all(-1)  # [B, C]
+    blobs = []
+    for i in range(b):
+        chunks = [binary[i].astype(np.uint8).tobytes()]
+        for c, is_binary in enumerate(binary[i]):
+            chunks.append(np.packbits(raster[i, c] == one).tobytes() if is_binary else raster[i, c].tobytes())
+        chunks.append(np.packbits(masks[i], axis=1).tobytes())
+        blobs.append(zlib.compress(b"".join(chunks), ZLIB_LEVEL))
     return td.exclude(*ENCODED_KEYS), blobs
 
 
@@ -112,16 +125,28 @@ class StoredSamples:
         c, x, y = self.layout["raster_shape"]
         gx, gy = self.layout["grid_shape"]
         dtype = np.dtype(self.layout["raster_dtype"])
-        n_raster, n_mask = c * x * y * dtype.itemsize, (gx * gy + 7) // 8
-        raster = np.empty((len(rows), c, x, y), dtype=dtype)
+        n_plane, n_bits, n_mask = x * y * dtype.itemsize, (x * y + 7) // 8, (gx * gy + 7) // 8
+        # float16 output assembled as its bit patterns: a binary plane is bits * 0x3C00 (1.0 in float16), an
+        # integer multiply numpy vectorises (a uint8 -> float16 conversion is ~10x slower on CPU)
+        out = np.empty((len(rows), c, x * y), dtype=np.uint16)
         masks = np.empty((len(rows), 2, n_mask), dtype=np.uint8)
         for i, r in enumerate(rows):
             raw = zlib.decompress(self._blobs[self.offsets[r] : self.offsets[r + 1]])
-            raster[i] = np.frombuffer(raw, dtype, count=c * x * y).reshape(c, x, y)
-            masks[i] = np.frombuffer(raw, np.uint8, offset=n_raster).reshape(2, n_mask)
-        bits = np.unpackbits(masks, axis=2, count=gx * gy).astype(bool).reshape(len(rows), 2, gx, gy)
+            at = c
+            for ch, is_binary in enumerate(raw[:c]):
+                if is_binary:
+                    bits = np.unpackbits(np.frombuffer(raw, np.uint8, n_bits, at), count=x * y)
+                    np.multiply(bits, FLOAT16_ONE_BITS, out=out[i, ch])
+                    at += n_bits
+                else:
+                    plane = torch.from_numpy(np.frombuffer(raw, dtype, x * y, at).copy())
+                    out[i, ch] = dequantize_raster(plane).numpy().view(np.uint16)
+                    at += n_plane
+            masks[i] = np.frombuffer(raw, np.uint8, 2 * n_mask, at).reshape(2, n_mask)
+        raster = torch.from_numpy(out.view(np.float16)).view(len(rows), c, x, y)
+        mask_bits = np.unpackbits(masks, axis=2, count=gx * gy).view(bool).reshape(len(rows), 2, gx, gy)
         return {
-            keys.RASTER: dequantize_raster(torch.from_numpy(raster)),
-            keys.REACHABLE_MASK: torch.from_numpy(bits[:, 0]),
-            keys.ROUTE_MASK: torch.from_numpy(bits[:, 1]),
+            keys.RASTER: raster,
+            keys.REACHABLE_MASK: torch.from_numpy(mask_bits[:, 0]),
+            keys.ROUTE_MASK: torch.from_numpy(mask_bits[:, 1]),
         }
