@@ -1,5 +1,8 @@
 """``python -m rl_prior.data build-cache ...``: build (or find) the sample cache of a scenario source.
 
+Its defaults are training's (``rl_prior.config.DataConfig``, ``SampleConfig``), and both go through
+``build_cache`` and so ``cache_key``: a cache built here is the one ``rl-prior train`` reuses.
+
 Examples::
 
     python -m rl_prior.data build-cache --source highway_env --num-scenarios 1000 --workers 8
@@ -15,6 +18,7 @@ import logging
 import os
 from collections.abc import Sequence
 
+from rl_prior.config import DataConfig
 from rl_prior.data.cache import build_cache, default_cache_root
 from rl_prior.data.samples import SampleConfig
 from rl_prior.data.sources import SOURCES, ScenarioSource
@@ -27,10 +31,17 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--source", choices=SOURCES, default="highway_env")
     b.add_argument("--root", default=None, help="AV2 data root (default: $RL_PRIOR_DATA_ROOT or ../shared/data/av2)")
     b.add_argument("--split", action="append", default=None, help="AV2 forecasting split(s), repeatable")
-    b.add_argument("--num-scenarios", type=int, default=100, help="simulator: scenarios to generate")
+    b.add_argument(
+        "--num-scenarios", type=int, default=DataConfig.num_scenarios, help="simulator: scenarios to generate"
+    )
     b.add_argument("--seed", type=int, default=0, help="simulator: first seed")
     b.add_argument("--mode", choices=("train", "inference"), default="train")
     b.add_argument("--prediction-stride", type=float, default=SampleConfig.prediction_stride_s, help="seconds")
+    b.add_argument("--history-steps", type=int, default=SampleConfig.history_steps)
+    b.add_argument("--num-waypoints", type=int, default=SampleConfig.num_waypoints)
+    b.add_argument(
+        "--distance-fields", action="store_true", help="the relaxed priors' fields (objective.prior=relaxed)"
+    )
     b.add_argument(
         "--raster-dtype",
         choices=("float16", "int8"),
@@ -50,7 +61,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     source = ScenarioSource(
         kind=args.source, root=args.root, num_scenarios=args.num_scenarios, seed=args.seed, **kwargs
     )
-    config = SampleConfig(prediction_stride_s=args.prediction_stride, raster_dtype=args.raster_dtype)
+    config = SampleConfig(
+        history_steps=args.history_steps,
+        num_waypoints=args.num_waypoints,
+        prediction_stride_s=args.prediction_stride,
+        distance_fields=args.distance_fields,
+        raster_dtype=args.raster_dtype,
+    )
     info = build_cache(
         source,
         config,
