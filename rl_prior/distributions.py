@@ -123,7 +123,8 @@ class TrajectoryMixture(Distribution):
     Args:
         logits: ``[..., K]`` mode scores (unnormalised log p(a^k | x)).
         loc: ``[..., K, T, 2]`` waypoint means ``mu_t^k`` (actor frame, metres).
-        scale_tril: ``[..., K, T, 2, 2]`` lower-triangular ``A_t^k`` with positive diagonal.
+        scale_tril: ``[..., K, T, 2, 2]`` lower-triangular ``A_t^k`` with positive diagonal (checked unless
+            ``validate_args=False``: a nonzero upper entry is rejected, never silently ignored).
 
     Batch shape ``[...]``, event shape ``[T, 2]``. Samples carry the sample dims first: ``[S, ..., T, 2]``.
 
@@ -154,7 +155,14 @@ class TrajectoryMixture(Distribution):
             raise ValueError(
                 f"TrajectoryMixture: scale_tril must be [..., K={k}, T={t}, 2, 2], got {tuple(scale_tril.shape)}"
             )
-        batch_shape = torch.broadcast_shapes(logits.shape[:-1], loc.shape[:-3], scale_tril.shape[:-4])
+        try:
+            batch_shape = torch.broadcast_shapes(logits.shape[:-1], loc.shape[:-3], scale_tril.shape[:-4])
+        except RuntimeError:
+            raise ValueError(
+                f"TrajectoryMixture: batch shapes do not broadcast: logits {list(logits.shape[:-1])} (of "
+                f"{list(logits.shape)}), loc {list(loc.shape[:-3])} (of {list(loc.shape)}), scale_tril "
+                f"{list(scale_tril.shape[:-4])} (of {list(scale_tril.shape)})"
+            ) from None
         self.logits = logits
         self.loc = loc
         self.scale_tril = scale_tril
@@ -170,6 +178,13 @@ class TrajectoryMixture(Distribution):
         diag = torch.diagonal(self.scale_tril, dim1=-2, dim2=-1)
         if not (diag > 0).all():
             raise ValueError("TrajectoryMixture: scale_tril must have a strictly positive diagonal")
+        upper = self.scale_tril[..., 0, 1]  # the densities read only the lower triangle: a nonzero upper
+        if (upper != 0).any():  # entry would make covariance_matrix disagree with log_prob
+            raise ValueError(
+                "TrajectoryMixture: scale_tril must be lower-triangular; "
+                f"{int((upper != 0).sum())} matrices have a nonzero upper entry [0, 1] (max |.| "
+                f"{upper.abs().max().item():.3g})"
+            )
 
     # ------------------------------------------------------------------ construction from network outputs
     @classmethod
@@ -264,6 +279,13 @@ class TrajectoryMixture(Distribution):
     def _check_event(self, y: Tensor) -> None:
         if y.dim() < 2 or tuple(y.shape[-2:]) != (self.num_waypoints, 2):
             raise ValueError(f"TrajectoryMixture: value must be [..., T={self.num_waypoints}, 2], got {tuple(y.shape)}")
+        try:
+            torch.broadcast_shapes(y.shape[:-2], self.batch_shape)
+        except RuntimeError:
+            raise ValueError(
+                f"TrajectoryMixture: value {list(y.shape)} has batch dims {list(y.shape[:-2])} that do not "
+                f"broadcast with the batch shape {list(self.batch_shape)} (samples go first: [S, ...batch, T, 2])"
+            ) from None
 
     # ------------------------------------------------------------------ sampling
     def draw_noise(

@@ -176,3 +176,25 @@ def test_fused_log_prob_broadcasts_parameters():
     g_ref = torch.autograd.grad(d.waypoint_log_prob(y.clone().requires_grad_(True)).sum(), [loc, tril, logits])
     for a, b in zip(g_fused, g_ref, strict=True):
         assert a.shape == b.shape and (a - b).abs().max() < 1e-10
+
+
+# --- API errors that name the problem (issue rows 5, 18) ---------------------------------------------------
+
+
+def test_non_lower_triangular_scale_tril_is_rejected():
+    """Row 5: ``[[1, 2], [2, 1]]`` was accepted, ``log_prob`` ignoring the 2 that ``covariance_matrix`` used."""
+    tril = torch.tensor([[1.0, 2.0], [2.0, 1.0]]).expand(1, 1, 1, 2, 2)
+    with pytest.raises(ValueError, match=r"scale_tril must be lower-triangular; 1 matrices have a nonzero upper"):
+        TrajectoryMixture(torch.zeros(1, 1), torch.zeros(1, 1, 1, 2), tril)
+    ok = TrajectoryMixture(torch.zeros(1, 1), torch.zeros(1, 1, 1, 2), torch.tril(tril))
+    torch.testing.assert_close(ok.covariance_matrix, torch.tril(tril) @ torch.tril(tril).mT)
+
+
+def test_mismatched_batch_shapes_name_the_shapes():
+    """Row 18 (mixture part): a raw broadcast error before."""
+    with pytest.raises(ValueError, match=r"batch shapes do not broadcast: logits \[3\] .* loc \[4\]"):
+        TrajectoryMixture(torch.zeros(3, 2), torch.zeros(4, 2, 5, 2), torch.eye(2).expand(4, 2, 5, 2, 2))
+    d = TrajectoryMixture(torch.zeros(3, 2), torch.zeros(3, 2, 5, 2), torch.eye(2).expand(3, 2, 5, 2, 2))
+    with pytest.raises(ValueError, match=r"batch dims \[7, 4\] that do not broadcast with the batch shape \[3\]"):
+        d.log_prob(torch.zeros(7, 4, 5, 2))
+    assert d.log_prob(torch.zeros(7, 3, 5, 2)).shape == (7, 3)
