@@ -20,6 +20,7 @@ class DataConfig:
     num_scenarios: int = 48  # simulator: scenarios to generate (seeds seed .. seed + n - 1)
     scenario_seed: int = 0  # simulator: first seed
     val_fraction: float = 0.25  # share of scenarios held out for evaluation (split by scenario, not actor)
+    splits: list[str] | None = None  # full AV2 download: [train split, evaluation split], e.g. [train,val]
     cache_root: str | None = None  # sample cache; default: $RL_PRIOR_CACHE or .cache/samples
     workers: int = 2  # processes building the cache
     batch_size: int = 64  # actors per optimisation step (global, across processes)

@@ -77,6 +77,10 @@ def load_run(run_dir: str | Path, device: torch.device | str = "cpu"):
         raise FileNotFoundError(f"{path}: no checkpoint (train first: rl-prior train run_dir={run_dir})")
     cfg: TrainConfig = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), state["config"]))
     data = build_data(cfg, progress=False)
+    if len(data.val_index) == 0:  # say why, rather than fail deep in the policy on an empty batch
+        raise ValueError(
+            f"{run_dir}: nothing to evaluate on: no held-out samples in {data.cache_path} (logged above why)"
+        )
     objective, critic = build_objective(cfg, data.samples[data.val_index[:2]], data.grid)
     policy = objective.policy
     model = torch.nn.ModuleDict({"policy": policy, **({"critic": critic} if critic is not None else {})})
@@ -96,7 +100,8 @@ def main(argv: list[str] | None = None) -> int:
         policy, cfg, data = load_run(run)
         sources.add(cfg.data.source)
         credit = AV2_CREDIT if cfg.data.source.startswith("av2") else None
-        rows[cfg.experiment] = evaluate_policy(
+        name = f"{cfg.experiment} ({run})"  # one row per run: two seeds of one experiment are two rows
+        rows[name] = evaluate_policy(
             policy,
             data.samples,
             data.val_index,
@@ -108,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
             figure_dir=Path(run) / "figures",
             credit=credit,
         )
-        (Path(run) / "metrics.json").write_text(json.dumps(rows[cfg.experiment], indent=1))
+        (Path(run) / "metrics.json").write_text(json.dumps(rows[name], indent=1))
     print(format_table(rows))
     if any(source.startswith("av2") for source in sources):
         print(AV2_CREDIT)  # the data licence asks derived tables to carry it

@@ -33,9 +33,11 @@ class RunData:
 def build_data(cfg: TrainConfig, progress: bool = True) -> RunData:
     """Build (or reuse) the sample cache of the configured source and split it by scenario."""
     from rl_prior.data import SampleConfig, SampleDataset, ScenarioSource, build_cache
+    from rl_prior.data.splits import split_samples
 
     d = cfg.data
-    source = ScenarioSource(kind=d.source, root=d.root, num_scenarios=d.num_scenarios, seed=d.scenario_seed)
+    splits = {"splits": tuple(d.splits)} if d.splits else {}  # a full AV2 download: read only those
+    source = ScenarioSource(kind=d.source, root=d.root, num_scenarios=d.num_scenarios, seed=d.scenario_seed, **splits)
     sample_cfg = SampleConfig(
         history_steps=d.history_steps,
         num_waypoints=cfg.model.num_waypoints,
@@ -45,16 +47,11 @@ def build_data(cfg: TrainConfig, progress: bool = True) -> RunData:
     info = build_cache(source, sample_cfg, mode="train", cache_root=d.cache_root, workers=d.workers, progress=progress)
     samples = SampleDataset(info.path).samples
     scenario = samples.get(keys.SCENARIO_INDEX)
-    scenarios = torch.unique(scenario)
-    g = torch.Generator().manual_seed(cfg.seed)
-    perm = scenarios[torch.randperm(len(scenarios), generator=g)]
-    n_val = max(1, round(d.val_fraction * len(scenarios))) if len(scenarios) > 1 and d.val_fraction > 0 else 0
-    val_scenarios = perm[:n_val]
-    is_val = torch.isin(scenario, val_scenarios)
+    train_index, val_index, _ = split_samples(scenario, info.manifest["items"], d.splits, d.val_fraction, cfg.seed)
     return RunData(
         samples=samples,
-        train_index=torch.nonzero(~is_val).squeeze(-1),
-        val_index=torch.nonzero(is_val).squeeze(-1),
+        train_index=train_index,
+        val_index=val_index,
         scene_of=scene_ids(scenario, samples.get(keys.TIME_INDEX)),
         cache_path=str(info.path),
         grid=sample_cfg.grid,
