@@ -84,7 +84,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"  # cpu | cuda | auto (cuda when present)
     threads: int = 2  # torch CPU threads per process
-    run_dir: str = "runs/${experiment}"  # checkpoints, logs, metrics
+    run_dir: str = "runs/${experiment}/seed${seed}"  # checkpoints, logs, metrics (parallel seeds apart)
     resume: bool = True  # continue from run_dir/checkpoint.pt when it exists
     checkpoint_every: int = 100  # steps between atomic checkpoints (and at the end)
     log_every: int = 10  # steps between logged scalars

@@ -26,6 +26,8 @@ from rl_prior.training.batching import BatchPosition, SceneBatchSampler, shard_b
 from rl_prior.training.build import build_data, build_objective
 from rl_prior.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from rl_prior.training.distributed import DistInfo, GlobalNoiseSampler, global_sum, init_distributed
+from rl_prior.training.resume import check_resume, truncate_csv_logs, validate_config
+from rl_prior.training.run_lock import lock_run_dir
 
 log = logging.getLogger(__name__)
 CHECKPOINT = "checkpoint.pt"
@@ -121,6 +123,7 @@ def _logger(cfg: TrainConfig, run_dir: Path):
 
 def train(cfg: TrainConfig) -> TrainResult:
     """Run (or resume) the training described by ``cfg``; see the module docstring."""
+    validate_config(cfg)
     device = resolve_device(cfg.device)
     torch.set_num_threads(cfg.threads)
     info = init_distributed(device)
@@ -129,6 +132,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     torch.manual_seed(cfg.seed)
     run_dir = Path(cfg.run_dir)
     show = cfg.progress and info.is_main
+    run_lock = lock_run_dir(run_dir) if info.is_main else None  # one writer per run dir
 
     data = build_data(cfg, progress=show)
     if len(data.train_index) == 0:
@@ -149,16 +153,15 @@ def train(cfg: TrainConfig) -> TrainResult:
     step, position = 0, BatchPosition(0, 0)
     state = load_checkpoint(run_dir / CHECKPOINT) if cfg.resume else None
     if state is not None:
-        if state["config"] != OmegaConf.to_container(OmegaConf.structured(cfg)):
-            raise ValueError(
-                f"{run_dir / CHECKPOINT}: written by a different config; use another run_dir or resume=false"
-            )
+        check_resume(state, OmegaConf.to_container(OmegaConf.structured(cfg)), data.cache_path, run_dir / CHECKPOINT)
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         set_rng_state(state["rng"])
         step, position = state["step"], BatchPosition(**state["position"])
         log.info("resumed %s at step %d", run_dir, step)
     history: list[dict] = state["history"] if state is not None else []
+    if info.is_main:
+        truncate_csv_logs(run_dir, step)  # rows past the checkpoint are logged again
 
     logger = _logger(cfg, run_dir) if info.is_main else None
     sampler = SceneBatchSampler(data.scene_of[data.train_index], cfg.data.batch_size, cfg.seed)
@@ -244,6 +247,8 @@ def train(cfg: TrainConfig) -> TrainResult:
             credit=AV2_CREDIT if cfg.data.source.startswith("av2") else None,
         )
         (run_dir / "metrics.json").write_text(json.dumps(result.metrics, indent=1, default=_json_default))
+    if run_lock is not None:
+        run_lock.release()
     return result
 
 
