@@ -128,3 +128,14 @@ def test_a_real_sample_takes_at_most_64_kb_and_decodes_exactly(av2_root, tmp_pat
     assert set(stored.keys(True, True)) == set(direct.keys(True, True))
     for k in direct.keys(True, True):
         assert stored.get(k).dtype == direct.get(k).dtype and torch.equal(stored.get(k), direct.get(k)), k
+
+
+@pytest.mark.av2
+def test_no_samples_names_the_root_and_the_expected_layout(av2_root, tmp_path):
+    """Row 13: an extra folder level gave "0 items, 0 failed" without naming the root or the layout."""
+    nested = tmp_path / "av2"
+    shutil.copytree(av2_root / "forecasting" / VAL, nested / "extra" / VAL)
+    source = ScenarioSource("av2_forecasting", root=str(nested))
+    with pytest.raises(ValueError, match=rf"no samples from av2_forecasting at {nested} \(1 items, 1 failed.*"
+                       r"an extra folder level\?\); expected layout <root>/<scenario id>/"):  # fmt: skip
+        build_cache(source, cache_root=tmp_path / "cache", progress=False, **PRODUCERS)
