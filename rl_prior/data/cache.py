@@ -258,6 +258,10 @@ def _build(source, config, mode, prior_factory, raster_fn, items, path, workers,
             f"{totals.skipped_no_future} without a future, {totals.scenarios_without_samples} without an "
             f"eligible actor){'; first failures: ' + first if first else ''}"
         )
+    if failures:
+        log.warning(
+            "%d of %d items skipped, each listed with its error in %s", len(failures), len(items), path / MANIFEST
+        )
     # write the parts into one preallocated memory-mapped TensorDict (no in-memory concatenation)
     order = sorted(parts)
     total = sum(parts[i][0].batch_size[0] for i in order)

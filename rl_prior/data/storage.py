@@ -113,7 +113,8 @@ class StoredSamples:
             return self.get(index)
         if isinstance(index, int | np.integer) or (isinstance(index, torch.Tensor) and index.dim() == 0):
             return self[torch.tensor([int(index)])][0]
-        rows = torch.arange(len(self))[index] if isinstance(index, slice) else torch.as_tensor(index).long()
+        rows = torch.arange(len(self))[index] if isinstance(index, slice) else torch.as_tensor(index)
+        rows = torch.nonzero(rows).squeeze(-1) if rows.dtype == torch.bool else rows.long()
         rows = torch.where(rows < 0, rows + len(self), rows)
         out = self.dense[rows]
         out.update(self._decode(rows.numpy()))
