@@ -160,13 +160,13 @@ def _report_stale(path: Path, items: list, inputs: list[str]) -> list[str]:
             continue
         old = json.loads((other / MANIFEST).read_text())
         before = dict(zip(old.get("items", []), old.get("inputs", []), strict=False))
-        changed = [str(i) for i, d in zip(items, inputs, strict=True) if before.get(str(i), d) != d]
-        changed += [i for i in before if i not in set(map(str, items))]
+        now = dict(zip(map(str, items), inputs, strict=True))
+        changed = sorted(k for k in now.keys() | before.keys() if now.get(k) != before.get(k))
         log.warning(
             "sample cache %s is stale: %d input item(s) changed, added or removed since it was built (first: %s); "
             "building %s (delete the stale one to free its space)",
             other,
-            len(changed) + len([i for i in items if str(i) not in before]),
+            len(changed),
             changed[:3],
             path,
         )
