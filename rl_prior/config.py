@@ -27,6 +27,7 @@ class DataConfig:
     num_scenarios: int = 48  # simulator: scenarios to generate (seeds seed .. seed + n - 1)
     scenario_seed: int = 0  # simulator: first seed
     val_fraction: float = 0.25  # share of scenarios held out for evaluation (split by scenario, not actor)
+    splits: list[str] | None = None  # full AV2 download: [train split, evaluation split], e.g. [train,val]
     cache_root: str | None = None  # sample cache; default: $RL_PRIOR_CACHE or .cache/samples
     workers: int = 2  # processes building the cache
     batch_size: int = 64  # actors per optimisation step (global, across processes)
@@ -61,7 +62,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"  # cpu | cuda | auto (cuda when present)
     threads: int = 2  # torch CPU threads per process
-    run_dir: str = "runs/${experiment}"  # checkpoints, logs, metrics
+    run_dir: str = "runs/${experiment}/seed${seed}"  # checkpoints, logs, metrics (parallel seeds apart)
     resume: bool = True  # continue from run_dir/checkpoint.pt when it exists
     checkpoint_every: int = 100  # steps between atomic checkpoints (and at the end)
     log_every: int = 10  # steps between logged scalars (and the estimator-variance diagnostic)

@@ -177,7 +177,7 @@ def test_surrogate_bad_input():
 def test_normalize_advantage_with_one_sample_is_refused_not_nan():
     d = simple_dist()
     with pytest.raises(ValueError, match="normalize_advantage .* num_samples >= 2"):
-        EstimatorConfig(num_samples=1, normalize_advantage=True)
+        EstimatorConfig(num_samples=1, baseline="none", normalize_advantage=True)
     one = EstimatorConfig(baseline="none", normalize_advantage=True)  # S is what the samples say
     with pytest.raises(ValueError, match="normalize_advantage needs at least 2 samples"):
         policy_gradient_surrogate(d, d.sample((1,)), torch.ones(1, 3, 4), one)

@@ -57,7 +57,7 @@ def test_every_experiment_config_runs_a_few_steps(tiny_config, experiment: str) 
 def test_int8_raster_cache_trains(tiny_config) -> None:
     cfg = tiny_config("experiment=reinforce_reach_route", "data.raster_dtype=int8", "optim.steps=2", "evaluate=false")
     data = build_data(cfg, progress=False)
-    assert data.samples.samples.get(keys.RASTER).dtype == torch.int8  # stored compactly ...
+    assert data.samples.samples.layout["raster_dtype"] == "int8"  # stored compactly ...
     batch = data.samples[data.train_index[:4]]
     assert batch.get(keys.RASTER).dtype == torch.float16  # ... and decoded by SampleDataset
     assert batch.get(keys.RASTER).abs().max() <= 1.0

@@ -60,6 +60,8 @@ class EstimatorConfig:
             raise ValueError(f"unknown baseline {self.baseline!r}; choose one of {BASELINES}")
         if self.num_samples < 1:
             raise ValueError(f"num_samples must be >= 1, got {self.num_samples}")
+        if self.baseline in ("leave_one_out", "mean") and self.num_samples < 2:
+            raise ValueError(f"baseline={self.baseline} needs num_samples >= 2, got {self.num_samples}")
         if self.normalize_advantage and self.num_samples < 2:
             raise ValueError(
                 "normalize_advantage divides by the advantages' std over the samples: it needs num_samples >= 2, "

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
 from torch import Tensor
 
 from rl_prior import keys
 from rl_prior.config import TrainConfig
 from rl_prior.data import SampleConfig, SampleDataset, ScenarioSource, build_cache
+from rl_prior.data.splits import split_samples
 from rl_prior.grid import RasterGrid
 from rl_prior.models import scene_ids
 
@@ -45,20 +45,17 @@ def build_data(cfg: TrainConfig, progress: bool = True) -> RunData:
     compactly (an ``int8`` raster, for one); only the integer provenance is read column-wise, for the split.
     """
     d = cfg.data
-    source = ScenarioSource(kind=d.source, root=d.root, num_scenarios=d.num_scenarios, seed=d.scenario_seed)
+    splits = {"splits": tuple(d.splits)} if d.splits else {}  # a full AV2 download: read only those
+    source = ScenarioSource(kind=d.source, root=d.root, num_scenarios=d.num_scenarios, seed=d.scenario_seed, **splits)
     config = sample_config(cfg)
     info = build_cache(source, config, mode="train", cache_root=d.cache_root, workers=d.workers, progress=progress)
     dataset = SampleDataset(info.path)
     scenario = dataset.samples.get(keys.SCENARIO_INDEX)
-    scenarios = torch.unique(scenario)
-    g = torch.Generator().manual_seed(cfg.seed)
-    perm = scenarios[torch.randperm(len(scenarios), generator=g)]
-    n_val = max(1, round(d.val_fraction * len(scenarios))) if len(scenarios) > 1 and d.val_fraction > 0 else 0
-    is_val = torch.isin(scenario, perm[:n_val])
+    train_index, val_index, _ = split_samples(scenario, info.manifest["items"], d.splits, d.val_fraction, cfg.seed)
     return RunData(
         samples=dataset,
-        train_index=torch.nonzero(~is_val).squeeze(-1),
-        val_index=torch.nonzero(is_val).squeeze(-1),
+        train_index=train_index,
+        val_index=val_index,
         scene_of=scene_ids(scenario, dataset.samples.get(keys.TIME_INDEX)),
         cache_path=str(info.path),
         grid=config.grid,
