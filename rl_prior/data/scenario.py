@@ -60,7 +60,7 @@ class Scenario:
 
     Attributes:
         scenario_id: the source's id of the scenario (log id for sensor logs, seed-derived for the simulator).
-        source: ``"av2_forecasting"``, ``"av2_sensor"`` or ``"highway_env"``.
+        source: ``"av2_forecasting"``, ``"av2_sensor"`` or ``"sumo"``.
         city: the city (or simulator layout) name.
         dt: seconds between timesteps.
         track_ids: ``[A]`` the source's track ids.
@@ -79,6 +79,9 @@ class Scenario:
         sdv_route: lane ids of the SDV's planned route where the source has a planner (the simulator), else
             None (the route is then derived from the SDV's logged future).
         path: the file or directory it was read from ("" for the simulator).
+        track_labels: per-track labels ``[A]`` a simulator knows and real logs do not, e.g. the SUMO source's
+            ``"red_light_runner"`` / ``"solid_line_crosser"`` (the vehicle's disposition) and
+            ``"ran_red_light"`` / ``"crossed_solid_line"`` (it did so within the scenario); empty for AV2.
     """
 
     scenario_id: str
@@ -100,6 +103,7 @@ class Scenario:
     focal_index: int | None = None
     sdv_route: tuple[int, ...] | None = None
     path: str = ""
+    track_labels: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         where = f"scenario {self.source}/{self.scenario_id}"
@@ -130,6 +134,9 @@ class Scenario:
                 raise DataFormatError(f"{where}: signal states for unknown signal {sig_id}")
             if states.shape != (t,):
                 raise DataFormatError(f"{where}: signal {sig_id} states have shape {states.shape}, expected ({t},)")
+        for name, labels in self.track_labels.items():
+            if labels.shape != (a,):
+                raise DataFormatError(f"{where}: track label {name!r} has shape {labels.shape}, expected ({a},)")
         if self.observed_steps is None:
             self.observed_steps = t
         if not 0 < self.observed_steps <= t:

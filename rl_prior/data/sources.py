@@ -15,10 +15,13 @@ from rl_prior.data.av2_forecasting import SPLITS, find_av2_forecasting, load_av2
 from rl_prior.data.av2_sensor import find_av2_sensor_logs, load_av2_sensor_log
 from rl_prior.data.scenario import Scenario
 from rl_prior.data.sim.generate import SimConfig, simulate
+from rl_prior.data.sumo.config import SumoConfig
+from rl_prior.data.sumo.generate import load_scenario
 from rl_prior.paths import av2_root
 
 log = logging.getLogger(__name__)
-SOURCES = ("av2_forecasting", "av2_sensor", "highway_env")
+SOURCES = ("sumo", "av2_forecasting", "av2_sensor", "highway_env")
+SIMULATORS = ("sumo", "highway_env")
 
 
 @dataclass(frozen=True)
@@ -26,20 +29,23 @@ class ScenarioSource:
     """A set of scenarios.
 
     Attributes:
-        kind: ``"av2_forecasting"``, ``"av2_sensor"`` or ``"highway_env"`` (the simulator, the default).
+        kind: ``"sumo"`` (the simulator, the default), ``"av2_forecasting"``, ``"av2_sensor"`` or
+            ``"highway_env"``.
         root: AV2 data root (a full download ``train|val|test/<id>/`` or the samples); default ``av2_root()``.
         splits: AV2 forecasting splits to read when ``root`` has them.
-        num_scenarios: simulator: how many scenarios (seeds ``seed .. seed + num_scenarios - 1``).
-        seed: simulator: the first seed.
-        sim: simulator configuration.
+        num_scenarios: simulator: how many scenarios (numbers ``seed .. seed + num_scenarios - 1``).
+        seed: simulator: the first scenario number (highway-env: the first seed).
+        sim: highway-env simulator configuration.
+        sumo: SUMO source configuration.
     """
 
-    kind: str = "highway_env"
+    kind: str = "sumo"
     root: str | None = None
     splits: tuple[str, ...] = SPLITS
     num_scenarios: int = 100
     seed: int = 0
     sim: SimConfig = field(default_factory=SimConfig)
+    sumo: SumoConfig = field(default_factory=SumoConfig)
 
     def __post_init__(self) -> None:
         if self.kind not in SOURCES:
@@ -47,7 +53,7 @@ class ScenarioSource:
 
     def items(self) -> list[str | int]:
         """Scenario folders (as strings, sorted) or simulator seeds."""
-        if self.kind == "highway_env":
+        if self.kind in SIMULATORS:
             return list(range(self.seed, self.seed + self.num_scenarios))
         root = av2_root(self.root)
         if self.kind == "av2_forecasting":
@@ -55,6 +61,8 @@ class ScenarioSource:
         return [str(p) for p in find_av2_sensor_logs(root)]
 
     def load(self, item: str | int) -> Scenario:
+        if self.kind == "sumo":
+            return load_scenario(int(item), self.sumo)
         if self.kind == "highway_env":
             return simulate(int(item), self.sim)
         if self.kind == "av2_forecasting":
@@ -66,6 +74,9 @@ class ScenarioSource:
         d = asdict(self)
         if self.kind != "highway_env":
             d.pop("sim")
+        if self.kind != "sumo":
+            d.pop("sumo")
+        if self.kind not in SIMULATORS:
             d["root"] = str(av2_root(self.root))
             d["items"] = [Path(i).name for i in self.items()]
         return d

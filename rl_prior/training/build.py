@@ -35,7 +35,10 @@ def build_data(cfg: TrainConfig, progress: bool = True) -> RunData:
     from rl_prior.data import SampleConfig, SampleDataset, ScenarioSource, build_cache
 
     d = cfg.data
-    source = ScenarioSource(kind=d.source, root=d.root, num_scenarios=d.num_scenarios, seed=d.scenario_seed)
+    from rl_prior.data.sumo import SumoConfig
+
+    sumo = SumoConfig.from_overrides(d.sumo)
+    source = ScenarioSource(d.source, d.root, num_scenarios=d.num_scenarios, seed=d.scenario_seed, sumo=sumo)
     sample_cfg = SampleConfig(
         history_steps=d.history_steps,
         num_waypoints=cfg.model.num_waypoints,

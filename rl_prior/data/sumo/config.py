@@ -1,0 +1,72 @@
+"""What the SUMO source generates: network, demand, violators, recording. Part of the sample-cache key."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+from rl_prior.data.sumo.networks import DEFAULT_LAYOUTS, NETWORK_VERSION
+
+
+@dataclass(frozen=True)
+class SumoConfig:
+    """One simulation per seed on ``layouts[seed % len(layouts)]`` (or ``network_files``), cut into scenarios.
+
+    Every scenario has ``scenario_s`` at ``dt`` (the AV2 length: 1 s of history before the first prediction
+    time, 5 s after the last), taken every ``scenario_stride_s`` after ``warmup_s``; each window yields up to
+    ``sdvs_per_window`` scenarios around different SDVs, each actor in the one of its nearest SDV (within
+    ``crop_radius_m``), so no actor is in two scenarios.
+    """
+
+    layouts: tuple[str, ...] = DEFAULT_LAYOUTS
+    network_files: tuple[str, ...] = ()  # user networks (.net.xml, e.g. from ``import_osm``): replace layouts
+    network_version: int = NETWORK_VERSION
+    dt: float = 0.1  # s, simulation and recording step (the AV2 rate)
+    warmup_s: float = 60.0  # simulated before the first scenario, so the network fills
+    scenario_s: float = 11.0  # recorded per scenario (110 steps)
+    scenario_stride_s: float = 11.0  # between scenario starts (no overlap in time)
+    scenarios_per_simulation: int = 20  # windows per simulation
+    sdvs_per_window: int = 4  # scenarios per window, around SDVs at different junctions
+    crop_radius_m: float = 60.0  # actors farther from every SDV are left out
+    # demand
+    entry_rate: float = 0.2  # vehicles per second per entry road (Poisson)
+    turn_left: float = 0.4  # share of left turns at each junction where one is possible
+    turn_right: float = 0.4  # share of right turns
+    max_route_edges: int = 14
+    car_share: float = 0.84  # vehicle mix (normalised): passenger cars, trucks, buses, cyclists
+    truck_share: float = 0.07
+    bus_share: float = 0.05
+    bicycle_share: float = 0.04
+    red_light_runner_fraction: float = 0.05  # motor vehicles that drive through red lights
+    solid_line_crosser_fraction: float = 0.05  # motor vehicles that change lanes across solid lines
+
+    def __post_init__(self) -> None:
+        for name in ("turn_left", "turn_right", "red_light_runner_fraction", "solid_line_crosser_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"SumoConfig.{name} must be in [0, 1], got {getattr(self, name)}")
+        if self.turn_left + self.turn_right > 1.0:
+            raise ValueError(f"SumoConfig: turn_left + turn_right = {self.turn_left + self.turn_right} > 1")
+        if not (self.layouts or self.network_files):
+            raise ValueError("SumoConfig: no layouts and no network files")
+
+    @property
+    def networks(self) -> tuple[str, ...]:
+        return tuple(self.network_files) or tuple(self.layouts)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_overrides(cls, overrides: Mapping[str, Any] | None) -> SumoConfig:
+        """The defaults with ``overrides`` (the training config's ``data.sumo``); an unknown key is an error."""
+        overrides = dict(overrides or {})
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ValueError(f"data.sumo: unknown SumoConfig field(s) {unknown}; known: {sorted(known)}")
+        for name in ("layouts", "network_files"):
+            if name in overrides:
+                value = overrides[name]
+                overrides[name] = (value,) if isinstance(value, str) else tuple(value)
+        return cls(**overrides)

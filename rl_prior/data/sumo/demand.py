@@ -1,0 +1,144 @@
+"""Traffic demand for a network: vehicle types (cars, trucks, buses, cyclists; red-light runners and
+solid-line crossers as their own types) and one explicit route per vehicle, written as a SUMO route file.
+
+Routes are drawn here (not by a SUMO router) so the turning share is what the config says: from an entry road
+(one no connection leads into) the route takes, at every junction, a left turn with probability ``turn_left``,
+a right turn with ``turn_right`` and straight on otherwise, among the movements the junction offers (the
+shares renormalised), until it reaches an exit road. Departures are Poisson per entry road.
+
+Violators (motor vehicles only): a *red-light runner* type has ``jmDriveAfterRedTime`` far beyond any red
+phase, so SUMO's junction model drives it through red lights; a *solid-line crosser* type drives as vehicle
+class ``SOLID_LINE_CROSSER_CLASS``, the only class a solid divider lets change lanes, and changes lanes late
+(``lcStrategic`` below 1), so it crosses solid lines before the stop line.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rl_prior.data.scenario import ActorType
+from rl_prior.data.sumo.config import SumoConfig
+from rl_prior.data.sumo.netfile import SumoNetwork
+from rl_prior.data.sumo.networks import SOLID_LINE_CROSSER_CLASS
+from rl_prior.data.sumo.tools import SumoError
+
+
+@dataclass(frozen=True)
+class VehicleKind:
+    vclass: str
+    actor_type: ActorType
+    length: float
+    width: float
+    max_speed: float
+    motor: bool = True
+
+
+KINDS: dict[str, VehicleKind] = {
+    "car": VehicleKind("passenger", ActorType.VEHICLE, 4.5, 1.8, 50.0),
+    "truck": VehicleKind("truck", ActorType.VEHICLE, 8.0, 2.4, 25.0),
+    "bus": VehicleKind("bus", ActorType.BUS, 12.0, 2.5, 25.0),
+    "bicycle": VehicleKind("bicycle", ActorType.CYCLIST, 1.7, 0.65, 5.5, motor=False),
+}
+RUNNER, CROSSER = "runner", "crosser"
+_TURN = {"l": "left", "L": "left", "r": "right", "R": "right", "s": "straight"}
+
+
+def type_id(kind: str, runner: bool, crosser: bool) -> str:
+    return "_".join([kind] + [RUNNER] * runner + [CROSSER] * crosser)
+
+
+def parse_type_id(vtype: str) -> tuple[str, bool, bool]:
+    """``(kind, red-light runner, solid-line crosser)`` of a vehicle type written by ``write_routes``."""
+    parts = vtype.split("_")
+    return parts[0], RUNNER in parts[1:], CROSSER in parts[1:]
+
+
+def edge_moves(net: SumoNetwork) -> dict[str, dict[str, list[str]]]:
+    """Edge -> movement (left / straight / right) -> the edges it leads to (turnarounds left out)."""
+    moves: dict[str, dict[str, list[str]]] = {e: {} for e in net.edges}
+    for c in net.connections:
+        if c.from_lane.startswith(":") or c.direction not in _TURN:
+            continue
+        src, dst = net.lanes[c.from_lane].edge, net.lanes[c.to_lane].edge
+        targets = moves[src].setdefault(_TURN[c.direction], [])
+        if dst not in targets:
+            targets.append(dst)
+    return moves
+
+
+def draw_route(
+    moves: dict[str, dict[str, list[str]]], start: str, rng: np.random.Generator, cfg: SumoConfig, left: bool
+) -> list[str]:
+    route = [start]
+    share = {"left": cfg.turn_left if left else 0.0, "right": cfg.turn_right}
+    share["straight"] = 1.0 - cfg.turn_left - cfg.turn_right
+    while len(route) < cfg.max_route_edges:
+        options = moves[route[-1]]
+        if not options:
+            return route
+        names = sorted(options)
+        p = np.array([share[n] for n in names]) + 1e-9
+        move = names[int(rng.choice(len(names), p=p / p.sum()))]
+        targets = options[move]
+        nxt = targets[int(rng.integers(len(targets)))]
+        if nxt in route:
+            return route
+        route.append(nxt)
+    return route
+
+
+def write_routes(net: SumoNetwork, cfg: SumoConfig, seed: int, end_s: float, path: Path) -> int:
+    """Draw the demand of one simulation into ``path``; returns the number of vehicles. A network with no
+    entry road or no route out of it raises ``SumoError``."""
+    moves = edge_moves(net)
+    fed = {d for m in moves.values() for ts in m.values() for d in ts}
+    entries = sorted(
+        e for e in net.edges if e not in fed and moves[e] and net.lanes[net.edges[e][2][0]].permits("passenger")
+    )
+    if not entries:
+        raise SumoError(f"SUMO network {net.path}: no entry road (every road is fed by another)")
+    rng = np.random.default_rng([seed, 7])
+    kinds = list(KINDS)
+    mix = np.array([cfg.car_share, cfg.truck_share, cfg.bus_share, cfg.bicycle_share])
+    vehicles = []
+    for edge in entries:
+        t = rng.exponential(1.0 / cfg.entry_rate)
+        while t < end_s:
+            kind = kinds[int(rng.choice(len(kinds), p=mix / mix.sum()))]
+            motor = KINDS[kind].motor
+            runner = motor and bool(rng.random() < cfg.red_light_runner_fraction)
+            crosser = motor and bool(rng.random() < cfg.solid_line_crosser_fraction)
+            route = draw_route(moves, edge, rng, cfg, left=motor)
+            vehicles.append((round(t, 1), edge, type_id(kind, runner, crosser), route))
+            t += rng.exponential(1.0 / cfg.entry_rate)
+    if not any(len(v[3]) > 1 for v in vehicles):
+        raise SumoError(f"SUMO network {net.path}: no route leaves any entry road")
+    vehicles.sort(key=lambda v: (v[0], v[1]))
+    root = ET.Element("routes")
+    for kind, k in KINDS.items():
+        for runner in (False, True):
+            for crosser in (False, True):
+                attrs = {
+                    "id": type_id(kind, runner, crosser),
+                    "vClass": SOLID_LINE_CROSSER_CLASS if crosser else k.vclass,
+                    "length": str(k.length),
+                    "width": str(k.width),
+                    "maxSpeed": str(k.max_speed),
+                    "minGap": "2.0",
+                }
+                if crosser:
+                    attrs.update(lcStrategic="0.3", lcSpeedGain="3.0", lcCooperative="0.2")
+                if runner:
+                    attrs.update(jmDriveAfterRedTime="1000", jmDriveAfterYellowTime="1000")
+                ET.SubElement(root, "vType", attrs)
+    for n, (t, _, vtype, route) in enumerate(vehicles):
+        v = ET.SubElement(
+            root, "vehicle", id=f"v{n}", type=vtype, depart=f"{t:.1f}", departLane="best", departSpeed="max"
+        )
+        ET.SubElement(v, "route", edges=" ".join(route))
+    ET.ElementTree(root).write(path)
+    return len(vehicles)

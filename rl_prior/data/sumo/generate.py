@@ -1,0 +1,127 @@
+"""SUMO scenarios from a seed: build (or reuse) the network, draw the demand, simulate, cut into scenarios.
+
+Deterministic from ``(seed, SumoConfig)``: the demand and the SDV choice come from generators seeded by the
+seed, and SUMO runs with ``--seed``. Scenario ``n`` of a source is scenario ``n % per_simulation`` of
+simulation ``n // per_simulation``; a process keeps its last simulations (``functools.lru_cache``) so loading
+the scenarios of one simulation one by one runs it once. ``generate_scenarios`` runs simulations in parallel
+processes with a progress bar; a scenario that fails is skipped and counted.
+"""
+
+from __future__ import annotations
+
+import atexit
+import shutil
+import tempfile
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from functools import lru_cache
+from multiprocessing import get_context
+from pathlib import Path
+
+from tqdm import tqdm
+
+from rl_prior.data.scenario import Scenario
+from rl_prior.data.sumo.config import SumoConfig
+from rl_prior.data.sumo.demand import write_routes
+from rl_prior.data.sumo.lanegraph import NetworkGraph, network_lane_graph
+from rl_prior.data.sumo.netfile import read_network
+from rl_prior.data.sumo.networks import build_layout
+from rl_prior.data.sumo.scenarios import cut_scenarios
+from rl_prior.data.sumo.simulation import run_simulation
+from rl_prior.data.sumo.tools import SumoError
+
+_WORKDIR: Path | None = None
+DEFAULT_CONFIG = SumoConfig()
+
+
+def _workdir() -> Path:
+    global _WORKDIR
+    if _WORKDIR is None:
+        _WORKDIR = Path(tempfile.mkdtemp(prefix="rl_prior_sumo_"))
+        atexit.register(shutil.rmtree, _WORKDIR, True)
+    return _WORKDIR
+
+
+@lru_cache(maxsize=8)
+def load_network(name: str) -> NetworkGraph:
+    """A default layout (built once per process) or a user's ``.net.xml``, as a lane graph."""
+    path = Path(name) if name.endswith(".xml") else build_layout(name, _workdir() / name)
+    return network_lane_graph(read_network(path))
+
+
+def per_simulation(cfg: SumoConfig) -> int:
+    return cfg.scenarios_per_simulation * cfg.sdvs_per_window
+
+
+@dataclass
+class SimulationResult:
+    scenarios: list[Scenario | str]  # a Scenario, or why it could not be made
+    counts: dict[str, int] = field(default_factory=dict)
+
+
+@lru_cache(maxsize=2)
+def simulate(seed: int, cfg: SumoConfig = DEFAULT_CONFIG) -> SimulationResult:
+    """Simulation ``seed`` cut into its ``per_simulation(cfg)`` scenarios, with the rule-event counts."""
+    nets = cfg.networks
+    name = nets[seed % len(nets)]
+    ng = load_network(name)
+    steps = round((cfg.warmup_s + (cfg.scenarios_per_simulation - 1) * cfg.scenario_stride_s + cfg.scenario_s) / cfg.dt)
+    routes = _workdir() / f"{Path(name).stem}-{seed}.rou.xml"
+    write_routes(ng.network, cfg, seed, steps * cfg.dt, routes)
+    try:
+        rec = run_simulation(ng, routes, seed, steps, cfg.dt)
+    finally:
+        routes.unlink(missing_ok=True)
+    scenarios, counts = cut_scenarios(rec, ng, cfg, seed, Path(name).stem.removesuffix(".net"))
+    return SimulationResult(scenarios, counts)
+
+
+def load_scenario(n: int, cfg: SumoConfig = DEFAULT_CONFIG) -> Scenario:
+    """Scenario ``n`` (see the module docstring); one that could not be made raises ``SumoError``."""
+    result = simulate(n // per_simulation(cfg), cfg).scenarios[n % per_simulation(cfg)]
+    if isinstance(result, str):
+        raise SumoError(f"SUMO scenario {n}: {result}")
+    return result
+
+
+def _simulate_one(args: tuple[int, SumoConfig]) -> tuple[int, SimulationResult | str]:
+    seed, cfg = args
+    try:
+        return seed, simulate(seed, cfg)
+    except SumoError as err:
+        return seed, str(err)
+
+
+@dataclass
+class Generated:
+    scenarios: list[Scenario]
+    failed: list[str]  # one message per scenario that could not be made
+    counts: dict[str, int]
+
+
+def generate_scenarios(
+    seeds: Iterable[int], cfg: SumoConfig = DEFAULT_CONFIG, workers: int = 1, progress: bool = False
+) -> Generated:
+    """Every scenario of simulations ``seeds`` (in seed order, the same for any ``workers``); a failed
+    simulation or scenario is skipped and counted in ``failed``."""
+    jobs = [(s, cfg) for s in seeds]
+    if workers > 1:
+        pool = get_context("spawn").Pool(workers)
+        results = pool.imap(_simulate_one, jobs)
+    else:
+        pool, results = None, map(_simulate_one, jobs)
+    out = Generated([], [], {})
+    try:
+        for seed, res in tqdm(results, total=len(jobs), desc="SUMO simulations", disable=not progress):
+            if isinstance(res, str):
+                out.failed += [res] * per_simulation(cfg)
+                continue
+            for k, v in res.counts.items():
+                out.counts[k] = out.counts.get(k, 0) + v
+            for s in res.scenarios:
+                (out.failed.append(f"simulation {seed}: {s}") if isinstance(s, str) else out.scenarios.append(s))
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
+    return out

@@ -1,0 +1,278 @@
+"""A recording cut into AV2-like ``Scenario``s: windows of ``scenario_s`` after the warm-up, each split
+around up to ``sdvs_per_window`` SDVs (vehicles that cross a junction in the window), with the per-track
+violator labels and the rule events measured on the recording.
+
+Events (what the compliance figures count): a vehicle *ran a red light* when it moved from a lane onto a
+junction path whose signal was red at that step; it *crossed a solid line* when it changed between two lanes
+of one road across a side where SUMO forbids passenger cars to change. A vehicle *faced a red light* when it was
+within ``FACED_RED_M`` of the end of a signalised lane, heading into a red link, and not queued behind another
+vehicle on that lane (it is the one deciding).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rl_prior.data.scenario import SIGNAL_CODE, Scenario
+from rl_prior.data.sumo.config import SumoConfig
+from rl_prior.data.sumo.demand import KINDS, parse_type_id
+from rl_prior.data.sumo.lanegraph import NetworkGraph
+from rl_prior.data.sumo.simulation import Recording, Track
+from rl_prior.maps.lane_graph import SignalState
+
+FACED_RED_M = 12.0
+RED = SIGNAL_CODE[SignalState.RED]
+LABELS = ("red_light_runner", "solid_line_crosser", "ran_red_light", "crossed_solid_line", "faced_red_light")
+
+
+@dataclass
+class NetworkFacts:
+    """Per lane-graph lane: the signal governing entry (-1 none), the SUMO edge, the lane index in its edge,
+    whether changing left / right out of it is forbidden to cars, its length, and its junction (internal)."""
+
+    signal: np.ndarray
+    edge: list[str]
+    index: np.ndarray
+    solid_left: np.ndarray
+    solid_right: np.ndarray
+    length: np.ndarray
+    junction: list[str | None]  # a junction with 3+ roads for a path across it, else None
+
+    @classmethod
+    def of(cls, ng: NetworkGraph) -> NetworkFacts:
+        n = len(ng.lane_ids)
+        signal = np.full(n, -1)
+        for sig in ng.graph.signals.values():
+            for lane in sig.governed_lanes:
+                signal[lane] = sig.id
+        degree: dict[str, set[str]] = {}
+        for a, b, _ in ng.network.edges.values():
+            degree.setdefault(a, set()).add(b)
+            degree.setdefault(b, set()).add(a)
+        edge, index, sl, sr, length, junction = [], np.zeros(n, int), np.zeros(n, bool), np.zeros(n, bool), [], []
+        for sumo_id, i in ng.lane_ids.items():
+            lane = ng.network.lanes[sumo_id]
+            edge.append(lane.edge)
+            index[i] = lane.index
+            sl[i] = lane.change_left is not None and "passenger" not in lane.change_left
+            sr[i] = lane.change_right is not None and "passenger" not in lane.change_right
+            length.append(ng.graph.segments[i].length)
+            node = lane.edge[1:].rsplit("_", 1)[0] if lane.internal else None
+            junction.append(node if node is not None and len(degree.get(node, ())) >= 3 else None)
+        return cls(signal, edge, index, sl, sr, np.array(length), junction)
+
+
+def track_events(track: Track, facts: NetworkFacts, codes: np.ndarray, leaders: np.ndarray) -> dict[str, np.ndarray]:
+    """Per step of ``track``: ran a red light, crossed a solid line, faced a red light (see module doc).
+    ``leaders [n]`` says whether another vehicle is ahead of it on its lane at that step."""
+    lane = track.lane
+    steps = np.arange(track.start, track.end)
+    prev, cur = lane[:-1], lane[1:]
+    changed = (prev != cur) & (prev >= 0) & (cur >= 0)
+    ran = np.zeros(len(lane), bool)
+    crossed = np.zeros(len(lane), bool)
+    faced = np.zeros(len(lane), bool)
+    for i in np.nonzero(changed)[0]:
+        a, b = prev[i], cur[i]
+        sig = facts.signal[b]
+        if sig >= 0 and facts.junction[b] is not None and codes[steps[i + 1], sig] == RED:
+            ran[i + 1] = True
+        if facts.edge[a] == facts.edge[b] and facts.junction[a] is None:
+            left = facts.index[b] > facts.index[a]
+            if (facts.solid_left if left else facts.solid_right)[a]:
+                crossed[i + 1] = True
+    # the link a vehicle takes out of each lane: the next lane it is recorded on
+    nxt = np.full(len(lane), -1)
+    upcoming = -1
+    for i in range(len(lane) - 1, -1, -1):
+        if i + 1 < len(lane) and lane[i + 1] != lane[i]:
+            upcoming = lane[i + 1]
+        nxt[i] = upcoming if upcoming != lane[i] else -1
+    ok = (nxt >= 0) & (lane >= 0)
+    sig = np.where(ok, facts.signal[np.maximum(nxt, 0)], -1)
+    near = ok & (facts.length[np.maximum(lane, 0)] - track.lane_pos < FACED_RED_M) & ~leaders
+    has = near & (sig >= 0)
+    faced[has] = codes[steps[has], sig[has]] == RED
+    return {"ran_red_light": ran, "crossed_solid_line": crossed, "faced_red_light": faced}
+
+
+def _leaders(rec: Recording) -> list[np.ndarray]:
+    """Per track and step, whether another vehicle is ahead on the same lane."""
+    best: dict[tuple[int, int], float] = {}  # (step, lane) -> furthest position along it
+    for tr in rec.tracks:
+        for j, (ln, pos) in enumerate(zip(tr.lane, tr.lane_pos, strict=True)):
+            key = (tr.start + j, int(ln))
+            if pos > best.get(key, -1.0):
+                best[key] = pos
+    return [
+        np.array(
+            [pos < best[(tr.start + j, int(ln))] for j, (ln, pos) in enumerate(zip(tr.lane, tr.lane_pos, strict=True))]
+        )
+        for tr in rec.tracks
+    ]
+
+
+def cut_scenarios(
+    rec: Recording, ng: NetworkGraph, cfg: SumoConfig, seed: int, name: str
+) -> tuple[list[Scenario | str], dict[str, int]]:
+    """Scenarios ``[windows x sdvs_per_window]`` in order (an error message where a window has too few SDV
+    candidates), and the rule-event counts over the recorded windows (motor vehicles)."""
+    facts = NetworkFacts.of(ng)
+    leaders = _leaders(rec)
+    kinds = [parse_type_id(t.vtype) for t in rec.tracks]
+    events = [track_events(t, facts, rec.signal_codes, ld) for t, ld in zip(rec.tracks, leaders, strict=True)]
+    length = round(cfg.scenario_s / cfg.dt)
+    stride = round(cfg.scenario_stride_s / cfg.dt)
+    warm = round(cfg.warmup_s / cfg.dt)
+    out: list[Scenario | str] = []
+    counts = dict.fromkeys(
+        (
+            "vehicles",
+            "runners",
+            "crossers",
+            "faced_red",
+            "faced_red_runners",
+            "ran_red_runners",
+            "ran_red_compliant",
+            "crossed_solid_crossers",
+            "crossed_solid_compliant",
+            "entered_solid",
+            "entered_solid_crossers",
+        ),
+        0,
+    )
+    for w in range(cfg.scenarios_per_simulation):
+        s0 = warm + w * stride
+        window = [i for i, t in enumerate(rec.tracks) if t.start < s0 + length and t.end > s0]
+        _count(counts, rec, facts, kinds, events, window, s0, s0 + length)
+        sdvs = _choose_sdvs(
+            rec, facts, kinds, window, s0, length, cfg.sdvs_per_window, np.random.default_rng([seed, w])
+        )
+        groups = _assign(rec, window, sdvs, s0 + length // 2, cfg.crop_radius_m)
+        for k in range(cfg.sdvs_per_window):
+            if k >= len(sdvs):
+                out.append(
+                    f"window {w} of {name}-{seed} has {len(sdvs)} SDV candidates (a vehicle crossing a junction), "
+                    f"fewer than sdvs_per_window={cfg.sdvs_per_window}"
+                )
+                continue
+            out.append(
+                _scenario(rec, ng, kinds, events, groups[k], sdvs[k], s0, length, f"{name}-{seed}-{w}-{k}", name)
+            )
+    return out, counts
+
+
+def _count(counts, rec, facts, kinds, events, window, lo, hi) -> None:
+    for i in window:
+        kind, runner, crosser = kinds[i]
+        if not KINDS[kind].motor:
+            continue
+        t = rec.tracks[i]
+        sl = slice(max(lo - t.start, 0), max(min(hi - t.start, len(t.lane)), 0))
+        ev = {k: v[sl] for k, v in events[i].items()}
+        counts["vehicles"] += 1
+        counts["runners"] += runner
+        counts["crossers"] += crosser
+        faced = bool(ev["faced_red_light"].any())
+        counts["faced_red"] += faced
+        counts["faced_red_runners"] += faced and runner
+        counts["ran_red_runners" if runner else "ran_red_compliant"] += bool(ev["ran_red_light"].any())
+        counts["crossed_solid_crossers" if crosser else "crossed_solid_compliant"] += bool(
+            ev["crossed_solid_line"].any()
+        )
+        lanes = t.lane[sl]
+        entered = bool(((facts.solid_left | facts.solid_right)[lanes[lanes >= 0]]).any())
+        counts["entered_solid"] += entered
+        counts["entered_solid_crossers"] += entered and crosser
+
+
+def _choose_sdvs(rec, facts, kinds, window, s0, length, n, rng) -> list[int]:
+    """Up to ``n`` compliant motor vehicles logged over the whole window that cross a junction in it, at
+    different junctions (random among the candidates)."""
+    by_junction: dict[str, list[int]] = {}
+    for i in window:
+        kind, runner, crosser = kinds[i]
+        t = rec.tracks[i]
+        if runner or crosser or not KINDS[kind].motor or t.start > s0 or t.end < s0 + length:
+            continue
+        lanes = t.lane[s0 - t.start : s0 - t.start + length]
+        junctions = [facts.junction[ln] for ln in lanes if ln >= 0 and facts.junction[ln] is not None]
+        if junctions:
+            by_junction.setdefault(junctions[0], []).append(i)
+    names = sorted(by_junction)
+    picked = rng.permutation(len(names))[:n]
+    return [by_junction[names[j]][int(rng.integers(len(by_junction[names[j]])))] for j in picked]
+
+
+def _position_at(t: Track, step: int, lo: int, hi: int) -> np.ndarray:
+    j = int(np.clip(step, max(t.start, lo), min(t.end, hi) - 1)) - t.start
+    return t.xy[j]
+
+
+def _assign(rec, window, sdvs, mid, radius) -> list[list[int]]:
+    """Each window track to the scenario of its nearest SDV at the middle step, if within ``radius``."""
+    groups: list[list[int]] = [[s] for s in sdvs]
+    if not sdvs:
+        return groups
+    centres = np.array([_position_at(rec.tracks[s], mid, mid, mid + 1) for s in sdvs])
+    lo, hi = mid - 10**6, mid + 10**6
+    for i in window:
+        if i in sdvs:
+            continue
+        d = np.linalg.norm(centres - _position_at(rec.tracks[i], mid, lo, hi), axis=1)
+        k = int(d.argmin())
+        if d[k] <= radius:
+            groups[k].append(i)
+    return groups
+
+
+def _scenario(rec, ng, kinds, events, rows, sdv, s0, length, scenario_id, name) -> Scenario:
+    a = len(rows)
+    pos = np.zeros((a, length, 2))
+    head = np.zeros((a, length))
+    vel = np.zeros((a, length, 2))
+    valid = np.zeros((a, length), bool)
+    box = np.zeros((a, 2))
+    types = np.zeros(a, np.int8)
+    labels = {k: np.zeros(a, bool) for k in LABELS}
+    lanes_of_sdv: list[int] = []
+    for r, i in enumerate(rows):
+        t = rec.tracks[i]
+        lo, hi = max(s0, t.start), min(s0 + length, t.end)
+        src = slice(lo - t.start, hi - t.start)
+        dst = slice(lo - s0, hi - s0)
+        pos[r, dst] = t.xy[src]
+        head[r, dst] = t.heading[src]
+        vel[r, dst] = t.speed[src, None] * np.stack([np.cos(t.heading[src]), np.sin(t.heading[src])], axis=1)
+        valid[r, dst] = True
+        kind, runner, crosser = kinds[i]
+        box[r] = (KINDS[kind].length, KINDS[kind].width)
+        types[r] = KINDS[kind].actor_type
+        labels["red_light_runner"][r], labels["solid_line_crosser"][r] = runner, crosser
+        for k, ev in events[i].items():
+            labels[k][r] = bool(ev[src].any())
+        if i == sdv:
+            for ln in t.lane[src]:
+                if ln >= 0 and (not lanes_of_sdv or lanes_of_sdv[-1] != ln):
+                    lanes_of_sdv.append(int(ln))
+    signals = {sig: rec.signal_codes[s0 : s0 + length, sig].copy() for sig in ng.graph.signals}
+    return Scenario(
+        scenario_id=scenario_id,
+        source="sumo",
+        city=name,
+        dt=rec.dt,
+        track_ids=[rec.tracks[i].vehicle_id for i in rows],
+        actor_types=types,
+        positions=pos,
+        headings=head,
+        velocities=vel,
+        box_sizes=box,
+        valid=valid,
+        sdv_index=0,
+        lane_graph=ng.graph,
+        signal_states=signals,
+        sdv_route=tuple(lanes_of_sdv),
+        track_labels=labels,
+    )

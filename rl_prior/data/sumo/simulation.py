@@ -1,0 +1,153 @@
+"""One long SUMO run in process (libsumo), recorded at every step: vehicle poses, lanes and signal states.
+
+SUMO does the driving: Krauss car following, the LC2013 lane-change model with continuous lane changes
+(``--lanechange.duration``, so a change is a smooth lateral move, not a jump), its junction model for right of
+way and red lights. Signal offsets are drawn per seed so junctions are not in lockstep.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rl_prior.data.scenario import SIGNAL_CODE
+from rl_prior.data.sumo.lanegraph import SIGNAL_CHARS, NetworkGraph
+from rl_prior.data.sumo.tools import SumoError, SumoNotInstalledError
+
+LANE_CHANGE_S = 2.0  # duration of a lane change
+
+
+@dataclass
+class Track:
+    """One vehicle's recording from its first step: box centre, heading, speed, lane (graph id, -1 none),
+    position along the lane (m)."""
+
+    vehicle_id: str
+    vtype: str
+    start: int
+    xy: np.ndarray  # [n, 2]
+    heading: np.ndarray  # [n]
+    speed: np.ndarray  # [n]
+    lane: np.ndarray  # [n] int64
+    lane_pos: np.ndarray  # [n]
+
+    @property
+    def end(self) -> int:
+        return self.start + len(self.heading)
+
+
+@dataclass
+class Recording:
+    tracks: list[Track]  # in order of first appearance
+    signal_codes: np.ndarray  # [steps, num_signals] int8 codes of ``SIGNAL_CODES``
+    steps: int
+    dt: float
+
+
+def _libsumo():
+    try:
+        import libsumo
+    except ImportError as err:
+        raise SumoNotInstalledError("libsumo is not installed: `pip install libsumo`") from err
+    return libsumo
+
+
+def run_simulation(net: NetworkGraph, routes: Path, seed: int, steps: int, dt: float) -> Recording:
+    """Simulate ``steps`` steps of ``dt`` on ``net`` with the demand in ``routes``; SUMO's errors (a network
+    it cannot load, a route it cannot drive) raise ``SumoError`` naming the files."""
+    ls = _libsumo()
+    cmd = [
+        "sumo",
+        "-n",
+        str(net.network.path),
+        "-r",
+        str(routes),
+        "--step-length",
+        str(dt),
+        "--seed",
+        str(seed),
+        "--lanechange.duration",
+        str(LANE_CHANGE_S),
+        "--no-step-log",
+        "true",
+        "--no-warnings",
+        "true",
+        "--time-to-teleport",
+        "120",
+        "--collision.action",
+        "warn",
+        "--begin",
+        "0",
+    ]
+    variables = (ls.VAR_POSITION, ls.VAR_ANGLE, ls.VAR_SPEED, ls.VAR_LANE_ID, ls.VAR_LANEPOSITION)
+    lane_ids = net.lane_ids
+    links = net.signal_ids
+    by_tls: dict[str, list[tuple[int, int]]] = {}
+    for (tls, link), sig in links.items():
+        by_tls.setdefault(tls, []).append((link, sig))
+    code = {c: SIGNAL_CODE[s] for c, s in SIGNAL_CHARS.items()}
+    signal_codes = np.zeros((steps, len(links)), dtype=np.int8)
+    rows: dict[str, list] = {}
+    order: list[str] = []
+    try:
+        ls.start(cmd)
+    except Exception as err:  # libsumo raises its own TraCIException / FatalTraCIError
+        raise SumoError(f"SUMO could not load network {net.network.path} with routes {routes}: {err}") from err
+    try:
+        rng = np.random.default_rng([seed, 3])
+        for tls in sorted(by_tls):  # a random point in each light's cycle
+            phases = ls.trafficlight.getAllProgramLogics(tls)[0].phases
+            k = int(rng.integers(len(phases)))
+            ls.trafficlight.setPhase(tls, k)
+            ls.trafficlight.setPhaseDuration(tls, float(rng.uniform(0.5, phases[k].duration)))
+        for step in range(steps):
+            ls.simulationStep()
+            for vid in ls.simulation.getDepartedIDList():
+                ls.vehicle.subscribe(vid, variables)
+                rows[vid] = [step, ls.vehicle.getTypeID(vid), [], ls.vehicle.getLength(vid)]
+                order.append(vid)
+            for vid, res in ls.vehicle.getAllSubscriptionResults().items():
+                rows[vid][2].append(
+                    (
+                        *res[ls.VAR_POSITION],
+                        res[ls.VAR_ANGLE],
+                        res[ls.VAR_SPEED],
+                        lane_ids.get(res[ls.VAR_LANE_ID], -1),
+                        res[ls.VAR_LANEPOSITION],
+                    )
+                )
+            for tls, pairs in by_tls.items():
+                state = ls.trafficlight.getRedYellowGreenState(tls)
+                for link, sig in pairs:
+                    signal_codes[step, sig] = code.get(state[link], 0) if link < len(state) else 0
+    except Exception as err:
+        if isinstance(err, SumoError):
+            raise
+        raise SumoError(f"SUMO failed while simulating {net.network.path} with routes {routes}: {err}") from err
+    finally:
+        ls.close()
+    tracks = []
+    for vid in order:
+        start, vtype, samples, length = rows[vid]
+        if not samples:
+            continue
+        a = np.array(samples, dtype=np.float64)
+        heading = np.radians(90.0 - a[:, 2])
+        direction = np.stack([np.cos(heading), np.sin(heading)], axis=1)
+        centre = a[:, 0:2] - direction * (length / 2)  # SUMO's position is the front bumper
+        tracks.append(
+            Track(
+                vid,
+                vtype,
+                start,
+                centre,
+                (heading + math.pi) % (2 * math.pi) - math.pi,
+                a[:, 3],
+                a[:, 4].astype(np.int64),
+                a[:, 5],
+            )
+        )
+    return Recording(tracks, signal_codes, steps, dt)
