@@ -9,7 +9,7 @@ shares renormalised), until it reaches an exit road. Departures are Poisson per 
 Violators (motor vehicles only): a *red-light runner* type has ``jmDriveAfterRedTime`` far beyond any red
 phase, so SUMO's junction model drives it through red lights; a *solid-line crosser* type drives as vehicle
 class ``SOLID_LINE_CROSSER_CLASS``, the only class a solid divider lets change lanes, and changes lanes late
-(``lcStrategic`` below 1), so it crosses solid lines before the stop line.
+(``lcStrategic`` below 1) and, entering a solid section, is sent across its divider (``vehicle.changeLane``).
 """
 
 from __future__ import annotations
@@ -131,7 +131,7 @@ def write_routes(net: SumoNetwork, cfg: SumoConfig, seed: int, end_s: float, pat
                     "minGap": "2.0",
                 }
                 if crosser:
-                    attrs.update(lcStrategic="0.3", lcSpeedGain="3.0", lcCooperative="0.2")
+                    attrs.update(lcStrategic="0.3", lcCooperative="0.2")
                 if runner:
                     attrs.update(jmDriveAfterRedTime="1000", jmDriveAfterYellowTime="1000")
                 ET.SubElement(root, "vType", attrs)

@@ -18,6 +18,10 @@ from rl_prior.data.sumo.lanegraph import SIGNAL_CHARS, NetworkGraph
 from rl_prior.data.sumo.tools import SumoError, SumoNotInstalledError
 
 LANE_CHANGE_S = 2.0  # duration of a lane change
+# SUMO speed mode of a red-light runner: safe speed, max accel and decel kept; right of way and red lights
+# disregarded (bits 3 and 4 cleared)
+RUNNER_SPEED_MODE = 0b00111
+CROSSING_S = 3.0  # how long a solid-line crosser holds the lane it changed into before the stop line
 
 
 @dataclass
@@ -53,6 +57,22 @@ def _libsumo():
     except ImportError as err:
         raise SumoNotInstalledError("libsumo is not installed: `pip install libsumo`") from err
     return libsumo
+
+
+def _solid_sections(net: NetworkGraph) -> dict[str, tuple[str, list[int]]]:
+    """SUMO lane id -> (its edge, the lane indices a crosser may change to) for lanes with a solid divider."""
+    out = {}
+    for _, _, lanes in net.network.edges.values():
+        for i, lid in enumerate(lanes):
+            lane = net.network.lanes[lid]
+            targets = []
+            if i + 1 < len(lanes) and lane.change_left is not None and "passenger" not in lane.change_left:
+                targets.append(i + 1)
+            if i > 0 and lane.change_right is not None and "passenger" not in lane.change_right:
+                targets.append(i - 1)
+            if targets:
+                out[lid] = (lane.edge, targets)
+    return out
 
 
 def run_simulation(net: NetworkGraph, routes: Path, seed: int, steps: int, dt: float) -> Recording:
@@ -92,6 +112,9 @@ def run_simulation(net: NetworkGraph, routes: Path, seed: int, steps: int, dt: f
     signal_codes = np.zeros((steps, len(links)), dtype=np.int8)
     rows: dict[str, list] = {}
     order: list[str] = []
+    solid = _solid_sections(net)
+    crossers: dict[str, str] = {}  # solid-line crosser -> the last solid-section edge it was sent across
+    rng_cross = np.random.default_rng([seed, 5])
     try:
         ls.start(cmd)
     except Exception as err:  # libsumo raises its own TraCIException / FatalTraCIError
@@ -107,9 +130,21 @@ def run_simulation(net: NetworkGraph, routes: Path, seed: int, steps: int, dt: f
             ls.simulationStep()
             for vid in ls.simulation.getDepartedIDList():
                 ls.vehicle.subscribe(vid, variables)
+                if "runner" in ls.vehicle.getTypeID(vid):
+                    ls.vehicle.setSpeedMode(vid, RUNNER_SPEED_MODE)
+                if "crosser" in ls.vehicle.getTypeID(vid):
+                    crossers[vid] = ""
                 rows[vid] = [step, ls.vehicle.getTypeID(vid), [], ls.vehicle.getLength(vid)]
                 order.append(vid)
-            for vid, res in ls.vehicle.getAllSubscriptionResults().items():
+            results = ls.vehicle.getAllSubscriptionResults()
+            for vid in [v for v in crossers if v in results]:
+                lane = results[vid][ls.VAR_LANE_ID]
+                if lane in solid and crossers[vid] != solid[lane][0]:
+                    # into the solid section: change across its divider (SUMO lets this class do it)
+                    edge, choices = solid[lane]
+                    crossers[vid] = edge
+                    ls.vehicle.changeLane(vid, int(choices[int(rng_cross.integers(len(choices)))]), CROSSING_S)
+            for vid, res in results.items():
                 rows[vid][2].append(
                     (
                         *res[ls.VAR_POSITION],
