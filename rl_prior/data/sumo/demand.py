@@ -7,7 +7,8 @@ a right turn with ``turn_right`` and straight on otherwise, among the movements 
 shares renormalised), until it reaches an exit road. Departures are Poisson per entry road.
 
 Violators (motor vehicles only): a *red-light runner* type has ``jmDriveAfterRedTime`` far beyond any red
-phase, so SUMO's junction model drives it through red lights; a *solid-line crosser* type drives as vehicle
+phase and, in the simulation, a speed mode that disregards red lights (``simulation.RUNNER_SPEED_MODE``), so
+it drives through the reds it meets at the head of its lane; a *solid-line crosser* type drives as vehicle
 class ``SOLID_LINE_CROSSER_CLASS``, the only class a solid divider lets change lanes, and changes lanes late
 (``lcStrategic`` below 1) and, entering a solid section, is sent across its divider (``vehicle.changeLane``).
 """
