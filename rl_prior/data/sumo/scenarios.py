@@ -4,7 +4,8 @@ violator labels and the rule events measured on the recording.
 
 Events (what the compliance figures count): a vehicle *ran a red light* when it moved from a lane onto a
 junction path whose signal was red at that step; it *crossed a solid line* when it changed between two lanes
-of one road across a side where SUMO forbids passenger cars to change. A vehicle *faced a red light* when it was
+of one road across a side where SUMO forbids passenger cars to change, in a change begun on that lane (SUMO
+lets a change begun before the solid section complete in it). A vehicle *faced a red light* when it was
 within ``FACED_RED_M`` of the end of a signalised lane, heading into a red link, and not queued behind another
 vehicle on that lane (it is the one deciding).
 """
@@ -19,7 +20,7 @@ from rl_prior.data.scenario import SIGNAL_CODE, Scenario
 from rl_prior.data.sumo.config import SumoConfig
 from rl_prior.data.sumo.demand import KINDS, parse_type_id
 from rl_prior.data.sumo.lanegraph import NetworkGraph
-from rl_prior.data.sumo.simulation import Recording, Track
+from rl_prior.data.sumo.simulation import LANE_CHANGE_S, Recording, Track
 from rl_prior.maps.lane_graph import SignalState
 
 FACED_RED_M = 12.0
@@ -64,11 +65,14 @@ class NetworkFacts:
         return cls(signal, edge, index, sl, sr, np.array(length), junction)
 
 
-def track_events(track: Track, facts: NetworkFacts, codes: np.ndarray, leaders: np.ndarray) -> dict[str, np.ndarray]:
+def track_events(
+    track: Track, facts: NetworkFacts, codes: np.ndarray, leaders: np.ndarray, dt: float
+) -> dict[str, np.ndarray]:
     """Per step of ``track``: ran a red light, crossed a solid line, faced a red light (see module doc).
     ``leaders [n]`` says whether another vehicle is ahead of it on its lane at that step."""
     lane = track.lane
     steps = np.arange(track.start, track.end)
+    half_change = round(LANE_CHANGE_S / 2 / dt)
     prev, cur = lane[:-1], lane[1:]
     changed = (prev != cur) & (prev >= 0) & (cur >= 0)
     ran = np.zeros(len(lane), bool)
@@ -81,7 +85,14 @@ def track_events(track: Track, facts: NetworkFacts, codes: np.ndarray, leaders: 
             ran[i + 1] = True
         if facts.edge[a] == facts.edge[b] and facts.junction[a] is None:
             left = facts.index[b] > facts.index[a]
-            if (facts.solid_left if left else facts.solid_right)[a]:
+            # a continuous change completes half its duration after it starts: SUMO allows one begun before
+            # the solid section, so only a change begun on it is a crossing
+            begun = lane[max(i - half_change, 0)]
+            if (
+                (facts.solid_left if left else facts.solid_right)[a]
+                and begun >= 0
+                and facts.edge[begun] == facts.edge[a]
+            ):
                 crossed[i + 1] = True
     # the link a vehicle takes out of each lane: the next lane it is recorded on
     nxt = np.full(len(lane), -1)
@@ -122,7 +133,7 @@ def cut_scenarios(
     facts = NetworkFacts.of(ng)
     leaders = _leaders(rec)
     kinds = [parse_type_id(t.vtype) for t in rec.tracks]
-    events = [track_events(t, facts, rec.signal_codes, ld) for t, ld in zip(rec.tracks, leaders, strict=True)]
+    events = [track_events(t, facts, rec.signal_codes, ld, rec.dt) for t, ld in zip(rec.tracks, leaders, strict=True)]
     length = round(cfg.scenario_s / cfg.dt)
     stride = round(cfg.scenario_stride_s / cfg.dt)
     warm = round(cfg.warmup_s / cfg.dt)

@@ -1,0 +1,147 @@
+"""SUMO traffic on the default layouts: determinism bit for bit, composition (turns, vehicle mix), the
+violators and their labels, and compliant vehicles that never break a rule."""
+
+from __future__ import annotations
+
+from dataclasses import fields
+
+import numpy as np
+import pytest
+
+from rl_prior.actions import Action
+from rl_prior.data.actions import action_labels
+from rl_prior.data.scenario import VEHICLE_TYPES, ActorType, Scenario
+from rl_prior.data.sumo import SumoConfig, generate_scenarios, load_scenario, simulate
+from rl_prior.geometry import world_to_actor, wrap_angle
+
+SMALL = SumoConfig(layouts=("grid3x2",), warmup_s=40.0, scenarios_per_simulation=3)
+VIOLATORS = SumoConfig(
+    layouts=("grid3x2",),
+    warmup_s=40.0,
+    scenarios_per_simulation=6,
+    red_light_runner_fraction=0.3,
+    solid_line_crosser_fraction=0.3,
+)
+
+
+def _same(a: Scenario, b: Scenario) -> bool:
+    for f in fields(Scenario):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if f.name == "lane_graph":
+            continue
+        if isinstance(x, np.ndarray):
+            if x.dtype != y.dtype or not np.array_equal(x, y):
+                return False
+        elif isinstance(x, dict):
+            if x.keys() != y.keys() or not all(np.array_equal(x[k], y[k]) for k in x):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+def test_same_seed_same_scenarios_bit_for_bit():
+    simulate.cache_clear()
+    first = simulate(1, SMALL).scenarios
+    simulate.cache_clear()
+    again = simulate(1, SMALL).scenarios
+    assert len(first) == len(again) == 12
+    assert all(_same(a, b) for a, b in zip(first, again, strict=True))
+    other = simulate(2, SMALL).scenarios
+    assert not _same(first[0], other[0])
+
+
+@pytest.mark.slow
+def test_parallel_generation_equals_sequential():
+    one = generate_scenarios([3, 4], SMALL, workers=1)
+    two = generate_scenarios([3, 4], SMALL, workers=2, progress=True)
+    assert len(one.scenarios) == len(two.scenarios) == 24 - len(one.failed)
+    assert one.failed == two.failed and one.counts == two.counts
+    assert all(_same(a, b) for a, b in zip(one.scenarios, two.scenarios, strict=True))
+
+
+def test_scenarios_are_av2_like():
+    """110 steps at 10 Hz; the SDV (row 0) is a compliant motor vehicle logged throughout that crosses a
+    junction; no actor is in two scenarios of one window; labels per track."""
+    scenarios = simulate(1, SMALL).scenarios
+    for s in scenarios:
+        assert s.num_steps == 110 and s.dt == pytest.approx(0.1) and s.source == "sumo"
+        assert s.valid[s.sdv_index].all() and s.actor_types[s.sdv_index] in VEHICLE_TYPES
+        assert not s.track_labels["red_light_runner"][0] and not s.track_labels["solid_line_crosser"][0]
+        assert any(s.lane_graph.segments[lane].is_intersection for lane in s.sdv_route)
+        assert set(s.track_labels) >= {"red_light_runner", "solid_line_crosser", "ran_red_light"}
+        assert set(s.signal_states) == set(s.lane_graph.signals)
+    for w in range(3):
+        ids = [t for s in scenarios[4 * w : 4 * w + 4] for t in s.track_ids]
+        assert len(ids) == len(set(ids))
+    assert load_scenario(12 + 5, SMALL) is scenarios[5]  # scenario n: simulation n // 12, its scenario n % 12
+
+
+def _labels(scenarios: list[Scenario]) -> np.ndarray:
+    """The library's action labels of the vehicles at the prediction times (every 1 s, 1 s history, 5 s)."""
+    out = []
+    for s in scenarios:
+        for t0 in range(19, 60, 10):
+            rows = np.nonzero(s.valid[:, t0] & np.isin(s.actor_types, list(VEHICLE_TYPES)))[0]
+            steps = t0 + 5 * np.arange(11)
+            pose = np.stack([s.positions[rows, t0, 0], s.positions[rows, t0, 1], s.headings[rows, t0]], axis=1)
+            fut = np.stack([world_to_actor(s.positions[r, steps], pose[i]) for i, r in enumerate(rows)])
+            head = wrap_angle(s.headings[rows][:, steps] - pose[:, 2:3])
+            out.append(action_labels(fut, head, s.valid[rows][:, steps], 0.5))
+    return np.concatenate(out)
+
+
+def test_default_demand_turns_and_vehicle_mix():
+    """Default shares (40 % left, 40 % right per junction). Measured on simulation 0 of the default config
+    (80 scenarios): turning 29 % of moving vehicles, left and right within a factor 2 of each other; buses and
+    cyclists present, cyclists never predicted (not vehicle types)."""
+    scenarios = [s for s in simulate(0).scenarios if isinstance(s, Scenario)]
+    labels = _labels(scenarios)
+    left, right = (labels == Action.LEFT).sum(), (labels == Action.RIGHT).sum()
+    moving = np.isin(labels, [Action.STRAIGHT, Action.LEFT, Action.RIGHT]).sum()
+    assert (left + right) / moving >= 0.25
+    assert 0.5 <= left / right <= 2.0
+    types = np.concatenate([s.actor_types for s in scenarios])
+    assert (types == ActorType.BUS).sum() > 0 and (types == ActorType.CYCLIST).sum() > 0
+
+
+def test_no_turns_configured_no_turns_logged():
+    cfg = SumoConfig(layouts=("grid3x2",), warmup_s=40.0, scenarios_per_simulation=3, turn_left=0.0, turn_right=0.0)
+    labels = _labels(simulate(1, cfg).scenarios)
+    moving = np.isin(labels, [Action.STRAIGHT, Action.LEFT, Action.RIGHT]).sum()
+    assert moving > 200 and np.isin(labels, [Action.LEFT, Action.RIGHT]).sum() <= 0.01 * moving
+
+
+def test_violators_fractions_and_labels():
+    """Runner and crosser fractions 0.3 of motor vehicles: the labelled fractions match within 3 binomial
+    standard errors; runners that faced a red ran it (measured 5/6 .. 65/73, >= 0.7 asserted over two
+    simulations), crossers entering a solid section crossed it (measured 44/99, >= 0.25 asserted); compliant
+    vehicles: zero red-light runs and zero solid-line crossings (SUMO enforces both)."""
+    counts: dict[str, int] = {}
+    for seed in (0, 1):
+        for k, v in simulate(seed, VIOLATORS).counts.items():
+            counts[k] = counts.get(k, 0) + v
+    n = counts["vehicles"]
+    se = np.sqrt(0.3 * 0.7 / n)
+    for name in ("runners", "crossers"):
+        assert abs(counts[name] / n - 0.3) <= 3 * se + 0.05, (name, counts)  # + 0.05: survivorship per window
+    assert counts["ran_red_compliant"] == 0 and counts["crossed_solid_compliant"] == 0
+    assert counts["faced_red_runners"] >= 5
+    assert counts["ran_red_runners"] >= 0.7 * counts["faced_red_runners"]
+    assert counts["crossed_solid_crossers"] >= 0.25 * counts["entered_solid_crossers"]
+
+
+def test_no_violators_configured_none_labelled_none_seen():
+    cfg = SumoConfig(
+        layouts=("grid3x2",),
+        warmup_s=40.0,
+        scenarios_per_simulation=3,
+        red_light_runner_fraction=0.0,
+        solid_line_crosser_fraction=0.0,
+    )
+    result = simulate(1, cfg)
+    assert result.counts["runners"] == result.counts["crossers"] == 0
+    assert result.counts["faced_red"] > 0 and result.counts["entered_solid"] > 0
+    for s in [s for s in result.scenarios if isinstance(s, Scenario)]:
+        for k in ("red_light_runner", "solid_line_crosser", "ran_red_light", "crossed_solid_line"):
+            assert not s.track_labels[k].any()
