@@ -3,11 +3,13 @@
 AV2 forecasting: scenarios/s and samples/s per core with the time split into parsing (tracks + map),
 map priors (traffic rules, reachable lanes, SDV route, masks), rasterisation (input raster) and the rest
 (features, TensorDict assembly); the hours to preprocess the full AV2 training split (199,908 scenarios)
-on 16 cores are extrapolated from the per-core rate. Simulator: scenarios/s per core by layout, and
-samples/s with the same sample builder. Every rate is also given as a ratio to the issue's target of
-10 scenarios/s/core.
+on 16 cores are extrapolated from the per-core rate. Simulators: SUMO (the default source) and, side by side
+while it existed, highway-env: scenarios/s per core for the simulation alone and end to end (simulation +
+priors + samples with the same sample builder). Every rate is also given as a ratio to 10 scenarios/s/core.
+Then the data figures of the SUMO issue on the main job's default data and held-out split: turning actors,
+actors approaching a red light, logged futures inside the reachable lanes, violators.
 
-    PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sim-scenarios 4]
+    PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sim-scenarios 4] [--sumo-simulations 2]
 """
 
 from __future__ import annotations
@@ -15,11 +17,19 @@ from __future__ import annotations
 import argparse
 import time
 
+import numpy as np
+import shapely
 import torch
 
-from rl_prior.data import SampleConfig, SimConfig, build_samples, find_av2_forecasting, load_av2_forecasting
+from rl_prior.actions import Action
+from rl_prior.config import DataConfig, TrainConfig
+from rl_prior.data import SampleConfig, build_samples, find_av2_forecasting, load_av2_forecasting, prediction_times
+from rl_prior.data.actions import action_labels
 from rl_prior.data.samples import map_input_raster, map_prior_factory
-from rl_prior.data.sim.generate import simulate
+from rl_prior.data.scenario import VEHICLE_TYPES, Scenario
+from rl_prior.data.sumo import SumoConfig, load_network, simulate
+from rl_prior.geometry import world_to_actor, wrap_angle
+from rl_prior.maps.priors import ScenarioPriors
 from rl_prior.paths import av2_root
 
 AV2_TRAIN_SCENARIOS = 199_908
@@ -91,52 +101,205 @@ def bench_av2(repeats: int, config: SampleConfig, times: str) -> list[tuple]:
     ]
 
 
-def bench_sim(n: int, config: SampleConfig) -> list[tuple]:
-    rows = []
-    for layout in ("four_way_intersection", "multi_lane_road"):
-        sim = SimConfig(layouts=(layout,))
-        t_sim = t_samples = 0.0
-        n_samples = 0
-        timer = Timed()
-        for seed in range(n):
-            t0 = time.perf_counter()
-            s = simulate(seed, sim)
-            t1 = time.perf_counter()
-            _, counts = build_samples(s, config, prior_factory=timer.prior_factory, raster_fn=timer.raster_fn)
-            t_samples += time.perf_counter() - t1
-            t_sim += t1 - t0
-            n_samples += counts.samples
-        total = t_sim + t_samples
-        rest = t_samples - timer.priors - timer.raster
-        rows.append(
-            (
-                f"sim {layout}, every 1 s",
-                f"{n}",
-                f"{n / total:.2f} ({n / t_sim:.2f} sim only)",
-                f"{n_samples / total:.1f}",
-                f"{n / total / TARGET:.2f}",
-                f"{t_sim / total:.0%} (sim)",
-                f"{timer.priors / total:.0%}",
-                f"{timer.raster / total:.0%}",
-                f"{rest / total:.0%}",
-                "",
-            )
-        )
-    return rows
+def bench_highway_env(n: int, config: SampleConfig) -> tuple[list[tuple], float]:
+    """The highway-env source (retired; kept here only while measured side by side): returns the rows and its
+    end-to-end scenarios/s."""
+    from rl_prior.data.sim.generate import SimConfig, simulate
+
+    t_sim = t_samples = 0.0
+    n_samples = 0
+    timer = Timed()
+    for seed in range(n):
+        t0 = time.perf_counter()
+        s = simulate(seed, SimConfig())
+        t1 = time.perf_counter()
+        _, counts = build_samples(s, config, prior_factory=timer.prior_factory, raster_fn=timer.raster_fn)
+        t_samples += time.perf_counter() - t1
+        t_sim += t1 - t0
+        n_samples += counts.samples
+    return [_sim_row("highway_env (both layouts)", n, t_sim, t_samples, n_samples, timer)], n / (t_sim + t_samples)
+
+
+def _sim_row(name, n, t_sim, t_samples, n_samples, timer, sim_n=None) -> tuple:
+    total = t_sim / (sim_n or n) * n + t_samples
+    rest = t_samples - timer.priors - timer.raster
+    return (
+        f"{name}, every 1 s",
+        f"{n}" + (f" (sim {sim_n})" if sim_n else ""),
+        f"{n / total:.2f} ({(sim_n or n) / t_sim:.1f} sim only)",
+        f"{n_samples / total:.1f}",
+        f"{n / total / TARGET:.2f}",
+        f"{t_sim / (sim_n or n) * n / total:.0%} (sim)",
+        f"{timer.priors / total:.0%}",
+        f"{timer.raster / total:.0%}",
+        f"{rest / total:.0%}",
+        "",
+    )
+
+
+def bench_sumo(n_sims: int, n_samples_scenarios: int, config: SampleConfig) -> tuple[list[tuple], float, float]:
+    """SUMO: simulation alone over ``n_sims`` default simulations (network built beforehand, as a process
+    reuses it), then samples of the first ``n_samples_scenarios`` scenarios. Returns rows, end-to-end
+    scenarios/s and simulation-only scenarios/s."""
+    cfg = SumoConfig()
+    for name in cfg.layouts:
+        load_network(name)
+    t_sim = 0.0
+    scenarios = []
+    for seed in range(n_sims):
+        simulate.cache_clear()
+        t0 = time.perf_counter()
+        result = simulate(seed, cfg)
+        t_sim += time.perf_counter() - t0
+        scenarios += [s for s in result.scenarios if isinstance(s, Scenario)]
+    timer = Timed()
+    t_samples, n_samples = 0.0, 0
+    for s in scenarios[:n_samples_scenarios]:
+        t0 = time.perf_counter()
+        _, counts = build_samples(s, config, prior_factory=timer.prior_factory, raster_fn=timer.raster_fn)
+        t_samples += time.perf_counter() - t0
+        n_samples += counts.samples
+    k = min(n_samples_scenarios, len(scenarios))
+    sim_per = t_sim / len(scenarios)
+    row = _sim_row("sumo (default layouts)", k, sim_per * k, t_samples, n_samples, timer)
+    row = (
+        row[0],
+        f"{k} ({len(scenarios)} simulated)",
+        f"{k / (sim_per * k + t_samples):.2f} ({len(scenarios) / t_sim:.1f} sim only)",
+        *row[3:],
+    )
+    return [row], k / (sim_per * k + t_samples), len(scenarios) / t_sim
+
+
+def _moving_labels(s: Scenario, config: SampleConfig) -> list[tuple[int, int, int]]:
+    """``(row, t0, action)`` of each vehicle the sample builder would take at each prediction time (the
+    library's action labeller on its 5 s future)."""
+    out = []
+    for t0 in prediction_times(s, config):
+        hist = s.valid[:, t0 - 10 : t0 + 1].sum(1)
+        rows = np.nonzero(s.valid[:, t0] & np.isin(s.actor_types, list(VEHICLE_TYPES)) & (hist >= 5))[0]
+        steps = t0 + 5 * np.arange(config.num_waypoints)
+        pose = np.stack([s.positions[rows, t0, 0], s.positions[rows, t0, 1], s.headings[rows, t0]], axis=1)
+        fut = np.stack([world_to_actor(s.positions[r, steps], pose[i]) for i, r in enumerate(rows)])
+        head = wrap_angle(s.headings[rows][:, steps] - pose[:, 2:3])
+        labels = action_labels(fut, head, s.valid[rows][:, steps], config.waypoint_dt)
+        out += [(int(r), t0, int(a)) for r, a in zip(rows, labels, strict=True)]
+    return out
+
+
+def composition(config: SampleConfig, containment_scenarios: int) -> list[tuple[str, str, str]]:
+    """The issue's data figures on the main job's default data: its held-out split as ``build_data`` draws
+    it (scenario permutation of seed 0, ``val_fraction``)."""
+    d = DataConfig()
+    cfg = SumoConfig.from_overrides(d.sumo)
+    per = cfg.scenarios_per_simulation * cfg.sdvs_per_window
+    scenarios, approach, counts = [], [], {}
+    for sim in range(d.scenario_seed // per, (d.scenario_seed + d.num_scenarios - 1) // per + 1):
+        result = simulate(sim, cfg)
+        for k, v in result.counts.items():
+            counts[k] = counts.get(k, 0) + v
+        for i, (s, ev) in enumerate(zip(result.scenarios, result.step_events, strict=True)):
+            if d.scenario_seed <= sim * per + i < d.scenario_seed + d.num_scenarios and isinstance(s, Scenario):
+                scenarios.append(s)
+                approach.append(ev["approaching_red"])
+    n_val = max(1, round(d.val_fraction * len(scenarios)))
+    perm = torch.randperm(len(scenarios), generator=torch.Generator().manual_seed(TrainConfig().seed))
+    held_out = sorted(perm[:n_val].tolist())
+    tally = {a: 0 for a in Action}
+    red = moving = 0
+    inside = {True: [0, 0], False: [0, 0]}  # compliant -> [inside, waypoints]
+    for j, i in enumerate(held_out):
+        s = scenarios[i]
+        labelled = _moving_labels(s, config)
+        for row, t0, a in labelled:
+            tally[Action(a)] += 1
+            if a in (Action.STRAIGHT, Action.LEFT, Action.RIGHT):
+                moving += 1
+                red += bool(approach[i][row, t0 : t0 + 51].any())
+        if j < containment_scenarios:
+            _containment(s, labelled, inside)
+    turning = tally[Action.LEFT] + tally[Action.RIGHT]
+    violators = counts["runners"] / counts["vehicles"], counts["crossers"] / counts["vehicles"]
+    comp, viol = inside[True], inside[False]
+    return [
+        ("scenarios (held out)", f"{len(scenarios)} ({n_val})", ""),
+        (
+            "moving actors in the held-out split: straight / left / right",
+            f"{tally[Action.STRAIGHT]} / {tally[Action.LEFT]} / {tally[Action.RIGHT]}",
+            ">= 500 left, >= 500 right",
+        ),
+        ("turning share of moving (held out)", f"{turning / moving:.1%}", ">= 25 %"),
+        ("moving actors approaching a red light within 5 s (held out)", f"{red / moving:.1%}", ">= 10 %"),
+        (
+            f"5 s future of compliant moving vehicles in their reachable lanes ({containment_scenarios} held-out "
+            "scenarios)",
+            f"{comp[0]}/{comp[1]} = {comp[0] / max(comp[1], 1):.3f}",
+            ">= 0.97",
+        ),
+        ("same for labelled violators", f"{viol[0]}/{viol[1]} = {viol[0] / max(viol[1], 1):.3f}", "(leave them)"),
+        (
+            "labelled runners / crossers among motor vehicles (f = 0.05)",
+            f"{violators[0]:.3f} / {violators[1]:.3f}",
+            "f +- 0.05",
+        ),
+        ("runners that faced a red and ran it", f"{counts['ran_red_runners']}/{counts['faced_red_runners']}", ""),
+        (
+            "crossers that entered a solid section and crossed",
+            f"{counts['crossed_solid_crossers']}/{counts['entered_solid_crossers']}",
+            "",
+        ),
+        (
+            "compliant vehicles: red-light runs / solid-line crossings",
+            f"{counts['ran_red_compliant']} / {counts['crossed_solid_compliant']}",
+            "0 / 0",
+        ),
+    ]
+
+
+def _containment(s: Scenario, labelled: list[tuple[int, int, int]], inside: dict) -> None:
+    """tests/test_map_priors_av2.py's measure: logged future waypoints (0.5 .. 5 s) inside the union of the
+    reachable lanes at the prediction time, for moving vehicles, by compliance."""
+    index = s.lane_graph.index
+    violator = s.track_labels["red_light_runner"] | s.track_labels["solid_line_crosser"]
+    scenes = {}
+    for row, t0, a in labelled:
+        if a not in (Action.STRAIGHT, Action.LEFT, Action.RIGHT):
+            continue
+        scene = scenes.setdefault(t0, ScenarioPriors(s.lane_graph, s.signal_states_at(t0)))
+        speed = float(np.linalg.norm(s.velocities[row, t0]))
+        p = scene.actor(s.positions[row, t0], float(s.headings[row, t0]), *s.box_sizes[row], speed)
+        polys = [index.polygons[index.position[lane]] for lane in p.reachable_lanes]
+        reach = shapely.union_all(polys) if polys else shapely.Polygon()
+        steps = t0 + 5 * np.arange(1, 11)
+        ok = s.valid[row, steps]
+        fut = s.positions[row, steps][ok]
+        tally = inside[not bool(violator[row])]
+        tally[0] += int(shapely.contains_xy(reach, fut[:, 0], fut[:, 1]).sum())
+        tally[1] += int(ok.sum())
 
 
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--sim-scenarios", type=int, default=4)
+    p.add_argument("--sim-scenarios", type=int, default=4, help="highway-env scenarios (0: skip it)")
+    p.add_argument("--sumo-simulations", type=int, default=2)
+    p.add_argument("--sumo-sample-scenarios", type=int, default=24, help="SUMO scenarios turned into samples")
+    p.add_argument("--containment-scenarios", type=int, default=40)
+    p.add_argument("--skip-av2", action="store_true")
     args = p.parse_args()
     torch.set_num_threads(1)  # per-core figures
     config = SampleConfig()
     # warm-up: imports, torch and OpenCV first calls
-    build_samples(load_av2_forecasting(find_av2_forecasting(av2_root())[0]), config)
-    rows = bench_av2(args.repeats, config, "every 1 s")
-    rows += bench_av2(args.repeats, SampleConfig(prediction_stride_s=100.0), "AV2 step 49 only")
-    rows += bench_sim(args.sim_scenarios, config)
+    rows = []
+    if not args.skip_av2:
+        build_samples(load_av2_forecasting(find_av2_forecasting(av2_root())[0]), config)
+        rows += bench_av2(args.repeats, config, "every 1 s")
+        rows += bench_av2(args.repeats, SampleConfig(prediction_stride_s=100.0), "AV2 step 49 only")
+    sumo_rows, sumo_e2e, sumo_sim = bench_sumo(args.sumo_simulations, args.sumo_sample_scenarios, config)
+    rows += sumo_rows
+    if args.sim_scenarios:
+        hw_rows, hw_e2e = bench_highway_env(args.sim_scenarios, config)
+        rows += hw_rows
     head = (
         "source",
         "scenarios",
@@ -149,6 +312,15 @@ def main() -> None:
         "rest",
         "h AV2 train @16",
     )
+    _table(head, rows)
+    print(f"\nSUMO simulation alone: {sumo_sim:.1f} scenarios/s/core (target >= 50)")
+    if args.sim_scenarios:
+        print(f"SUMO end to end / highway-env end to end: {sumo_e2e / hw_e2e:.1f}x (target >= 10x)")
+    print()
+    _table(("figure (default data)", "measured", "target"), composition(config, args.containment_scenarios))
+
+
+def _table(head: tuple, rows: list[tuple]) -> None:
     widths = [max(len(str(r[i])) for r in [head, *rows]) for i in range(len(head))]
     for r in [head, *rows]:
         print(" | ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)))

@@ -17,10 +17,10 @@ from hydra.core.config_store import ConfigStore
 class DataConfig:
     source: str = "sumo"  # sumo (the simulator, the default) | av2_forecasting | av2_sensor
     root: str | None = None  # AV2 data root; default: $RL_PRIOR_DATA_ROOT or ../shared/data/av2
-    num_scenarios: int = 48  # simulator: scenarios to generate (seeds seed .. seed + n - 1)
+    num_scenarios: int = 160  # simulator: scenarios (SUMO: 80 per simulation, numbers seed .. seed + n - 1)
     scenario_seed: int = 0  # simulator: first scenario number
     sumo: dict = field(default_factory=dict)  # SUMO source overrides (rl_prior.data.sumo.SumoConfig fields)
-    val_fraction: float = 0.25  # share of scenarios held out for evaluation (split by scenario, not actor)
+    val_fraction: float = 0.5  # share of scenarios held out for evaluation (split by scenario, not actor)
     cache_root: str | None = None  # sample cache; default: $RL_PRIOR_CACHE or .cache/samples
     workers: int = 2  # processes building the cache
     batch_size: int = 64  # actors per optimisation step (global, across processes)

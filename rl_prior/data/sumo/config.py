@@ -31,8 +31,8 @@ class SumoConfig:
     crop_radius_m: float = 60.0  # actors farther from every SDV are left out
     # demand
     entry_rate: float = 0.2  # vehicles per second per entry road (Poisson)
-    turn_left: float = 0.4  # share of left turns at each junction where one is possible
-    turn_right: float = 0.4  # share of right turns
+    turn_left: float = 0.45  # share of left turns at each junction where one is possible
+    turn_right: float = 0.45  # share of right turns
     max_route_edges: int = 14
     car_share: float = 0.84  # vehicle mix (normalised): passenger cars, trucks, buses, cyclists
     truck_share: float = 0.07

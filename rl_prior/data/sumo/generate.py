@@ -56,7 +56,8 @@ def per_simulation(cfg: SumoConfig) -> int:
 @dataclass
 class SimulationResult:
     scenarios: list[Scenario | str]  # a Scenario, or why it could not be made
-    counts: dict[str, int] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)  # rule events (``scenarios.cut_scenarios``)
+    step_events: list[dict | None] = field(default_factory=list)  # per scenario, e.g. "approaching_red" [A, T]
 
 
 @lru_cache(maxsize=2)
@@ -72,8 +73,8 @@ def simulate(seed: int, cfg: SumoConfig = DEFAULT_CONFIG) -> SimulationResult:
         rec = run_simulation(ng, routes, seed, steps, cfg.dt)
     finally:
         routes.unlink(missing_ok=True)
-    scenarios, counts = cut_scenarios(rec, ng, cfg, seed, Path(name).stem.removesuffix(".net"))
-    return SimulationResult(scenarios, counts)
+    scenarios, counts, step_events = cut_scenarios(rec, ng, cfg, seed, Path(name).stem.removesuffix(".net"))
+    return SimulationResult(scenarios, counts, step_events)
 
 
 def load_scenario(n: int, cfg: SumoConfig = DEFAULT_CONFIG) -> Scenario:

@@ -24,8 +24,10 @@ from rl_prior.data.sumo.simulation import LANE_CHANGE_S, Recording, Track
 from rl_prior.maps.lane_graph import SignalState
 
 FACED_RED_M = 12.0
+APPROACH_RED_M = 30.0  # "approaching a red light": within this of the stop line of a red link it takes
 RED = SIGNAL_CODE[SignalState.RED]
 LABELS = ("red_light_runner", "solid_line_crosser", "ran_red_light", "crossed_solid_line", "faced_red_light")
+STEP_EVENTS = ("approaching_red",)  # per step, not a track label: returned beside the scenarios
 
 
 @dataclass
@@ -106,7 +108,11 @@ def track_events(
     near = ok & (facts.length[np.maximum(lane, 0)] - track.lane_pos < FACED_RED_M) & ~leaders
     has = near & (sig >= 0)
     faced[has] = codes[steps[has], sig[has]] == RED
-    return {"ran_red_light": ran, "crossed_solid_line": crossed, "faced_red_light": faced}
+    to_go = facts.length[np.maximum(lane, 0)] - track.lane_pos
+    signalled = ok & (sig >= 0) & (to_go < APPROACH_RED_M)
+    approach = np.zeros(len(lane), bool)
+    approach[signalled] = codes[steps[signalled], sig[signalled]] == RED
+    return {"ran_red_light": ran, "crossed_solid_line": crossed, "faced_red_light": faced, "approaching_red": approach}
 
 
 def _leaders(rec: Recording) -> list[np.ndarray]:
@@ -127,9 +133,10 @@ def _leaders(rec: Recording) -> list[np.ndarray]:
 
 def cut_scenarios(
     rec: Recording, ng: NetworkGraph, cfg: SumoConfig, seed: int, name: str
-) -> tuple[list[Scenario | str], dict[str, int]]:
+) -> tuple[list[Scenario | str], dict[str, int], list[dict[str, np.ndarray] | None]]:
     """Scenarios ``[windows x sdvs_per_window]`` in order (an error message where a window has too few SDV
-    candidates), and the rule-event counts over the recorded windows (motor vehicles)."""
+    candidates), the rule-event counts over the recorded windows (motor vehicles), and per scenario the
+    per-step events ``STEP_EVENTS`` ``[A, T]`` (None for a failed one)."""
     facts = NetworkFacts.of(ng)
     leaders = _leaders(rec)
     kinds = [parse_type_id(t.vtype) for t in rec.tracks]
@@ -138,6 +145,7 @@ def cut_scenarios(
     stride = round(cfg.scenario_stride_s / cfg.dt)
     warm = round(cfg.warmup_s / cfg.dt)
     out: list[Scenario | str] = []
+    step_events: list[dict[str, np.ndarray] | None] = []
     counts = dict.fromkeys(
         (
             "vehicles",
@@ -168,11 +176,13 @@ def cut_scenarios(
                     f"window {w} of {name}-{seed} has {len(sdvs)} SDV candidates (a vehicle crossing a junction), "
                     f"fewer than sdvs_per_window={cfg.sdvs_per_window}"
                 )
+                step_events.append(None)
                 continue
-            out.append(
-                _scenario(rec, ng, kinds, events, groups[k], sdvs[k], s0, length, f"{name}-{seed}-{w}-{k}", name)
-            )
-    return out, counts
+            sid = f"{name}-{seed}-{w}-{k}"
+            per_step, scenario = _scenario(rec, ng, kinds, events, groups[k], sdvs[k], s0, length, sid, name)
+            out.append(scenario)
+            step_events.append(per_step)
+    return out, counts, step_events
 
 
 def _count(counts, rec, facts, kinds, events, window, lo, hi) -> None:
@@ -239,7 +249,7 @@ def _assign(rec, window, sdvs, mid, radius) -> list[list[int]]:
     return groups
 
 
-def _scenario(rec, ng, kinds, events, rows, sdv, s0, length, scenario_id, name) -> Scenario:
+def _scenario(rec, ng, kinds, events, rows, sdv, s0, length, scenario_id, name) -> tuple[dict, Scenario]:
     a = len(rows)
     pos = np.zeros((a, length, 2))
     head = np.zeros((a, length))
@@ -248,6 +258,7 @@ def _scenario(rec, ng, kinds, events, rows, sdv, s0, length, scenario_id, name) 
     box = np.zeros((a, 2))
     types = np.zeros(a, np.int8)
     labels = {k: np.zeros(a, bool) for k in LABELS}
+    steps_of = {k: np.zeros((a, length), bool) for k in STEP_EVENTS}
     lanes_of_sdv: list[int] = []
     for r, i in enumerate(rows):
         t = rec.tracks[i]
@@ -263,13 +274,16 @@ def _scenario(rec, ng, kinds, events, rows, sdv, s0, length, scenario_id, name) 
         types[r] = KINDS[kind].actor_type
         labels["red_light_runner"][r], labels["solid_line_crosser"][r] = runner, crosser
         for k, ev in events[i].items():
-            labels[k][r] = bool(ev[src].any())
+            if k in STEP_EVENTS:
+                steps_of[k][r, dst] = ev[src]
+            else:
+                labels[k][r] = bool(ev[src].any())
         if i == sdv:
             for ln in t.lane[src]:
                 if ln >= 0 and (not lanes_of_sdv or lanes_of_sdv[-1] != ln):
                     lanes_of_sdv.append(int(ln))
     signals = {sig: rec.signal_codes[s0 : s0 + length, sig].copy() for sig in ng.graph.signals}
-    return Scenario(
+    return steps_of, Scenario(
         scenario_id=scenario_id,
         source="sumo",
         city=name,

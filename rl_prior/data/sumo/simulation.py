@@ -7,6 +7,8 @@ way and red lights. Signal offsets are drawn per seed so junctions are not in lo
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,7 +55,10 @@ class Recording:
 
 def _libsumo():
     try:
-        import libsumo
+        # libsumo prints a warning on import when pyarrow's version differs from the one it was built with; it
+        # only matters for SUMO's parquet output, which is not used here
+        with contextlib.redirect_stdout(io.StringIO()):
+            import libsumo
     except ImportError as err:
         raise SumoNotInstalledError("libsumo is not installed: `pip install libsumo`") from err
     return libsumo
