@@ -4,7 +4,7 @@ Every vehicle the sample builder takes (``VEHICLE_TYPES``, valid at the predicti
 at every prediction time; its logged waypoints every 0.5 s up to 5 s, in its frame, counted outside
 ``RasterGrid()`` (the default) and a few alternative extents. The issue's bound: at most 0.5 % outside.
 
-    PYTHONPATH=. python benchmarks/grid_extent.py [--sumo-scenarios 160]
+    PYTHONPATH=. RL_PRIOR_DATA_ROOT=/path/to/av2 python benchmarks/grid_extent.py [--sumo-scenarios 160]
 """
 
 from __future__ import annotations
@@ -15,7 +15,16 @@ import numpy as np
 import torch
 
 from rl_prior.config import DataConfig
-from rl_prior.data import SampleConfig, ScenarioSource, find_av2_forecasting, load_av2_forecasting, prediction_times
+from rl_prior.data import (
+    SampleConfig,
+    ScenarioSource,
+    find_av2_forecasting,
+    find_av2_sensor_logs,
+    load_all,
+    load_av2_forecasting,
+    load_av2_sensor_log,
+    prediction_times,
+)
 from rl_prior.data.scenario import VEHICLE_TYPES, Scenario
 from rl_prior.data.sumo import SumoConfig
 from rl_prior.geometry import world_to_actor
@@ -57,9 +66,16 @@ def main() -> None:
     config = SampleConfig()
     d = DataConfig()
     source = ScenarioSource("sumo", num_scenarios=args.sumo_scenarios, seed=d.scenario_seed, sumo=SumoConfig())
-    sumo = waypoints([source.load(i) for i in source.items()], config)
-    av2 = waypoints([load_av2_forecasting(p) for p in find_av2_forecasting(av2_root())], config)
-    print(f"waypoints: SUMO default data {len(sumo)}, AV2 samples {len(av2)}; default grid {RasterGrid()}")
+    scenarios, failures = load_all(source)
+    sumo = waypoints(scenarios, config)
+    root = av2_root()
+    av2_scenarios = [load_av2_forecasting(p) for p in find_av2_forecasting(root)]
+    av2_scenarios += [load_av2_sensor_log(p) for p in find_av2_sensor_logs(root)]
+    av2 = waypoints(av2_scenarios, config)
+    print(
+        f"waypoints: SUMO default data {len(sumo)} ({len(scenarios)} scenarios, {len(failures)} failed), AV2 "
+        f"samples {len(av2)} ({len(av2_scenarios)} forecasting scenarios and sensor logs); grid {RasterGrid()}"
+    )
     rows = [("extent", "SUMO outside", "AV2 outside")]
     for name, grid in {**CANDIDATES, "RasterGrid() (default now)": RasterGrid()}.items():
         rows.append((name, f"{outside(sumo, grid):.3%}", f"{outside(av2, grid):.3%}"))

@@ -1,8 +1,8 @@
-"""Scenario data: one ``Scenario`` format, the Argoverse 2 readers, the highway-env simulator source,
-per-actor samples and their memory-mapped cache.
+"""Scenario data: one ``Scenario`` format, the Argoverse 2 readers, the SUMO simulator source, per-actor
+samples and their memory-mapped cache.
 
 - ``Scenario`` (``scenario.py``): tracks, SDV, lane graph, signal states over time, provenance.
-- ``load_av2_forecasting`` / ``load_av2_sensor_log``: the real data; ``simulate``: the simulator.
+- ``load_av2_forecasting`` / ``load_av2_sensor_log``: the real data; ``rl_prior.data.sumo``: the simulator.
 - ``ScenarioSource`` / ``load_all``: a set of scenarios; a bad one is reported and skipped.
 - ``build_samples``: scenario -> per-actor TensorDict samples; ``build_cache`` / ``SampleDataset`` /
   ``sample_loader``: the on-disk cache and a DataLoader over it; ``python -m rl_prior.data build-cache``.
@@ -22,8 +22,8 @@ from rl_prior.data.samples import (
     prediction_times,
 )
 from rl_prior.data.scenario import ActorType, DataFormatError, Scenario
-from rl_prior.data.sim.generate import SimConfig, generate_scenarios, simulate
 from rl_prior.data.sources import ScenarioSource, load_all
+from rl_prior.data.sumo import SumoConfig, SumoError, generate_scenarios
 
 __all__ = [
     "HISTORY_FEATURES",
@@ -36,7 +36,8 @@ __all__ = [
     "SampleDataset",
     "Scenario",
     "ScenarioSource",
-    "SimConfig",
+    "SumoConfig",
+    "SumoError",
     "action_labels",
     "build_cache",
     "build_samples",
@@ -49,5 +50,4 @@ __all__ = [
     "load_av2_sensor_log",
     "prediction_times",
     "sample_loader",
-    "simulate",
 ]

@@ -14,14 +14,12 @@ from pathlib import Path
 from rl_prior.data.av2_forecasting import SPLITS, find_av2_forecasting, load_av2_forecasting
 from rl_prior.data.av2_sensor import find_av2_sensor_logs, load_av2_sensor_log
 from rl_prior.data.scenario import Scenario
-from rl_prior.data.sim.generate import SimConfig, simulate
 from rl_prior.data.sumo.config import SumoConfig
 from rl_prior.data.sumo.generate import load_scenario
 from rl_prior.paths import av2_root
 
 log = logging.getLogger(__name__)
-SOURCES = ("sumo", "av2_forecasting", "av2_sensor", "highway_env")
-SIMULATORS = ("sumo", "highway_env")
+SOURCES = ("sumo", "av2_forecasting", "av2_sensor")
 
 
 @dataclass(frozen=True)
@@ -29,14 +27,12 @@ class ScenarioSource:
     """A set of scenarios.
 
     Attributes:
-        kind: ``"sumo"`` (the simulator, the default), ``"av2_forecasting"``, ``"av2_sensor"`` or
-            ``"highway_env"``.
+        kind: ``"sumo"`` (the simulator, the default), ``"av2_forecasting"`` or ``"av2_sensor"``.
         root: AV2 data root (a full download ``train|val|test/<id>/`` or the samples); default ``av2_root()``.
         splits: AV2 forecasting splits to read when ``root`` has them.
         num_scenarios: simulator: how many scenarios (numbers ``seed .. seed + num_scenarios - 1``).
-        seed: simulator: the first scenario number (highway-env: the first seed).
-        sim: highway-env simulator configuration.
-        sumo: SUMO source configuration.
+        seed: simulator: the first scenario number.
+        sumo: the simulator's configuration.
     """
 
     kind: str = "sumo"
@@ -44,7 +40,6 @@ class ScenarioSource:
     splits: tuple[str, ...] = SPLITS
     num_scenarios: int = 100
     seed: int = 0
-    sim: SimConfig = field(default_factory=SimConfig)
     sumo: SumoConfig = field(default_factory=SumoConfig)
 
     def __post_init__(self) -> None:
@@ -52,8 +47,8 @@ class ScenarioSource:
             raise ValueError(f"ScenarioSource: unknown kind {self.kind!r}; known: {SOURCES}")
 
     def items(self) -> list[str | int]:
-        """Scenario folders (as strings, sorted) or simulator seeds."""
-        if self.kind in SIMULATORS:
+        """Scenario folders (as strings, sorted) or simulator scenario numbers."""
+        if self.kind == "sumo":
             return list(range(self.seed, self.seed + self.num_scenarios))
         root = av2_root(self.root)
         if self.kind == "av2_forecasting":
@@ -63,8 +58,6 @@ class ScenarioSource:
     def load(self, item: str | int) -> Scenario:
         if self.kind == "sumo":
             return load_scenario(int(item), self.sumo)
-        if self.kind == "highway_env":
-            return simulate(int(item), self.sim)
         if self.kind == "av2_forecasting":
             return load_av2_forecasting(item)
         return load_av2_sensor_log(item)
@@ -72,11 +65,8 @@ class ScenarioSource:
     def describe(self) -> dict:
         """What identifies the scenarios (for the cache key): kind, settings and the item list."""
         d = asdict(self)
-        if self.kind != "highway_env":
-            d.pop("sim")
         if self.kind != "sumo":
             d.pop("sumo")
-        if self.kind not in SIMULATORS:
             d["root"] = str(av2_root(self.root))
             d["items"] = [Path(i).name for i in self.items()]
         return d

@@ -15,23 +15,24 @@ from rl_prior.data import (
     SampleConfig,
     SampleDataset,
     ScenarioSource,
-    SimConfig,
     build_cache,
     build_samples,
     sample_loader,
 )
+from rl_prior.data.sumo import SumoConfig
 
 from .test_samples import PRODUCERS
 
-SHORT_SIM = SimConfig(warmup_s=2.0, duration_s=6.5)  # the shortest that fits 1 s of history and 5 s ahead
+# one scenario per (short) SUMO simulation
+SHORT_SIM = SumoConfig(layouts=("grid3x2",), warmup_s=30.0, scenarios_per_simulation=1, sdvs_per_window=1)
 
 
 def test_cache_is_built_once_and_reused(tmp_path):
-    source = ScenarioSource("highway_env", num_scenarios=1, seed=1, sim=SHORT_SIM)
+    source = ScenarioSource("sumo", num_scenarios=1, seed=1, sumo=SHORT_SIM)
     first = build_cache(source, cache_root=tmp_path, progress=False, **PRODUCERS)
     assert first.built and first.num_samples > 0
     assert first.manifest["counts"]["scenarios"] == 1 and first.manifest["failures"] == []
-    assert first.manifest["scenario_ids"] == ["multi_lane_road-1"]
+    assert first.manifest["scenario_ids"] == ["grid3x2-1-0-0"]
     files = {p: p.stat().st_mtime_ns for p in first.path.rglob("*") if p.is_file()}
     start = time.perf_counter()
     second = build_cache(source, cache_root=tmp_path, progress=False, **PRODUCERS)
@@ -45,7 +46,7 @@ def test_cache_is_built_once_and_reused(tmp_path):
 
 
 def test_dataset_and_loader_read_the_cache(tmp_path):
-    source = ScenarioSource("highway_env", num_scenarios=1, sim=SHORT_SIM)
+    source = ScenarioSource("sumo", num_scenarios=1, sumo=SHORT_SIM)
     info = build_cache(source, cache_root=tmp_path, progress=False, **PRODUCERS)
     ds = SampleDataset(info.path)
     assert len(ds) == info.num_samples

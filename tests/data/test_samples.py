@@ -17,7 +17,7 @@ from rl_prior.data import (
     load_av2_forecasting,
     prediction_times,
 )
-from rl_prior.data.sim.generate import SimConfig, simulate
+from rl_prior.data.sumo import SumoConfig, load_scenario
 from rl_prior.geometry import actor_to_world, world_to_actor
 from rl_prior.grid import lookup_mask
 from rl_prior.maps.lane_graph import LaneGraph, LaneSegment, SignalState
@@ -196,13 +196,16 @@ def test_samples_with_map_priors(av2_root):
         assert on_route[valid[sdv]].float().mean() >= 0.7
 
 
+SMALL_SUMO = SumoConfig(layouts=("grid3x2",), warmup_s=30.0, scenarios_per_simulation=2, sdvs_per_window=2)
+
+
 def test_simulated_red_lights_reach_the_priors():
-    """Simulator signals -> lane graph -> map priors: for every vehicle whose lane meets a stop line up to 8 m
-    ahead, the lane just past the line is unreachable at red and reachable at green (measured 21/21, 6/6)."""
+    """Simulator (SUMO) signals -> lane graph -> map priors: for every vehicle whose lane meets a stop line up to
+    8 m ahead, the lane just past the line is unreachable at red and reachable at green."""
     config = SampleConfig(prediction_stride_s=100.0, min_history_steps=1)
     seen = {SignalState.RED: [], SignalState.GREEN: []}
-    for seed in (0, 2):
-        s = simulate(seed, SimConfig(layouts=("four_way_intersection",), warmup_s=12.0, duration_s=6.5))
+    for n in range(4):
+        s = load_scenario(n, SMALL_SUMO)
         td, _ = build_samples(s, config)
         states = s.signal_states_at(int(td[keys.TIME_INDEX][0]))
         pose = td[keys.WORLD_POSE].numpy()
@@ -211,7 +214,8 @@ def test_simulated_red_lights_reach_the_priors():
                 line = s.lane_graph.segments[lane].centerline
                 rel = world_to_actor(line[0][None], pose)  # the stop line in every actor's frame
                 for b in np.flatnonzero((rel[:, 0] > 0) & (rel[:, 0] < 8) & (np.abs(rel[:, 1]) < 1.0)):
-                    past = torch.tensor(world_to_actor(line[2], pose[b]), dtype=torch.float32).reshape(1, 1, 2)
+                    ahead = line[0] + 2.0 * (line[1] - line[0]) / np.linalg.norm(line[1] - line[0])  # 2 m past
+                    past = torch.tensor(world_to_actor(ahead, pose[b]), dtype=torch.float32).reshape(1, 1, 2)
                     inside, _ = lookup_mask(td[keys.REACHABLE_MASK][b : b + 1], past, config.grid)
                     if states[sig_id] in seen:
                         seen[states[sig_id]].append(bool(inside))
@@ -222,7 +226,7 @@ def test_simulated_red_lights_reach_the_priors():
 def test_distance_fields_are_stored_when_asked():
     """The relaxed priors' fields: zero inside the reachable lanes, growing outside; the centerline field is
     zero somewhere near the actor's own lane centre."""
-    scenario = simulate(3, SimConfig(duration_s=8.0))
+    scenario = load_scenario(3, SMALL_SUMO)
     td, _ = build_samples(scenario, SampleConfig(distance_fields=True, prediction_stride_s=4.0))
     reach = td.get(keys.REACHABLE_MASK)
     field = td.get(keys.REACHABLE_DISTANCE).float()

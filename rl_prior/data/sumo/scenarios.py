@@ -210,8 +210,8 @@ def _count(counts, rec, facts, kinds, events, window, lo, hi) -> None:
 
 
 def _choose_sdvs(rec, facts, kinds, window, s0, length, n, rng) -> list[int]:
-    """Up to ``n`` compliant motor vehicles logged over the whole window that cross a junction in it, at
-    different junctions (random among the candidates)."""
+    """Up to ``n`` compliant motor vehicles logged over the whole window that cross a junction in it: one at
+    each of ``n`` different junctions where there are that many, else more at one junction (random picks)."""
     by_junction: dict[str, list[int]] = {}
     for i in window:
         kind, runner, crosser = kinds[i]
@@ -223,8 +223,13 @@ def _choose_sdvs(rec, facts, kinds, window, s0, length, n, rng) -> list[int]:
         if junctions:
             by_junction.setdefault(junctions[0], []).append(i)
     names = sorted(by_junction)
-    picked = rng.permutation(len(names))[:n]
-    return [by_junction[names[j]][int(rng.integers(len(by_junction[names[j]])))] for j in picked]
+    picked = []
+    for j in rng.permutation(len(names))[:n]:
+        pool = by_junction[names[j]]
+        picked.append(pool.pop(int(rng.integers(len(pool)))))
+    rest = sorted(i for pool in by_junction.values() for i in pool)
+    extra = rng.permutation(len(rest))[: max(n - len(picked), 0)]
+    return picked + [rest[j] for j in extra]
 
 
 def _position_at(t: Track, step: int, lo: int, hi: int) -> np.ndarray:
