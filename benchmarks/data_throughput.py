@@ -3,13 +3,14 @@
 AV2 forecasting: scenarios/s and samples/s per core with the time split into parsing (tracks + map),
 map priors (traffic rules, reachable lanes, SDV route, masks), rasterisation (input raster) and the rest
 (features, TensorDict assembly); the hours to preprocess the full AV2 training split (199,908 scenarios)
-on 16 cores are extrapolated from the per-core rate. Simulators: SUMO (the default source) and, side by side
-while it existed, highway-env: scenarios/s per core for the simulation alone and end to end (simulation +
-priors + samples with the same sample builder). Every rate is also given as a ratio to 10 scenarios/s/core.
+on 16 cores are extrapolated from the per-core rate. The simulator, SUMO: scenarios/s per core for the
+simulation alone and end to end (simulation + priors + samples with the same sample builder); BENCHMARKS.md
+records one run beside the retired highway-env source. Every rate is also given as a ratio to 10
+scenarios/s/core.
 Then the data figures of the SUMO issue on the main job's default data and held-out split: turning actors,
 actors approaching a red light, logged futures inside the reachable lanes, violators.
 
-    PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sim-scenarios 4] [--sumo-simulations 2]
+    PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sumo-simulations 2] [--skip-av2]
 """
 
 from __future__ import annotations
@@ -99,25 +100,6 @@ def bench_av2(repeats: int, config: SampleConfig, times: str) -> list[tuple]:
             f"{hours:.1f}",
         ),
     ]
-
-
-def bench_highway_env(n: int, config: SampleConfig) -> tuple[list[tuple], float]:
-    """The highway-env source (retired; kept here only while measured side by side): returns the rows and its
-    end-to-end scenarios/s."""
-    from rl_prior.data.sim.generate import SimConfig, simulate
-
-    t_sim = t_samples = 0.0
-    n_samples = 0
-    timer = Timed()
-    for seed in range(n):
-        t0 = time.perf_counter()
-        s = simulate(seed, SimConfig())
-        t1 = time.perf_counter()
-        _, counts = build_samples(s, config, prior_factory=timer.prior_factory, raster_fn=timer.raster_fn)
-        t_samples += time.perf_counter() - t1
-        t_sim += t1 - t0
-        n_samples += counts.samples
-    return [_sim_row("highway_env (both layouts)", n, t_sim, t_samples, n_samples, timer)], n / (t_sim + t_samples)
 
 
 def _sim_row(name, n, t_sim, t_samples, n_samples, timer, sim_n=None) -> tuple:
@@ -281,7 +263,6 @@ def _containment(s: Scenario, labelled: list[tuple[int, int, int]], inside: dict
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--sim-scenarios", type=int, default=4, help="highway-env scenarios (0: skip it)")
     p.add_argument("--sumo-simulations", type=int, default=2)
     p.add_argument("--sumo-sample-scenarios", type=int, default=24, help="SUMO scenarios turned into samples")
     p.add_argument("--containment-scenarios", type=int, default=40)
@@ -297,9 +278,6 @@ def main() -> None:
         rows += bench_av2(args.repeats, SampleConfig(prediction_stride_s=100.0), "AV2 step 49 only")
     sumo_rows, sumo_e2e, sumo_sim = bench_sumo(args.sumo_simulations, args.sumo_sample_scenarios, config)
     rows += sumo_rows
-    if args.sim_scenarios:
-        hw_rows, hw_e2e = bench_highway_env(args.sim_scenarios, config)
-        rows += hw_rows
     head = (
         "source",
         "scenarios",
@@ -314,8 +292,7 @@ def main() -> None:
     )
     _table(head, rows)
     print(f"\nSUMO simulation alone: {sumo_sim:.1f} scenarios/s/core (target >= 50)")
-    if args.sim_scenarios:
-        print(f"SUMO end to end / highway-env end to end: {sumo_e2e / hw_e2e:.1f}x (target >= 10x)")
+    print(f"SUMO end to end: {sumo_e2e:.2f} scenarios/s/core")
     print()
     _table(("figure (default data)", "measured", "target"), composition(config, args.containment_scenarios))
 

@@ -1,1 +1,0 @@
-"""The highway-env simulator source: layouts, signal controller, rule-following vehicles, generation."""
