@@ -204,7 +204,7 @@ def test_simulated_red_lights_reach_the_priors():
     8 m ahead, the lane just past the line is unreachable at red and reachable at green."""
     config = SampleConfig(prediction_stride_s=100.0, min_history_steps=1)
     seen = {SignalState.RED: [], SignalState.GREEN: []}
-    for n in range(4):
+    for n in range(12):  # three short simulations
         s = load_scenario(n, SMALL_SUMO)
         td, _ = build_samples(s, config)
         states = s.signal_states_at(int(td[keys.TIME_INDEX][0]))
