@@ -11,9 +11,10 @@ import pytest
 
 from rl_prior.data import ScenarioSource, load_all
 from rl_prior.data.sumo import SumoConfig, SumoError, SumoNotInstalledError, build_layout, import_osm, load_network
+from rl_prior.data.sumo.demand import write_routes
 from rl_prior.data.sumo.lanegraph import network_lane_graph
 from rl_prior.data.sumo.netfile import read_network
-from rl_prior.data.sumo.tools import binary
+from rl_prior.data.sumo.tools import binary, run_tool
 from rl_prior.maps.lane_graph import MarkType, SignalState
 from rl_prior.maps.priors import ScenarioPriors
 from rl_prior.maps.rules import EdgeKind, apply_traffic_rules
@@ -169,6 +170,26 @@ def test_bad_input_errors(tmp_path, monkeypatch):
     monkeypatch.setenv("SUMO_HOME", str(tmp_path))
     with pytest.raises(SumoNotInstalledError, match="netgenerate"):
         binary("netgenerate")
+
+
+def test_a_network_without_a_way_in_has_no_route(tmp_path):
+    """A one-way ring built from plain node/edge XML by netconvert: every road is fed by another, so no route
+    can enter it; the demand says so, naming the network."""
+    (tmp_path / "ring.nod.xml").write_text(
+        '<nodes><node id="a" x="0" y="0"/><node id="b" x="100" y="0"/><node id="c" x="50" y="80"/></nodes>'
+    )
+    (tmp_path / "ring.edg.xml").write_text(
+        '<edges><edge id="ab" from="a" to="b" numLanes="1"/><edge id="bc" from="b" to="c" numLanes="1"/>'
+        '<edge id="ca" from="c" to="a" numLanes="1"/></edges>'
+    )
+    net = tmp_path / "ring.net.xml"
+    run_tool(
+        "netconvert",
+        ["-n", str(tmp_path / "ring.nod.xml"), "-e", str(tmp_path / "ring.edg.xml"), "-o", str(net)],
+        "ring",
+    )
+    with pytest.raises(SumoError, match="ring.net.xml: no entry road"):
+        write_routes(read_network(net), SumoConfig(), 0, 60.0, tmp_path / "ring.rou.xml")
 
 
 def test_a_bad_network_is_skipped_and_counted(tmp_path):

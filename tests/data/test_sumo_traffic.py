@@ -92,9 +92,9 @@ def _labels(scenarios: list[Scenario]) -> np.ndarray:
 
 
 def test_default_demand_turns_and_vehicle_mix():
-    """Default shares (40 % left, 40 % right per junction). Measured on simulation 0 of the default config
-    (80 scenarios): turning 29 % of moving vehicles, left and right within a factor 2 of each other; buses and
-    cyclists present, cyclists never predicted (not vehicle types)."""
+    """Default shares (45 % left, 45 % right per junction). Simulation 0 of the default config (80 scenarios):
+    at least 25 % of moving vehicles turn (30 % measured on the default data's held-out half, BENCHMARKS.md),
+    left and right within a factor 2 of each other; buses and cyclists present."""
     scenarios = [s for s in simulate(0).scenarios if isinstance(s, Scenario)]
     labels = _labels(scenarios)
     left, right = (labels == Action.LEFT).sum(), (labels == Action.RIGHT).sum()
