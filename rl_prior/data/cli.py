@@ -27,7 +27,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--source", choices=SOURCES, default="sumo")
     b.add_argument("--root", default=None, help="AV2 data root (default: $RL_PRIOR_DATA_ROOT or ../shared/data/av2)")
     b.add_argument("--split", action="append", default=None, help="AV2 forecasting split(s), repeatable")
-    b.add_argument("--num-scenarios", type=int, default=100, help="simulator: scenarios to generate (SUMO: 80 per simulation)")
+    b.add_argument("--num-scenarios", type=int, default=100, help="simulator: scenarios (80 per simulation)")
     b.add_argument("--seed", type=int, default=0, help="simulator: first scenario number")
     b.add_argument("--mode", choices=("train", "inference"), default="train")
     b.add_argument("--prediction-stride", type=float, default=SampleConfig.prediction_stride_s, help="seconds")

@@ -32,11 +32,9 @@ class RunData:
 
 def build_data(cfg: TrainConfig, progress: bool = True) -> RunData:
     """Build (or reuse) the sample cache of the configured source and split it by scenario."""
-    from rl_prior.data import SampleConfig, SampleDataset, ScenarioSource, build_cache
+    from rl_prior.data import SampleConfig, SampleDataset, ScenarioSource, SumoConfig, build_cache
 
     d = cfg.data
-    from rl_prior.data.sumo import SumoConfig
-
     sumo = SumoConfig.from_overrides(d.sumo)
     source = ScenarioSource(d.source, d.root, num_scenarios=d.num_scenarios, seed=d.scenario_seed, sumo=sumo)
     sample_cfg = SampleConfig(
