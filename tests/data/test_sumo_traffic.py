@@ -91,6 +91,7 @@ def _labels(scenarios: list[Scenario]) -> np.ndarray:
     return np.concatenate(out)
 
 
+@pytest.mark.slow
 def test_default_demand_turns_and_vehicle_mix():
     """Default shares (45 % left, 45 % right per junction). Simulation 0 of the default config (80 scenarios):
     at least 25 % of moving vehicles turn (30 % measured on the default data's held-out half, BENCHMARKS.md),
