@@ -15,6 +15,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from rl_prior.data.samples import SampleConfig
+from rl_prior.data.sumo.config import SumoConfig
 from rl_prior.models.predictor import ModelConfig
 from rl_prior.objectives.estimators import EstimatorConfig
 from rl_prior.rewards import PriorRewardConfig
@@ -22,11 +23,12 @@ from rl_prior.rewards import PriorRewardConfig
 
 @dataclass
 class DataConfig:
-    source: str = "highway_env"  # highway_env (the simulator, embedded default) | av2_forecasting | av2_sensor
+    source: str = "sumo"  # sumo (the simulator, the default) | av2_forecasting | av2_sensor
     root: str | None = None  # AV2 data root; default: $RL_PRIOR_DATA_ROOT or ../shared/data/av2
-    num_scenarios: int = 48  # simulator: scenarios to generate (seeds seed .. seed + n - 1)
-    scenario_seed: int = 0  # simulator: first seed
-    val_fraction: float = 0.25  # share of scenarios held out for evaluation (split by scenario, not actor)
+    num_scenarios: int = 160  # simulator: scenarios (SUMO: 80 per simulation, numbers seed .. seed + n - 1)
+    scenario_seed: int = 0  # simulator: first scenario number
+    sumo: SumoConfig = field(default_factory=SumoConfig)  # the SUMO source: network, demand, violators
+    val_fraction: float = 0.5  # share of scenarios held out for evaluation (split by scenario, not actor)
     splits: list[str] | None = None  # full AV2 download: [train split, evaluation split], e.g. [train,val]
     cache_root: str | None = None  # sample cache; default: $RL_PRIOR_CACHE or .cache/samples
     workers: int = 2  # processes building the cache

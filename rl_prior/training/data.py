@@ -46,7 +46,9 @@ def build_data(cfg: TrainConfig, progress: bool = True) -> RunData:
     """
     d = cfg.data
     splits = {"splits": tuple(d.splits)} if d.splits else {}  # a full AV2 download: read only those
-    source = ScenarioSource(kind=d.source, root=d.root, num_scenarios=d.num_scenarios, seed=d.scenario_seed, **splits)
+    source = ScenarioSource(
+        kind=d.source, root=d.root, num_scenarios=d.num_scenarios, seed=d.scenario_seed, sumo=d.sumo, **splits
+    )
     config = sample_config(cfg)
     info = build_cache(source, config, mode="train", cache_root=d.cache_root, workers=d.workers, progress=progress)
     dataset = SampleDataset(info.path)

@@ -89,11 +89,11 @@ def test_build_cache_cli_and_training_share_the_cache(av2_root, tmp_path):
 def test_second_builder_waits_and_reuses_never_deleting_the_first(tmp_path):
     """Row 9: while one builder holds the lock, a second one with a timeout fails naming the holder and
     leaves the half-written folder alone; two builders at once end with one build and one reuse."""
-    source = ScenarioSource("highway_env", num_scenarios=1, seed=2, sim=SHORT_SIM)
+    source = ScenarioSource("sumo", num_scenarios=1, seed=2, sumo=SHORT_SIM)
     key = cache_key(source, SampleConfig(), "train", **PRODUCERS)
-    path = tmp_path / f"highway_env-{key}"
+    path = tmp_path / f"sumo-{key}"
     (path / "samples").mkdir(parents=True)  # the first builder's half-written output
-    with file_lock(tmp_path / f"highway_env-{key}.lock", "test holder"):
+    with file_lock(tmp_path / f"sumo-{key}.lock", "test holder"):
         with pytest.raises(LockHeldError, match=rf"sample cache {path} is still in use by pid {os.getpid()}"):
             build_cache(source, cache_root=tmp_path, progress=False, lock_timeout_s=0.3, **PRODUCERS)
         assert (path / "samples").is_dir()
