@@ -1,0 +1,87 @@
+"""The planner's cost terms, each ``[P]`` over the proposals, and their weighted sum.
+
+With forecast samples ``s = 1..S`` (equal weight ``1/S``, as in the paper) and times ``t = 1..T-1`` (the
+present ``t = 0`` is where the SDV already is):
+
+- collision: the expected number of actors hit, ``sum_a (1/S) sum_s [exists t: box_p(t) overlaps box_a^s(t)]``
+  (a ground-truth actor's S copies are equal, so it counts 0 or 1);
+- progress: ``-(s_p(T-1) - s_0)``, metres along the reference line (a reward, hence negative);
+- lateral acceleration: mean ``|a_lat|`` (``rl_prior.planning.kinematics``), m/s^2;
+- jerk: mean ``||j||``, m/s^3;
+- drivable area: the share of waypoints whose centre is off the vehicle lanes (or off ``PLANNING_GRID``);
+- lane: mean ``|d_p(t)|`` over the lane width, the deviation from the route's lane centre;
+- red light: 1 when a waypoint's centre is on a lane a red light governs and the SDV is not on one already
+  (entering such a lane is what a red forbids; the state is the one at the prediction time).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import Tensor
+
+from rl_prior.planning.collision import collision_flags
+from rl_prior.planning.kinematics import jerk, lateral_acceleration
+from rl_prior.planning.proposals import Proposals
+from rl_prior.planning.scene import Obstacles, PlanningScene
+
+COST_TERMS = ("collision", "progress", "lateral_acceleration", "jerk", "drivable_area", "lane", "red_light")
+LANE_WIDTH_M = 3.5
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """The weight of each term of ``COST_TERMS`` in the total."""
+
+    collision: float = 100.0
+    progress: float = 0.2
+    lateral_acceleration: float = 1.0
+    jerk: float = 0.2
+    drivable_area: float = 30.0
+    lane: float = 1.0
+    red_light: float = 50.0
+
+    def vector(self) -> Tensor:
+        values = asdict(self)
+        return torch.tensor([values[t] for t in COST_TERMS], dtype=torch.float64)
+
+
+def collision_cost(flags: Tensor) -> Tensor:
+    """Expected actors hit ``[P]`` from ``collision_flags [P, S, A, T]`` (module docstring)."""
+    return flags[..., 1:].any(-1).to(torch.float64).mean(1).sum(-1)
+
+
+def lookup(mask: Tensor, points: Tensor, grid) -> Tensor:
+    """``mask [X, Y]`` at ``points [..., 2]`` (SDV frame), False off the grid."""
+    row, col, inside = grid.pixel_index(points)
+    return mask[row, col] & inside
+
+
+def map_costs(proposals: Proposals, scene: PlanningScene) -> tuple[Tensor, Tensor]:
+    """``(drivable_area, red_light)`` costs ``[P]`` (module docstring)."""
+    points = proposals.xy[:, 1:]
+    off = (~lookup(scene.drivable, points, scene.grid)).to(torch.float64).mean(-1)
+    start_red = bool(lookup(scene.red, proposals.xy.new_zeros(2), scene.grid))
+    red = lookup(scene.red, points, scene.grid).any(-1).to(torch.float64) * (not start_red)
+    return off, red
+
+
+def cost_terms(proposals: Proposals, scene: PlanningScene, obstacles: Obstacles) -> tuple[Tensor, Tensor]:
+    """``(terms [P, len(COST_TERMS)], collision_flags [P, S, A, T])`` of every proposal (module docstring)."""
+    ego = proposals.boxes(*scene.sdv_size).to(torch.float32)
+    flags = collision_flags(ego, obstacles.boxes.to(torch.float32), obstacles.valid)
+    drivable, red = map_costs(proposals, scene)
+    terms = torch.stack(
+        [
+            collision_cost(flags),
+            -(proposals.s[:, -1] - proposals.s[:, 0]),
+            lateral_acceleration(proposals.xy, scene.dt).abs().mean(-1),
+            jerk(proposals.xy, scene.dt).mean(-1),
+            drivable,
+            (proposals.d.abs() / LANE_WIDTH_M).mean(-1),
+            red,
+        ],
+        -1,
+    )
+    return terms, flags

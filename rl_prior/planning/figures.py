@@ -1,0 +1,156 @@
+"""The planning figures, PNG with matplotlib's Agg canvas, in the SDV frame (forward up, left to the left):
+
+- ``plot_scene_forecasts``: the paper's Fig. 5 view: the map (vehicle lanes grey, lanes under a red light
+  pink) with every actor's forecast samples coloured by time, the ground truth in black, the SDV's box;
+- ``plot_plan_comparison``: the paper's Fig. 6: two forecasters side by side on one scene, each with its
+  samples, the chosen plan (thick blue), the SDV's logged path (dashed black) and a red cross where the plan
+  collides with an actor's ground truth;
+- ``plot_training_curves``: the scalars a run's CSV logger wrote (``<run>/logs/scalars/<name>.csv``) against
+  the step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rl_prior.planning.collision import box_corners
+from rl_prior.planning.evaluate import SceneRecord
+from rl_prior.planning.metrics import collision_events
+
+TRAINING_SCALARS = ("reward_mean", "fle", "mean_ade", "loss", "symmetric_nll")
+"""The scalars ``plot_training_curves`` draws, those a run logged, in this order."""
+
+
+def _figure(ncols: int):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5.6 * ncols, 6.4), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig, [fig.add_subplot(1, ncols, i + 1) for i in range(ncols)]
+
+
+def _draw_map(ax, record: SceneRecord) -> None:
+    scene = record.scene
+    g = scene.grid
+    image = np.ones((*g.shape, 3))
+    image[scene.drivable.numpy()] = (0.85, 0.85, 0.85)
+    image[scene.red.numpy()] = (1.0, 0.8, 0.8)
+    ax.imshow(image, origin="lower", extent=(g.y_min, g.y_max, g.x_min, g.x_max), interpolation="nearest")
+
+
+def _draw_box(ax, box: torch.Tensor, **style) -> None:
+    c = box_corners(box.double()).numpy()
+    c = np.concatenate([c, c[:1]])
+    ax.plot(c[:, 1], c[:, 0], **style)
+
+
+def _draw_samples(ax, record: SceneRecord, norm, cmap) -> None:
+    from matplotlib.collections import LineCollection
+
+    obs = record.obstacles
+    T = obs.boxes.shape[2]
+    times = np.arange(T) * record.scene.dt
+    for a in range(obs.boxes.shape[1]):
+        if obs.forecast[a]:
+            ys = obs.boxes[:, a, :, :2].numpy()  # [S, T, 2]
+            seg = np.stack([ys[:, :-1, ::-1], ys[:, 1:, ::-1]], 2).reshape(-1, 2, 2)
+            mid = np.tile(0.5 * (times[:-1] + times[1:]), ys.shape[0])
+            ax.add_collection(LineCollection(seg, colors=cmap(norm(mid)), linewidths=0.6, alpha=0.5))
+        truth_row = int(obs.actor[a])
+        valid = record.scene.actor_valid[truth_row].numpy()
+        truth = record.scene.actor_boxes[truth_row, :, :2].numpy()[valid]
+        ax.plot(truth[:, 1], truth[:, 0], "-", color="black", lw=1.0)
+        if valid[0]:
+            _draw_box(ax, record.scene.actor_boxes[truth_row, 0], color="black", lw=0.8)
+
+
+def _finish(ax, record: SceneRecord, title: str) -> None:
+    xy = record.plan.proposals.xy
+    lo = min(float(xy[..., 0].min()), -10.0) - 10.0
+    hi = max(float(xy[..., 0].max()), 30.0) + 10.0
+    half = 0.5 * (hi - lo)
+    ax.set_ylim(lo, hi)
+    ax.set_xlim(half, -half)
+    ax.set_aspect("equal")
+    ax.set_xlabel("y (m, SDV frame, left positive)")
+    ax.set_ylabel("x (m, SDV frame, forward)")
+    ax.set_title(title, fontsize=9)
+
+
+def plot_scene_forecasts(record: SceneRecord, path: str | Path, title: str = "") -> Path:
+    """Fig. 5: every actor's samples on the map, time as colour, ground truth in black (module docstring)."""
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    fig, (ax,) = _figure(1)
+    T = record.obstacles.boxes.shape[2]
+    norm, cmap = Normalize(0.0, (T - 1) * record.scene.dt), colormaps["rainbow"]
+    _draw_map(ax, record)
+    _draw_samples(ax, record, norm, cmap)
+    _draw_box(ax, record.plan.proposals.boxes(*record.scene.sdv_size)[0, 0], color="tab:blue", lw=1.5)
+    _finish(ax, record, title or f"{record.scene.scenario_id} @ step {record.scene.time_index}")
+    fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, label="time into the future (s)", shrink=0.7)
+    return _save(fig, path)
+
+
+def plot_plan_comparison(records: Sequence[SceneRecord], names: Sequence[str], path: str | Path) -> Path:
+    """Fig. 6: the same scene planned with each forecaster's samples, side by side (module docstring)."""
+    from matplotlib import colormaps
+    from matplotlib.colors import Normalize
+
+    fig, axes = _figure(len(records))
+    for ax, record, name in zip(axes, records, names, strict=True):
+        T = record.obstacles.boxes.shape[2]
+        norm, cmap = Normalize(0.0, (T - 1) * record.scene.dt), colormaps["rainbow"]
+        _draw_map(ax, record)
+        _draw_samples(ax, record, norm, cmap)
+        logged = record.scene.sdv_logged[record.scene.sdv_logged_valid].numpy()
+        ax.plot(logged[:, 1], logged[:, 0], "--", color="black", lw=1.5, label="SDV logged")
+        plan = record.plan.xy.numpy()
+        ax.plot(plan[:, 1], plan[:, 0], "-o", color="tab:blue", lw=2.5, ms=3, label="plan")
+        for a, t in collision_events(record.scene, record.plan.xy, record.plan.heading).tolist():
+            box = record.scene.actor_boxes[a, t]
+            _draw_box(ax, box, color="red", lw=2.0)
+            ax.plot(
+                [float(box[1])],
+                [float(box[0])],
+                "x",
+                color="red",
+                ms=14,
+                mew=3,
+                label=f"collision at {t * record.scene.dt:.1f} s",
+            )
+        m = record.metrics
+        _finish(ax, record, f"{name}: collision {m['collision']:.0f}, progress {m['progress_5s']:.1f} m")
+        ax.legend(loc="lower left", fontsize=7)
+    return _save(fig, path)
+
+
+def plot_training_curves(run_dir: str | Path, path: str | Path) -> Path | None:
+    """The ``TRAINING_SCALARS`` a run logged against the step; None when it logged none of them."""
+    folder = Path(run_dir) / "logs" / "scalars"
+    names = [n for n in TRAINING_SCALARS if (folder / f"{n}.csv").is_file()]
+    if not names:
+        return None
+    fig, axes = _figure(len(names))
+    for ax, name in zip(axes, names, strict=True):
+        data = np.loadtxt(folder / f"{name}.csv", delimiter=",", ndmin=2)
+        ax.plot(data[:, 0], data[:, 1], "-o", ms=2)
+        ax.set_xlabel("step")
+        ax.set_title(name, fontsize=9)
+        ax.set_box_aspect(1)
+    fig.suptitle(Path(run_dir).name, fontsize=10)
+    return _save(fig, path)
+
+
+def _save(fig, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, format="png")
+    return path

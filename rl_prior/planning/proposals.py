@@ -1,0 +1,97 @@
+"""The planner's proposals: a grid of target-speed profiles x lateral offsets along the reference line.
+
+Each proposal is a Frenet trajectory on the reference line (``rl_prior.planning.reference``) at the
+forecasts' times ``t_k = k dt``, ``k = 0 .. T-1``:
+
+- speed relaxes from the SDV's speed ``v_0`` to the target ``v*`` with time constant ``tau``:
+  ``v(t) = v* + (v_0 - v*) e^{-t/tau}``, so ``s(t) = s_0 + v* t + (v_0 - v*) tau (1 - e^{-t/tau})``;
+- the lateral offset moves from the SDV's ``d_0`` to the target ``d*`` along the quintic smoothstep
+  ``q(u) = 10u^3 - 15u^4 + 6u^5`` over ``lateral_time``: ``d(t) = d_0 + (d* - d_0) q(min(t / lateral_time, 1))``.
+
+Targets: ``num_speeds`` speeds evenly from 0 to ``max(max_speed, v_0)`` and ``num_offsets`` offsets evenly in
+``[-max_offset, max_offset]`` (0 included when the count is odd), every pair once (speed-major order).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from rl_prior.planning.kinematics import headings_along
+from rl_prior.planning.reference import frenet_to_xy
+
+
+@dataclass(frozen=True)
+class ProposalConfig:
+    """The proposal grid (module docstring)."""
+
+    num_speeds: int = 20
+    max_speed: float = 16.0  # m/s, the fastest target (the SDV's own speed when it is faster)
+    speed_time_constant: float = 1.5  # s, tau
+    num_offsets: int = 15
+    max_offset: float = 3.5  # m: one lane width either side of the reference line
+    lateral_time: float = 3.0  # s to reach the target offset
+
+    @property
+    def num_proposals(self) -> int:
+        return self.num_speeds * self.num_offsets
+
+
+@dataclass
+class Proposals:
+    """``P`` proposals over ``T`` times: Frenet ``s, d [P, T]``, boxes' centres ``xy [P, T, 2]`` and
+    ``heading [P, T]`` (the frame of the reference line), targets ``target_speed, target_offset [P]``."""
+
+    s: Tensor
+    d: Tensor
+    xy: Tensor
+    heading: Tensor
+    target_speed: Tensor
+    target_offset: Tensor
+
+    def boxes(self, length: float, width: float) -> Tensor:
+        """The SDV's box ``[P, T, 5]`` along each proposal."""
+        size = self.xy.new_tensor([length, width]).expand(*self.heading.shape, 2)
+        return torch.cat([self.xy, self.heading[..., None], size], -1)
+
+
+def speed_profile_arc(v0: float, target: Tensor, times: Tensor, tau: float) -> Tensor:
+    """``s(t) - s_0`` ``[V, T]`` of the exponential speed relaxation (module docstring)."""
+    t = times[None]
+    v = target[:, None]
+    return v * t + (v0 - v) * tau * (1.0 - torch.exp(-t / tau))
+
+
+def lateral_profile(d0: float, target: Tensor, times: Tensor, lateral_time: float) -> Tensor:
+    """``d(t)`` ``[D, T]`` of the quintic smoothstep (module docstring)."""
+    u = (times / lateral_time).clamp(max=1.0)[None]
+    q = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+    return d0 + (target[:, None] - d0) * q
+
+
+def make_proposals(
+    line: Tensor, s0: float, d0: float, v0: float, heading0: float, times: Tensor, config: ProposalConfig
+) -> Proposals:
+    """The grid of proposals on ``line [N, 2]`` from the SDV's Frenet state ``(s0, d0)``, speed ``v0`` and
+    heading ``heading0`` (held while a proposal stands still)."""
+    dtype = line.dtype
+    speeds = torch.linspace(0.0, max(config.max_speed, v0), config.num_speeds, dtype=dtype)
+    offsets = torch.linspace(-config.max_offset, config.max_offset, config.num_offsets, dtype=dtype)
+    times = times.to(dtype)
+    arc = s0 + speed_profile_arc(v0, speeds, times, config.speed_time_constant)  # [V, T]
+    lateral = lateral_profile(d0, offsets, times, config.lateral_time)  # [D, T]
+    V, D = len(speeds), len(offsets)
+    s = arc[:, None].expand(V, D, -1).reshape(V * D, -1)
+    d = lateral[None].expand(V, D, -1).reshape(V * D, -1)
+    xy = frenet_to_xy(line, s, d)
+    heading = headings_along(xy, torch.full((V * D,), heading0, dtype=dtype), min_step=0.05)
+    return Proposals(
+        s=s,
+        d=d,
+        xy=xy,
+        heading=heading,
+        target_speed=speeds[:, None].expand(V, D).reshape(-1),
+        target_offset=offsets[None].expand(V, D).reshape(-1),
+    )
