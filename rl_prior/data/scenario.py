@@ -44,6 +44,9 @@ DEFAULT_BOX_SIZE: dict[ActorType, tuple[float, float]] = {
     ActorType.UNKNOWN: (1.0, 1.0),
 }
 
+# Labelled rule violations: crossing a stop line on red, changing lane across a solid line.
+VIOLATION_KINDS: tuple[str, ...] = ("red_light", "solid_line")
+
 # Signal states are stored as int8 codes: the index in this tuple.
 SIGNAL_CODES: tuple[SignalState, ...] = (
     SignalState.UNKNOWN,
@@ -79,6 +82,8 @@ class Scenario:
         sdv_route: lane ids of the SDV's planned route where the source has a planner (the simulator), else
             None (the route is then derived from the SDV's logged future).
         path: the file or directory it was read from ("" for the simulator).
+        violations: rule violations the source labels (the simulator): kind (``VIOLATION_KINDS``) ->
+            ``[A, T]`` bool, True at the step a track commits one; empty when the source has no labels.
     """
 
     scenario_id: str
@@ -100,6 +105,7 @@ class Scenario:
     focal_index: int | None = None
     sdv_route: tuple[int, ...] | None = None
     path: str = ""
+    violations: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         where = f"scenario {self.source}/{self.scenario_id}"
@@ -130,6 +136,11 @@ class Scenario:
                 raise DataFormatError(f"{where}: signal states for unknown signal {sig_id}")
             if states.shape != (t,):
                 raise DataFormatError(f"{where}: signal {sig_id} states have shape {states.shape}, expected ({t},)")
+        for kind, steps in self.violations.items():
+            if kind not in VIOLATION_KINDS:
+                raise DataFormatError(f"{where}: unknown violation kind {kind!r}; known: {VIOLATION_KINDS}")
+            if steps.shape != (a, t) or steps.dtype != np.bool_:
+                raise DataFormatError(f"{where}: violations[{kind!r}] must be bool ({a}, {t}), got {steps.shape}")
         if self.observed_steps is None:
             self.observed_steps = t
         if not 0 < self.observed_steps <= t:

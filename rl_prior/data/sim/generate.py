@@ -168,8 +168,25 @@ def simulate_with_stats(seed: int, config: SimConfig | None = None) -> tuple[Sce
         lane_graph=graph,
         signal_states=signal_codes(states),
         sdv_route=tuple(ids[i] for i in route),
+        violations=_violations(world.events, rows, steps, config, valid.shape),
     )
     return scenario, SimStats.from_events(world.events, world.t)
+
+
+def _violations(
+    events: list[tuple[str, int, dict]], rows: dict[int, int], steps: int, config: SimConfig, shape: tuple[int, int]
+) -> dict[str, np.ndarray]:
+    """The recorded steps at which a violator ran a red (its front crossed the stop line on red) or crossed a
+    solid line, as ``Scenario.violations``."""
+    out = {"red_light": np.zeros(shape, dtype=bool), "solid_line": np.zeros(shape, dtype=bool)}
+    for kind, vid, info in events:
+        label = {"red_entry": "red_light", "solid_crossing": "solid_line"}.get(kind)
+        step = round(info["t"] / config.dt) - round(config.warmup_s / config.dt)
+        if label is None or vid not in rows or not 0 <= step < steps:
+            continue
+        if info.get("runner") or info.get("crosser"):
+            out[label][rows[vid], step] = True
+    return out
 
 
 def simulate(seed: int, config: SimConfig | None = None) -> Scenario:
