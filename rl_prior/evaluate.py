@@ -90,8 +90,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=None, help="where to write forecasting.md/.csv (default: the first run)")
     parser.add_argument("--samples", type=int, default=50)
     parser.add_argument("--figures", type=int, default=4, help="forecast figures per run (run_dir/figures)")
+    parser.add_argument("--no-planning", action="store_true", help="skip the planning columns and figures")
     args = parser.parse_args(argv)
     rows, sources = {}, set()
+    from rl_prior.metrics import DEFAULT_COLUMNS
+    from rl_prior.planning import PlanningReport
+
+    planning = None if args.no_planning else PlanningReport(args.samples)
     for run in args.runs:
         policy, cfg, data = load_run(run)
         sources.add(cfg.data.source)
@@ -108,13 +113,18 @@ def main(argv: list[str] | None = None) -> int:
             figure_dir=Path(run) / "figures",
             credit=credit,
         )
+        if planning is not None:
+            rows[cfg.experiment].update(planning.add_run(run, cfg.experiment, policy, cfg, data))
         (Path(run) / "metrics.json").write_text(json.dumps(rows[cfg.experiment], indent=1))
-    print(format_table(rows))
+    columns = DEFAULT_COLUMNS + (planning.columns if planning is not None else ())
+    print(format_table(rows, columns))
     if any(source.startswith("av2") for source in sources):
         print(AV2_CREDIT)  # the data licence asks derived tables to carry it
     out = Path(args.out or args.runs[0])
-    md, csv = write_table(rows, out / "forecasting")
+    md, csv = write_table(rows, out / "forecasting", columns)
     print(f"wrote {md} and {csv}")
+    if planning is not None and (figure := planning.finish(out)) is not None:
+        print(f"wrote {figure}")
     return 0
 
 
