@@ -9,9 +9,11 @@ present ``t = 0`` is where the SDV already is):
 - lateral acceleration: mean ``|a_lat|`` (``rl_prior.planning.kinematics``), m/s^2;
 - jerk: mean ``||j||``, m/s^3;
 - drivable area: the share of waypoints whose centre is off the vehicle lanes (or off ``PLANNING_GRID``);
-- lane: mean ``|d_p(t)|`` over the lane width, the deviation from the route's lane centre;
-- red light: 1 when a waypoint's centre is on a lane a red light governs and the SDV is not on one already
-  (entering such a lane is what a red forbids; the state is the one at the prediction time).
+- lane: mean distance (m) of the waypoints to the nearest lane centerline (driving inside a lane, any lane);
+- route: mean ``|d_p(t)|`` (m), the offset from the route's reference line (staying on the route's lane);
+- red light: 1 when the front of the SDV's box (the middle of its front edge) is on a lane a red light
+  governs at some waypoint and was not at ``t = 0`` (entering such a lane is what a red forbids: the
+  front crossing the stop line; the state is the one at the prediction time).
 """
 
 from __future__ import annotations
@@ -26,8 +28,7 @@ from rl_prior.planning.kinematics import jerk, lateral_acceleration
 from rl_prior.planning.proposals import Proposals
 from rl_prior.planning.scene import Obstacles, PlanningScene
 
-COST_TERMS = ("collision", "progress", "lateral_acceleration", "jerk", "drivable_area", "lane", "red_light")
-LANE_WIDTH_M = 3.5
+COST_TERMS = ("collision", "progress", "lateral_acceleration", "jerk", "drivable_area", "lane", "route", "red_light")
 
 
 @dataclass(frozen=True)
@@ -39,7 +40,8 @@ class CostWeights:
     lateral_acceleration: float = 1.0
     jerk: float = 0.2
     drivable_area: float = 30.0
-    lane: float = 1.0
+    lane: float = 2.0
+    route: float = 0.3
     red_light: float = 50.0
 
     def vector(self) -> Tensor:
@@ -58,20 +60,24 @@ def lookup(mask: Tensor, points: Tensor, grid) -> Tensor:
     return mask[row, col] & inside
 
 
-def map_costs(proposals: Proposals, scene: PlanningScene) -> tuple[Tensor, Tensor]:
-    """``(drivable_area, red_light)`` costs ``[P]`` (module docstring)."""
+def map_costs(proposals: Proposals, scene: PlanningScene) -> tuple[Tensor, Tensor, Tensor]:
+    """``(drivable_area, lane, red_light)`` costs ``[P]`` (module docstring)."""
     points = proposals.xy[:, 1:]
     off = (~lookup(scene.drivable, points, scene.grid)).to(torch.float64).mean(-1)
-    start_red = bool(lookup(scene.red, proposals.xy.new_zeros(2), scene.grid))
-    red = lookup(scene.red, points, scene.grid).any(-1).to(torch.float64) * (not start_red)
-    return off, red
+    row, col, _ = scene.grid.pixel_index(points)
+    lane = scene.lane_distance[row, col].to(torch.float64).mean(-1)
+    h = proposals.heading
+    front = proposals.xy + 0.5 * scene.sdv_size[0] * torch.stack([torch.cos(h), torch.sin(h)], -1)
+    on_red = lookup(scene.red, front, scene.grid)
+    red = (on_red[:, 1:].any(-1) & ~on_red[:, 0]).to(torch.float64)
+    return off, lane, red
 
 
 def cost_terms(proposals: Proposals, scene: PlanningScene, obstacles: Obstacles) -> tuple[Tensor, Tensor]:
     """``(terms [P, len(COST_TERMS)], collision_flags [P, S, A, T])`` of every proposal (module docstring)."""
     ego = proposals.boxes(*scene.sdv_size).to(torch.float32)
     flags = collision_flags(ego, obstacles.boxes.to(torch.float32), obstacles.valid)
-    drivable, red = map_costs(proposals, scene)
+    drivable, lane, red = map_costs(proposals, scene)
     terms = torch.stack(
         [
             collision_cost(flags),
@@ -79,7 +85,8 @@ def cost_terms(proposals: Proposals, scene: PlanningScene, obstacles: Obstacles)
             lateral_acceleration(proposals.xy, scene.dt).abs().mean(-1),
             jerk(proposals.xy, scene.dt).mean(-1),
             drivable,
-            (proposals.d.abs() / LANE_WIDTH_M).mean(-1),
+            lane,
+            proposals.d[:, 1:].abs().mean(-1),
             red,
         ],
         -1,

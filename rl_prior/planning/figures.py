@@ -3,7 +3,7 @@
 - ``plot_scene_forecasts``: the paper's Fig. 5 view: the map (vehicle lanes grey, lanes under a red light
   pink) with every actor's forecast samples coloured by time, the ground truth in black, the SDV's box;
 - ``plot_plan_comparison``: the paper's Fig. 6: two forecasters side by side on one scene, each with its
-  samples, the chosen plan (thick blue), the SDV's logged path (dashed black) and a red cross where the plan
+  samples, the chosen plan (thick blue), the SDV's logged path (dashed green) and a red cross where the plan
   collides with an actor's ground truth;
 - ``plot_training_curves``: the scalars a run's CSV logger wrote (``<run>/logs/scalars/<name>.csv``) against
   the step.
@@ -111,7 +111,8 @@ def plot_plan_comparison(records: Sequence[SceneRecord], names: Sequence[str], p
         _draw_map(ax, record)
         _draw_samples(ax, record, norm, cmap)
         logged = record.scene.sdv_logged[record.scene.sdv_logged_valid].numpy()
-        ax.plot(logged[:, 1], logged[:, 0], "--", color="black", lw=1.5, label="SDV logged")
+        ax.plot(logged[:, 1], logged[:, 0], "--", color="tab:green", lw=2.0, label="SDV logged", zorder=5)
+        _draw_box(ax, record.plan.proposals.boxes(*record.scene.sdv_size)[0, 0], color="tab:blue", lw=1.5)
         plan = record.plan.xy.numpy()
         ax.plot(plan[:, 1], plan[:, 0], "-o", color="tab:blue", lw=2.5, ms=3, label="plan")
         for a, t in collision_events(record.scene, record.plan.xy, record.plan.heading).tolist():

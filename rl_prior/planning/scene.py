@@ -22,10 +22,10 @@ from rl_prior.data.scenario import Scenario
 from rl_prior.geometry import actor_to_world, world_to_actor, wrap_angle
 from rl_prior.grid import RasterGrid
 from rl_prior.maps.lane_graph import LaneType
-from rl_prior.maps.raster import fill_polygons, lane_mask
+from rl_prior.maps.raster import centerline_distance_field, fill_polygons, lane_mask
 from rl_prior.maps.rules import red_lanes
 from rl_prior.planning.kinematics import headings_along
-from rl_prior.planning.reference import project, reference_line
+from rl_prior.planning.reference import project, reference_line, route_lanes_chain
 
 PLANNING_GRID = RasterGrid(x_min=-40.0, x_max=120.0, y_min=-60.0, y_max=60.0, resolution=0.5)
 """SDV-frame extent of the drivable and red-light masks: 5 s at 24 m/s ahead."""
@@ -46,7 +46,9 @@ class PlanningScene:
         actor_track: ``[A]`` scenario rows of the other actors (every one logged at some waypoint time).
         actor_boxes: ``[A, T, 5]`` ground-truth boxes, ``actor_valid [A, T]``.
         present: ``[A]`` logged at the prediction time.
-        drivable, red: ``[X, Y]`` bool masks on ``grid`` (vehicle/bus lane surfaces; lanes a red light governs).
+        drivable, red: ``[X, Y]`` bool masks on ``grid`` (vehicle/bus lane surfaces; the lanes a red light
+            forbids that the SDV could enter next, ``_red_ahead``).
+        lane_distance: ``[X, Y]`` float32, metres to the nearest vehicle/bus lane centerline.
     """
 
     scenario_id: str
@@ -66,6 +68,7 @@ class PlanningScene:
     present: Tensor
     drivable: Tensor
     red: Tensor
+    lane_distance: Tensor
     grid: RasterGrid = PLANNING_GRID
 
     @property
@@ -107,11 +110,12 @@ def scene_from_scenario(
         -1,
     )
     boxes[~valid[others]] = 0.0
-    line_world = reference_line(s.lane_graph, s.sdv_route or (), pose[:2], float(pose[2]))
+    route = s.sdv_route or ()
+    line_world = reference_line(s.lane_graph, route, pose[:2], float(pose[2]))
     line = torch.from_numpy(world_to_actor(line_world, pose))
     s0, d0 = project(line, torch.zeros(2, dtype=torch.float64))
     graph, signals = s.lane_graph, s.signal_states_at(time_index)
-    drivable = [seg.polygon for seg in graph.segments.values() if seg.lane_type in (LaneType.VEHICLE, LaneType.BUS)]
+    lanes = [seg for seg in graph.segments.values() if seg.lane_type in (LaneType.VEHICLE, LaneType.BUS)]
     return PlanningScene(
         scenario_id=s.scenario_id,
         time_index=int(time_index),
@@ -128,9 +132,27 @@ def scene_from_scenario(
         actor_boxes=torch.from_numpy(np.ascontiguousarray(boxes)),
         actor_valid=torch.from_numpy(valid[others]),
         present=torch.from_numpy(s.valid[others, time_index]),
-        drivable=torch.from_numpy(fill_polygons(drivable, pose, PLANNING_GRID).astype(bool)),
-        red=torch.from_numpy(lane_mask(graph, red_lanes(graph, signals), pose, PLANNING_GRID).astype(bool)),
+        drivable=torch.from_numpy(fill_polygons([seg.polygon for seg in lanes], pose, PLANNING_GRID).astype(bool)),
+        red=torch.from_numpy(
+            lane_mask(graph, _red_ahead(graph, signals, route, pose), pose, PLANNING_GRID).astype(bool)
+        ),
+        lane_distance=torch.from_numpy(
+            centerline_distance_field(graph, [seg.id for seg in lanes], pose, PLANNING_GRID)
+        ),
     )
+
+
+def _red_ahead(graph, signals, route, pose: np.ndarray) -> set[int]:
+    """The red lanes the SDV could enter next: those among the route chain's lanes, their neighbours and
+    the successors of both (crossing connectors of other approaches are not its to enter, and their red
+    must not stop it on its green)."""
+    chain = route_lanes_chain(graph, route, pose[:2], float(pose[2]))
+    near = set(chain)
+    for lane in chain:
+        seg = graph.segments[lane]
+        near |= {n for n in (seg.left_neighbor, seg.right_neighbor) if n is not None}
+    near |= {succ for lane in list(near) for succ in graph.segments[lane].successors}
+    return red_lanes(graph, signals) & near
 
 
 @dataclass

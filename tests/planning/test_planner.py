@@ -1,0 +1,94 @@
+"""The planner and the open-loop metrics on hand-made scenes whose safe plan is obvious."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from hand_maps import LANE_WIDTH, four_way_intersection, two_lane_road
+
+from rl_prior.data.scenario import SIGNAL_CODE
+from rl_prior.maps.lane_graph import SignalState
+from rl_prior.planning import Obstacles, plan_scene, scene_from_scenario
+from rl_prior.planning.metrics import plan_metrics
+
+from .scenes import STEPS, constant_velocity_scenario
+
+T0 = 20
+NO_FORECAST = (torch.zeros(0, dtype=torch.long), torch.zeros(50, 0, 11, 2), torch.zeros(0, 3))
+
+
+def road_scene(blockers: list[tuple[float, float]]):
+    """Two lanes along +x (lane 1 left at y = +1.75, lane 2 right at y = -1.75, 200 m); the SDV drives lane 2
+    at 10 m/s from x = 10; ``blockers`` are stopped cars at (x, y)."""
+    graph = two_lane_road("DASHED_WHITE", "DASHED_WHITE", length=200.0)
+    tracks = [((10.0 - 10.0 * T0 * 0.1, -LANE_WIDTH / 2), 0.0, 10.0)] + [((x, y), 0.0, 0.0) for x, y in blockers]
+    return scene_from_scenario(constant_velocity_scenario(graph, tracks, route=(2,)), T0)
+
+
+def test_the_planner_changes_lane_around_a_stopped_car() -> None:
+    scene = road_scene([(45.0, -LANE_WIDTH / 2)])
+    assert abs(scene.d0) < 1e-6 and scene.sdv_speed == 10.0
+    plan = plan_scene(scene, Obstacles.from_forecasts(scene, *NO_FORECAST))
+    keep_lane = int(torch.nonzero((plan.proposals.target_offset == 0) & (plan.proposals.target_speed >= 10)).min())
+    assert plan.terms[keep_lane, 0] == 1.0  # driving on hits the car
+    assert plan.chosen_terms()["collision"] == 0.0
+    assert float(plan.proposals.target_offset[plan.chosen]) == LANE_WIDTH  # into the free left lane
+    metrics = plan_metrics(scene, plan.xy, plan.heading)
+    assert metrics["collision"] == 0.0 and metrics["progress_5s"] > 40.0
+
+
+def test_the_planner_stops_when_both_lanes_are_blocked() -> None:
+    scene = road_scene([(45.0, -LANE_WIDTH / 2), (45.0, LANE_WIDTH / 2)])
+    plan = plan_scene(scene, Obstacles.from_forecasts(scene, *NO_FORECAST))
+    assert plan.chosen_terms()["collision"] == 0.0
+    front = plan.xy[:, 0] + scene.sdv_size[0] / 2
+    assert float(front.max()) < 45.0 - 4.5 / 2  # stops short of the cars' rear
+
+
+def test_forecast_samples_are_avoided_in_expectation() -> None:
+    """A car in the left lane forecast (by its samples) to stop in the SDV's lane ahead: half the samples
+    cut in, so driving on costs 0.5 expected collisions and the plan avoids them."""
+    graph = two_lane_road("DASHED_WHITE", "DASHED_WHITE", length=200.0)
+    tracks = [((10.0 - 10.0 * T0 * 0.1, -LANE_WIDTH / 2), 0.0, 10.0), ((30.0, LANE_WIDTH / 2), 0.0, 0.0)]
+    scene = scene_from_scenario(constant_velocity_scenario(graph, tracks, route=(2,)), T0)
+    samples = torch.zeros(50, 1, 11, 2)
+    samples[:25, 0, 2:, 1] = -LANE_WIDTH  # in the cut-in samples it is in the SDV's lane from 1 s on
+    pose = torch.tensor([[30.0, LANE_WIDTH / 2, 0.0]])
+    obstacles = Obstacles.from_forecasts(scene, torch.tensor([1]), samples, pose)
+    assert obstacles.forecast.tolist() == [True]
+    plan = plan_scene(scene, obstacles)
+    keep_lane = int(torch.nonzero((plan.proposals.target_offset == 0) & (plan.proposals.target_speed >= 10)).min())
+    assert math.isclose(float(plan.terms[keep_lane, 0]), 0.5)
+    assert plan.chosen_terms()["collision"] == 0.0
+
+
+def test_the_planner_stops_at_a_red_light_and_goes_on_green() -> None:
+    for state, stops in ((SignalState.RED, True), (SignalState.GREEN, False)):
+        graph, _ = four_way_intersection({})
+        codes = {k: np.full(STEPS, SIGNAL_CODE[state if k == 0 else SignalState.RED], dtype=np.int8) for k in range(4)}
+        # from the west on lane 1 (y = -1.75), 8 m/s, 22 m before its stop line at x = -10 at the prediction
+        sdv = ((-32.0 - 8.0 * T0 * 0.1, -LANE_WIDTH / 2), 0.0, 8.0)
+        scene = scene_from_scenario(
+            constant_velocity_scenario(graph, [sdv], route=(1, 2, 100), signal_states=codes), T0
+        )
+        plan = plan_scene(scene, Obstacles.from_forecasts(scene, *NO_FORECAST))
+        front = float((plan.xy[:, 0] + scene.sdv_size[0] / 2).max()) - 22.0  # relative to the stop line
+        assert (front < 0.0) is stops, (state, front)
+        assert plan.chosen_terms()["red_light"] == 0.0
+
+
+def test_open_loop_metrics_on_a_known_plan() -> None:
+    """The logged SDV itself as the plan: L2 at 5 s is 0, progress its 50 m, no lateral acceleration or jerk;
+    a car stopped on its path is a collision."""
+    scene = road_scene([])
+    heading = torch.zeros(11, dtype=torch.float64)
+    m = plan_metrics(scene, scene.sdv_logged, heading)
+    assert m["l2_5s"] == 0.0 and m["collision"] == 0.0
+    assert math.isclose(m["progress_5s"], 50.0, abs_tol=1e-6)
+    assert m["lateral_acceleration"] == 0.0 and m["jerk"] < 1e-9
+    blocked = road_scene([(45.0, -LANE_WIDTH / 2)])
+    assert plan_metrics(blocked, blocked.sdv_logged, heading)["collision"] == 1.0
+    shifted = plan_metrics(scene, scene.sdv_logged + torch.tensor([3.0, 4.0], dtype=torch.float64), heading)
+    assert math.isclose(shifted["l2_5s"], 5.0)
