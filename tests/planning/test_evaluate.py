@@ -90,3 +90,19 @@ def test_every_scene_is_planned_and_figures_are_written(scenario_samples, tmp_pa
     for path in paths:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
     assert plot_training_curves(tmp_path / "nothing", tmp_path / "none.png") is None
+
+
+def test_bad_violation_labels_are_named() -> None:
+    from dataclasses import replace
+
+    from hand_maps import two_lane_road
+
+    from rl_prior.data.scenario import DataFormatError
+
+    from .scenes import STEPS, constant_velocity_scenario
+
+    scenario = constant_velocity_scenario(two_lane_road("DASHED_WHITE", "DASHED_WHITE"), [((0.0, -1.75), 0.0, 5.0)])
+    with pytest.raises(DataFormatError, match="violations"):
+        replace(scenario, violations={"red_light": np.zeros((1, STEPS - 1), dtype=bool)})
+    with pytest.raises(DataFormatError, match="unknown violation kind"):
+        replace(scenario, violations={"speeding": np.zeros((1, STEPS), dtype=bool)})
