@@ -28,7 +28,7 @@ class ProposalConfig:
     """The proposal grid (module docstring)."""
 
     num_speeds: int = 20
-    max_speed: float = 16.0  # m/s, the fastest target (the SDV's own speed when it is faster)
+    max_speed: float = 14.0  # m/s (50 km/h, the simulator's speed limit), or the SDV's speed when faster
     speed_time_constant: float = 1.5  # s, tau
     num_offsets: int = 15
     max_offset: float = 3.5  # m: one lane width either side of the reference line

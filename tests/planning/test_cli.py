@@ -1,0 +1,51 @@
+"""``rl-prior evaluate`` end to end on two tiny trained runs: planning columns beside the forecasting ones in
+the Markdown and CSV tables, and the planning figures in the runs' folders."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from rl_prior.evaluate import main as evaluate_main
+from rl_prior.planning import PLANNING_COLUMNS
+from rl_prior.train import CONFIG_DIR, to_train_config
+from rl_prior.training.loop import train
+
+TINY = [
+    "data.num_scenarios=4",
+    "data.batch_size=32",
+    "data.workers=1",
+    "model.width=16",
+    "model.raster_depth=3",
+    "objective.estimator.num_samples=16",
+    "progress=false",
+    "threads=1",
+    "optim.steps=3",
+    "log_every=1",
+    "evaluate=false",
+]
+
+
+@pytest.mark.slow
+def test_evaluate_prints_and_writes_the_planning_columns(tmp_path) -> None:
+    runs = []
+    for experiment in ("reinforce_reach_route", "mtp_only"):
+        run = tmp_path / experiment
+        overrides = [*TINY, f"experiment={experiment}", f"data.cache_root={tmp_path / 'cache'}", f"run_dir={run}"]
+        with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+            train(to_train_config(compose("train", overrides=overrides)))
+        runs.append(str(run))
+    assert evaluate_main([*runs, "--out", str(tmp_path / "out"), "--samples", "8", "--figures", "0"]) == 0
+    with (tmp_path / "out" / "forecasting.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [r["model"] for r in rows] == ["reinforce_reach_route", "mtp_only"]
+    for column in PLANNING_COLUMNS[:5]:  # the open-loop metrics are defined on every planned scene
+        assert all(int(r[f"{column.header} n"]) > 0 for r in rows)
+        assert all(r[column.header] != "nan" for r in rows)
+    assert "collision 5s (%)" in (tmp_path / "out" / "forecasting.md").read_text()
+    assert (tmp_path / "out" / "plan_comparison.png").stat().st_size > 10_000
+    for run in runs:
+        assert (tmp_path / run / "figures" / "scene_forecasts.png").stat().st_size > 10_000
+        assert (tmp_path / run / "figures" / "training_curves.png").stat().st_size > 10_000
