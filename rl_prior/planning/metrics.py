@@ -6,7 +6,9 @@ is 5 s) and the scene's logged data:
 
 - collision: 1 when the SDV's box along the plan overlaps the ground-truth box of any other actor logged at
   the same time, at some ``t = 1 .. T-1`` (up to 5 s; ``rl_prior.planning.collision``), else 0; every actor
-  counts, whatever the planner saw of it. The table reports its mean over scenes, in %.
+  counts, whatever the planner saw of it. The table reports its mean over scenes, in %: the paper's
+  "% of time the SDV plan collides with any other traffic participant in the ground truth, for a future
+  horizon of 5 s", read as the share of plans (one per scene) that collide at some time up to 5 s.
 - L2 at 5 s: ``||x_{T-1} - x^logged_{T-1}||`` (m); defined when the SDV is logged at 5 s.
 - lateral acceleration: mean over ``t`` of ``|a_lat,t|`` (m/s^2) and jerk: mean of ``||j||`` (m/s^3), both as
   ``rl_prior.planning.kinematics`` defines them on the plan's waypoints.
