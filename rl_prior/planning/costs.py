@@ -9,7 +9,12 @@ present ``t = 0`` is where the SDV already is):
 - lateral acceleration: mean ``|a_lat|`` (``rl_prior.planning.kinematics``), m/s^2;
 - jerk: mean ``||j||``, m/s^3;
 - drivable area: the share of waypoints whose centre is off the vehicle lanes (or off ``PLANNING_GRID``);
-- lane: mean distance (m) of the waypoints to the nearest lane centerline (driving inside a lane, any lane);
+- wrong way: the share of waypoints whose centre is off the lanes ahead in the SDV's direction (an oncoming
+  lane, another approach's connector: drivable, but not the SDV's to drive);
+- lane: mean distance (m) of the waypoints to the nearest centerline of the lanes ahead in the SDV's
+  direction (driving inside a lane; an oncoming lane is not one);
+- solid line: 1 when the path of the box centre (each step cut in ``SOLID_SUBSTEPS``) meets a solid marking
+  after ``t = 0`` and did not start on one (crossing it is what the marking forbids);
 - route: mean ``|d_p(t)|`` (m), the offset from the route's reference line (staying on the route's lane);
 - red light: 1 when the front of the SDV's box (the middle of its front edge) is on a lane a red light
   governs at some waypoint and was not at ``t = 0`` (entering such a lane is what a red forbids: the
@@ -28,7 +33,19 @@ from rl_prior.planning.kinematics import jerk, lateral_acceleration
 from rl_prior.planning.proposals import Proposals
 from rl_prior.planning.scene import Obstacles, PlanningScene
 
-COST_TERMS = ("collision", "progress", "lateral_acceleration", "jerk", "drivable_area", "lane", "route", "red_light")
+COST_TERMS = (
+    "collision",
+    "progress",
+    "lateral_acceleration",
+    "jerk",
+    "drivable_area",
+    "wrong_way",
+    "lane",
+    "route",
+    "solid_line",
+    "red_light",
+)
+SOLID_SUBSTEPS = 8
 
 
 @dataclass(frozen=True)
@@ -40,8 +57,10 @@ class CostWeights:
     lateral_acceleration: float = 1.0
     jerk: float = 0.2
     drivable_area: float = 30.0
+    wrong_way: float = 30.0
     lane: float = 2.0
     route: float = 0.3
+    solid_line: float = 20.0
     red_light: float = 50.0
 
     def vector(self) -> Tensor:
@@ -60,24 +79,30 @@ def lookup(mask: Tensor, points: Tensor, grid) -> Tensor:
     return mask[row, col] & inside
 
 
-def map_costs(proposals: Proposals, scene: PlanningScene) -> tuple[Tensor, Tensor, Tensor]:
-    """``(drivable_area, lane, red_light)`` costs ``[P]`` (module docstring)."""
+def map_costs(proposals: Proposals, scene: PlanningScene) -> tuple[Tensor, ...]:
+    """``(drivable_area, wrong_way, lane, solid_line, red_light)`` costs ``[P]`` (module docstring)."""
     points = proposals.xy[:, 1:]
     off = (~lookup(scene.drivable, points, scene.grid)).to(torch.float64).mean(-1)
+    wrong = (~lookup(scene.ahead, points, scene.grid)).to(torch.float64).mean(-1)
     row, col, _ = scene.grid.pixel_index(points)
     lane = scene.lane_distance[row, col].to(torch.float64).mean(-1)
     h = proposals.heading
     front = proposals.xy + 0.5 * scene.sdv_size[0] * torch.stack([torch.cos(h), torch.sin(h)], -1)
     on_red = lookup(scene.red, front, scene.grid)
     red = (on_red[:, 1:].any(-1) & ~on_red[:, 0]).to(torch.float64)
-    return off, lane, red
+    frac = torch.arange(SOLID_SUBSTEPS, dtype=proposals.xy.dtype) / SOLID_SUBSTEPS
+    a, b = proposals.xy[:, :-1, None], proposals.xy[:, 1:, None]
+    path = (a + frac[:, None] * (b - a)).flatten(1, 2)  # [P, (T-1) * SOLID_SUBSTEPS, 2], from t = 0
+    on_solid = lookup(scene.solid, path, scene.grid)
+    solid = (on_solid[:, 1:].any(-1) & ~on_solid[:, 0]).to(torch.float64)
+    return off, wrong, lane, solid, red
 
 
 def cost_terms(proposals: Proposals, scene: PlanningScene, obstacles: Obstacles) -> tuple[Tensor, Tensor]:
     """``(terms [P, len(COST_TERMS)], collision_flags [P, S, A, T])`` of every proposal (module docstring)."""
     ego = proposals.boxes(*scene.sdv_size).to(torch.float32)
     flags = collision_flags(ego, obstacles.boxes.to(torch.float32), obstacles.valid)
-    drivable, lane, red = map_costs(proposals, scene)
+    drivable, wrong, lane, solid, red = map_costs(proposals, scene)
     terms = torch.stack(
         [
             collision_cost(flags),
@@ -85,8 +110,10 @@ def cost_terms(proposals: Proposals, scene: PlanningScene, obstacles: Obstacles)
             lateral_acceleration(proposals.xy, scene.dt).abs().mean(-1),
             jerk(proposals.xy, scene.dt).mean(-1),
             drivable,
+            wrong,
             lane,
             proposals.d[:, 1:].abs().mean(-1),
+            solid,
             red,
         ],
         -1,

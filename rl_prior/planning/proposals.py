@@ -6,7 +6,9 @@ forecasts' times ``t_k = k dt``, ``k = 0 .. T-1``:
 - speed relaxes from the SDV's speed ``v_0`` to the target ``v*`` with time constant ``tau``:
   ``v(t) = v* + (v_0 - v*) e^{-t/tau}``, so ``s(t) = s_0 + v* t + (v_0 - v*) tau (1 - e^{-t/tau})``;
 - the lateral offset moves from the SDV's ``d_0`` to the target ``d*`` along the quintic smoothstep
-  ``q(u) = 10u^3 - 15u^4 + 6u^5`` over ``lateral_time``: ``d(t) = d_0 + (d* - d_0) q(min(t / lateral_time, 1))``.
+  ``q(u) = 10u^3 - 15u^4 + 6u^5`` over the distance travelled, ``d = d_0 + (d* - d_0) q(min((s - s_0) / L, 1))``
+  with ``L = max(lateral_time v_0, min_lateral_distance)`` (a car does not slide sideways: a proposal that
+  brakes completes less of its lateral move).
 
 Targets: ``num_speeds`` speeds evenly from 0 to ``max(max_speed, v_0)`` and ``num_offsets`` offsets evenly in
 ``[-max_offset, max_offset]`` (0 included when the count is odd), every pair once (speed-major order).
@@ -32,7 +34,8 @@ class ProposalConfig:
     speed_time_constant: float = 1.5  # s, tau
     num_offsets: int = 15
     max_offset: float = 3.5  # m: one lane width either side of the reference line
-    lateral_time: float = 3.0  # s to reach the target offset
+    lateral_time: float = 3.0  # s to reach the target offset at the SDV's speed
+    min_lateral_distance: float = 15.0  # m travelled to reach it at the least
 
     @property
     def num_proposals(self) -> int:
@@ -64,11 +67,12 @@ def speed_profile_arc(v0: float, target: Tensor, times: Tensor, tau: float) -> T
     return v * t + (v0 - v) * tau * (1.0 - torch.exp(-t / tau))
 
 
-def lateral_profile(d0: float, target: Tensor, times: Tensor, lateral_time: float) -> Tensor:
-    """``d(t)`` ``[D, T]`` of the quintic smoothstep (module docstring)."""
-    u = (times / lateral_time).clamp(max=1.0)[None]
+def lateral_profile(d0: float, target: Tensor, travelled: Tensor, length: float) -> Tensor:
+    """``d`` ``[V, D, T]`` of the quintic smoothstep over the distance ``travelled [V, T]`` (module docstring)
+    for the targets ``target [D]`` over ``length`` metres."""
+    u = (travelled / length).clamp(max=1.0)[:, None, :]
     q = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
-    return d0 + (target[:, None] - d0) * q
+    return d0 + (target[None, :, None] - d0) * q
 
 
 def make_proposals(
@@ -80,11 +84,12 @@ def make_proposals(
     speeds = torch.linspace(0.0, max(config.max_speed, v0), config.num_speeds, dtype=dtype)
     offsets = torch.linspace(-config.max_offset, config.max_offset, config.num_offsets, dtype=dtype)
     times = times.to(dtype)
-    arc = s0 + speed_profile_arc(v0, speeds, times, config.speed_time_constant)  # [V, T]
-    lateral = lateral_profile(d0, offsets, times, config.lateral_time)  # [D, T]
+    travelled = speed_profile_arc(v0, speeds, times, config.speed_time_constant)  # [V, T]
+    length = max(config.lateral_time * v0, config.min_lateral_distance)
+    lateral = lateral_profile(d0, offsets, travelled, length)  # [V, D, T]
     V, D = len(speeds), len(offsets)
-    s = arc[:, None].expand(V, D, -1).reshape(V * D, -1)
-    d = lateral[None].expand(V, D, -1).reshape(V * D, -1)
+    s = (s0 + travelled)[:, None].expand(V, D, -1).reshape(V * D, -1)
+    d = lateral.reshape(V * D, -1)
     xy = frenet_to_xy(line, s, d)
     heading = headings_along(xy, torch.full((V * D,), heading0, dtype=dtype), min_step=0.05)
     return Proposals(

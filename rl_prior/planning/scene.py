@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import torch
 from torch import Tensor
@@ -22,7 +23,7 @@ from rl_prior.data.scenario import Scenario
 from rl_prior.geometry import actor_to_world, world_to_actor, wrap_angle
 from rl_prior.grid import RasterGrid
 from rl_prior.maps.lane_graph import LaneType
-from rl_prior.maps.raster import centerline_distance_field, fill_polygons, lane_mask
+from rl_prior.maps.raster import _SOLID, centerline_distance_field, draw_polylines, fill_polygons, lane_mask
 from rl_prior.maps.rules import red_lanes
 from rl_prior.planning.kinematics import headings_along
 from rl_prior.planning.reference import project, reference_line, route_lanes_chain
@@ -48,7 +49,10 @@ class PlanningScene:
         present: ``[A]`` logged at the prediction time.
         drivable, red: ``[X, Y]`` bool masks on ``grid`` (vehicle/bus lane surfaces; the lanes a red light
             forbids that the SDV could enter next, ``_red_ahead``).
-        lane_distance: ``[X, Y]`` float32, metres to the nearest vehicle/bus lane centerline.
+        lane_distance: ``[X, Y]`` float32, metres to the nearest centerline of the lanes ahead (``_lanes_ahead``:
+            the route chain's lanes, their neighbours in its direction, their successors).
+        solid: ``[X, Y]`` bool, the solid lane markings (any with a solid line), 3 pixels wide.
+        ahead: ``[X, Y]`` bool, the surface of the lanes ahead (``_lanes_ahead``).
     """
 
     scenario_id: str
@@ -69,6 +73,8 @@ class PlanningScene:
     drivable: Tensor
     red: Tensor
     lane_distance: Tensor
+    solid: Tensor
+    ahead: Tensor
     grid: RasterGrid = PLANNING_GRID
 
     @property
@@ -116,6 +122,15 @@ def scene_from_scenario(
     s0, d0 = project(line, torch.zeros(2, dtype=torch.float64))
     graph, signals = s.lane_graph, s.signal_states_at(time_index)
     lanes = [seg for seg in graph.segments.values() if seg.lane_type in (LaneType.VEHICLE, LaneType.BUS)]
+    ahead = _lanes_ahead(graph, route, pose)
+    solid = np.zeros(PLANNING_GRID.shape, dtype=np.uint8)
+    marks = [
+        (m, line)
+        for seg in lanes
+        for m, line in ((seg.left_mark, seg.left_boundary), (seg.right_mark, seg.right_boundary))
+    ]
+    draw_polylines([line for m, line in marks if m in _SOLID], pose, PLANNING_GRID, solid, 1)
+    solid = cv2.dilate(solid, np.ones((3, 3), np.uint8))  # a path stepping diagonally cannot slip through
     return PlanningScene(
         scenario_id=s.scenario_id,
         time_index=int(time_index),
@@ -133,26 +148,27 @@ def scene_from_scenario(
         actor_valid=torch.from_numpy(valid[others]),
         present=torch.from_numpy(s.valid[others, time_index]),
         drivable=torch.from_numpy(fill_polygons([seg.polygon for seg in lanes], pose, PLANNING_GRID).astype(bool)),
-        red=torch.from_numpy(
-            lane_mask(graph, _red_ahead(graph, signals, route, pose), pose, PLANNING_GRID).astype(bool)
-        ),
-        lane_distance=torch.from_numpy(
-            centerline_distance_field(graph, [seg.id for seg in lanes], pose, PLANNING_GRID)
-        ),
+        red=torch.from_numpy(lane_mask(graph, red_lanes(graph, signals) & ahead, pose, PLANNING_GRID).astype(bool)),
+        lane_distance=torch.from_numpy(centerline_distance_field(graph, sorted(ahead), pose, PLANNING_GRID)),
+        solid=torch.from_numpy(solid.astype(bool)),
+        ahead=torch.from_numpy(lane_mask(graph, ahead, pose, PLANNING_GRID).astype(bool)),
     )
 
 
-def _red_ahead(graph, signals, route, pose: np.ndarray) -> set[int]:
-    """The red lanes the SDV could enter next: those among the route chain's lanes, their neighbours and
-    the successors of both (crossing connectors of other approaches are not its to enter, and their red
-    must not stop it on its green)."""
+def _lanes_ahead(graph, route, pose: np.ndarray) -> set[int]:
+    """The lanes the SDV may drive next: the route chain's lanes, their neighbours in its direction (left and
+    right, repeatedly) and the successors of all of them. Oncoming lanes and the crossing connectors of other
+    approaches are not among them: driving there is not lane keeping, and their red must not stop the SDV on
+    its green."""
     chain = route_lanes_chain(graph, route, pose[:2], float(pose[2]))
-    near = set(chain)
-    for lane in chain:
-        seg = graph.segments[lane]
-        near |= {n for n in (seg.left_neighbor, seg.right_neighbor) if n is not None}
-    near |= {succ for lane in list(near) for succ in graph.segments[lane].successors}
-    return red_lanes(graph, signals) & near
+    near, todo = set(chain), list(chain)
+    while todo:
+        seg = graph.segments[todo.pop()]
+        for n in (seg.left_neighbor, seg.right_neighbor):
+            if n is not None and n in graph.segments and n not in near:
+                near.add(n)
+                todo.append(n)
+    return near | {succ for lane in near for succ in graph.segments[lane].successors if succ in graph.segments}
 
 
 @dataclass

@@ -63,5 +63,7 @@ def test_speed_and_lateral_profiles() -> None:
     arc = speed_profile_arc(8.0, torch.tensor([8.0, 0.0], dtype=torch.float64), times, 1.5)
     torch.testing.assert_close(arc[0], 8.0 * times)  # holding the speed
     torch.testing.assert_close(arc[1, -1], torch.tensor(8.0 * 1.5 * (1 - math.exp(-5 / 1.5)), dtype=torch.float64))
-    lat = lateral_profile(0.5, torch.tensor([3.5], dtype=torch.float64), times, 3.0)[0]
-    assert lat[0] == 0.5 and torch.all(lat[6:] == 3.5) and torch.all(torch.diff(lat) >= 0)
+    lat = lateral_profile(0.5, torch.tensor([3.5], dtype=torch.float64), arc, 24.0)  # [V=2, D=1, T]
+    done = arc[0] >= 24.0  # at 8 m/s the move is done after 24 m (3 s)
+    assert torch.all(lat[0, 0, done] == 3.5) and lat[0, 0, 0] == 0.5 and torch.all(torch.diff(lat[0, 0]) >= 0)
+    assert float(lat[1, 0, -1]) < 3.5  # braking to a stop covers 11.6 m: part of the move only
