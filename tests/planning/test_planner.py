@@ -11,6 +11,7 @@ from hand_maps import LANE_WIDTH, four_way_intersection, two_lane_road
 from rl_prior.data.scenario import SIGNAL_CODE
 from rl_prior.maps.lane_graph import SignalState
 from rl_prior.planning import Obstacles, plan_scene, scene_from_scenario
+from rl_prior.planning.costs import COST_TERMS
 from rl_prior.planning.metrics import plan_metrics
 
 from .scenes import STEPS, constant_velocity_scenario
@@ -19,10 +20,10 @@ T0 = 20
 NO_FORECAST = (torch.zeros(0, dtype=torch.long), torch.zeros(50, 0, 11, 2), torch.zeros(0, 3))
 
 
-def road_scene(blockers: list[tuple[float, float]]):
-    """Two lanes along +x (lane 1 left at y = +1.75, lane 2 right at y = -1.75, 200 m); the SDV drives lane 2
-    at 10 m/s from x = 10; ``blockers`` are stopped cars at (x, y)."""
-    graph = two_lane_road("DASHED_WHITE", "DASHED_WHITE", length=200.0)
+def road_scene(blockers: list[tuple[float, float]], divider: str = "DASHED_WHITE"):
+    """Two lanes along +x (lane 1 left at y = +1.75, lane 2 right at y = -1.75, 200 m) with ``divider``
+    between them; the SDV drives lane 2 at 10 m/s from x = 10; ``blockers`` are stopped cars at (x, y)."""
+    graph = two_lane_road(divider, divider, length=200.0)
     tracks = [((10.0 - 10.0 * T0 * 0.1, -LANE_WIDTH / 2), 0.0, 10.0)] + [((x, y), 0.0, 0.0) for x, y in blockers]
     return scene_from_scenario(constant_velocity_scenario(graph, tracks, route=(2,)), T0)
 
@@ -37,6 +38,17 @@ def test_the_planner_changes_lane_around_a_stopped_car() -> None:
     assert float(plan.proposals.target_offset[plan.chosen]) == LANE_WIDTH  # into the free left lane
     metrics = plan_metrics(scene, plan.xy, plan.heading)
     assert metrics["collision"] == 0.0 and metrics["progress_5s"] > 40.0
+
+
+def test_the_planner_does_not_cross_a_solid_line_around_a_stopped_car() -> None:
+    scene = road_scene([(45.0, -LANE_WIDTH / 2)], divider="SOLID_WHITE")
+    plan = plan_scene(scene, Obstacles.from_forecasts(scene, *NO_FORECAST))
+    assert plan.chosen_terms()["collision"] == 0.0 and plan.chosen_terms()["solid_line"] == 0.0
+    assert float(plan.proposals.d[plan.chosen].abs().max()) < 1.0
+    assert float((plan.xy[:, 0] + scene.sdv_size[0] / 2).max()) < 45.0 - 4.5 / 2  # it stops behind the car
+    lane_change = plan.proposals.target_offset == LANE_WIDTH
+    solid = COST_TERMS.index("solid_line")
+    assert bool((plan.terms[lane_change, solid] == 1.0).all())  # every move into the left lane crosses the line
 
 
 def test_the_planner_stops_when_both_lanes_are_blocked() -> None:
