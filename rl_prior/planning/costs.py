@@ -4,7 +4,9 @@ With forecast samples ``s = 1..S`` (equal weight ``1/S``, as in the paper) and t
 present ``t = 0`` is where the SDV already is):
 
 - collision: the expected number of actors hit, ``sum_a (1/S) sum_s [exists t: box_p(t) overlaps box_a^s(t)]``
-  (a ground-truth actor's S copies are equal, so it counts 0 or 1);
+  (a ground-truth actor's S copies are equal, so it counts 0 or 1), over the actors not following the SDV
+  (``Obstacles.follower``: one driving into it from behind is at fault, and fleeing it must not push the
+  SDV through a red light);
 - progress: ``-(s_p(T-1) - s_0)``, metres along the reference line (a reward, hence negative);
 - lateral acceleration: mean ``|a_lat|`` (``rl_prior.planning.kinematics``), m/s^2;
 - jerk: mean ``||j||``, m/s^3;
@@ -105,7 +107,7 @@ def cost_terms(proposals: Proposals, scene: PlanningScene, obstacles: Obstacles)
     drivable, wrong, lane, solid, red = map_costs(proposals, scene)
     terms = torch.stack(
         [
-            collision_cost(flags),
+            collision_cost(flags[:, :, ~obstacles.follower]),
             -(proposals.s[:, -1] - proposals.s[:, 0]),
             lateral_acceleration(proposals.xy, scene.dt).abs().mean(-1),
             jerk(proposals.xy, scene.dt).mean(-1),

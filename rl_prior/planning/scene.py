@@ -28,6 +28,8 @@ from rl_prior.maps.rules import red_lanes
 from rl_prior.planning.kinematics import headings_along
 from rl_prior.planning.reference import project, reference_line, route_lanes_chain
 
+FOLLOWER_BEHIND_M = 2.25  # half a car: a centre behind the SDV's rear
+FOLLOWER_LATERAL_M = 1.75  # half a lane
 PLANNING_GRID = RasterGrid(x_min=-40.0, x_max=120.0, y_min=-60.0, y_max=60.0, resolution=0.5)
 """SDV-frame extent of the drivable and red-light masks: 5 s at 24 m/s ahead."""
 
@@ -181,6 +183,13 @@ class Obstacles:
     valid: Tensor
     actor: Tensor
     forecast: Tensor
+
+    @property
+    def follower(self) -> Tensor:
+        """``[A']`` actors directly behind the SDV at ``t = 0``: centre behind its rear (``x < -2.25 m``) and
+        within half a lane of its axis (``|y| < 1.75 m``). They are not the planner's to avoid."""
+        x, y = self.boxes[0, :, 0, 0], self.boxes[0, :, 0, 1]
+        return (x < -FOLLOWER_BEHIND_M) & (y.abs() < FOLLOWER_LATERAL_M) & self.valid[0, :, 0]
 
     @classmethod
     def from_forecasts(cls, scene: PlanningScene, track: Tensor, samples: Tensor, world_pose: Tensor) -> Obstacles:

@@ -91,6 +91,20 @@ def test_the_planner_stops_at_a_red_light_and_goes_on_green() -> None:
         assert plan.chosen_terms()["red_light"] == 0.0
 
 
+def test_a_car_closing_in_from_behind_does_not_push_the_sdv_through_a_red() -> None:
+    graph, _ = four_way_intersection({})
+    codes = {k: np.full(STEPS, SIGNAL_CODE[SignalState.RED], dtype=np.int8) for k in range(4)}
+    sdv = ((-32.0 - 8.0 * T0 * 0.1, -LANE_WIDTH / 2), 0.0, 8.0)
+    follower = ((-42.0 - 14.0 * T0 * 0.1, -LANE_WIDTH / 2), 0.0, 14.0)  # 10 m behind, 6 m/s faster
+    scenario = constant_velocity_scenario(graph, [sdv, follower], route=(1, 2, 100), signal_states=codes)
+    scene = scene_from_scenario(scenario, T0)
+    obstacles = Obstacles.from_forecasts(scene, *NO_FORECAST)
+    assert obstacles.follower.tolist() == [True]
+    plan = plan_scene(scene, obstacles)
+    assert plan.chosen_terms()["red_light"] == 0.0
+    assert float((plan.xy[:, 0] + scene.sdv_size[0] / 2).max()) < 22.0  # stops before the line
+
+
 def test_open_loop_metrics_on_a_known_plan() -> None:
     """The logged SDV itself as the plan: L2 at 5 s is 0, progress its 50 m, no lateral acceleration or jerk;
     a car stopped on its path is a collision."""
