@@ -70,9 +70,11 @@ class CostWeights:
         return torch.tensor([values[t] for t in COST_TERMS], dtype=torch.float64)
 
 
-def collision_cost(flags: Tensor) -> Tensor:
-    """Expected actors hit ``[P]`` from ``collision_flags [P, S, A, T]`` (module docstring)."""
-    return flags[..., 1:].any(-1).to(torch.float64).mean(1).sum(-1)
+def collision_cost(flags: Tensor, counted: Tensor) -> Tensor:
+    """Expected actors hit ``[P]`` from ``collision_flags [P, S, A, T]``, over the actors ``counted [A]``
+    (module docstring)."""
+    hit = flags.view(torch.uint8)[..., 1:].amax(-1)  # [P, S, A]: any t >= 1 (a byte max beats a bool any)
+    return hit.to(torch.float32).mean(1).to(torch.float64) @ counted.to(torch.float64)
 
 
 def lookup(mask: Tensor, points: Tensor, grid) -> Tensor:
@@ -107,7 +109,7 @@ def cost_terms(proposals: Proposals, scene: PlanningScene, obstacles: Obstacles)
     drivable, wrong, lane, solid, red = map_costs(proposals, scene)
     terms = torch.stack(
         [
-            collision_cost(flags[:, :, ~obstacles.follower]),
+            collision_cost(flags, ~obstacles.follower),
             -(proposals.s[:, -1] - proposals.s[:, 0]),
             lateral_acceleration(proposals.xy, scene.dt).abs().mean(-1),
             jerk(proposals.xy, scene.dt).mean(-1),
