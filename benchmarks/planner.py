@@ -13,6 +13,7 @@ per-t noise). A second agreement figure covers random dense scenes (boxes scatte
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -70,14 +71,16 @@ def random_boxes(P: int, S: int, A: int, T: int, gen: torch.Generator) -> tuple[
     return ego, act
 
 
-def median_time(fn, repeats: int) -> float:
+def median_time(fn, repeats: int) -> tuple[float, float]:
+    """Median wall time and median process CPU time (all threads) of ``fn``, seconds."""
     fn()
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t)
-    return float(np.median(times))
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return float(np.median(wall)), float(np.median(cpu))
 
 
 def main() -> None:
@@ -92,13 +95,13 @@ def main() -> None:
     scene, obstacles = real_scene(args.actors, args.samples)
     proposals = make_scene_proposals(scene, config.proposals)
     P, (S, A, T) = proposals.xy.shape[0], obstacles.boxes.shape[:3]
-    plan_s = median_time(lambda: plan_scene(scene, obstacles, config), args.repeats)
+    plan_s, plan_cpu = median_time(lambda: plan_scene(scene, obstacles, config), args.repeats)
     ego = proposals.boxes(*scene.sdv_size).float()
     boxes = obstacles.boxes.float()
-    vec_s = median_time(lambda: collision_flags(ego, boxes, obstacles.valid), args.repeats)
-    t = time.perf_counter()
+    vec_s, vec_cpu = median_time(lambda: collision_flags(ego, boxes, obstacles.valid), args.repeats)
+    t, c = time.perf_counter(), time.process_time()
     reference = collision_flags_reference(ego, boxes, obstacles.valid)
-    ref_s = time.perf_counter() - t
+    ref_s, ref_cpu = time.perf_counter() - t, time.process_time() - c
     flags = cost_terms(proposals, scene, obstacles)[1]
     agree = float((flags == reference).double().mean())
     gen = torch.Generator().manual_seed(0)
@@ -109,17 +112,19 @@ def main() -> None:
         agree_random.append(float((f == r).double().mean()))
         pairs, hits = pairs + f.numel(), hits + int(r.sum())
     print(f"scene {scene.scenario_id}@{scene.time_index}: P={P} proposals x S={S} samples x A={A} actors x T={T}")
-    print(f"{args.threads} threads, median of {args.repeats}\n")
-    print("| figure | value | target |")
-    print("| --- | ---: | --- |")
-    print(f"| planner cost per scene, every term (`plan_scene`) | {plan_s * 1e3:.1f} ms | <= 100 ms |")
-    print(f"| collision checker alone, vectorised | {vec_s * 1e3:.1f} ms | |")
-    print(f"| collision checker, shapely brute force | {ref_s * 1e3:.0f} ms | |")
-    print(f"| speed-up of the planner cost over the shapely checker alone | {ref_s / plan_s:.1f}x | >= 20x |")
+    print(f"{args.threads} threads, median of {args.repeats}; load average {os.getloadavg()[0]:.1f}\n")
+    print("| figure | wall | process CPU | target |")
+    print("| --- | ---: | ---: | --- |")
+    print(f"| planner cost per scene, every term (`plan_scene`) | {plan_s * 1e3:.1f} ms | {plan_cpu * 1e3:.1f} ms "
+          "| <= 100 ms |")  # fmt: skip
+    print(f"| collision checker alone, vectorised | {vec_s * 1e3:.1f} ms | {vec_cpu * 1e3:.1f} ms | |")
+    print(f"| collision checker, shapely brute force | {ref_s * 1e3:.0f} ms | {ref_cpu * 1e3:.0f} ms | |")
+    print(f"| speed-up of the planner cost over the shapely checker alone | {ref_s / plan_s:.1f}x "
+          f"| {ref_cpu / plan_cpu:.1f}x | >= 20x |")  # fmt: skip
     print(f"| agreement with shapely, real scene ({int(reference.sum())} overlapping of {reference.numel()}) "
-          f"| {100 * agree:.4f} % | >= 99.9 % |")  # fmt: skip
+          f"| {100 * agree:.4f} % | | >= 99.9 % |")  # fmt: skip
     print(f"| agreement with shapely, 3 random dense scenes ({hits} overlapping of {pairs}) "
-          f"| {100 * min(agree_random):.4f} % (min) | >= 99.9 % |")  # fmt: skip
+          f"| {100 * min(agree_random):.4f} % (min) | | >= 99.9 % |")  # fmt: skip
 
 
 if __name__ == "__main__":
