@@ -28,7 +28,7 @@ from rl_prior.data import (
 from rl_prior.data.scenario import VEHICLE_TYPES, Scenario
 from rl_prior.data.sumo import SumoConfig
 from rl_prior.geometry import world_to_actor
-from rl_prior.grid import RasterGrid
+from rl_prior.grid import RasterGrid, flat_pixel_index
 from rl_prior.paths import av2_root
 
 CANDIDATES = {
@@ -56,7 +56,8 @@ def waypoints(scenarios: list[Scenario], config: SampleConfig) -> np.ndarray:
 
 
 def outside(points: np.ndarray, grid: RasterGrid) -> float:
-    return float((~grid.pixel_index(torch.from_numpy(points))[2]).float().mean())
+    _, in_extent = flat_pixel_index(torch.from_numpy(points)[None], grid)  # [N, 2] as one actor's T = N points
+    return float((~in_extent).float().mean())
 
 
 def main() -> None:

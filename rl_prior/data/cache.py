@@ -23,7 +23,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import torch
-from tensordict import TensorDict
+from tensordict import NestedKey, TensorDict
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
@@ -308,6 +308,10 @@ class SampleDataset(Dataset):
 
     def __getitem__(self, index):
         return self.samples[index]
+
+    def get(self, key: NestedKey) -> torch.Tensor:
+        """One field of every sample, ``[N, ...]`` (as a TensorDict's ``get``: provenance columns, for one)."""
+        return self.samples.get(key)
 
     def __getitems__(self, indices: list[int]) -> TensorDict:
         return self.samples[torch.as_tensor(indices, dtype=torch.long)]

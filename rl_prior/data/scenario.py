@@ -44,6 +44,9 @@ DEFAULT_BOX_SIZE: dict[ActorType, tuple[float, float]] = {
     ActorType.UNKNOWN: (1.0, 1.0),
 }
 
+# Labelled rule violations: crossing a stop line on red, changing lane across a solid line.
+VIOLATION_KINDS: tuple[str, ...] = ("red_light", "solid_line")
+
 # Signal states are stored as int8 codes: the index in this tuple.
 SIGNAL_CODES: tuple[SignalState, ...] = (
     SignalState.UNKNOWN,
@@ -80,8 +83,9 @@ class Scenario:
             None (the route is then derived from the SDV's logged future).
         path: the file or directory it was read from ("" for the simulator).
         track_labels: per-track labels ``[A]`` a simulator knows and real logs do not, e.g. the SUMO source's
-            ``"red_light_runner"`` / ``"solid_line_crosser"`` (the vehicle's disposition) and
-            ``"ran_red_light"`` / ``"crossed_solid_line"`` (it did so within the scenario); empty for AV2.
+            ``"red_light_runner"`` / ``"solid_line_crosser"`` (the vehicle's disposition); empty for AV2.
+        violations: rule violations the source labels (the simulator): kind (``VIOLATION_KINDS``) ->
+            ``[A, T]`` bool, True at the step a track commits one; empty when the source has no labels.
     """
 
     scenario_id: str
@@ -104,6 +108,7 @@ class Scenario:
     sdv_route: tuple[int, ...] | None = None
     path: str = ""
     track_labels: dict[str, np.ndarray] = field(default_factory=dict)
+    violations: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         where = f"scenario {self.source}/{self.scenario_id}"
@@ -137,6 +142,11 @@ class Scenario:
         for name, labels in self.track_labels.items():
             if labels.shape != (a,):
                 raise DataFormatError(f"{where}: track label {name!r} has shape {labels.shape}, expected ({a},)")
+        for kind, steps in self.violations.items():
+            if kind not in VIOLATION_KINDS:
+                raise DataFormatError(f"{where}: unknown violation kind {kind!r}; known: {VIOLATION_KINDS}")
+            if steps.shape != (a, t) or steps.dtype != np.bool_:
+                raise DataFormatError(f"{where}: violations[{kind!r}] must be bool ({a}, {t}), got {steps.shape}")
         if self.observed_steps is None:
             self.observed_steps = t
         if not 0 < self.observed_steps <= t:

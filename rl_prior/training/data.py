@@ -38,6 +38,15 @@ def sample_config(cfg: TrainConfig) -> SampleConfig:
     )
 
 
+def scenario_source(cfg: TrainConfig) -> ScenarioSource:
+    """The run's scenarios: the configured source (a full AV2 download: only the configured splits)."""
+    d = cfg.data
+    splits = {"splits": tuple(d.splits)} if d.splits else {}
+    return ScenarioSource(
+        kind=d.source, root=d.root, num_scenarios=d.num_scenarios, seed=d.scenario_seed, sumo=d.sumo, **splits
+    )
+
+
 def build_data(cfg: TrainConfig, progress: bool = True) -> RunData:
     """Build (or reuse) the sample cache of the configured source and split it by scenario.
 
@@ -45,10 +54,7 @@ def build_data(cfg: TrainConfig, progress: bool = True) -> RunData:
     compactly (an ``int8`` raster, for one); only the integer provenance is read column-wise, for the split.
     """
     d = cfg.data
-    splits = {"splits": tuple(d.splits)} if d.splits else {}  # a full AV2 download: read only those
-    source = ScenarioSource(
-        kind=d.source, root=d.root, num_scenarios=d.num_scenarios, seed=d.scenario_seed, sumo=d.sumo, **splits
-    )
+    source = scenario_source(cfg)
     config = sample_config(cfg)
     info = build_cache(source, config, mode="train", cache_root=d.cache_root, workers=d.workers, progress=progress)
     dataset = SampleDataset(info.path)

@@ -69,7 +69,8 @@ def test_scenarios_are_av2_like():
         assert s.valid[s.sdv_index].all() and s.actor_types[s.sdv_index] in VEHICLE_TYPES
         assert not s.track_labels["red_light_runner"][0] and not s.track_labels["solid_line_crosser"][0]
         assert any(s.lane_graph.segments[lane].is_intersection for lane in s.sdv_route)
-        assert set(s.track_labels) >= {"red_light_runner", "solid_line_crosser", "ran_red_light"}
+        assert set(s.track_labels) >= {"red_light_runner", "solid_line_crosser"}
+        assert set(s.violations) == {"red_light", "solid_line"}
         assert set(s.signal_states) == set(s.lane_graph.signals)
     for w in range(3):
         ids = [t for s in scenarios[4 * w : 4 * w + 4] for t in s.track_ids]
@@ -144,5 +145,6 @@ def test_no_violators_configured_none_labelled_none_seen():
     assert result.counts["runners"] == result.counts["crossers"] == 0
     assert result.counts["faced_red"] > 0 and result.counts["entered_solid"] > 0
     for s in [s for s in result.scenarios if isinstance(s, Scenario)]:
-        for k in ("red_light_runner", "solid_line_crosser", "ran_red_light", "crossed_solid_line"):
+        for k in ("red_light_runner", "solid_line_crosser"):
             assert not s.track_labels[k].any()
+        assert not any(steps.any() for steps in s.violations.values())

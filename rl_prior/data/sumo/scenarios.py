@@ -26,7 +26,9 @@ from rl_prior.maps.lane_graph import SignalState
 FACED_RED_M = 12.0
 APPROACH_RED_M = 30.0  # "approaching a red light": within this of the stop line of a red link it takes
 RED = SIGNAL_CODE[SignalState.RED]
-LABELS = ("red_light_runner", "solid_line_crosser", "ran_red_light", "crossed_solid_line", "faced_red_light")
+LABELS = ("red_light_runner", "solid_line_crosser", "faced_red_light")  # per track: Scenario.track_labels
+# events that are rule violations, per step: Scenario.violations (kind as rl_prior.data.scenario.VIOLATION_KINDS)
+VIOLATION_EVENTS = {"ran_red_light": "red_light", "crossed_solid_line": "solid_line"}
 STEP_EVENTS = ("approaching_red",)  # per step, not a track label: returned beside the scenarios
 
 
@@ -293,6 +295,7 @@ def _scenario(
     types = np.zeros(a, np.int8)
     labels = {k: np.zeros(a, bool) for k in LABELS}
     steps_of = {k: np.zeros((a, length), bool) for k in STEP_EVENTS}
+    violations = {v: np.zeros((a, length), bool) for v in VIOLATION_EVENTS.values()}
     lanes_of_sdv: list[int] = []
     for r, i in enumerate(rows):
         t = rec.tracks[i]
@@ -310,6 +313,8 @@ def _scenario(
         for k, ev in events[i].items():
             if k in STEP_EVENTS:
                 steps_of[k][r, dst] = ev[src]
+            elif k in VIOLATION_EVENTS:
+                violations[VIOLATION_EVENTS[k]][r, dst] = ev[src]
             else:
                 labels[k][r] = bool(ev[src].any())
         if i == sdv:
@@ -334,4 +339,5 @@ def _scenario(
         signal_states=signals,
         sdv_route=tuple(lanes_of_sdv),
         track_labels=labels,
+        violations=violations,
     )

@@ -1,0 +1,102 @@
+"""The planner's proposals: a grid of target-speed profiles x lateral offsets along the reference line.
+
+Each proposal is a Frenet trajectory on the reference line (``rl_prior.planning.reference``) at the
+forecasts' times ``t_k = k dt``, ``k = 0 .. T-1``:
+
+- speed relaxes from the SDV's speed ``v_0`` to the target ``v*`` with time constant ``tau``:
+  ``v(t) = v* + (v_0 - v*) e^{-t/tau}``, so ``s(t) = s_0 + v* t + (v_0 - v*) tau (1 - e^{-t/tau})``;
+- the lateral offset moves from the SDV's ``d_0`` to the target ``d*`` along the quintic smoothstep
+  ``q(u) = 10u^3 - 15u^4 + 6u^5`` over the distance travelled, ``d = d_0 + (d* - d_0) q(min((s - s_0) / L, 1))``
+  with ``L = max(lateral_time v_0, min_lateral_distance)`` (a car does not slide sideways: a proposal that
+  brakes completes less of its lateral move).
+
+Targets: ``num_speeds`` speeds evenly from 0 to ``max(max_speed, v_0)`` and ``num_offsets`` offsets evenly in
+``[-max_offset, max_offset]`` (0 included when the count is odd), every pair once (speed-major order).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from rl_prior.planning.kinematics import headings_along
+from rl_prior.planning.reference import frenet_to_xy
+
+
+@dataclass(frozen=True)
+class ProposalConfig:
+    """The proposal grid (module docstring)."""
+
+    num_speeds: int = 20
+    max_speed: float = 14.0  # m/s (50 km/h, the simulator's speed limit), or the SDV's speed when faster
+    speed_time_constant: float = 1.5  # s, tau
+    num_offsets: int = 15
+    max_offset: float = 3.5  # m: one lane width either side of the reference line
+    lateral_time: float = 3.0  # s to reach the target offset at the SDV's speed
+    min_lateral_distance: float = 15.0  # m travelled to reach it at the least
+
+    @property
+    def num_proposals(self) -> int:
+        return self.num_speeds * self.num_offsets
+
+
+@dataclass
+class Proposals:
+    """``P`` proposals over ``T`` times: Frenet ``s, d [P, T]``, boxes' centres ``xy [P, T, 2]`` and
+    ``heading [P, T]`` (the frame of the reference line), targets ``target_speed, target_offset [P]``."""
+
+    s: Tensor
+    d: Tensor
+    xy: Tensor
+    heading: Tensor
+    target_speed: Tensor
+    target_offset: Tensor
+
+    def boxes(self, length: float, width: float) -> Tensor:
+        """The SDV's box ``[P, T, 5]`` along each proposal."""
+        size = self.xy.new_tensor([length, width]).expand(*self.heading.shape, 2)
+        return torch.cat([self.xy, self.heading[..., None], size], -1)
+
+
+def speed_profile_arc(v0: float, target: Tensor, times: Tensor, tau: float) -> Tensor:
+    """``s(t) - s_0`` ``[V, T]`` of the exponential speed relaxation (module docstring)."""
+    t = times[None]
+    v = target[:, None]
+    return v * t + (v0 - v) * tau * (1.0 - torch.exp(-t / tau))
+
+
+def lateral_profile(d0: float, target: Tensor, travelled: Tensor, length: float) -> Tensor:
+    """``d`` ``[V, D, T]`` of the quintic smoothstep over the distance ``travelled [V, T]`` (module docstring)
+    for the targets ``target [D]`` over ``length`` metres."""
+    u = (travelled / length).clamp(max=1.0)[:, None, :]
+    q = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+    return d0 + (target[None, :, None] - d0) * q
+
+
+def make_proposals(
+    line: Tensor, s0: float, d0: float, v0: float, heading0: float, times: Tensor, config: ProposalConfig
+) -> Proposals:
+    """The grid of proposals on ``line [N, 2]`` from the SDV's Frenet state ``(s0, d0)``, speed ``v0`` and
+    heading ``heading0`` (held while a proposal stands still)."""
+    dtype = line.dtype
+    speeds = torch.linspace(0.0, max(config.max_speed, v0), config.num_speeds, dtype=dtype)
+    offsets = torch.linspace(-config.max_offset, config.max_offset, config.num_offsets, dtype=dtype)
+    times = times.to(dtype)
+    travelled = speed_profile_arc(v0, speeds, times, config.speed_time_constant)  # [V, T]
+    length = max(config.lateral_time * v0, config.min_lateral_distance)
+    lateral = lateral_profile(d0, offsets, travelled, length)  # [V, D, T]
+    V, D = len(speeds), len(offsets)
+    s = (s0 + travelled)[:, None].expand(V, D, -1).reshape(V * D, -1)
+    d = lateral.reshape(V * D, -1)
+    xy = frenet_to_xy(line, s, d)
+    heading = headings_along(xy, torch.full((V * D,), heading0, dtype=dtype), min_step=0.05)
+    return Proposals(
+        s=s,
+        d=d,
+        xy=xy,
+        heading=heading,
+        target_speed=speeds[:, None].expand(V, D).reshape(-1),
+        target_offset=offsets[None].expand(V, D).reshape(-1),
+    )
