@@ -21,9 +21,11 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
 from pathlib import Path
+from typing import Any
 
 import torch
-from tensordict import NestedKey, TensorDict
+from tensordict import NestedKey, TensorDict, TensorDictBase
+from torch import Tensor
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
@@ -219,7 +221,17 @@ def build_cache(
     return CacheInfo(path, key, manifest["num_samples"], True, manifest)
 
 
-def _build(source, config, mode, prior_factory, raster_fn, items, path, workers, progress) -> dict:
+def _build(
+    source: ScenarioSource,
+    config: SampleConfig,
+    mode: str,
+    prior_factory: PriorFactory,
+    raster_fn: RasterFn,
+    items: list[str | int],
+    path: Path,
+    workers: int,
+    progress: bool,
+) -> dict:
     """Samples of every item into ``path``: the dense part memory-mapped, the map planes as blobs."""
     start = time.perf_counter()
     jobs = [(i, item, source, config, mode, prior_factory, raster_fn) for i, item in enumerate(items)]
@@ -306,7 +318,7 @@ class SampleDataset(Dataset):
     def __len__(self) -> int:
         return len(self.samples)
 
-    def __getitem__(self, index):
+    def __getitem__(self, index: int | slice | Tensor) -> TensorDictBase:
         return self.samples[index]
 
     def get(self, key: NestedKey) -> torch.Tensor:
@@ -321,6 +333,6 @@ def _batch_as_is(batch: TensorDict) -> TensorDict:
     return batch
 
 
-def sample_loader(dataset: SampleDataset, batch_size: int, *, shuffle: bool = True, **kwargs) -> DataLoader:
+def sample_loader(dataset: SampleDataset, batch_size: int, *, shuffle: bool = True, **kwargs: Any) -> DataLoader:
     """A ``DataLoader`` yielding batched TensorDicts ``[batch_size]`` (one gather per batch, no collation)."""
     return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, collate_fn=_batch_as_is, **kwargs)

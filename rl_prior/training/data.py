@@ -58,13 +58,13 @@ def build_data(cfg: TrainConfig, progress: bool = True) -> RunData:
     config = sample_config(cfg)
     info = build_cache(source, config, mode="train", cache_root=d.cache_root, workers=d.workers, progress=progress)
     dataset = SampleDataset(info.path)
-    scenario = dataset.samples.get(keys.SCENARIO_INDEX)
+    scenario = dataset.get(keys.SCENARIO_INDEX)
     train_index, val_index, _ = split_samples(scenario, info.manifest["items"], d.splits, d.val_fraction, cfg.seed)
     return RunData(
         samples=dataset,
         train_index=train_index,
         val_index=val_index,
-        scene_of=scene_ids(scenario, dataset.samples.get(keys.TIME_INDEX)),
+        scene_of=scene_ids(scenario, dataset.get(keys.TIME_INDEX)),
         cache_path=str(info.path),
         grid=config.grid,
     )
