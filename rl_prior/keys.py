@@ -26,6 +26,8 @@ NEIGHBOURS = (CONTEXT, "neighbours")  # [B, N, H, F] past states of nearby actor
 NEIGHBOURS_VALID = (CONTEXT, "neighbours_valid")  # [B, N, H] bool
 NEIGHBOURS_TYPE = (CONTEXT, "neighbours_type")  # [B, N] int64 rl_prior.data.ActorType, -1 for padding
 RASTER = (CONTEXT, "raster")  # [B, C, X, Y] map input channels
+LANE_PATH = (CONTEXT, "lane_path")  # [B, N, 2] centerline ahead along the most likely lanes (rl_prior.maps.lane_path)
+LANE_PATH_VALID = (CONTEXT, "lane_path_valid")  # [B] bool: False = no associated lane (path all zeros)
 
 # prior (reward input, actor frame)
 REACHABLE_MASK = (PRIOR, "reachable_mask")  # [B, X, Y] bool: reachable lanes

@@ -117,6 +117,11 @@ EXPECTED = {
     "min_ade/left": 0.0,
     "min_ade/right": 0.5,
     "min_ade/all": (1 / 6 + 0 + 1 / 2 + 0) / 4,
+    # point forecast = the one mode's mean = gt + the NLL offset: actor 0 is 1 m off at every waypoint
+    "point_ade/straight": (1.0 + 0) / 2,
+    "point_ade/left": 0.0,
+    "point_ade/right": 0.0,
+    "point_ade/all": 1.0 / 4,
     "min_fde/straight": (0.5 + 0) / 2,
     "min_fde/left": 0.0,
     "min_fde/all": (0.5 + 0 + 0) / 3,  # actors 0, 1, 3
@@ -294,6 +299,30 @@ def test_without_distribution_counts_the_batch_and_reports_no_nll() -> None:
     assert result["count/batches_without_dist"] == 1
     assert result["count/nll_waypoint/all"] == 0 and "nll_waypoint/all" not in result
     assert result["mean_ade/all"] == pytest.approx(EXPECTED["mean_ade/all"])
+    assert result["count/point_ade/all"] == 0 and "point_ade/all" not in result  # no mixture, no point forecast
+
+
+def test_point_forecast_is_the_most_likely_modes_mean_or_the_one_given() -> None:
+    """Two modes: mode 0 on the ground truth, mode 1 (more likely) 2 m to the left of it at every waypoint:
+    the point ADE is 2 (mode 1's mean), whatever the samples; an explicit ``point`` replaces it."""
+    samples, _, batch = hand_batch(ACTORS[:4])
+    future = torch.nan_to_num(batch.get(keys.FUTURE))
+    b, t = future.shape[:2]
+    loc = torch.stack([future, future + torch.tensor([0.0, 2.0])], 1)
+    dist = TrajectoryMixture(torch.tensor([[0.0, 1.0]] * b), loc, torch.eye(2).expand(b, 2, t, 2, 2))
+    metrics = ForecastMetrics(GRID)
+    metrics.update(samples, dist, batch)
+    result = metrics.compute()
+    assert result["point_ade/all"] == pytest.approx(2.0, rel=1e-12)
+    assert result["count/point_ade/all"] == 4 and result["count/point_ade/straight"] == 2
+    assert result["mean_ade/all"] == pytest.approx(EXPECTED["mean_ade/all"])  # the samples are unchanged
+    metrics.reset()
+    metrics.update(samples, None, batch, point=future)  # the ground truth itself: 0
+    assert metrics.compute()["point_ade/all"] == 0.0
+    with pytest.raises(ValueError, match=r"point must be \[B=4, T=3, 2\]"):
+        metrics.update(samples, None, batch, point=future[:, :2])
+    with pytest.raises(ValueError, match="non-finite point forecast"):
+        metrics.update(samples, None, batch, point=torch.full_like(future, NAN))
 
 
 def _with(batch: TensorDict, key, value) -> TensorDict:

@@ -39,7 +39,7 @@ from rl_prior.data.sources import ScenarioSource
 from rl_prior.paths import REPO_ROOT
 
 log = logging.getLogger(__name__)
-CACHE_FORMAT = 1  # bump when the sample layout changes
+CACHE_FORMAT = 2  # bump when the sample layout changes (2: the lane-following path)
 MANIFEST = "manifest.json"
 
 

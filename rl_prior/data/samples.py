@@ -3,9 +3,10 @@
 A sample (keys in ``rl_prior.keys``) holds the actor's history and its neighbours' (``HISTORY_FEATURES``), the
 map input raster and the prior masks on a ``RasterGrid``, the logged future at ``waypoint_dt`` steps with
 validity, the action label (``rl_prior.data.actions``), the world pose and the indices of scenario, track and
-time. Eligible: a vehicle (``VEHICLE_TYPES``) valid at the prediction time with at least
-``min_history_steps`` logged history steps, moving or not; for training also at least one logged waypoint
-after the prediction time.
+time, and the lane-following path ahead (``rl_prior.maps.lane_path``; all zeros and ``LANE_PATH_VALID``
+False, counted in ``SampleCounts.no_lane_path``, when the actor has no associated lane). Eligible: a vehicle
+(``VEHICLE_TYPES``) valid at the prediction time with at least ``min_history_steps`` logged history steps,
+moving or not; for training also at least one logged waypoint after the prediction time.
 
 The map priors and the input raster are injected (``PriorFactory``, ``RasterFn``): the defaults call
 ``rl_prior.maps.priors.ScenarioPriors`` and ``rl_prior.maps.raster.input_raster``.
@@ -27,6 +28,7 @@ from rl_prior.data.scenario import VEHICLE_TYPES, ActorType, Scenario
 from rl_prior.geometry import world_to_actor, wrap_angle
 from rl_prior.grid import RasterGrid
 from rl_prior.maps.lane_graph import LaneGraph, SignalState
+from rl_prior.maps.lane_path import LanePathConfig
 
 HISTORY_FEATURES: tuple[str, ...] = ("x", "y", "cos_heading", "sin_heading", "vx", "vy", "length", "width")
 """Per-step features of ``HISTORY`` and ``NEIGHBOURS`` in the sampled actor's frame (m, m/s); 0 if invalid."""
@@ -53,6 +55,7 @@ class ActorState:
     length: float
     width: float
     speed: float
+    yaw_rate: float = 0.0  # rad/s over the last second of history (0 without one)
 
 
 @dataclass(frozen=True)
@@ -64,6 +67,7 @@ class PriorMasks:
     route: np.ndarray
     centerline_distance: np.ndarray | None = None
     reachable_distance: np.ndarray | None = None
+    lane_path: np.ndarray | None = None  # [N, 2] float, actor frame (rl_prior.maps.lane_path); None: no lane
 
 
 class PriorFactory(Protocol):
@@ -101,8 +105,10 @@ def map_prior_factory(
     distance_fields: bool = False,
 ) -> Callable[[ActorState], PriorMasks]:
     """The default ``PriorFactory``: ``rl_prior.maps.priors.ScenarioPriors`` (traffic rules, lane association,
-    reachable lanes, SDV route, rasterised on ``grid``; the relaxations' distance fields when asked)."""
+    reachable lanes, SDV route, rasterised on ``grid``; the relaxations' distance fields when asked) and the
+    lane-following path (``rl_prior.maps.lane_path``, ``speed * horizon + margin`` long)."""
     try:
+        from rl_prior.maps.lane_path import lane_following_path
         from rl_prior.maps.priors import MapPriorConfig, ScenarioPriors
     except ImportError as err:
         raise MapPriorsUnavailableError(
@@ -121,9 +127,17 @@ def map_prior_factory(
         config=MapPriorConfig(grid=grid, distance_fields=distance_fields),
     )
 
+    path_config = LanePathConfig()
+
     def actor_masks(actor: ActorState) -> PriorMasks:
         p = scene.actor(actor.position, actor.heading, actor.length, actor.width, actor.speed)
-        return PriorMasks(p.reachable_mask, p.route_mask, p.centerline_distance, p.reachable_distance)
+        length = actor.speed * scene.config.reachability.horizon_s + path_config.margin_m
+        path = lane_following_path(
+            graph, scene.edges, p.association.lanes, actor.position, actor.heading, actor.speed, actor.yaw_rate, length
+        )
+        pose = np.array([*actor.position, actor.heading])
+        path = None if path is None else world_to_actor(path, pose)
+        return PriorMasks(p.reachable_mask, p.route_mask, p.centerline_distance, p.reachable_distance, path)
 
     return actor_masks
 
@@ -173,6 +187,7 @@ class SampleCounts:
     samples: int = 0
     skipped_no_future: int = 0  # test-split (observed-only) scenarios skipped in training mode
     scenarios_without_samples: int = 0
+    no_lane_path: int = 0  # samples whose actor has no associated lane (lane path zeros, marked invalid)
 
     def add(self, other: SampleCounts) -> None:
         for name in self.__dataclass_fields__:
@@ -296,6 +311,8 @@ def build_samples(
     # map priors and raster, written into the batch: one producer per (scenario, t0), one call per actor
     reach = np.zeros((b, *grid.shape), dtype=bool)
     route = np.zeros_like(reach)
+    lane_path: np.ndarray | None = None  # [b, N, 2], allocated at the first actor with a path
+    lane_path_valid = np.zeros(b, dtype=bool)
     field_keys = (keys.CENTERLINE_DISTANCE, keys.REACHABLE_DISTANCE) if config.distance_fields else ()
     fields = {k: torch.empty((b, *grid.shape), dtype=torch.float16) for k in field_keys}
     raster: torch.Tensor | None = None
@@ -310,6 +327,10 @@ def build_samples(
             actor = _actor_state(s, r, t0)
             m = masks_of(actor)
             reach[i], route[i] = m.reachable, m.route
+            if m.lane_path is not None:
+                if lane_path is None:
+                    lane_path = np.zeros((b, *m.lane_path.shape), dtype=np.float32)
+                lane_path[i], lane_path_valid[i] = m.lane_path, True
             if fields:
                 fields[keys.CENTERLINE_DISTANCE][i].copy_(torch.from_numpy(m.centerline_distance))
                 fields[keys.REACHABLE_DISTANCE][i].copy_(torch.from_numpy(m.reachable_distance))
@@ -343,7 +364,12 @@ def build_samples(
         batch_size=[b],
     )
     out.update(fields)
+    if lane_path is None:  # no actor has a lane (or the factory computes no paths): the same keys, all invalid
+        lane_path = np.zeros((b, LanePathConfig.num_points, 2), dtype=np.float32)
+    out.set(keys.LANE_PATH, torch.from_numpy(lane_path))
+    out.set(keys.LANE_PATH_VALID, torch.from_numpy(lane_path_valid))
     counts.samples = b
+    counts.no_lane_path = int((~lane_path_valid).sum())
     return out, counts
 
 
@@ -375,6 +401,16 @@ def _neighbours(
     return feats, valid, np.where(ok, s.actor_types[nb_rows], -1).astype(np.int64)
 
 
+def _yaw_rate(s: Scenario, row: int, t: int, window_s: float = 1.0) -> float:
+    """Heading change per second from the earliest valid step within ``window_s`` before ``t`` (0 if none)."""
+    first = max(0, t - int(round(window_s / s.dt)))
+    past = np.flatnonzero(s.valid[row, first:t])
+    if len(past) == 0:
+        return 0.0
+    k = first + int(past[0])
+    return float(wrap_angle(s.headings[row, t] - s.headings[row, k])) / ((t - k) * s.dt)
+
+
 def _actor_state(s: Scenario, row: int, t: int) -> ActorState:
     return ActorState(
         position=s.positions[row, t].copy(),
@@ -382,4 +418,5 @@ def _actor_state(s: Scenario, row: int, t: int) -> ActorState:
         length=float(s.box_sizes[row, 0]),
         width=float(s.box_sizes[row, 1]),
         speed=float(np.linalg.norm(s.velocities[row, t])),
+        yaw_rate=_yaw_rate(s, row, t),
     )

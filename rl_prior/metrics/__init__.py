@@ -14,7 +14,15 @@ from rl_prior.metrics.forecasting import (
     evaluation_samples,
     per_actor_metrics,
 )
-from rl_prior.metrics.table import DEFAULT_COLUMNS, EXTRA_COLUMNS, TABLE1_COLUMNS, Column, format_table, write_table
+from rl_prior.metrics.table import (
+    DEFAULT_COLUMNS,
+    EXTRA_COLUMNS,
+    POINT_COLUMNS,
+    TABLE1_COLUMNS,
+    Column,
+    format_table,
+    write_table,
+)
 
 __all__ = [
     "CELLS",
@@ -22,6 +30,7 @@ __all__ = [
     "EXTRA_COLUMNS",
     "METRICS",
     "NUM_EVAL_SAMPLES",
+    "POINT_COLUMNS",
     "TABLE1_COLUMNS",
     "Column",
     "ForecastMetrics",

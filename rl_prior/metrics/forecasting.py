@@ -8,6 +8,11 @@ future ``y^gt_t``, validity ``v_t`` (t = 0..T-1, so t = T-1 is the 5 s waypoint)
 - ``ADE_s = sum_t v_t ||y^s_t - y^gt_t|| / sum_t v_t``: average displacement over the *valid* waypoints.
 - meanADE ``= (1/S) sum_s ADE_s`` (precision: every unrealistic sample raises it).
 - minADE ``= min_s ADE_s`` (recall: only the best sample counts).
+- point-forecast ADE (``point_ade``) ``= sum_t v_t ||mu^{k*}_t - y^gt_t|| / sum_t v_t`` with
+  ``k* = argmax_k logits_k``: the ADE of one trajectory, the mean of the most likely mode
+  (``TrajectoryMixture.deterministic_sample``); a forecaster without a mixture passes its own point forecast
+  (``ForecastMetrics.update(..., point=...)``, e.g. a constant-velocity baseline). Defined whenever any ``v_t``
+  and a point forecast is given.
 - minFDE ``= min_s ||y^s_{T-1} - y^gt_{T-1}||``; defined only when ``v_{T-1}`` (the 5 s waypoint is logged).
 - final lane error (FLE) ``= (1/S) sum_s [y^s_{T-1} not in reach(x)]``: the share of sampled 5 s waypoints
   outside the actor's reachable lanes; defined only when ``v_{T-1}`` and ``y^gt_{T-1} in reach(x)`` (an actor
@@ -46,7 +51,17 @@ from rl_prior.grid import RasterGrid, lookup_mask
 NUM_EVAL_SAMPLES = 50
 """Samples per actor for every evaluation (paper section V-A)."""
 
-METRICS = ("fle", "mean_ade", "min_ade", "min_fde", "nll_waypoint", "nll_trajectory", "route_precision", "route_recall")
+METRICS = (
+    "fle",
+    "mean_ade",
+    "min_ade",
+    "point_ade",
+    "min_fde",
+    "nll_waypoint",
+    "nll_trajectory",
+    "route_precision",
+    "route_recall",
+)
 """Metric names, as in the keys of ``ForecastMetrics.compute``."""
 
 CELLS = (*(a.label for a in MOVING_ACTIONS), "all")
@@ -86,7 +101,12 @@ def _require(batch: TensorDictBase, key: NestedKey, shape: tuple[int, ...], dtyp
 
 
 def per_actor_metrics(
-    samples: Tensor, dist: TrajectoryMixture | None, batch: TensorDictBase, grid: RasterGrid, route: bool = True
+    samples: Tensor,
+    dist: TrajectoryMixture | None,
+    batch: TensorDictBase,
+    grid: RasterGrid,
+    route: bool = True,
+    point: Tensor | None = None,
 ) -> TensorDict:
     """Every metric of one actor (module docstring), for a batch of actors.
 
@@ -97,13 +117,15 @@ def per_actor_metrics(
             ``REACHABLE_MASK`` and, if ``route``, ``ROUTE_MASK``.
         grid: the raster grid of the masks.
         route: compute the route precision/recall terms (needs ``keys.ROUTE_MASK``).
+        point: ``[B, T, 2]`` the point forecast for ``point_ade``; default: the mean of ``dist``'s most likely
+            mode (none when ``dist`` is None too).
 
     Returns:
         TensorDict ``[B]`` (float64 values, bool ``*_defined`` masks): ``action``, ``has_future``,
-        ``mean_ade``, ``min_ade``, ``min_fde`` / ``final_defined``, ``fle`` / ``fle_defined``,
-        ``nll_waypoint``, ``nll_trajectory`` / ``all_valid``, ``route_tp``, ``route_fp``, ``route_fn``,
-        ``route_predicted`` (any positive sample), ``route_positive`` (ground truth positive). A value is
-        0 where it is undefined; read it only through its mask.
+        ``mean_ade``, ``min_ade``, ``point_ade`` (with a point forecast), ``min_fde`` / ``final_defined``,
+        ``fle`` / ``fle_defined``, ``nll_waypoint``, ``nll_trajectory`` / ``all_valid``, ``route_tp``,
+        ``route_fp``, ``route_fn``, ``route_predicted`` (any positive sample), ``route_positive`` (ground
+        truth positive). A value is 0 where it is undefined; read it only through its mask.
 
     Raises:
         ValueError / TypeError / KeyError naming the offending key, shape or actors.
@@ -143,6 +165,15 @@ def per_actor_metrics(
             f"samples have B={B}, T={T}"
         )
 
+    if point is None and dist is not None:
+        point = dist.deterministic_sample.detach()
+    if point is not None:
+        if tuple(point.shape) != (B, T, 2):
+            raise ValueError(f"forecast metrics: point must be [B={B}, T={T}, 2], got {list(point.shape)}")
+        bad_point = ~torch.isfinite(point).all(-1).all(-1)
+        if bad_point.any():
+            raise ValueError(f"forecast metrics: non-finite point forecast for {_describe_actors(batch, bad_point)}")
+
     f64 = torch.float64
     n_valid = valid.sum(-1)
     has_future = n_valid > 0
@@ -172,6 +203,10 @@ def per_actor_metrics(
         batch_size=[B],
         device=samples.device,
     )
+
+    if point is not None:
+        point_displacement = torch.linalg.vector_norm(point.to(future.dtype) - future, dim=-1).to(f64)  # [B, T]
+        out["point_ade"] = (point_displacement * weight).sum(-1)
 
     if dist is not None:
         with torch.no_grad():
@@ -206,6 +241,8 @@ _SUMS: dict[str, tuple[str | None, str]] = {
     "skipped_no_future": (None, "no_future"),
     "mean_ade": ("mean_ade", "has_future"),
     "min_ade": ("min_ade", "has_future"),
+    "point_actors": (None, "has_future"),
+    "point_ade": ("point_ade", "has_future"),
     "final_defined": (None, "final_defined"),
     "min_fde": ("min_fde", "final_defined"),
     "fle_defined": (None, "fle_defined"),
@@ -221,6 +258,7 @@ _SUMS: dict[str, tuple[str | None, str]] = {
     "route_positive": (None, "route_positive"),
 }
 _NEEDS_DIST = ("nll_actors", "nll_waypoint", "nll_trajectory_actors", "nll_trajectory")
+_NEEDS_POINT = ("point_actors", "point_ade")
 _NEEDS_ROUTE = ("route_tp", "route_fp", "route_fn", "route_predicted", "route_positive")
 _SLOTS = tuple(Action)  # one accumulator column per action code, in code order (UNKNOWN = -1 first)
 
@@ -229,6 +267,7 @@ _RATIOS: dict[str, tuple[tuple[str, ...], tuple[str, ...], str]] = {
     "fle": (("fle",), ("fle_defined",), "fle_defined"),
     "mean_ade": (("mean_ade",), ("actors",), "actors"),
     "min_ade": (("min_ade",), ("actors",), "actors"),
+    "point_ade": (("point_ade",), ("point_actors",), "point_actors"),
     "min_fde": (("min_fde",), ("final_defined",), "final_defined"),
     "nll_waypoint": (("nll_waypoint",), ("nll_actors",), "nll_actors"),
     "nll_trajectory": (("nll_trajectory",), ("nll_trajectory_actors",), "nll_trajectory_actors"),
@@ -282,17 +321,22 @@ class ForecastMetrics:
         self.totals.zero_()
         self.num_batches = self.num_batches_without_dist = 0
 
-    def update(self, samples: Tensor, dist: TrajectoryMixture | None, batch: TensorDictBase) -> None:
+    def update(
+        self, samples: Tensor, dist: TrajectoryMixture | None, batch: TensorDictBase, point: Tensor | None = None
+    ) -> None:
         """Add one batch: ``samples [S, B, T, 2]`` (``evaluation_samples(dist)``), the predicted mixture (None:
-        no NLL from this batch, counted in ``count/batches_without_dist``) and the per-actor samples ``[B]``.
+        no NLL from this batch, counted in ``count/batches_without_dist``) and the per-actor samples ``[B]``;
+        ``point [B, T, 2]``: the point forecast (default: the mean of ``dist``'s most likely mode).
 
         Everything is checked before anything is added, so a batch that raises leaves the totals unchanged.
         """
-        actor = per_actor_metrics(samples, dist, batch, self.grid, self.route).to("cpu")
+        actor = per_actor_metrics(samples, dist, batch, self.grid, self.route, point).to("cpu")
         actor["no_future"] = ~actor["has_future"]
         slot = actor["action"] - int(_SLOTS[0])  # the Action codes are consecutive
         for row, (name, (value_key, mask_key)) in enumerate(_SUMS.items()):
             if (name in _NEEDS_DIST and dist is None) or (name in _NEEDS_ROUTE and not self.route):
+                continue
+            if name in _NEEDS_POINT and "point_ade" not in actor.keys():
                 continue
             mask = actor[mask_key] if name == "skipped_no_future" else actor[mask_key] & actor["has_future"]
             value = mask.to(torch.float64) if value_key is None else actor[value_key] * mask

@@ -1,8 +1,9 @@
 """The forecasting results table: rows = models/configs, columns as in the paper's Table 1, plus extras.
 
 Table 1's columns are final lane error (%), meanADE (m) and minADE (m), each for straight / left / right;
-the extras are minFDE, NLL and route precision/recall over all moving actors, and the actor count. Cells
-read ``ForecastMetrics.compute()`` results; an empty cell (count 0) prints as ``NaN (n=0)``.
+the extras are the point forecast's ADE by action, then minFDE, NLL and route precision/recall over all
+moving actors, and the actor count. Cells read ``ForecastMetrics.compute()`` results; an empty cell
+(count 0) prints as ``NaN (n=0)``.
 """
 
 from __future__ import annotations
@@ -53,6 +54,9 @@ TABLE1_COLUMNS: tuple[Column, ...] = (
 )
 """The paper's Table 1: final lane error, meanADE, minADE by ground-truth action."""
 
+POINT_COLUMNS: tuple[Column, ...] = _by_action("pointADE (m)", "point_ade")
+"""The point forecast's ADE (the most likely mode's mean) by action: the issue's precision target."""
+
 EXTRA_COLUMNS: tuple[Column, ...] = (
     Column("minFDE (m) all", "min_fde", "all"),
     Column("NLL (nats/waypoint) all", "nll_waypoint", "all"),
@@ -62,7 +66,7 @@ EXTRA_COLUMNS: tuple[Column, ...] = (
 )
 """Beyond Table 1, over all moving actors."""
 
-DEFAULT_COLUMNS: tuple[Column, ...] = TABLE1_COLUMNS + EXTRA_COLUMNS
+DEFAULT_COLUMNS: tuple[Column, ...] = TABLE1_COLUMNS + POINT_COLUMNS + EXTRA_COLUMNS
 
 
 def _rows(rows: Mapping[str, Result] | Sequence[tuple[str, Result]]) -> list[tuple[str, Result]]:
