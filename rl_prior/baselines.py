@@ -136,3 +136,9 @@ def evaluate_baselines(
     if "lane_constant_velocity" in results:
         results["lane_constant_velocity"]["count/lane_path_fallback"] = fallback
     return results
+
+
+def fallback_note(results: dict[str, dict]) -> str:
+    """One line for under a table with the baseline rows: how many actors the lane baseline had no lane for."""
+    n = results.get("lane_constant_velocity", {}).get("count/lane_path_fallback")
+    return "" if n is None else f"lane_constant_velocity: {n} actors without a lane path, forecast by constant velocity"

@@ -2,7 +2,8 @@
 
 ``rl-prior evaluate RUN_DIR [RUN_DIR ...] [--out DIR]`` loads each run's checkpoint, rebuilds its data split
 from the config stored with it (the sample cache is reused), draws 50 smooth samples per actor and prints one
-row per run; the table is also written as Markdown and CSV.
+row per run, then the baselines' rows (``rl_prior.baselines``, on the first run's held-out split); the table
+is also written as Markdown and CSV.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from tensordict import TensorDictBase
 from torch import Tensor
 
 from rl_prior import keys
+from rl_prior.baselines import evaluate_baselines, fallback_note
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.grid import RasterGrid
 from rl_prior.metrics import ForecastMetrics, format_table, write_table
@@ -91,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--samples", type=int, default=50)
     parser.add_argument("--figures", type=int, default=4, help="forecast figures per run (run_dir/figures)")
     args = parser.parse_args(argv)
-    rows, sources = {}, set()
+    rows, sources, baselines = {}, set(), {}
     for run in args.runs:
         policy, cfg, data = load_run(run)
         sources.add(cfg.data.source)
@@ -109,7 +111,9 @@ def main(argv: list[str] | None = None) -> int:
             credit=credit,
         )
         (Path(run) / "metrics.json").write_text(json.dumps(rows[cfg.experiment], indent=1))
-    print(format_table(rows))
+        baselines = baselines or evaluate_baselines(data.samples, data.val_index, data.grid)  # the first run's split
+    rows.update(baselines)
+    print(format_table(rows) + fallback_note(baselines))
     if any(source.startswith("av2") for source in sources):
         print(AV2_CREDIT)  # the data licence asks derived tables to carry it
     out = Path(args.out or args.runs[0])

@@ -34,9 +34,11 @@ def _main(cfg: DictConfig) -> None:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     result = train(to_train_config(cfg))
     if result.metrics is not None:
+        from rl_prior.baselines import fallback_note
         from rl_prior.metrics import format_table
 
-        print(format_table({cfg.experiment: result.metrics}))
+        baselines = result.baselines or {}  # constant velocity (and along the lane) beside the trained row
+        print(format_table({cfg.experiment: result.metrics, **baselines}) + fallback_note(baselines))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -193,3 +193,24 @@ def test_lane_baseline_beats_constant_velocity_on_real_turning_actors(av2_root) 
     assert lane_turn < cv_turn, message
     assert lane["mean_ade/straight"] < 1.1 * cv["mean_ade/straight"], message
     assert 0 < lane["count/lane_path_fallback"] < td.batch_size[0]
+
+
+@pytest.mark.slow
+def test_unimodal_config_trains_and_the_run_reports_the_baselines(tmp_path) -> None:
+    """``experiment=spagnn_unimodal`` (K = 1): the MTP loss falls (measured 1472 -> 13 in 30 steps), and the run
+    evaluates the baselines on the same held-out actors as the trained row; ``rl-prior evaluate`` prints them."""
+    from test_training import config
+
+    from rl_prior.evaluate import main as evaluate_main
+    from rl_prior.training.loop import train
+
+    run = tmp_path / "run"
+    result = train(config(run, str(tmp_path / "cache"), "experiment=spagnn_unimodal", "optim.steps=30", "log_every=5"))
+    assert result.history[-1]["loss"] < 0.1 * result.history[0]["loss"]
+    assert set(result.baselines) == {"constant_velocity", "lane_constant_velocity"}
+    for name, row in result.baselines.items():
+        assert row["count/mean_ade/all"] == result.metrics["count/mean_ade/all"], name
+        assert row["mean_ade/all"] == row["min_ade/all"] == row["point_ade/all"], name
+    assert evaluate_main([str(run), "--figures", "0", "--out", str(tmp_path / "table")]) == 0
+    table = (tmp_path / "table" / "forecasting.md").read_text()
+    assert all(f"| {name} |" in table for name in ("spagnn_unimodal", "constant_velocity", "lane_constant_velocity"))

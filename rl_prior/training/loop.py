@@ -41,6 +41,7 @@ class TrainResult:
     steps: int
     history: list[dict] = field(default_factory=list)  # logged scalars, one dict per logged step
     metrics: dict | None = None  # evaluation on the held-out scenarios
+    baselines: dict | None = None  # rl_prior.baselines' rows on the same scenarios
 
 
 def resolve_device(name: str) -> torch.device:
@@ -244,6 +245,9 @@ def train(cfg: TrainConfig) -> TrainResult:
             credit=AV2_CREDIT if cfg.data.source.startswith("av2") else None,
         )
         (run_dir / "metrics.json").write_text(json.dumps(result.metrics, indent=1, default=_json_default))
+        from rl_prior.baselines import evaluate_baselines
+
+        result.baselines = evaluate_baselines(data.samples, data.val_index, data.grid)
     return result
 
 
