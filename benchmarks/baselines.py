@@ -14,6 +14,7 @@ Run (repo root): ``python benchmarks/baselines.py --train``
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -68,6 +69,12 @@ def main() -> None:
     parser.add_argument("runs", nargs="*", default=["runs/reinforce_reach_route", "runs/mtp_only"])
     parser.add_argument("--train", action="store_true", help="train a run (default config) whose checkpoint is missing")
     parser.add_argument("--samples", type=int, default=50)
+    parser.add_argument(
+        "--reuse-metrics",
+        action="store_true",
+        help="read a run's metrics.json (its own end-of-training evaluation: the same function, seed and split) "
+        "instead of evaluating it again",
+    )
     args = parser.parse_args()
     rows, baselines, split = {}, {}, None
     for run in args.runs:
@@ -80,9 +87,13 @@ def main() -> None:
         if split is not None and this_split != split:
             raise ValueError(f"{run}: a different held-out split from {args.runs[0]}; compare runs on the same data")
         split = this_split
-        rows[cfg.experiment] = evaluate_policy(
-            policy, data.samples, data.val_index, data.scene_of, data.grid, args.samples, cfg.data.batch_size
-        )
+        saved = Path(run) / "metrics.json"
+        if args.reuse_metrics and saved.is_file() and saved.stat().st_mtime >= (Path(run) / CHECKPOINT).stat().st_mtime:
+            rows[cfg.experiment] = json.loads(saved.read_text())
+        else:
+            rows[cfg.experiment] = evaluate_policy(
+                policy, data.samples, data.val_index, data.scene_of, data.grid, args.samples, cfg.data.batch_size
+            )
         if not baselines:
             baselines = evaluate_baselines(data.samples, data.val_index, data.grid)
         print(f"{run}: {cfg.experiment}, {cfg.optim.steps} steps, seed {cfg.seed}, data {cfg.data.source}", flush=True)
