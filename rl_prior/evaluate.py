@@ -2,7 +2,8 @@
 
 ``rl-prior evaluate RUN_DIR [RUN_DIR ...] [--out DIR]`` loads each run's checkpoint, rebuilds its data split
 from the config stored with it (the sample cache is reused), draws 50 smooth samples per actor and prints one
-row per run; the table is also written as Markdown and CSV.
+row per run, then the baselines' rows (``rl_prior.baselines``, on the first run's held-out split); the table
+is also written as Markdown and CSV.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from torch import Tensor
 
 from rl_prior import keys
 from rl_prior.actions import MOVING_ACTIONS
+from rl_prior.baselines import BASELINES, evaluate_baselines, fallback_note
 from rl_prior.config import TrainConfig, schema
 from rl_prior.data import SampleDataset
 from rl_prior.distributions import TrajectoryMixture
@@ -92,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--figures", type=int, default=4, help="forecast figures per run (run_dir/figures)")
     parser.add_argument("--no-planning", action="store_true", help="skip the planning columns and figures")
     args = parser.parse_args(argv)
-    rows, sources = {}, set()
+    rows, sources, baselines = {}, set(), {}
     from rl_prior.metrics import DEFAULT_COLUMNS
     from rl_prior.planning import PlanningReport
 
@@ -117,8 +119,15 @@ def main(argv: list[str] | None = None) -> int:
         if planning is not None:
             rows[name].update(planning.add_run(run, name, policy, cfg, data))
         (Path(run) / "metrics.json").write_text(json.dumps(rows[name], indent=1))
+        if not baselines:  # on the first run's held-out split, planned like the runs
+            baselines = evaluate_baselines(data.samples, data.val_index, data.grid)
+            for baseline, row in baselines.items():
+                if planning is not None:
+                    folder = Path(args.out or args.runs[0]) / "baselines" / baseline
+                    row.update(planning.add_run(folder, baseline, policy, cfg, data, forecaster=BASELINES[baseline]))
+    rows.update(baselines)
     columns = DEFAULT_COLUMNS + (planning.columns if planning is not None else ())
-    print(format_table(rows, columns))
+    print(format_table(rows, columns) + fallback_note(baselines))
     if any(source.startswith("av2") for source in sources):
         print(AV2_CREDIT)  # the data licence asks derived tables to carry it
     out = Path(args.out or args.runs[0])

@@ -45,7 +45,7 @@ from rl_prior.locks import file_lock
 from rl_prior.paths import REPO_ROOT
 
 log = logging.getLogger(__name__)
-CACHE_FORMAT = 2  # bump when the stored sample layout changes (2: compact storage, rl_prior.data.storage)
+CACHE_FORMAT = 3  # bump when the stored sample layout changes (2: compact storage; 3: the lane-following path)
 MANIFEST = "manifest.json"
 # Sources whose items are files: their content identity is the files' sizes and modification times, and the
 # simulator's knobs (``num_scenarios``, ``seed``) do not change what they hold.

@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from envs import PriorForecastEnv, broadcast_to_samples
 from rl_prior import keys
+from rl_prior.baselines import evaluate_baselines
 from rl_prior.config import TrainConfig, to_container
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.evaluate import evaluate_policy
@@ -55,6 +56,7 @@ class TrainResult:
     steps: int
     history: list[dict] = field(default_factory=list)  # logged scalars, one dict per logged step
     metrics: dict | None = None  # evaluation on the held-out scenarios
+    baselines: dict | None = None  # rl_prior.baselines' rows on the same scenarios
 
 
 def resolve_device(name: str) -> torch.device:
@@ -305,6 +307,7 @@ def train(cfg: TrainConfig) -> TrainResult:
             credit=AV2_CREDIT if cfg.data.source.startswith("av2") else None,
         )
         (run_dir / "metrics.json").write_text(json.dumps(result.metrics, indent=1, default=_json_default))
+        result.baselines = evaluate_baselines(data.samples, data.val_index, data.grid)
     if run_lock is not None:
         run_lock.release()
     return result
