@@ -8,6 +8,7 @@ import csv
 import pytest
 from hydra import compose, initialize_config_dir
 
+from rl_prior.baselines import BASELINES
 from rl_prior.evaluate import main as evaluate_main
 from rl_prior.planning import PLANNING_COLUMNS
 from rl_prior.train import CONFIG_DIR, to_train_config
@@ -40,7 +41,9 @@ def test_evaluate_prints_and_writes_the_planning_columns(tmp_path) -> None:
     assert evaluate_main([*runs, "--out", str(tmp_path / "out"), "--samples", "8", "--figures", "0"]) == 0
     with (tmp_path / "out" / "forecasting.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert [r["model"] for r in rows] == ["reinforce_reach_route", "mtp_only"]
+    # one row per run, then the baselines on the first run's held-out split, planned like the runs
+    names = [f"reinforce_reach_route ({runs[0]})", f"mtp_only ({runs[1]})", *BASELINES]
+    assert [r["model"] for r in rows] == names
     for column in PLANNING_COLUMNS[:5]:  # the open-loop metrics are defined on every planned scene
         assert all(int(r[f"{column.header} n"]) > 0 for r in rows)
         assert all(r[column.header] != "nan" for r in rows)
