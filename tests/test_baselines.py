@@ -213,4 +213,5 @@ def test_unimodal_config_trains_and_the_run_reports_the_baselines(tmp_path) -> N
         assert row["mean_ade/all"] == row["min_ade/all"] == row["point_ade/all"], name
     assert evaluate_main([str(run), "--figures", "0", "--out", str(tmp_path / "table")]) == 0
     table = (tmp_path / "table" / "forecasting.md").read_text()
-    assert all(f"| {name} |" in table for name in ("spagnn_unimodal", "constant_velocity", "lane_constant_velocity"))
+    rows = (f"spagnn_unimodal ({run})", "constant_velocity", "lane_constant_velocity")  # runs, then baselines
+    assert all(f"| {name} |" in table for name in rows)
