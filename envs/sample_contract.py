@@ -22,15 +22,10 @@ from torch import Tensor
 from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
 
 from rl_prior import keys
+from rl_prior.finite import all_finite
 from rl_prior.grid import RasterGrid
 from rl_prior.keys import key_name
 from rl_prior.rewards import WaypointReward
-
-
-def _all_finite(x: Tensor) -> bool:
-    """``isfinite(x).all()`` at the cost of a sum: NaN and inf propagate through it, and an overflowing
-    (but finite) sum falls back to the exact test."""
-    return bool(torch.isfinite(x.sum())) or bool(torch.isfinite(x).all())
 
 
 def leaf_spec(per_actor: Tensor) -> TensorSpec:
@@ -132,7 +127,7 @@ class SampleContract:
             if key == keys.RASTER:
                 continue
             value = sample.get(key)
-            if value.is_floating_point() and not _all_finite(value):
+            if value.is_floating_point() and not all_finite(value):
                 bad = (~torch.isfinite(value)).reshape(value.shape[: sample.batch_dims].numel(), -1).any(-1)
                 raise ValueError(
                     f"sample '{key_name(key)}' has non-finite values (NaN or inf) for {int(bad.sum())} actor(s): "
@@ -162,7 +157,7 @@ class SampleContract:
             )
         if not action.is_floating_point():
             raise TypeError(f"action must be a floating-point trajectory, got dtype {action.dtype}")
-        if not _all_finite(action):
+        if not all_finite(action):
             bad = int((~torch.isfinite(action)).any(-1).sum())
             raise ValueError(f"action has {bad} non-finite waypoints (NaN or inf)")
 
@@ -173,5 +168,5 @@ class SampleContract:
                 f"reward {reward_fn!r} returned shape {list(rewards.shape)} for waypoints "
                 f"{list(waypoints.shape)}; expected {list(waypoints.shape[:-1])}"
             )
-        if not _all_finite(rewards):
+        if not all_finite(rewards):
             raise ValueError(f"reward {reward_fn!r} returned non-finite waypoint rewards")

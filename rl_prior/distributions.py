@@ -15,6 +15,8 @@ import torch.nn.functional as F
 from torch import Tensor
 from torch.distributions import Distribution, constraints
 
+from rl_prior.finite import all_finite
+
 SIGMA_MIN = 0.1
 """Metres: the floor of every waypoint standard deviation (the one default; ``ModelConfig.sigma_min``)."""
 
@@ -184,14 +186,15 @@ class TrajectoryMixture(Distribution):
             self._check_parameters()
 
     def _check_parameters(self) -> None:
+        # one reduction per check: this runs on every step's parameters
         for name in ("logits", "loc", "scale_tril"):
-            if not torch.isfinite(getattr(self, name)).all():
+            if not all_finite(getattr(self, name)):
                 raise ValueError(f"TrajectoryMixture: {name} has non-finite values (NaN or inf)")
         diag = torch.diagonal(self.scale_tril, dim1=-2, dim2=-1)
-        if not (diag > 0).all():
+        if diag.numel() and not bool(diag.amin() > 0):
             raise ValueError("TrajectoryMixture: scale_tril must have a strictly positive diagonal")
         upper = self.scale_tril[..., 0, 1]  # the densities read only the lower triangle: a nonzero upper
-        if (upper != 0).any():  # entry would make covariance_matrix disagree with log_prob
+        if upper.numel() and bool(upper.abs().amax() != 0):  # entry would make covariance_matrix disagree with log_prob
             raise ValueError(
                 "TrajectoryMixture: scale_tril must be lower-triangular; "
                 f"{int((upper != 0).sum())} matrices have a nonzero upper entry [0, 1] (max |.| "

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from rl_prior.finite import all_finite
+
 
 @dataclass(frozen=True)
 class RasterGrid:
@@ -82,9 +84,8 @@ def lookup_masks(masks: Sequence[Tensor], points: Tensor, grid: RasterGrid) -> t
 
 
 def check_finite(points: Tensor, what: str) -> None:
-    """Raise ``ValueError`` naming ``what`` if ``points`` hold NaN or inf (one reduction: NaN/inf propagate
-    through the sum)."""
-    if not bool(torch.isfinite(points.sum())):
+    """Raise ``ValueError`` naming ``what`` if ``points`` hold NaN or inf (``all_finite``: one reduction)."""
+    if not all_finite(points):
         raise ValueError(f"{what}: {int((~torch.isfinite(points)).sum())} values are NaN or inf")
 
 
