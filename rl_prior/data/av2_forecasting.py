@@ -14,6 +14,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from rl_prior.data.av2_layout import SPLITS, item_folders
 from rl_prior.data.scenario import DEFAULT_BOX_SIZE, ActorType, DataFormatError, Scenario
 from rl_prior.data.validation import check_tracks
 from rl_prior.maps.av2_map import load_av2_map
@@ -21,7 +22,6 @@ from rl_prior.maps.av2_map import load_av2_map
 AV2_DT = 0.1
 AV2_OBSERVED_STEPS = 50
 SDV_TRACK_ID = "AV"
-SPLITS = ("train", "val", "test")
 LAYOUT = "<root>/<scenario id>/scenario_<id>.parquet (+ log_map_archive_<id>.json), or <root>/train|val|test/<id>/"
 
 OBJECT_TYPES: dict[str, ActorType] = {
@@ -187,10 +187,7 @@ def find_av2_forecasting(root: str | Path, splits: tuple[str, ...] = SPLITS) -> 
         if not parents:
             present = [s for s in SPLITS if (root / s).is_dir()]
             raise DataFormatError(f"{root}: none of the splits {list(splits)} present (found {present})")
-    found = sorted(d for p in parents for d in p.iterdir() if d.is_dir() and not d.name.startswith("."))
-    if not found:
-        raise DataFormatError(f"{root}: no scenario folders; expected layout {LAYOUT}")
-    return found
+    return item_folders(parents, root, "scenario", LAYOUT)
 
 
 def input_files(directory: str | Path) -> list[Path]:

@@ -17,6 +17,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.feather as feather
 
+from rl_prior.data.av2_layout import SPLITS, item_folders
 from rl_prior.data.scenario import ActorType, DataFormatError, Scenario
 from rl_prior.data.validation import check_tracks, check_unit_quaternions
 from rl_prior.maps.av2_map import load_av2_map
@@ -28,7 +29,6 @@ ANNOTATION_COLUMNS = ("timestamp_ns", "track_uuid", "category", "length_m", "wid
 ANNOTATION_COLUMNS += ("tx_m", "ty_m", "tz_m")
 POSE_COLUMNS = ("timestamp_ns", "qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m")
 SENSOR_DT = 0.1
-SPLITS = ("train", "val", "test")
 LAYOUT = "<root>/<log id>/annotations.feather + city_SE3_egovehicle.feather + map/log_map_archive_*.json"
 MAX_BOX_M = 30.0  # a cuboid side above this (the longest AV2 cuboids are ~12 m buses) is corruption
 
@@ -227,10 +227,7 @@ def find_av2_sensor_logs(root: str | Path) -> list[Path]:
     if not root.is_dir():
         raise DataFormatError(f"{root}: AV2 sensor-log root not found")
     parents = [root / s for s in SPLITS if (root / s).is_dir()] or [root]
-    found = sorted(d for p in parents for d in p.iterdir() if d.is_dir() and not d.name.startswith("."))
-    if not found:
-        raise DataFormatError(f"{root}: no sensor-log folders; expected layout {LAYOUT}")
-    return found
+    return item_folders(parents, root, "sensor-log", LAYOUT)
 
 
 def input_files(directory: str | Path) -> list[Path]:

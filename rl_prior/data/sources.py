@@ -11,7 +11,8 @@ from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from rl_prior.data.av2_forecasting import SPLITS, find_av2_forecasting, load_av2_forecasting
+from rl_prior.data.av2_forecasting import find_av2_forecasting, load_av2_forecasting
+from rl_prior.data.av2_layout import SPLITS
 from rl_prior.data.av2_sensor import find_av2_sensor_logs, load_av2_sensor_log
 from rl_prior.data.scenario import Scenario
 from rl_prior.data.sumo.config import SumoConfig

@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from rl_prior.data.av2_forecasting import SPLITS
+from rl_prior.data.av2_layout import SPLITS
 
 log = logging.getLogger(__name__)
 

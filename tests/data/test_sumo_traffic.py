@@ -7,21 +7,13 @@ from dataclasses import fields
 
 import numpy as np
 import pytest
+from sumo_configs import SMALL, VIOLATORS
 
 from rl_prior.actions import Action
 from rl_prior.data.actions import action_labels
 from rl_prior.data.scenario import VEHICLE_TYPES, ActorType, Scenario
 from rl_prior.data.sumo import SumoConfig, generate_scenarios, load_scenario, simulate
 from rl_prior.geometry import world_to_actor, wrap_angle
-
-SMALL = SumoConfig(layouts=("grid3x2",), warmup_s=40.0, scenarios_per_simulation=3)
-VIOLATORS = SumoConfig(
-    layouts=("grid3x2",),
-    warmup_s=40.0,
-    scenarios_per_simulation=6,
-    red_light_runner_fraction=0.3,
-    solid_line_crosser_fraction=0.3,
-)
 
 
 def _same(a: Scenario, b: Scenario) -> bool:

@@ -6,23 +6,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from sumo_configs import VIOLATORS
 
 from rl_prior import keys
 from rl_prior.data.samples import SampleConfig, build_samples
-from rl_prior.data.sumo import SumoConfig, simulate
+from rl_prior.data.sumo import simulate
 from rl_prior.planning import evaluate_planning
 from rl_prior.planning.evaluate import SCENE_KEY
 from rl_prior.planning.figures import plot_plan_comparison, plot_scene_forecasts, plot_training_curves
 from rl_prior.planning.metrics import RECALL_MIN_ADE_M, RECALL_MIN_FDE_M
 
 SEED, SCENARIO = 1, 12  # a SUMO scenario (27 actors) with a labelled red-light run and solid-line crossings
-VIOLATORS = SumoConfig(
-    layouts=("grid3x2",),
-    warmup_s=40.0,
-    scenarios_per_simulation=6,
-    red_light_runner_fraction=0.3,
-    solid_line_crosser_fraction=0.3,
-)
 
 
 @pytest.fixture(scope="module")
