@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 from rl_prior.data.sumo.networks import DEFAULT_LAYOUTS, NETWORK_VERSION
 
@@ -54,6 +54,3 @@ class SumoConfig:
     @property
     def networks(self) -> tuple[str, ...]:
         return tuple(self.network_files) or tuple(self.layouts)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
