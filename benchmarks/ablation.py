@@ -1,21 +1,30 @@
-"""The paper's ablation (Tables 3/4) on the simulator data: one training run per row, then the metrics table.
+"""The paper's ablation (Tables 3/4) on the default data: one training run per row and seed, then the table.
 
-Each row is ``configs/experiment/<row>.yaml`` trained with the same seed, data and budget (``--steps``,
-``--scenarios``) and evaluated on the same held-out scenarios with 50 smooth samples per actor. Runs go to
-``runs/ablation/<row>`` (resumed if present); the table is printed and written to
-``runs/ablation/ablation.md|.csv``. Run: ``python benchmarks/ablation.py`` (about 4 minutes per row on 2 CPU
-cores at the defaults).
+Each row is ``configs/experiment/<row>.yaml`` (or a named variant: ``--variant name=override,override``, e.g. a
+candidate form of the prior) trained with the same data and budget and evaluated on the same held-out split
+(the default SUMO data's held-out half) with 50 smooth samples per actor. Runs go to ``<out>/<row>/seed<S>``;
+a finished run (its ``metrics.json``) is read back, an interrupted one resumes from its checkpoint, so the
+script can be stopped and started again. The table gives, per row, the mean +- std over its seeds of FLE,
+meanADE, minADE and the point forecast's ADE per action, the per-action actor counts, and the
+constant-velocity and lane-following baselines on the same actors; it is printed and written to
+``<out>/ablation.md|.csv``.
+
+Run (repo root): ``python benchmarks/ablation.py`` (every row, seed 0), ``python benchmarks/ablation.py --rows
+mtp_only reinforce_reach_route --seeds 0 1 2``; ``--table`` only prints what the runs under ``--out`` hold.
+Planning columns (Tables 2/4): ``rl-prior evaluate <out>/<row>/seed<S> ...`` on the same runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
+import statistics
+import time
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 
-from rl_prior.metrics import format_table, write_table
 from rl_prior.train import CONFIG_DIR, to_train_config
 from rl_prior.training.loop import train
 
@@ -29,39 +38,93 @@ ROWS = (
     "reinforce_reach",
     "reinforce_reach_route",
 )
+ACTIONS = ("straight", "left", "right")
+METRICS = (("FLE %", "fle", 100.0), ("meanADE m", "mean_ade", 1.0), ("minADE m", "min_ade", 1.0),
+           ("pointADE m", "point_ade", 1.0))  # fmt: skip
+
+
+def parse_variant(text: str) -> tuple[str, list[str]]:
+    """``name=a=1,b=2`` -> ``("name", ["a=1", "b=2"])``."""
+    name, _, overrides = text.partition("=")
+    if not name or not overrides:
+        raise argparse.ArgumentTypeError(f"--variant wants name=override[,override...], got {text!r}")
+    return name, overrides.split(",")
+
+
+def run_one(out: Path, row: str, overrides: list[str], seed: int, extra: list[str]) -> dict:
+    """Train (or resume, or read back) one row at one seed; its ``metrics.json`` with the baselines."""
+    run_dir = out / row / f"seed{seed}"
+    metrics_path = run_dir / "metrics.json"
+    if metrics_path.exists():
+        return json.loads(metrics_path.read_text())
+    args = [*overrides, *extra, f"seed={seed}", f"run_dir={run_dir}", "progress=false"]
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = to_train_config(compose("train", overrides=args))
+    t0 = time.perf_counter()
+    result = train(cfg)
+    metrics = dict(result.metrics)
+    metrics["baselines"] = result.baselines
+    metrics["train_s"] = time.perf_counter() - t0
+    metrics_path.write_text(json.dumps(metrics, indent=1, default=str))
+    print(f"{row} seed {seed}: done in {metrics['train_s']:.0f} s", flush=True)
+    return metrics
+
+
+def cell(values: list[float]) -> str:
+    if not values:
+        return "-"
+    if len(values) == 1:
+        return f"{values[0]:.2f}"
+    return f"{statistics.mean(values):.2f} +- {statistics.stdev(values):.2f}"
+
+
+def table(out: Path) -> tuple[list[str], list[list[str]]]:
+    """Header and rows: every ``<out>/<row>/seed*/metrics.json``, then the baselines of the first run."""
+    header = ["model", "seeds"] + [f"{m} {a}" for m, _, _ in METRICS for a in ACTIONS] + [f"n {a}" for a in ACTIONS]
+    rows, baselines = [], None
+    for row_dir in sorted(p for p in out.iterdir() if p.is_dir()):
+        runs = [json.loads(p.read_text()) for p in sorted(row_dir.glob("seed*/metrics.json"))]
+        if not runs:
+            continue
+        line = [row_dir.name, str(len(runs))]
+        for _, key, scale in METRICS:
+            line += [cell([r[f"{key}/{a}"] * scale for r in runs if f"{key}/{a}" in r]) for a in ACTIONS]
+        line += ["/".join(str(r.get(f"count/mean_ade/{a}", 0)) for r in runs) for a in ACTIONS]
+        rows.append(line)
+        baselines = baselines or runs[0].get("baselines")
+    for name, b in (baselines or {}).items():
+        line = [name, "-"]
+        for _, key, scale in METRICS:
+            line += [cell([b[f"{key}/{a}"] * scale] if f"{key}/{a}" in b else []) for a in ACTIONS]
+        line += [str(b.get(f"count/mean_ade/{a}", 0)) for a in ACTIONS]
+        rows.append(line)
+    return header, rows
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rows", nargs="*", default=list(ROWS))
-    parser.add_argument("--steps", type=int, default=300)
-    parser.add_argument("--scenarios", type=int, default=48)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--rows", nargs="*", default=list(ROWS), help="experiments (configs/experiment)")
+    parser.add_argument("--variant", action="append", type=parse_variant, default=[], help="name=overrides")
+    parser.add_argument("--seeds", nargs="*", type=int, default=[0])
     parser.add_argument("--out", default="runs/ablation")
+    parser.add_argument("--table", action="store_true", help="only print the table of the runs under --out")
+    parser.add_argument("overrides", nargs="*", help="training overrides for every row (e.g. optim.steps=600)")
     args = parser.parse_args()
-    results = {}
-    for row in args.rows:
-        overrides = [
-            f"experiment={row}",
-            f"optim.steps={args.steps}",
-            f"data.num_scenarios={args.scenarios}",
-            f"seed={args.seed}",
-            f"run_dir={args.out}/{row}",
-            "progress=false",
-        ]
-        with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-            cfg = to_train_config(compose("train", overrides=overrides))
-        metrics_path = Path(cfg.run_dir) / "metrics.json"
-        result = train(cfg)
-        results[row] = result.metrics if result.metrics is not None else json.loads(metrics_path.read_text())
-        print(f"{row}: done", flush=True)
-    print(
-        f"steps={args.steps} scenarios={args.scenarios} seed={args.seed} (simulator data, held-out scenarios, "
-        "50 smooth samples per actor)"
-    )
-    print(format_table(results))
-    md, csv = write_table(results, Path(args.out) / "ablation")
-    print(f"wrote {md} and {csv}")
+    out = Path(args.out)
+    if not args.table:
+        plan = [(row, [f"experiment={row}"]) for row in args.rows] + list(args.variant)
+        for seed in args.seeds:  # seed-major: a stopped script has every row at the first seeds
+            for row, overrides in plan:
+                run_one(out, row, overrides, seed, args.overrides)
+    header, rows = table(out)
+    lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    text = "\n".join(lines)
+    print(f"{out} (held-out split, 50 smooth samples per actor; n = actors per seed)\n{text}")
+    (out / "ablation.md").write_text(text + "\n")
+    with open(out / "ablation.csv", "w", newline="") as f:
+        csv.writer(f).writerows([header, *rows])
+    print(f"wrote {out / 'ablation.md'} and {out / 'ablation.csv'}")
 
 
 if __name__ == "__main__":

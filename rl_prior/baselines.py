@@ -45,11 +45,16 @@ def _times(batch: TensorDictBase, num_waypoints: int | None, waypoint_dt: float)
     return torch.arange(num_waypoints, dtype=history.dtype, device=history.device) * waypoint_dt
 
 
-def _velocity(batch: TensorDictBase) -> Tensor:
-    history = batch.get(keys.HISTORY)
+def last_velocity(history: Tensor) -> Tensor:
+    """``[B, 2]``: the velocity ``(vx, vy)`` of ``history [B, H, F]`` at the present (its last step)."""
     if history.shape[-1] <= _VX + 1:
-        raise ValueError(f"baselines: history has {history.shape[-1]} features; vx, vy are features 4, 5")
-    return history[:, -1, _VX : _VX + 2].float()  # [B, 2] at the present (the last history step)
+        raise ValueError(f"history has {history.shape[-1]} features; vx, vy are features 4, 5")
+    return history[:, -1, _VX : _VX + 2].float()
+
+
+def constant_velocity_path(velocity: Tensor, times: Tensor) -> Tensor:
+    """``y_k = v t_k``: ``[B, T, 2]`` from ``velocity [B, 2]`` and waypoint times ``times [T]``."""
+    return times[None, :, None] * velocity[:, None, :]
 
 
 def constant_velocity(
@@ -58,7 +63,7 @@ def constant_velocity(
     """``[B, T, 2]``: the history's last velocity held over the horizon (module docstring); T defaults to the
     ground truth's."""
     t = _times(batch, num_waypoints, waypoint_dt).float()
-    return t[None, :, None] * _velocity(batch)[:, None, :]
+    return constant_velocity_path(last_velocity(batch.get(keys.HISTORY)), t)
 
 
 def points_along(path: Tensor, s: Tensor) -> Tensor:
@@ -88,7 +93,7 @@ def lane_constant_velocity(
         if key not in batch.keys(include_nested=True):
             raise KeyError(f"baselines: the batch has no {'.'.join(key)} (a sample cache from before it? rebuild)")
     path, valid = batch.get(keys.LANE_PATH).float(), batch.get(keys.LANE_PATH_VALID)
-    speed = torch.linalg.vector_norm(_velocity(batch), dim=-1)  # [B]
+    speed = torch.linalg.vector_norm(last_velocity(batch.get(keys.HISTORY)), dim=-1)  # [B]
     along = points_along(path, speed[:, None] * t[None, :])  # [B, T, 2]
     blend = (1.0 - t / t[-1].clamp_min(1e-9)).clamp_min(0.0)  # 1 at t=0 -> 0 at the horizon
     lane = along - blend[None, :, None] * path[:, :1]

@@ -42,6 +42,7 @@ class DataConfig:
 class ObjectiveSection:
     beta: float = 0.1  # weight of L_symmetric (paper 0.1)
     gamma: float = 0.1  # weight of the prior term (paper 0.1)
+    prior_logit_weight: float = 1.0  # REINFORCE: share of its gradient through the mode logits (paper: 1)
     prior: str = "reinforce"  # none | reinforce | relaxed | reconstruction (the last adds the model's head)
     relaxed_field: str = "reachable"  # relaxed prior: reachable (distance to the lanes) | centerline
     relaxed_on: str = "reparam"  # relaxed prior applied to: mean | reparam (estimator.num_samples rsamples)
@@ -56,6 +57,9 @@ class OptimSection:
     weight_decay: float = 0.0
     grad_clip: float = 10.0  # max global gradient norm
     steps: int = 300  # optimisation steps
+    schedule: str = "cosine"  # learning rate: cosine (warm-up, then cosine decay to min_lr_ratio x lr) | constant
+    warmup_steps: int = 20  # linear warm-up from lr / warmup_steps (cosine schedule)
+    min_lr_ratio: float = 0.05  # final learning rate over lr (cosine schedule)
 
 
 @dataclass
@@ -73,6 +77,9 @@ class TrainConfig:
     evaluate: bool = True  # evaluate on the held-out scenarios at the end
     eval_samples: int = 50  # smooth samples per actor for the metrics
     eval_figures: int = 4  # forecast figures of held-out actors written to run_dir/figures
+    eval_every: int = 100  # steps between held-out evaluations logged as eval_* curves (0: none)
+    eval_curve_actors: int = 1024  # held-out actors (whole scenes, fixed) of each logged evaluation
+    eval_curve_samples: int = 20  # smooth samples per actor of each logged evaluation
     data: DataConfig = field(default_factory=DataConfig)
     model: ModelConfig = field(default_factory=ModelConfig)  # sizes; shapes of the inputs come from the samples
     objective: ObjectiveSection = field(default_factory=ObjectiveSection)

@@ -16,7 +16,7 @@ from rl_prior.models import POLICY_IN_KEYS, RECONSTRUCTION_LOGITS, HistoryCritic
 from rl_prior.models.encoders import masked_max
 from rl_prior.models.interaction import relative_poses, scene_adjacency
 
-CONFIG = ModelConfig(num_modes=3, num_waypoints=5, num_features=4, history_steps=6, raster_channels=2, width=16,
+CONFIG = ModelConfig(num_modes=3, num_waypoints=5, num_features=8, history_steps=6, raster_channels=2, width=16,
                      raster_depth=2, interaction_rounds=2)  # fmt: skip
 XY = (32, 24)  # raster pixels
 
@@ -114,3 +114,45 @@ def test_masked_max_ignores_invalid_entries_and_is_zero_when_none_is_valid() -> 
     x = torch.tensor([[[1.0], [5.0], [3.0]], [[2.0], [9.0], [4.0]]])
     valid = torch.tensor([[True, False, True], [False, False, False]])
     assert masked_max(x, valid, dim=1).flatten().tolist() == [3.0, 0.0]
+
+
+def test_history_scale_names_the_sample_features_in_order() -> None:
+    from rl_prior.data import HISTORY_FEATURES
+    from rl_prior.models.encoders import HISTORY_SCALE
+
+    assert tuple(HISTORY_SCALE) == HISTORY_FEATURES
+
+
+def test_constant_velocity_anchor_is_the_mean_of_a_zero_head() -> None:
+    """With the head's output zeroed, every mode's mean is the constant-velocity forecast ``v t_k`` (the
+    baseline's own function), and with ``anchor=none`` it is the present position."""
+    from rl_prior.baselines import constant_velocity
+
+    obs = observation(3, [0, 1, 2])
+    times = torch.arange(CONFIG.num_waypoints) * CONFIG.waypoint_dt
+    v = obs.get(keys.HISTORY)[:, -1, 4:6]
+    for anchor in ("constant_velocity", "none"):
+        policy = make_policy(ModelConfig(**{**CONFIG.__dict__, "anchor": anchor}))
+        last = policy.module.head[-1]
+        torch.nn.init.zeros_(last.weight)
+        torch.nn.init.zeros_(last.bias)
+        loc = policy(obs.clone()).get(keys.LOC)  # [B, K, T, 2]
+        expected = times[None, :, None] * v[:, None, :] if anchor == "constant_velocity" else torch.zeros(3, 5, 2)
+        torch.testing.assert_close(loc, expected[:, None].expand_as(loc))
+    torch.testing.assert_close(constant_velocity(obs, CONFIG.num_waypoints), times[None, :, None] * v[:, None])
+    with pytest.raises(ValueError, match="model.anchor must be one of"):
+        make_policy(ModelConfig(**{**CONFIG.__dict__, "anchor": "lane"}))
+    with pytest.raises(ValueError, match="reads vx, vy"):
+        make_policy(ModelConfig(**{**CONFIG.__dict__, "num_features": 4}))
+
+
+def test_inputs_are_divided_by_the_history_scale() -> None:
+    """The normalised encoder on features x equals the raw encoder on x / HISTORY_SCALE."""
+    from rl_prior.models.encoders import HISTORY_SCALE, HistoryEncoder
+
+    torch.manual_seed(0)
+    normed, raw = HistoryEncoder(8, 16, 6), HistoryEncoder(8, 16, 6, normalize=False)
+    raw.load_state_dict(normed.state_dict())
+    x, valid = torch.randn(5, 6, 8) * 10, torch.rand(5, 6) > 0.2
+    scale = torch.tensor(list(HISTORY_SCALE.values()))
+    torch.testing.assert_close(normed(x, valid), raw(x / scale, valid))

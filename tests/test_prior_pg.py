@@ -397,3 +397,29 @@ def test_split_half_variance_is_nan_when_a_half_has_too_few_samples_per_mode():
     assert torch.isnan(split_half_variance(d, y, r, loo, sample_modes=modes))
     plain = EstimatorConfig(baseline="none", rao_blackwell_modes=True)
     assert split_half_variance(d, y, r, plain, sample_modes=modes) >= 0
+
+
+@pytest.mark.parametrize("weight", [0.0, 0.25])
+def test_logit_weight_scales_only_the_mode_logit_gradient(weight):
+    """``logit_weight = w``: same loss value; the gradient w.r.t. the logits is exactly w times the paper's
+    (w = 1), the gradient w.r.t. the means and covariances unchanged."""
+    policy, td, env = policy_and_batch(b=8)
+    actors = policy(env.reset(td))
+    params = [actors.get(k).detach().requires_grad_() for k in keys.MIXTURE_PARAMS]
+    for key, p in zip(keys.MIXTURE_PARAMS, params, strict=True):
+        actors.set(key, p)
+    torch.manual_seed(1)
+    samples = TrajectoryMixture(*params).sample((12,))
+    stepped = env.step(broadcast_to_samples(actors, samples))
+    grads = {}
+    for w in (1.0, weight):
+        loss = PriorPolicyGradientLoss(EstimatorConfig(num_samples=12), gamma=1.0, logit_weight=w)(stepped)
+        grads[w] = (loss["loss_prior"].detach(), torch.autograd.grad(loss["loss_prior"], params))
+    (value_1, (logits_1, loc_1, tril_1)), (value_w, (logits_w, loc_w, tril_w)) = grads[1.0], grads[weight]
+    torch.testing.assert_close(value_w, value_1)
+    assert logits_1.abs().max() > 0
+    torch.testing.assert_close(logits_w, weight * logits_1)
+    torch.testing.assert_close(loc_w, loc_1)
+    torch.testing.assert_close(tril_w, tril_1)
+    with pytest.raises(ValueError, match="logit_weight must be in"):
+        PriorPolicyGradientLoss(EstimatorConfig(), logit_weight=1.5)

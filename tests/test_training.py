@@ -76,8 +76,21 @@ def test_prior_lowers_final_lane_error_against_the_same_run_without_it(tmp_path,
 
 @pytest.mark.slow
 def test_resume_after_kill_is_bit_for_bit(tmp_path, cache_root):
-    steps = ["optim.steps=30", "checkpoint_every=5", "log_every=5", "evaluate=false"]
+    # held-out curves every 10 steps: evaluating must not touch the training RNG (else resume would differ)
+    steps = [
+        "optim.steps=30",
+        "checkpoint_every=5",
+        "log_every=5",
+        "evaluate=false",
+        "eval_every=10",
+        "optim.warmup_steps=0",
+    ]
     uninterrupted = train(config(tmp_path / "a", cache_root, *steps))
+    curves = {row["step"]: row for row in uninterrupted.history if "eval_mean_ade" in row}
+    assert sorted(curves) == [10, 20, 30]
+    assert all(0 <= row["eval_fle"] <= 100 and row["eval_min_ade"] <= row["eval_mean_ade"] for row in curves.values())
+    rates = [row["lr"] for row in uninterrupted.history]
+    assert rates == sorted(rates, reverse=True)  # past the warm-up the cosine schedule only decays
     run_b = tmp_path / "b"
     proc = subprocess.Popen(
         [sys.executable, "-m", "rl_prior.train", *cli_overrides(run_b, cache_root, *steps)],

@@ -15,17 +15,39 @@ def masked_max(x: Tensor, valid: Tensor, dim: int) -> Tensor:
     return torch.where(any_valid, out, torch.zeros_like(out))
 
 
+HISTORY_SCALE: dict[str, float] = {
+    "x": 20.0,
+    "y": 20.0,
+    "cos_heading": 1.0,
+    "sin_heading": 1.0,
+    "vx": 10.0,
+    "vy": 10.0,
+    "length": 5.0,
+    "width": 2.0,
+}
+"""Typical magnitude of each feature of ``rl_prior.data.HISTORY_FEATURES`` (same order; a test checks it):
+positions in tens of metres, speeds near 10 m/s, a car's size. The encoder divides by it so that every input
+is O(1) whatever the unit, which Adam's single learning rate needs (raw, positions were 40x the headings)."""
+
+
 class HistoryEncoder(nn.Module):
     """An MLP over the flattened past ``[..., H, F]`` (oldest first), invalid steps zeroed and flagged.
+
+    With ``normalize`` (the default) each feature is first divided by its ``HISTORY_SCALE`` (features past the
+    known ones by 1).
 
     Returns ``[..., width]``. Used for the actor and, with shared weights, for each of its neighbours. An MLP
     rather than a recurrent net: H is fixed and short (11 steps), and one matmul per layer is several times
     faster on CPU than stepping a GRU through time for B x N sequences.
     """
 
-    def __init__(self, num_features: int, width: int, num_steps: int = 11) -> None:
+    def __init__(self, num_features: int, width: int, num_steps: int = 11, normalize: bool = True) -> None:
         super().__init__()
         self.num_steps = num_steps
+        scale = list(HISTORY_SCALE.values())[:num_features] + [1.0] * max(0, num_features - len(HISTORY_SCALE))
+        self.register_buffer(
+            "inv_scale", 1.0 / torch.tensor(scale if normalize else [1.0] * num_features), persistent=False
+        )
         self.net = nn.Sequential(
             nn.Linear(num_steps * (num_features + 1), width), nn.ReLU(), nn.Linear(width, width), nn.ReLU()
         )
@@ -33,7 +55,8 @@ class HistoryEncoder(nn.Module):
     def forward(self, history: Tensor, valid: Tensor) -> Tensor:
         if history.shape[-2] != self.num_steps:
             raise ValueError(f"HistoryEncoder: expected {self.num_steps} history steps, got {history.shape[-2]}")
-        x = torch.cat([history * valid.unsqueeze(-1), valid.unsqueeze(-1).to(history.dtype)], -1)
+        x = history * self.inv_scale * valid.unsqueeze(-1)
+        x = torch.cat([x, valid.unsqueeze(-1).to(x.dtype)], -1)
         return self.net(x.flatten(-2))
 
 

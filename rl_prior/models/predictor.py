@@ -17,9 +17,13 @@ from torch import Tensor, nn
 from torchrl.modules import ProbabilisticActor
 
 from rl_prior import keys
+from rl_prior.baselines import constant_velocity_path, last_velocity
 from rl_prior.distributions import SIGMA_MIN, TrajectoryMixture
 from rl_prior.models.encoders import HistoryEncoder, NeighbourEncoder, RasterEncoder
 from rl_prior.models.interaction import GraphPropagation
+
+ANCHORS = ("constant_velocity", "none")
+"""What the waypoint means are offsets from (``ModelConfig.anchor``)."""
 
 RECONSTRUCTION_LOGITS = (keys.POLICY, "reachable_logits")  # [B, X/4, Y/4] auxiliary head output
 
@@ -44,6 +48,9 @@ class ModelConfig:
     sigma_min: float = SIGMA_MIN  # metres, floor of the waypoint standard deviations
     rho_max: float = 0.95  # bound of the waypoint correlation coefficients
     step_scale: float = 2.0  # metres per unit of the head's per-waypoint displacement output
+    anchor: str = "constant_velocity"  # constant_velocity: means = that forecast + learned offsets | none
+    waypoint_dt: float = 0.5  # s between waypoints (the anchor's clock); training: from the samples
+    normalize_inputs: bool = True  # divide history features by encoders.HISTORY_SCALE
 
 
 def scene_ids(scenario_index: Tensor, time_index: Tensor) -> Tensor:
@@ -58,7 +65,14 @@ class ForecastNet(nn.Module):
         super().__init__()
         c = config
         self.config = c
-        self.history = HistoryEncoder(c.num_features, c.width, c.history_steps)
+        if c.anchor not in ANCHORS:
+            raise ValueError(f"model.anchor must be one of {ANCHORS}, got {c.anchor!r}")
+        if c.anchor == "constant_velocity" and c.num_features < 6:
+            raise ValueError(
+                f"model.anchor=constant_velocity reads vx, vy (history features 4, 5), got "
+                f"{c.num_features} features: use anchor=none"
+            )
+        self.history = HistoryEncoder(c.num_features, c.width, c.history_steps, c.normalize_inputs)
         self.neighbours = NeighbourEncoder(self.history, c.width)
         self.raster = RasterEncoder(c.raster_channels, c.width, c.raster_depth)
         self.fuse = nn.Sequential(nn.Linear(3 * c.width, c.width), nn.ReLU())
@@ -103,6 +117,9 @@ class ForecastNet(nn.Module):
         # waypoint means as accumulated displacements: smooth trajectories from the first step of training
         loc = torch.cumsum(raw[..., :2] * c.step_scale, dim=-2)
         loc = loc - loc[..., :1, :]  # the first waypoint is the present position, actor frame origin
+        if c.anchor == "constant_velocity":  # every mode starts as the constant-velocity guess; it learns offsets
+            times = torch.arange(t, dtype=loc.dtype, device=loc.device) * c.waypoint_dt
+            loc = loc + constant_velocity_path(last_velocity(history), times).unsqueeze(1)
         waypoint_params = torch.cat([loc, raw[..., 2:]], -1)
         d = TrajectoryMixture.from_raw(scores, waypoint_params, c.sigma_min, c.rho_max, validate_args=False)
         if not c.reconstruction:

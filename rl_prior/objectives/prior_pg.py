@@ -34,6 +34,11 @@ def shared_over_samples(value: Tensor, name: str) -> Tensor:
     return value[0]
 
 
+def scale_gradient(x: Tensor, weight: float) -> Tensor:
+    """``x`` in value; its gradient scaled by ``weight``: ``weight * x + (1 - weight) * stop_gradient(x)``."""
+    return x if weight == 1.0 else weight * x + (1.0 - weight) * x.detach()
+
+
 class PriorPolicyGradientLoss(LossModule):
     """``gamma * L_prior`` by REINFORCE on a stepped ``[S, B]`` tensordict (see the module docstring).
 
@@ -76,9 +81,13 @@ class PriorPolicyGradientLoss(LossModule):
         gamma: float = 0.1,
         critic: torch.nn.Module | None = None,
         value_coef: float = 1.0,
+        logit_weight: float = 1.0,
         reduction: Reduction = "mean",
     ) -> None:
         super().__init__()
+        if not 0.0 <= logit_weight <= 1.0:
+            raise ValueError(f"logit_weight must be in [0, 1], got {logit_weight}")
+        self.logit_weight = float(logit_weight)
         self.config = config if config is not None else EstimatorConfig()
         if self.config.baseline == "critic" and critic is None:
             raise ValueError("baseline='critic' needs a critic (a ValueOperator writing 'state_value' [B, T])")
@@ -114,6 +123,10 @@ class PriorPolicyGradientLoss(LossModule):
                 f"{list(tensordict.batch_size)}; a collector's [B] batch is one sample per actor: unsqueeze(0)"
             )
         dist = self.distribution(tensordict)
+        if self.logit_weight != 1.0:
+            # the prior then shapes the modes more than it re-weights them (issue 11: the default's trade-off)
+            logits = scale_gradient(dist.logits, self.logit_weight)
+            dist = TrajectoryMixture(logits, dist.loc, dist.scale_tril, validate_args=False)
         samples = tensordict.get(k.action)
         rewards = tensordict.get(k.waypoint_reward).detach()
         modes = tensordict.get(k.sample_mode, None) if cfg.rao_blackwell_modes else None

@@ -19,7 +19,7 @@ from rl_prior.models import RECONSTRUCTION_LOGITS, ModelConfig, make_critic, mak
 from rl_prior.objectives import MTPLoss, PriorForecastObjective, PriorPolicyGradientLoss
 from rl_prior.objectives.relaxed import RELAXED_FIELDS, ReconstructionLoss, RelaxedPriorLoss, RelaxedPriorObjective
 from rl_prior.rewards import PriorReward
-from rl_prior.training.data import RunData, build_data
+from rl_prior.training.data import RunData, build_data, sample_config
 
 __all__ = ["PRIORS", "RunData", "build_data", "build_env", "build_objective", "build_policy", "model_config"]
 
@@ -41,6 +41,7 @@ def model_config(cfg: TrainConfig, example: TensorDictBase) -> ModelConfig:
         num_features=history.shape[-1],
         history_steps=history.shape[-2],
         raster_channels=example.get(keys.RASTER).shape[-3],
+        waypoint_dt=sample_config(cfg).waypoint_dt,
         reconstruction=cfg.objective.prior == "reconstruction",
     )
 
@@ -67,7 +68,9 @@ def build_objective(cfg: TrainConfig, example: TensorDictBase, grid: RasterGrid)
         critic: ValueOperator | None = None
         if o.estimator.baseline == "critic":
             critic = make_critic(model_config(cfg, example))
-        prior = PriorPolicyGradientLoss(o.estimator, gamma=o.gamma, critic=critic, reduction="sum")
+        prior = PriorPolicyGradientLoss(
+            o.estimator, gamma=o.gamma, critic=critic, logit_weight=o.prior_logit_weight, reduction="sum"
+        )
     elif o.prior == "relaxed":
         field_key = RELAXED_FIELDS.get(o.relaxed_field)
         if field_key is None:

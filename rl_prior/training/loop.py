@@ -35,10 +35,11 @@ from rl_prior.objectives import PriorForecastObjective, PriorPolicyGradientLoss,
 from rl_prior.training.batching import BatchPosition, SceneBatchSampler, shard_by_scene
 from rl_prior.training.build import build_env, build_objective, build_policy
 from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from rl_prior.training.data import build_data
+from rl_prior.training.data import RunData, build_data
 from rl_prior.training.distributed import DistInfo, GlobalNoiseSampler, global_sum, init_distributed
 from rl_prior.training.resume import check_resume, truncate_csv_logs, validate_config
 from rl_prior.training.run_lock import lock_run_dir
+from rl_prior.training.schedule import learning_rate
 
 log = logging.getLogger(__name__)
 
@@ -160,6 +161,44 @@ def estimator_variance(prior: PriorPolicyGradientLoss, stepped: TensorDictBase) 
     )
 
 
+CURVE_METRICS = {
+    "eval_fle": "fle/all",
+    "eval_mean_ade": "mean_ade/all",
+    "eval_min_ade": "min_ade/all",
+    "eval_point_ade": "point_ade/all",
+}
+"""Logged held-out curves (``eval_every``): name -> metric of ``ForecastMetrics`` over all moving actors
+(FLE in %, distances in m)."""
+
+
+def curve_index(val_index: Tensor, scene_of: Tensor, num_actors: int) -> Tensor:
+    """The held-out samples of the first whole scenes (by scene id) holding at least ``num_actors``, or all."""
+    scenes = scene_of[val_index]
+    ids, counts = torch.unique(scenes, return_counts=True)
+    keep = ids[: int(torch.searchsorted(counts.cumsum(0), num_actors)) + 1]
+    return val_index[torch.isin(scenes, keep)]
+
+
+def curve_metrics(
+    policy: torch.nn.Module, data: RunData, index: Tensor, cfg: TrainConfig, device: torch.device
+) -> dict[str, float]:
+    """The ``CURVE_METRICS`` of ``policy`` on held-out ``index`` (fixed seed; the training RNG untouched)."""
+    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+        m = evaluate_policy(
+            policy,
+            data.samples,
+            index,
+            data.scene_of,
+            data.grid,
+            cfg.eval_curve_samples,
+            cfg.data.batch_size,
+            device,
+            seed=cfg.seed,
+        )
+    scale = {"eval_fle": 100.0}
+    return {name: m[key] * scale.get(name, 1.0) for name, key in CURVE_METRICS.items() if key in m}
+
+
 def _logger(cfg: TrainConfig, run_dir: Path):  # noqa: ANN202 (a TorchRL logger or None)
     if cfg.logger == "none":
         return None
@@ -225,6 +264,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     logger = _logger(cfg, run_dir) if info.is_main else None
     sampler = SceneBatchSampler(data.scene_of[data.train_index], cfg.data.batch_size, cfg.seed)
     batches = sampler.iterate(position)
+    curve_at = curve_index(data.val_index, data.scene_of, cfg.eval_curve_actors) if len(data.val_index) else None
     bar = tqdm(total=cfg.optim.steps, initial=step, desc=cfg.experiment, disable=not show, unit="step")
     t0 = time.perf_counter()
     while step < cfg.optim.steps:
@@ -245,7 +285,9 @@ def train(cfg: TrainConfig) -> TrainResult:
                 raise
             raise NonFiniteError(f"step {step}: {err}; non-finite inputs in samples {sample_ids(batch, rows)}") from err
         check_losses_finite(losses, actors, step)
-        logged = (step + 1) % cfg.log_every == 0 or step + 1 == cfg.optim.steps
+        last = step + 1 == cfg.optim.steps
+        curve = curve_at is not None and cfg.eval_every > 0 and (step + 1) % cfg.eval_every == 0
+        logged = (step + 1) % cfg.log_every == 0 or last or curve
         if logged and stepped is not None:
             losses.set("estimator_variance", estimator_variance(prior, stepped))
         terms = normalised_terms(losses, batch, info)
@@ -257,6 +299,11 @@ def train(cfg: TrainConfig) -> TrainResult:
             rows = non_finite_rows(batch.select(keys.CONTEXT, keys.GROUND_TRUTH, strict=False))
             ids = sample_ids(batch, rows)
             raise NonFiniteError(f"step {step}: gradient norm {grad_norm.item()}; non-finite samples {ids}")
+        lr = learning_rate(
+            step, cfg.optim.lr, cfg.optim.steps, cfg.optim.schedule, cfg.optim.warmup_steps, cfg.optim.min_lr_ratio
+        )
+        for group in optimizer.param_groups:
+            group["lr"] = lr
         optimizer.step()
         step += 1
         position = BatchPosition(position.epoch, position.index + 1)
@@ -266,6 +313,9 @@ def train(cfg: TrainConfig) -> TrainResult:
             row.update({k: float(v.detach()) for k, v in losses.items() if v.numel() == 1})  # this process's
             row.update({k: float(global_sum(v.detach(), info)) for k, v in terms.items()})  # global means
             row["actors_per_s"] = cfg.data.batch_size * cfg.log_every / max(time.perf_counter() - t0, 1e-9)
+            row["lr"] = lr
+            if curve and info.is_main:
+                row.update(curve_metrics(policy, data, curve_at, cfg, device))
             t0 = time.perf_counter()
             history.append(row)
             if logger is not None:

@@ -13,6 +13,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from rl_prior.training.schedule import SCHEDULES
+
 # Keys a resumed run may change: display, evaluation at the end, cache-building processes, where the cache
 # lives (the data itself is checked by its key), and whether to resume.
 HARMLESS_KEYS = frozenset(
@@ -32,6 +34,21 @@ def validate_config(cfg: Any) -> None:
     ):
         if value < 1:
             problems.append(f"{name}={value} must be >= 1")
+    for name, value in (
+        ("optim.warmup_steps", cfg.optim.warmup_steps),
+        ("eval_every", cfg.eval_every),
+    ):
+        if value < 0:
+            problems.append(f"{name}={value} must be >= 0")
+    for name, value in (("eval_curve_actors", cfg.eval_curve_actors), ("eval_curve_samples", cfg.eval_curve_samples)):
+        if value < 1:
+            problems.append(f"{name}={value} must be >= 1")
+    if cfg.optim.schedule not in SCHEDULES:
+        problems.append(f"optim.schedule={cfg.optim.schedule!r} must be one of {SCHEDULES}")
+    if not 0 < cfg.optim.min_lr_ratio <= 1:
+        problems.append(f"optim.min_lr_ratio={cfg.optim.min_lr_ratio} must be in (0, 1]")
+    if not 0 <= cfg.objective.prior_logit_weight <= 1:
+        problems.append(f"objective.prior_logit_weight={cfg.objective.prior_logit_weight} must be in [0, 1]")
     if not 0 <= cfg.data.val_fraction < 1:
         problems.append(f"data.val_fraction={cfg.data.val_fraction} must be in [0, 1)")
     # The estimator's own options are checked by ``EstimatorConfig``; here what spans sections.
