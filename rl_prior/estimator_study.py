@@ -89,23 +89,43 @@ class IndicatorToy:
         """Closed-form ``E[r_t]`` per waypoint, ``[..., T]``."""
         dist = self.distribution(p)
         if self.reward == "halfplane":
-            n = self.region["normal"]
-            mean = (dist.loc * n).sum(-1)  # [..., K, T]
-            an = (dist.scale_tril.transpose(-1, -2) @ n.unsqueeze(-1)).squeeze(-1)  # A^T n
-            z = (mean - self.region["offset"]) / torch.linalg.vector_norm(an, dim=-1)
-            per_mode = ndtr(z)
-        else:
-            sigma = torch.exp(p["log_sigma"])
-            lo = (self.region["lo"] - dist.loc) / sigma
-            hi = (self.region["hi"] - dist.loc) / sigma
-            per_mode = (ndtr(hi) - ndtr(lo)).prod(-1)
+            return self.mixture_expected_waypoint_rewards(dist)
+        sigma = torch.exp(p["log_sigma"])
+        lo = (self.region["lo"] - dist.loc) / sigma
+        hi = (self.region["hi"] - dist.loc) / sigma
+        per_mode = (ndtr(hi) - ndtr(lo)).prod(-1)
         return (dist.mode_probs.unsqueeze(-1) * per_mode).sum(-2)
+
+    def mixture_expected_waypoint_rewards(self, dist: TrajectoryMixture) -> Tensor:
+        """The half-plane toy's closed-form ``E[r_t]`` from any mixture's parameters, ``[..., T]``:
+        ``sum_k p(a^k) Phi((n_t . mu_t^k - c_t) / |A_t^k^T n_t|)``."""
+        if self.reward != "halfplane":
+            raise ValueError(f"the closed form from a mixture's parameters is the halfplane toy's, got {self.reward!r}")
+        n = self.region["normal"]
+        mean = (dist.loc * n).sum(-1)  # [..., K, T]
+        an = (dist.scale_tril.transpose(-1, -2) @ n.unsqueeze(-1)).squeeze(-1)  # A^T n
+        z = (mean - self.region["offset"]) / torch.linalg.vector_norm(an, dim=-1)
+        return (dist.mode_probs.unsqueeze(-1) * ndtr(z)).sum(-2)
 
     def exact_gradient(self) -> Tensor:
         """``grad E[-sum_t r_t]`` w.r.t. all parameters, flattened (order of ``self.params``)."""
         p = {k: v.clone().requires_grad_(True) for k, v in self.params.items()}
         (-self.expected_waypoint_rewards(p).sum()).backward()
         return torch.cat([p[k].grad.reshape(-1) for k in self.params])
+
+    def exact_mixture_gradient(self) -> Tensor:
+        """``grad E[-sum_t r_t]`` w.r.t. the mixture parameters ``logits, loc, scale_tril``, flattened (what
+        ``rl_prior.objectives.variance.gradient_study`` estimates); the half-plane toy only, whose closed form
+        reads the full ``scale_tril`` (the box's reads its diagonal alone)."""
+        if self.reward != "halfplane":
+            raise ValueError(f"exact_mixture_gradient: the halfplane toy only, got reward={self.reward!r}")
+        dist = self.distribution(self.params)
+        leaves = [x.detach().clone().requires_grad_(True) for x in (dist.logits, dist.loc, dist.scale_tril)]
+        logits, loc, tril = leaves  # the densities read the lower triangle only: so does the exact gradient
+        expected = self.mixture_expected_waypoint_rewards(
+            TrajectoryMixture(logits, loc, tril.tril(), validate_args=False)
+        )
+        return torch.cat([g.reshape(-1) for g in torch.autograd.grad(-expected.sum(), leaves)])
 
     def estimate_gradients(self, option: EstimatorConfig, num_samples: int, replicates: int, seed: int) -> Tensor:
         """``[replicates, P]`` independent estimates of ``grad E[-sum_t r_t]`` with ``option``.
