@@ -423,3 +423,16 @@ def test_logit_weight_scales_only_the_mode_logit_gradient(weight):
     torch.testing.assert_close(tril_w, tril_1)
     with pytest.raises(ValueError, match="logit_weight must be in"):
         PriorPolicyGradientLoss(EstimatorConfig(), logit_weight=1.5)
+
+
+def test_normalized_advantage_of_equal_rewards_is_zero_not_amplified_rounding():
+    """Equal rewards of an actor (here 0.1 and 1.1, not exact in float32) carry no signal: the normalised
+    leave-one-out advantages are zero, so the surrogate's gradient is exactly zero, not rounding noise / 1e-8."""
+    d = simple_dist()
+    logits = d.logits.detach().requires_grad_()
+    dist = TrajectoryMixture(logits, d.loc, d.scale_tril)
+    rewards = torch.tensor([0.1, 1.1, 0.1])[None, :, None].expand(64, 3, 4).contiguous()
+    config = EstimatorConfig(baseline="leave_one_out", normalize_advantage=True)
+    loss = policy_gradient_surrogate(dist, dist.sample((64,)), rewards, config)
+    (grad,) = torch.autograd.grad(loss, logits)
+    assert torch.equal(grad, torch.zeros_like(grad))

@@ -114,13 +114,19 @@ def stratified_modes(num_samples: int, num_modes: int) -> Tensor:
     return torch.arange(num_samples) % num_modes
 
 
-def _normalize(adv: Tensor, eps: float = 1e-8) -> Tensor:
+def _normalize(adv: Tensor, eps: float = 1e-5) -> Tensor:
+    """``adv / std`` over the S samples; an actor whose advantages spread less than ``eps`` gets zeros.
+
+    The floor is far above float32 rounding of O(1) rewards: equal rewards leave ~1e-7 noise in their
+    leave-one-out advantages, which a tiny epsilon would blow up to O(1) values.
+    """
     if adv.shape[0] < 2:
         raise ValueError(
             "normalize_advantage needs at least 2 samples per actor (per mode with Rao-Blackwell): the std of "
             f"{adv.shape[0]} sample is undefined"
         )
-    return adv / (adv.std(0, keepdim=True) + eps)
+    std = adv.std(0, keepdim=True)
+    return torch.where(std > eps, adv / std.clamp_min(eps), torch.zeros_like(adv))
 
 
 def _check_inputs(dist: TrajectoryMixture, samples: Tensor, waypoint_rewards: Tensor) -> None:
