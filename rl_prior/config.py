@@ -29,6 +29,7 @@ class DataConfig:
     scenario_seed: int = 0  # simulator: first scenario number
     sumo: SumoConfig = field(default_factory=SumoConfig)  # the SUMO source: network, demand, violators
     val_fraction: float = 0.5  # share of scenarios held out for evaluation (split by scenario, not actor)
+    split_seed: int = 0  # draws the held-out scenarios: every training seed is judged on the same split
     splits: list[str] | None = None  # full AV2 download: [train split, evaluation split], e.g. [train,val]
     cache_root: str | None = None  # sample cache; default: $RL_PRIOR_CACHE or .cache/samples
     workers: int = 2  # processes building the cache

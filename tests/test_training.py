@@ -192,3 +192,19 @@ def test_non_finite_batch_is_caught_with_the_sample_ids(tmp_path, cache_root):
         train(config(tmp_path / "bad", poisoned, "optim.steps=200", "evaluate=false", "experiment=mtp_only"))
     text = str(err.value)
     assert f"'scenario_index': {ids['scenario_index']}" in text and f"'track_index': {ids['track_index']}" in text
+
+
+def test_every_training_seed_is_judged_on_the_same_held_out_split(tmp_path, cache_root):
+    """The held-out scenarios follow data.split_seed, not the training seed."""
+    from rl_prior.training.data import build_data
+
+    def held_out(*overrides):
+        data = build_data(config(tmp_path / "run", cache_root, *overrides), progress=False)
+        return set(data.scene_of[data.val_index].tolist()), data
+
+    seed0, data = held_out("seed=0")
+    seed1, _ = held_out("seed=1")
+    assert seed0 == seed1 and seed0
+    others = [held_out(f"data.split_seed={s}")[0] for s in (1, 2, 3)]
+    assert any(o != seed0 for o in others)
+    assert all(len(o) == len(seed0) for o in others)

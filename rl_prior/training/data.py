@@ -59,7 +59,7 @@ def build_data(cfg: TrainConfig, progress: bool = True) -> RunData:
     info = build_cache(source, config, mode="train", cache_root=d.cache_root, workers=d.workers, progress=progress)
     dataset = SampleDataset(info.path)
     scenario = dataset.get(keys.SCENARIO_INDEX)
-    train_index, val_index, _ = split_samples(scenario, info.manifest["items"], d.splits, d.val_fraction, cfg.seed)
+    train_index, val_index, _ = split_samples(scenario, info.manifest["items"], d.splits, d.val_fraction, d.split_seed)
     return RunData(
         samples=dataset,
         train_index=train_index,
