@@ -13,7 +13,14 @@ from rl_prior.data.samples import SampleConfig, build_samples
 from rl_prior.data.sumo import simulate
 from rl_prior.planning import evaluate_planning
 from rl_prior.planning.evaluate import SCENE_KEY
-from rl_prior.planning.figures import plot_plan_comparison, plot_scene_forecasts, plot_training_curves
+from rl_prior.planning.figures import (
+    HELD_OUT_SCALARS,
+    plot_plan_comparison,
+    plot_scene_forecasts,
+    plot_training_curves,
+    training_figure,
+    training_series,
+)
 from rl_prior.planning.metrics import RECALL_MIN_ADE_M, RECALL_MIN_FDE_M
 
 SEED, SCENARIO = 1, 12  # a SUMO scenario (27 actors) with a labelled red-light run and solid-line crossings
@@ -91,6 +98,42 @@ def test_every_scene_is_planned_and_figures_are_written(scenario_samples, tmp_pa
     for path in paths:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
     assert plot_training_curves(tmp_path / "nothing", tmp_path / "none.png") is None
+
+
+def test_training_curves_have_the_held_out_panels(tmp_path) -> None:
+    """A history with the periodic held-out scalars (logged every 50 steps, the training scalars every 10)
+    gets the reward, FLE, ADE and loss panels, each line its logged points; without them, a note says so."""
+    train_rows = [{"step": s, "loss": 5.0 / s, "reward_mean": -1.0 + 0.01 * s} for s in range(10, 210, 10)]
+    eval_rows = [
+        {"step": s, "eval_fle": 40.0 - 0.1 * s, "eval_mean_ade": 9.0 - 0.02 * s, "eval_min_ade": 2.0 - 0.004 * s}
+        for s in range(50, 250, 50)
+    ]
+    series = training_series(train_rows + eval_rows)
+    fig = training_figure(series, "synthetic")
+    titles = [ax.get_title() for ax in fig.axes]
+    assert titles == [
+        "reward (reward_mean)",
+        "held-out FLE, all moving actors (%)",
+        "held-out ADE, all moving actors (m)",
+        "loss",
+    ]
+    lines = {ax.get_title(): {line.get_label(): line.get_xydata() for line in ax.get_lines()} for ax in fig.axes}
+    ade = lines["held-out ADE, all moving actors (m)"]
+    assert sorted(ade) == ["eval_mean_ade", "eval_min_ade"]  # point ADE not logged: no line
+    np.testing.assert_allclose(ade["eval_min_ade"], [[s, 2.0 - 0.004 * s] for s in (50, 100, 150, 200)])
+    assert len(lines["reward (reward_mean)"]["reward_mean"]) == 20
+    # the same history as the CSV logger writes it (name -> rows), and a run with only a checkpoint
+    by_name = {n: [(s, v) for s, v in rows.tolist()] for n, rows in series.items()}
+    assert all(np.array_equal(training_series(by_name)[n], series[n]) for n in series)
+    torch.save({"history": train_rows + eval_rows}, tmp_path / "checkpoint.pt")
+    assert plot_training_curves(tmp_path, tmp_path / "curves.png").stat().st_size > 10_000
+
+    plain = training_figure(training_series(train_rows))
+    assert [ax.get_title() for ax in plain.axes] == ["reward (reward_mean)", "loss", "held-out evaluation"]
+    note = plain.axes[-1].texts[0].get_text()
+    assert all(name in note for name in HELD_OUT_SCALARS)
+    with pytest.raises(ValueError, match="without its step"):
+        training_series([{"loss": 1.0}])
 
 
 def test_bad_violation_labels_are_named() -> None:
