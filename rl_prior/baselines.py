@@ -20,7 +20,7 @@ point forecast and no NLL (``evaluate_baselines``).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
 import torch
 from tensordict import TensorDictBase
@@ -112,23 +112,26 @@ def evaluate_baselines(
     samples: TensorDictBase,
     index: Tensor,
     grid: RasterGrid,
-    names: tuple[str, ...] = tuple(BASELINES),
+    names: tuple[str, ...] | None = None,
     batch_size: int = 256,
+    forecasters: Mapping[str, Forecaster] = BASELINES,
 ) -> dict[str, dict]:
-    """``ForecastMetrics.compute()`` of each baseline on ``samples[index]`` (the held-out split), by name.
+    """``ForecastMetrics.compute()`` of each baseline on ``samples[index]`` (the held-out split), by name:
+    ``names`` of ``forecasters`` (default: all of them; any deterministic forecaster ``batch -> [B, T, 2]``).
 
     Each result also has ``count/lane_path_fallback`` for ``lane_constant_velocity``: the actors (all
     actions) that had no lane and were forecast by constant velocity.
     """
-    unknown = [n for n in names if n not in BASELINES]
+    names = tuple(forecasters) if names is None else names
+    unknown = [n for n in names if n not in forecasters]
     if unknown:
-        raise ValueError(f"evaluate_baselines: unknown baselines {unknown}; known: {list(BASELINES)}")
+        raise ValueError(f"evaluate_baselines: unknown baselines {unknown}; known: {list(forecasters)}")
     metrics = {name: ForecastMetrics(grid) for name in names}
     fallback = 0
     for chunk in index.split(batch_size):
         batch = samples[chunk]
         for name in names:
-            trajectory = BASELINES[name](batch)
+            trajectory = forecasters[name](batch)
             metrics[name].update(trajectory[None], None, batch, point=trajectory)
         if "lane_constant_velocity" in names:
             fallback += int(lane_path_fallback(batch).sum())

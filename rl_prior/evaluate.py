@@ -2,8 +2,9 @@
 
 ``rl-prior evaluate RUN_DIR [RUN_DIR ...] [--out DIR]`` loads each run's checkpoint, rebuilds its data split
 from the config stored with it (the sample cache is reused), draws 50 smooth samples per actor and prints one
-row per run, then the baselines' rows (``rl_prior.baselines``, on the first run's held-out split); the table
-is also written as Markdown and CSV.
+row per run, then the baselines' rows (``rl_prior.baselines``, on the first run's held-out split) and, with the
+planning columns, the oracle row (``ORACLE_ROW``: every actor's logged future as the forecast, the planner's
+own floor); the table is also written as Markdown and CSV.
 """
 
 from __future__ import annotations
@@ -31,6 +32,10 @@ from rl_prior.training.batching import SceneBatchSampler
 from rl_prior.training.build import build_policy
 from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint
 from rl_prior.training.data import RunData, build_data
+
+ORACLE_ROW = "oracle_logged_future"
+"""The planning table's oracle row (``rl_prior.planning.evaluate.ORACLE``): every actor's logged future as the
+forecast; its forecasting columns are the ground truth's own (ADE 0, the FLE of the logged paths)."""
 
 
 @torch.no_grad()
@@ -97,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     rows, sources, baselines = {}, set(), {}
     from rl_prior.metrics import DEFAULT_COLUMNS
     from rl_prior.planning import PlanningReport
+    from rl_prior.planning.evaluate import ORACLE
 
     planning = None if args.no_planning else PlanningReport(args.samples)
     for run in args.runs:
@@ -121,10 +127,15 @@ def main(argv: list[str] | None = None) -> int:
         (Path(run) / "metrics.json").write_text(json.dumps(rows[name], indent=1))
         if not baselines:  # on the first run's held-out split, planned like the runs
             baselines = evaluate_baselines(data.samples, data.val_index, data.grid)
+            forecasters = dict(BASELINES)
+            if planning is not None:  # the planner on the logged future of every actor: its own floor
+                forecasters[ORACLE_ROW] = ORACLE
+                split = (data.samples, data.val_index, data.grid)
+                baselines.update(evaluate_baselines(*split, (ORACLE_ROW,), forecasters=forecasters))
             for baseline, row in baselines.items():
                 if planning is not None:
                     folder = Path(args.out or args.runs[0]) / "baselines" / baseline
-                    row.update(planning.add_run(folder, baseline, policy, cfg, data, forecaster=BASELINES[baseline]))
+                    row.update(planning.add_run(folder, baseline, policy, cfg, data, forecaster=forecasters[baseline]))
     rows.update(baselines)
     columns = DEFAULT_COLUMNS + (planning.columns if planning is not None else ())
     print(format_table(rows, columns) + fallback_note(baselines))

@@ -7,16 +7,19 @@ planning metrics, the non-compliance recall, and the planning figures.
 - ``kinematics``: lateral acceleration and jerk, as the costs and the metrics define them.
 - ``scene``: one scene in the SDV frame; the obstacles from any forecaster's samples.
 - ``costs`` / ``planner``: the cost terms and the lowest expected-cost proposal.
-- ``metrics``: open-loop metrics against the logged future; non-compliance recall.
-- ``evaluate`` / ``report``: every held-out scene of a run; the ``rl-prior evaluate`` columns and figures.
+- ``metrics``: open-loop metrics against the logged future (the paper's collision % and an at-fault one, by
+  ``CollisionKind``); non-compliance recall.
+- ``evaluate`` / ``report``: every held-out scene of a run, with any forecaster or the ground-truth ``ORACLE``;
+  the ``rl-prior evaluate`` columns and figures.
 """
 
-from rl_prior.planning.evaluate import Forecaster, SceneLoader, evaluate_planning, policy_forecaster
+from rl_prior.planning.evaluate import ORACLE, Forecaster, SceneLoader, evaluate_planning, policy_forecaster
 from rl_prior.planning.planner import Plan, PlannerConfig, plan_scene
 from rl_prior.planning.report import PLANNING_COLUMNS, PlanningReport
 from rl_prior.planning.scene import Obstacles, PlanningScene, scene_from_scenario
 
 __all__ = [
+    "ORACLE",
     "PLANNING_COLUMNS",
     "Forecaster",
     "Obstacles",

@@ -51,6 +51,20 @@ def policy_forecaster(policy: torch.nn.Module, num_samples: int = 50, seed: int 
     return forecast
 
 
+class GroundTruthOracle:
+    """The oracle forecaster: the logged future of each actor as its one sample (``keys.FUTURE``, actor frame;
+    what the recall sees). ``evaluate_planning`` plans against ``Obstacles.ground_truth`` for it: every
+    actor's logged boxes, including actors that appear after the prediction time. With the truth as the
+    forecast an open-loop plan should almost never collide; where it does, the planner, its proposals or
+    the metric is at fault, not a forecaster."""
+
+    def __call__(self, batch: TensorDictBase) -> Tensor:
+        return batch.get(keys.FUTURE)
+
+
+ORACLE = GroundTruthOracle()
+
+
 def as_samples(trajectories: Tensor, batch_size: int) -> Tensor:
     """A forecaster's output as ``[S, B, T, 2]`` (a ``[B, T, 2]`` one gets ``S = 1``), checked finite."""
     if trajectories.dim() == 3:
@@ -138,9 +152,12 @@ def evaluate_planning(
             result.skipped["sdv_not_logged"] += 1
             continue
         scene = scene_from_scenario(sc, t0, trajectories.shape[-2], waypoint_dt)
-        obstacles = Obstacles.from_forecasts(
-            scene, batch.get(keys.TRACK_INDEX), trajectories, batch.get(keys.WORLD_POSE)
-        )
+        if isinstance(forecaster, GroundTruthOracle):
+            obstacles = Obstacles.ground_truth(scene)
+        else:
+            obstacles = Obstacles.from_forecasts(
+                scene, batch.get(keys.TRACK_INDEX), trajectories, batch.get(keys.WORLD_POSE)
+            )
         plan = plan_scene(scene, obstacles, config)
         metrics = plan_metrics(scene, plan.xy, plan.heading)
         totals.add_scene(metrics)

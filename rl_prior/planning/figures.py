@@ -4,7 +4,7 @@
   pink) with every actor's forecast samples coloured by time, the ground truth in black, the SDV's box;
 - ``plot_plan_comparison``: the paper's Fig. 6: two forecasters side by side on one scene, each with its
   samples, the chosen plan (thick blue), the SDV's logged path (dashed green) and a red cross where the plan
-  collides with an actor's ground truth;
+  collides with an actor's ground truth, labelled with its ``CollisionKind``;
 - ``plot_training_curves``: the training curves of a run against the step, one panel per ``TRAINING_PANELS``
   entry it logged: the reward, the periodic held-out evaluation (FLE; meanADE, minADE and point ADE), the
   loss; from the run's CSV logs (``<run>/logs/scalars/<name>.csv``), else its checkpoint's history. A run
@@ -22,7 +22,7 @@ import torch
 
 from rl_prior.planning.collision import box_corners
 from rl_prior.planning.evaluate import SceneRecord
-from rl_prior.planning.metrics import collision_events
+from rl_prior.planning.metrics import AT_FAULT, CollisionKind, collision_events
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -133,8 +133,9 @@ def plot_plan_comparison(records: Sequence[SceneRecord], names: Sequence[str], p
         _draw_box(ax, record.plan.proposals.boxes(*record.scene.sdv_size)[0, 0], color="tab:blue", lw=1.5)
         plan = record.plan.xy.numpy()
         ax.plot(plan[:, 1], plan[:, 0], "-o", color="tab:blue", lw=2.5, ms=3, label="plan")
-        for a, t in collision_events(record.scene, record.plan.xy, record.plan.heading).tolist():
+        for a, t, kind in collision_events(record.scene, record.plan.xy, record.plan.heading).tolist():
             box = record.scene.actor_boxes[a, t]
+            fault = "at fault" if kind in AT_FAULT else "not at fault"
             _draw_box(ax, box, color="red", lw=2.0)
             ax.plot(
                 [float(box[1])],
@@ -143,10 +144,11 @@ def plot_plan_comparison(records: Sequence[SceneRecord], names: Sequence[str], p
                 color="red",
                 ms=14,
                 mew=3,
-                label=f"collision at {t * record.scene.dt:.1f} s",
+                label=f"{CollisionKind(kind).name.lower()} collision at {t * record.scene.dt:.1f} s ({fault})",
             )
         m = record.metrics
-        _finish(ax, record, f"{name}: collision {m['collision']:.0f}, progress {m['progress_5s']:.1f} m")
+        title = f"{name}: collision {m['collision']:.0f} (at fault {m['at_fault_collision']:.0f})"
+        _finish(ax, record, f"{title}, progress {m['progress_5s']:.1f} m")
         ax.legend(loc="lower left", fontsize=7)
     return _save(fig, path)
 

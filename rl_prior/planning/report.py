@@ -33,6 +33,7 @@ if TYPE_CHECKING:
 
 PLANNING_COLUMNS: tuple[Column, ...] = (
     Column("collision 5s (%)", "planning_collision", "all", 100.0),
+    Column("at-fault collision 5s (%)", "planning_at_fault_collision", "all", 100.0),
     Column("L2 5s (m)", "planning_l2_5s", "all"),
     Column("lat. acc. (m/s2)", "planning_lateral_acceleration", "all", 1.0, 3),
     Column("jerk (m/s3)", "planning_jerk", "all", 1.0, 3),

@@ -224,3 +224,16 @@ class Obstacles:
             forecast[a_idx] = True
         keep = scene.present.clone()
         return cls(boxes[:, keep], valid[:, keep], torch.nonzero(keep).squeeze(-1), forecast[keep])
+
+    @classmethod
+    def ground_truth(cls, scene: PlanningScene) -> Obstacles:
+        """The oracle's obstacles: every actor of ``scene`` (also those that appear after the prediction time)
+        with its logged boxes, valid where logged, as one sample. No planner can know this much; planning on
+        it tests the planner and the metric, not a forecaster."""
+        A = len(scene.actor_track)
+        return cls(
+            scene.actor_boxes[None].clone(),
+            scene.actor_valid[None].clone(),
+            torch.arange(A),
+            torch.zeros(A, dtype=torch.bool),
+        )

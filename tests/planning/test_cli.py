@@ -9,6 +9,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from rl_prior.baselines import BASELINES
+from rl_prior.evaluate import ORACLE_ROW
 from rl_prior.evaluate import main as evaluate_main
 from rl_prior.planning import PLANNING_COLUMNS
 from rl_prior.train import CONFIG_DIR, to_train_config
@@ -41,12 +42,15 @@ def test_evaluate_prints_and_writes_the_planning_columns(tmp_path) -> None:
     assert evaluate_main([*runs, "--out", str(tmp_path / "out"), "--samples", "8", "--figures", "0"]) == 0
     with (tmp_path / "out" / "forecasting.csv").open() as f:
         rows = list(csv.DictReader(f))
-    # one row per run, then the baselines on the first run's held-out split, planned like the runs
-    names = [f"reinforce_reach_route ({runs[0]})", f"mtp_only ({runs[1]})", *BASELINES]
+    # one row per run, then the baselines and the oracle on the first run's held-out split, planned like the runs
+    names = [f"reinforce_reach_route ({runs[0]})", f"mtp_only ({runs[1]})", *BASELINES, ORACLE_ROW]
     assert [r["model"] for r in rows] == names
-    for column in PLANNING_COLUMNS[:5]:  # the open-loop metrics are defined on every planned scene
+    for column in PLANNING_COLUMNS[:6]:  # the open-loop metrics are defined on every planned scene
         assert all(int(r[f"{column.header} n"]) > 0 for r in rows)
         assert all(r[column.header] != "nan" for r in rows)
+    oracle = rows[-1]
+    assert float(oracle["meanADE (m) straight"]) == 0.0  # the logged future forecasts itself
+    assert float(oracle["at-fault collision 5s (%)"]) <= float(oracle["collision 5s (%)"])
     assert "collision 5s (%)" in (tmp_path / "out" / "forecasting.md").read_text()
     assert (tmp_path / "out" / "plan_comparison.png").stat().st_size > 10_000
     for run in runs:

@@ -12,7 +12,8 @@ from rl_prior.data.scenario import SIGNAL_CODE
 from rl_prior.maps.lane_graph import SignalState
 from rl_prior.planning import Obstacles, plan_scene, scene_from_scenario
 from rl_prior.planning.costs import COST_TERMS
-from rl_prior.planning.metrics import plan_metrics
+from rl_prior.planning.kinematics import headings_along
+from rl_prior.planning.metrics import CollisionKind, collision_events, plan_metrics
 
 from .scenes import STEPS, constant_velocity_scenario
 
@@ -118,3 +119,54 @@ def test_open_loop_metrics_on_a_known_plan() -> None:
     assert plan_metrics(blocked, blocked.sdv_logged, heading)["collision"] == 1.0
     shifted = plan_metrics(scene, scene.sdv_logged + torch.tensor([3.0, 4.0], dtype=torch.float64), heading)
     assert math.isclose(shifted["l2_5s"], 5.0)
+
+
+def _kinds(scene, xy: torch.Tensor, heading: torch.Tensor) -> list[tuple[int, int, CollisionKind]]:
+    return [(a, t, CollisionKind(k)) for a, t, k in collision_events(scene, xy, heading).tolist()]
+
+
+def test_collision_kinds_and_the_at_fault_metric() -> None:
+    """Closed-form events on the two-lane road (SDV in lane 2, y = -1.75; waypoints every 0.5 s): the first
+    overlapping step and its kind; the paper's metric counts every kind, the at-fault one FRONT and SIDE."""
+    graph = two_lane_road("DASHED_WHITE", "DASHED_WHITE", length=200.0)
+    still = torch.zeros(11, dtype=torch.float64)
+
+    def scene_of(tracks):
+        return scene_from_scenario(constant_velocity_scenario(graph, tracks, route=(2,)), T0)
+
+    # REAR: the SDV stands at x = 50; a follower 20 m behind at 10 m/s: centres 5 m apart at t = 3 (1.5 s),
+    # 0 m at t = 4 (the first overlap); the SDV is slower and in its lane
+    rear = scene_of([((50.0, -LANE_WIDTH / 2), 0.0, 0.0), ((30.0 - 10.0 * T0 * 0.1, -LANE_WIDTH / 2), 0.0, 10.0)])
+    assert _kinds(rear, rear.sdv_logged, still) == [(0, 4, CollisionKind.REAR)]
+    m = plan_metrics(rear, rear.sdv_logged, still)
+    assert m["collision"] == 1.0 and m["at_fault_collision"] == 0.0
+
+    # FRONT: the SDV at 10 m/s from x = 10 drives into a car stopped at x = 45: first overlap when the gap
+    # of the centres is below 4.5 m, 10 + 5 t > 40.5, t = 7
+    front = road_scene([(45.0, -LANE_WIDTH / 2)])
+    assert _kinds(front, front.sdv_logged, still) == [(0, 7, CollisionKind.FRONT)]
+    m = plan_metrics(front, front.sdv_logged, still)
+    assert m["collision"] == 1.0 and m["at_fault_collision"] == 1.0
+
+    # SIDE: the SDV changes into lane 1 (quintic over 3 s) in front of a car there at 12 m/s, 6.5 m behind
+    # at t = 0: at t = 3 the SDV's centre is on the divider (y = 0), the car 3.5 m behind and 1.75 m left:
+    # an overlap, hit from behind by a faster car, but out of its lane: the SDV's fault
+    change = scene_of(
+        [((10.0 - 10.0 * T0 * 0.1, -LANE_WIDTH / 2), 0.0, 10.0), ((3.5 - 12.0 * T0 * 0.1, 1.75), 0.0, 12.0)]
+    )
+    t = torch.arange(11, dtype=torch.float64)
+    u = (t / 6).clamp(max=1.0)
+    xy = torch.stack([5.0 * t, LANE_WIDTH * u**3 * (10 - 15 * u + 6 * u**2)], -1)
+    heading = headings_along(xy, torch.zeros((), dtype=torch.float64))
+    assert _kinds(change, xy, heading) == [(0, 3, CollisionKind.SIDE)]
+    assert plan_metrics(change, xy, heading)["at_fault_collision"] == 1.0
+    # the same car, the SDV keeping its lane: no collision at all
+    assert _kinds(change, change.sdv_logged, still) == []
+
+    # ALREADY: a car overlapping the SDV's box in the log at t = 0, side by side at the same speed
+    overlap = scene_of(
+        [((10.0 - 10.0 * T0 * 0.1, -LANE_WIDTH / 2), 0.0, 10.0), ((11.0 - 10.0 * T0 * 0.1, -0.5), 0.0, 10.0)]
+    )
+    assert _kinds(overlap, overlap.sdv_logged, still) == [(0, 1, CollisionKind.ALREADY)]
+    m = plan_metrics(overlap, overlap.sdv_logged, still)
+    assert m["collision"] == 1.0 and m["at_fault_collision"] == 0.0
