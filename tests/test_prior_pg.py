@@ -340,6 +340,33 @@ def test_prior_loss_reads_the_stepped_tensordict_through_its_keys():
         other(differing)
 
 
+@pytest.mark.parametrize(
+    "config",
+    [EstimatorConfig(8, "trajectory"), EstimatorConfig(8, "waypoint"), EstimatorConfig(8, rao_blackwell_modes=True)],
+    ids=lambda c: c.name,
+)
+def test_prior_loss_reads_the_mixture_per_actor_when_given(config):
+    """Given the [B] tensordict the stepped one was broadcast from (as the loop's objective passes it), the loss
+    reads the mixture there: the same value and gradient as through the [S, B] broadcast; other actors are refused."""
+    policy, td, env = policy_and_batch(b=8)
+    actors = policy(env.reset(td))
+    dist = TrajectoryMixture(*(actors.get(k) for k in keys.MIXTURE_PARAMS))
+    samples = dist.sample_stratified(2) if config.rao_blackwell_modes else dist.sample((8,))
+    modes = stratified_modes(8, 4)[:, None].expand(8, 8)
+    stepped = env.step(broadcast_to_samples(actors, samples).set(keys.SAMPLE_MODE, modes))
+    loss = PriorPolicyGradientLoss(config, gamma=1.0)
+    params = list(policy.parameters())
+    through_broadcast = loss(stepped)["loss_prior"]
+    per_actor = loss(stepped, actors)["loss_prior"]
+    torch.testing.assert_close(per_actor, through_broadcast, rtol=0, atol=0)
+    g_broadcast = torch.autograd.grad(through_broadcast, params, retain_graph=True)  # one policy forward
+    g_per_actor = torch.autograd.grad(per_actor, params)
+    for a, b in zip(g_per_actor, g_broadcast, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7)
+    with pytest.raises(ValueError, match=r"per_actor must be the \[B\] tensordict .* got \[4\]"):
+        loss(stepped, actors[:4])
+
+
 def test_objectives_know_no_environment_and_no_sampler():
     """The loss modules only read tensordicts: nothing in rl_prior/objectives steps an env or draws noise."""
     from pathlib import Path

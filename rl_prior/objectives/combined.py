@@ -27,7 +27,8 @@ class PriorForecastObjective(torch.nn.Module):
 
     ``forward(actors, stepped)``: ``actors [B]`` is the reset tensordict after the policy's one forward (the
     mixture parameters, the ground truth, the prior masks); ``stepped [S, B]`` is the environment's step of its ``S``
-    samples (``action``, ``("next", "waypoint_reward")``), needed only when there is a ``prior`` loss.
+    samples (``action``, ``("next", "waypoint_reward")``), needed only when there is a ``prior`` loss (which
+    reads the mixture parameters from ``actors``: see ``PriorPolicyGradientLoss.distribution``).
     ``mtp`` and ``prior`` may each be None (the MTP-only baseline, or a prior-only study); ``extra`` holds
     further per-actor losses (relaxed priors, reconstruction). Returns the union of their terms;
     ``total_loss`` sums the ``loss_*`` ones.
@@ -57,5 +58,5 @@ class PriorForecastObjective(torch.nn.Module):
         if self.prior is not None:
             if stepped is None:
                 raise ValueError("the prior loss needs the stepped [S, B] samples: forward(actors, stepped)")
-            out.update(self.prior(stepped))
+            out.update(self.prior(stepped, actors))  # the mixture parameters read per actor, [B]
         return out

@@ -3,9 +3,10 @@
 It reads, as TorchRL's own losses do, only tensordict entries (``_AcceptedKeys``, renamed by ``set_keys``):
 the ``S`` sampled trajectories ``action [S, B, T, 2]``, their rewards ``("next", "waypoint_reward")
 [S, B, T]`` and the mixture parameters of the policy's one forward on ``[B]`` (broadcast over the samples,
-as ``envs.broadcast_to_samples`` leaves them). It knows neither the environment nor how the samples were
-drawn: the training loop (or a TorchRL collector) steps the environment. The estimator maths is in
-``rl_prior.objectives.estimators``.
+as ``envs.broadcast_to_samples`` leaves them, or, cheaper, from the ``[B]`` tensordict they were broadcast
+from: ``loss(stepped, per_actor)``, as the training loop calls it). It knows neither the environment nor how
+the samples were drawn: the training loop (or a TorchRL collector) steps the environment. The estimator
+maths is in ``rl_prior.objectives.estimators``.
 """
 
 from __future__ import annotations
@@ -99,29 +100,44 @@ class PriorPolicyGradientLoss(LossModule):
         out = ["loss_prior", "reward_mean", "reward_std"]
         return out + (["loss_value"] if self.critic is not None else [])
 
-    def distribution(self, tensordict: TensorDictBase) -> TrajectoryMixture:
-        """The policy's ``TrajectoryMixture`` ``[B]`` from a stepped ``[S, B]`` tensordict."""
-        k = self.tensor_keys
-        return TrajectoryMixture(
-            *(shared_over_samples(tensordict.get(key), str(key)) for key in (k.logits, k.loc, k.scale_tril))
-        )
+    def distribution(self, tensordict: TensorDictBase, per_actor: TensorDictBase | None = None) -> TrajectoryMixture:
+        """The policy's ``TrajectoryMixture`` ``[B]``: from ``per_actor [B]`` when given, else from the stepped
+        ``[S, B]`` tensordict (whose S samples of an actor must share one policy output).
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        ``per_actor`` is the tensordict the stepped one was broadcast from (``envs.broadcast_to_samples``), as
+        the training loop passes it. Reading the ``[B]`` entries is the same mixture, and its gradient reaches
+        the policy's output directly: through the ``[S, B]`` broadcast, autograd zero-fills an S-fold copy of
+        every parameter's gradient and sums it back (most of a Rao-Blackwellised step's backward).
+        """
+        k = self.tensor_keys
+        names = (k.logits, k.loc, k.scale_tril)
+        if per_actor is not None:
+            return TrajectoryMixture(*(per_actor.get(key) for key in names))
+        return TrajectoryMixture(*(shared_over_samples(tensordict.get(key), str(key)) for key in names))
+
+    def forward(self, tensordict: TensorDictBase, per_actor: TensorDictBase | None = None) -> TensorDict:
+        """The loss terms of a stepped ``[S, B]`` tensordict; ``per_actor [B]``, optional, is the tensordict it
+        was broadcast from: the mixture parameters are then read there (see ``distribution``)."""
         k, cfg = self.tensor_keys, self.config
         if tensordict.batch_dims != 2:
             raise ValueError(
                 f"PriorPolicyGradientLoss reads a stepped [S, B] tensordict (S samples of B actors), got batch "
                 f"{list(tensordict.batch_size)}; a collector's [B] batch is one sample per actor: unsqueeze(0)"
             )
-        dist = self.distribution(tensordict)
+        if per_actor is not None and per_actor.batch_size != tensordict.batch_size[1:]:
+            raise ValueError(
+                f"per_actor must be the [B] tensordict the stepped one was broadcast from: batch "
+                f"{list(tensordict.batch_size[1:])}, got {list(per_actor.batch_size)}"
+            )
+        dist = self.distribution(tensordict, per_actor)
         samples = tensordict.get(k.action)
         rewards = tensordict.get(k.waypoint_reward).detach()
         modes = tensordict.get(k.sample_mode, None) if cfg.rao_blackwell_modes else None
         out = {}
         baseline_value = None
         if self.critic is not None:
-            per_actor = tensordict[0].copy()  # [B] views; the critic writes into this copy only
-            value = self.critic(per_actor).get(k.value)
+            observed = (tensordict[0] if per_actor is None else per_actor).copy()  # the critic writes into the copy
+            value = self.critic(observed).get(k.value)
             target = rewards.mean(0)
             if value.shape != target.shape:
                 raise ValueError(

@@ -143,15 +143,18 @@ def step_losses(
     return objective(actors, stepped), actors, stepped
 
 
-def estimator_variance(prior: PriorPolicyGradientLoss, stepped: TensorDictBase) -> Tensor:
-    """The split-half estimate of the prior estimator's variance on one step's samples (a diagnostic)."""
+def estimator_variance(
+    prior: PriorPolicyGradientLoss, stepped: TensorDictBase, actors: TensorDictBase | None = None
+) -> Tensor:
+    """The split-half estimate of the prior estimator's variance on one step's samples (a diagnostic);
+    ``actors`` is the ``[B]`` tensordict ``stepped`` was broadcast from (the mixture is read there)."""
     k = prior.tensor_keys
     baseline_value = None
     if prior.critic is not None:
         with torch.no_grad():
             baseline_value = prior.critic(stepped[0].copy()).get(k.value)
     return split_half_variance(
-        prior.distribution(stepped),
+        prior.distribution(stepped, actors),
         stepped.get(k.action),
         stepped.get(k.waypoint_reward),
         prior.config,
@@ -247,7 +250,7 @@ def train(cfg: TrainConfig) -> TrainResult:
         check_losses_finite(losses, actors, step)
         logged = (step + 1) % cfg.log_every == 0 or step + 1 == cfg.optim.steps
         if logged and stepped is not None:
-            losses.set("estimator_variance", estimator_variance(prior, stepped))
+            losses.set("estimator_variance", estimator_variance(prior, stepped, actors))
         terms = normalised_terms(losses, batch, info)
         loss = torch.stack(list(terms.values())).sum()
         optimizer.zero_grad(set_to_none=True)
