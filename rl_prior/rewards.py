@@ -136,10 +136,10 @@ class PriorReward:
     and, when ``route_weight > 0``, ``keys.ROUTE_MASK``.
 
     Both equations are affine in the two waypoint lookups, so the per-(actor, t) coefficients are computed
-    once from the ground truth ([B, T], cheap) and each waypoint costs two gathers and a multiply-add:
-    ``r = A + in_reach * B_reach + in_route * B_route`` (see ``coefficients``). ``compile=True`` fuses that
-    loop with ``torch.compile`` (about 2x faster on CPU; the first call compiles for some seconds). The
-    result is a (non-contiguous) view of an actor-major buffer.
+    once from the ground truth ([B, T], cheap) and each waypoint costs a gather and a select per mask (one
+    mask with Eq. 2 off): ``r = A + in_reach * B_reach + in_route * B_route`` (see ``coefficients``).
+    ``compile=True`` fuses that loop with ``torch.compile`` (about 2x faster on CPU; the first call compiles
+    for some seconds). The result is a (non-contiguous) view of an actor-major buffer.
 
     Examples:
         One actor on a lane 4 m wide along +x (Eq. 1 only); the last waypoint leaves the raster extent:
@@ -182,14 +182,15 @@ class PriorReward:
         )
         return a + c.route_weight * route_out, b_reach, c.route_weight * (route_in - route_out)
 
-    def _masks(self, sample: TensorDictBase) -> tuple[Tensor, Tensor]:
+    def _masks(self, sample: TensorDictBase) -> tuple[Tensor, Tensor | None]:
+        """The reachable-lanes mask and the route mask (None when Eq. 2 is off: the kernel skips its lookup)."""
         needed = [keys.REACHABLE_MASK] + ([keys.ROUTE_MASK] if self.config.route_weight != 0 else [])
         missing = [key_name(k) for k in needed if sample.get(k, None) is None]
         if missing:
             raise KeyError(f"PriorReward: the sample has no {missing} (Eq. 2 needs the route mask: route_weight > 0)")
         reach = sample.get(keys.REACHABLE_MASK)
-        route = sample.get(keys.ROUTE_MASK) if self.config.route_weight != 0 else reach
-        if reach.shape != route.shape:
+        route = sample.get(keys.ROUTE_MASK) if self.config.route_weight != 0 else None
+        if route is not None and reach.shape != route.shape:
             raise ValueError(
                 f"PriorReward: reachable mask {tuple(reach.shape)} and route mask {tuple(route.shape)} differ"
             )
