@@ -9,6 +9,7 @@ Cholesky factor ``A_t^k`` (``Sigma = A A^T``), in closed form, with no batched m
 from __future__ import annotations
 
 import math
+import weakref
 
 import torch
 import torch.nn.functional as F
@@ -131,6 +132,24 @@ class _MixtureLogProb(torch.autograd.Function):
         return None, g_loc, g_inv00, g_inv11, g_c, g_const, None
 
 
+_last_passed: tuple[tuple[weakref.ref, int], ...] = ()
+"""``(weak reference, version counter)`` of each parameter tensor that last passed ``_check_parameters``."""
+
+
+def _passed_last_check(params: tuple[Tensor, ...]) -> bool:
+    """True when ``params`` are the very tensors that last passed the checks, unmodified since (an in-place
+    write bumps a tensor's version counter; inference tensors have none and are always checked)."""
+    if len(_last_passed) != len(params) or any(p.is_inference() for p in params):
+        return False
+    return all(ref() is p and p._version == version for (ref, version), p in zip(_last_passed, params, strict=True))
+
+
+def _remember_passed(params: tuple[Tensor, ...]) -> None:
+    global _last_passed
+    if not any(p.is_inference() for p in params):
+        _last_passed = tuple((weakref.ref(p), p._version) for p in params)
+
+
 class TrajectoryMixture(Distribution):
     """Mixture of ``K`` trajectory modes, each ``T`` independent bivariate Gaussian waypoints.
 
@@ -186,7 +205,12 @@ class TrajectoryMixture(Distribution):
             self._check_parameters()
 
     def _check_parameters(self) -> None:
-        # one reduction per check: this runs on every step's parameters
+        # one reduction per check: this runs on every step's parameters, and once per step only: a training
+        # step builds the mixture of one policy output up to three times (to sample, then in each loss), so
+        # the parameters that last passed are remembered (by identity and in-place version) and not re-checked
+        params = (self.logits, self.loc, self.scale_tril)
+        if _passed_last_check(params):
+            return
         for name in ("logits", "loc", "scale_tril"):
             if not all_finite(getattr(self, name)):
                 raise ValueError(f"TrajectoryMixture: {name} has non-finite values (NaN or inf)")
@@ -200,6 +224,7 @@ class TrajectoryMixture(Distribution):
                 f"{int((upper != 0).sum())} matrices have a nonzero upper entry [0, 1] (max |.| "
                 f"{upper.abs().max().item():.3g})"
             )
+        _remember_passed(params)
 
     # ------------------------------------------------------------------ construction from network outputs
     @classmethod

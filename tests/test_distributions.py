@@ -199,3 +199,31 @@ def test_mismatched_batch_shapes_name_the_shapes():
     with pytest.raises(ValueError, match=r"batch dims \[7, 4\] that do not broadcast with the batch shape \[3\]"):
         d.log_prob(torch.zeros(7, 4, 5, 2))
     assert d.log_prob(torch.zeros(7, 3, 5, 2)).shape == (7, 3)
+
+
+def test_parameters_checked_once_until_written(monkeypatch):
+    """The same parameter tensors are checked once (a step builds their mixture to sample and in each loss);
+    an in-place write (also through the tensor they view) and new tensors are checked again."""
+    import rl_prior.distributions as distributions
+
+    calls = []
+    real = distributions.all_finite
+    monkeypatch.setattr(distributions, "all_finite", lambda x: calls.append(1) or real(x))
+    head = torch.zeros(2, 3 + 3 * 5 * 2)  # one network output, viewed as logits and loc
+    logits, loc = head[:, :3], head[:, 3:].view(2, 3, 5, 2)
+    tril = torch.eye(2).expand(2, 3, 5, 2, 2).clone()
+    TrajectoryMixture(logits, loc, tril)
+    checked = len(calls)
+    assert checked == 3  # logits, loc, scale_tril
+    TrajectoryMixture(logits, loc, tril)
+    TrajectoryMixture(logits, loc, tril)
+    assert len(calls) == checked  # not re-checked
+    head[1, -1] = float("nan")  # written through the base: loc's version counter moves too
+    with pytest.raises(ValueError, match="loc has non-finite"):
+        TrajectoryMixture(logits, loc, tril)
+    logits, loc = torch.zeros(2, 3), torch.zeros(2, 3, 5, 2)  # new tensors: checked
+    TrajectoryMixture(logits, loc, tril)
+    assert len(calls) == checked + 2 + 3  # the NaN one (stopped at loc), then these three
+    tril[0, 0, 0, 1, 1] = -1.0  # in place on a tensor that just passed
+    with pytest.raises(ValueError, match="positive diagonal"):
+        TrajectoryMixture(logits, loc, tril)

@@ -35,6 +35,7 @@ import torch
 from torch import Tensor
 
 from rl_prior.distributions import TrajectoryMixture, bivariate_normal_log_prob
+from rl_prior.finite import all_finite
 from rl_prior.objectives.reduction import Reduction, reduce_actors
 
 Estimator = Literal["trajectory", "waypoint"]
@@ -131,9 +132,9 @@ def _check_inputs(dist: TrajectoryMixture, samples: Tensor, waypoint_rewards: Te
         raise ValueError(
             f"waypoint_rewards must be [S, ..., T] = {tuple(samples.shape[:-1])}, got {tuple(waypoint_rewards.shape)}"
         )
-    if not torch.isfinite(waypoint_rewards).all():
+    if not all_finite(waypoint_rewards):
         raise ValueError("waypoint_rewards has non-finite values (NaN or inf)")
-    if not torch.isfinite(samples).all():
+    if not all_finite(samples):
         raise ValueError("samples has non-finite values (NaN or inf)")
 
 
