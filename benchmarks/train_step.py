@@ -1,7 +1,8 @@
 """Training-step time of the prior estimator against TorchRL's stock REINFORCE path, and the prior's overhead.
 
 B actors, K modes, T waypoints, S samples per actor, a small MLP policy, the reachable-lanes reward (Eq. 1) on
-actor-frame masks. Compared in one process, interleaved, median of repeated steps:
+actor-frame masks. Compared in one process, interleaved, median of repeated steps (wall time, and the
+process CPU time of all threads, steadier on a shared machine; the load average is printed beside them):
 
 - stock: ``ProbabilisticActor(num_samples=S)`` samples, then ``ReinforceLoss`` re-runs the policy on the
   ``[S, B]`` batch to get log-probs (advantage = leave-one-out, given to it precomputed);
@@ -17,6 +18,7 @@ Run: ``python benchmarks/train_step.py`` (``--help`` for sizes).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -83,12 +85,13 @@ def lane_batch(b: int, t: int, grid: RasterGrid, in_dim: int) -> TensorDict:
     )
 
 
-def timed(fn, repeats: int) -> list[float]:
+def timed(fn, repeats: int) -> list[tuple[float, float]]:
+    """``(wall s, process CPU s)`` of each call: the CPU time (all threads) is steadier on a loaded machine."""
     out = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        out.append(time.perf_counter() - t0)
+        out.append((time.perf_counter() - t0, time.process_time() - c0))
     return out
 
 
@@ -181,21 +184,24 @@ def main() -> None:
             EstimatorConfig(rb_samples, "waypoint", "leave_one_out", rao_blackwell_modes=True)
         ),
     }
-    times: dict[str, list[float]] = {name: [] for name in steps}
+    times: dict[str, list[tuple[float, float]]] = {name: [] for name in steps}
     for fn in steps.values():  # warm-up
         fn()
     for _ in range(args.repeats):  # interleaved, so drift hits every row alike
         for name, fn in steps.items():
             times[name] += timed(fn, 1)
-    med = {name: statistics.median(v) * 1e3 for name, v in times.items()}
+    med = {name: statistics.median(w for w, _ in v) * 1e3 for name, v in times.items()}
+    cpu = {name: statistics.median(c for _, c in v) * 1e3 for name, v in times.items()}
     stock = med["stock ProbabilisticActor + ReinforceLoss (trajectory, LOO)"]
     mtp = med["MTP only"]
     print(f"B={b} K={k} T={t} S={s} hidden={args.hidden} threads={args.threads} repeats={args.repeats}")
     print(f"gradient check, ours vs stock on the same samples: max relative difference {max_rel:.2e}")
-    print(f"| {'step':62s} | {'ms (median)':>11s} | {'stock / this':>12s} | {'this / MTP only':>15s} |")
-    print(f"|{'-' * 64}|{'-' * 13}|{'-' * 14}|{'-' * 17}|")
+    print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
+    head = f"| {'step':62s} | {'ms (median)':>11s} | {'stock / this':>12s} | {'this / MTP only':>15s} |"
+    print(head + f" {'CPU ms (median)':>15s} |")
+    print(f"|{'-' * 64}|{'-' * 13}|{'-' * 14}|{'-' * 17}|{'-' * 17}|")
     for name, ms in med.items():
-        print(f"| {name:62s} | {ms:11.1f} | {stock / ms:12.2f} | {ms / mtp:15.2f} |")
+        print(f"| {name:62s} | {ms:11.1f} | {stock / ms:12.2f} | {ms / mtp:15.2f} | {cpu[name]:15.1f} |")
 
 
 if __name__ == "__main__":
