@@ -204,4 +204,7 @@ class PriorForecastEnv(EnvBase):
         self.contract.check_sample(per_actor, self.contract.state_keys)
         rewards = self.reward_fn(waypoints, per_actor)
         self.contract.check_waypoint_rewards(rewards, waypoints, self.reward_fn)
-        return rewards.reshape(*batch, self.contract.T).to(self.contract.action_dtype)  # the spec's dtype
+        # the spec's dtype, in the batch's own (sample-major) order: a reward may return a view of another
+        # layout (PriorReward's is actor-major), and the losses' reductions over the samples run several
+        # times slower on it than this one copy costs
+        return rewards.reshape(*batch, self.contract.T).to(self.contract.action_dtype).contiguous()
