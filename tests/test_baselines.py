@@ -199,7 +199,8 @@ def test_lane_baseline_beats_constant_velocity_on_real_turning_actors(av2_root) 
 def test_unimodal_config_trains_and_the_run_reports_the_baselines(tmp_path) -> None:
     """``experiment=spagnn_unimodal`` (K = 1): the MTP loss falls (measured 73.6 -> 20.9 in 30 steps:
     the means start at the constant-velocity forecast, so the first loss is already far below a free model's),
-    and the run evaluates the baselines on the same held-out actors as the trained row; ``rl-prior evaluate`` prints them."""
+    and the run evaluates the baselines on the same held-out actors as the trained row; ``rl-prior evaluate``
+    prints them."""
     from test_training import config
 
     from rl_prior.evaluate import main as evaluate_main
