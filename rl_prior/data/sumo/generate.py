@@ -26,7 +26,7 @@ from rl_prior.data.sumo.demand import write_routes
 from rl_prior.data.sumo.lanegraph import NetworkGraph, network_lane_graph
 from rl_prior.data.sumo.netfile import read_network
 from rl_prior.data.sumo.networks import build_layout
-from rl_prior.data.sumo.scenarios import cut_scenarios
+from rl_prior.data.sumo.scenarios import cut_scenarios, first_recorded_step
 from rl_prior.data.sumo.simulation import run_simulation
 from rl_prior.data.sumo.tools import SumoError
 
@@ -70,7 +70,7 @@ def simulate(seed: int, cfg: SumoConfig = DEFAULT_CONFIG) -> SimulationResult:
     routes = _workdir() / f"{Path(name).stem}-{seed}.rou.xml"
     write_routes(ng.network, cfg, seed, steps * cfg.dt, routes)
     try:
-        rec = run_simulation(ng, routes, seed, steps, cfg.dt)
+        rec = run_simulation(ng, routes, seed, steps, cfg.dt, first_recorded_step(cfg))
     finally:
         routes.unlink(missing_ok=True)
     scenarios, counts, step_events = cut_scenarios(rec, ng, cfg, seed, Path(name).stem.removesuffix(".net"))

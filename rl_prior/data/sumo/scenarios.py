@@ -117,6 +117,13 @@ def track_events(
     return {"ran_red_light": ran, "crossed_solid_line": crossed, "faced_red_light": faced, "approaching_red": approach}
 
 
+def first_recorded_step(cfg: SumoConfig) -> int:
+    """The first step the simulation records: one lane change before the first window, since the events of a
+    window's first steps look back (a lane change of the step before; where a crossing began, half a lane
+    change earlier), so they are those of a recording from step 0."""
+    return max(round(cfg.warmup_s / cfg.dt) - round(LANE_CHANGE_S / cfg.dt), 0)
+
+
 def _leaders(rec: Recording) -> list[np.ndarray]:
     """Per track and step, whether another vehicle is ahead on the same lane."""
     best: dict[tuple[int, int], float] = {}  # (step, lane) -> furthest position along it

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -81,9 +82,16 @@ def _solid_sections(net: NetworkGraph) -> dict[str, tuple[str, list[int]]]:
     return out
 
 
-def run_simulation(net: NetworkGraph, routes: Path, seed: int, steps: int, dt: float) -> Recording:
-    """Simulate ``steps`` steps of ``dt`` on ``net`` with the demand in ``routes``; SUMO's errors (a network
-    it cannot load, a route it cannot drive) raise ``SumoError`` naming the files."""
+def run_simulation(
+    net: NetworkGraph, routes: Path, seed: int, steps: int, dt: float, record_from: int = 0
+) -> Recording:
+    """Simulate ``steps`` steps of ``dt`` on ``net`` with the demand in ``routes``, recording every vehicle from
+    step ``record_from`` on (the warm-up before it is simulated, not recorded); SUMO's errors (a network it
+    cannot load, a route it cannot drive) raise ``SumoError`` naming the files.
+
+    Vehicles are read with libsumo's getters, one call per value: cheaper than per-vehicle subscriptions,
+    which SUMO evaluates into result objects every step and Python converts into dicts. The values are the
+    same (SUMO serves both from one function)."""
     ls = _libsumo()
     cmd = [
         "sumo",
@@ -108,16 +116,19 @@ def run_simulation(net: NetworkGraph, routes: Path, seed: int, steps: int, dt: f
         "--begin",
         "0",
     ]
-    variables = (ls.VAR_POSITION, ls.VAR_ANGLE, ls.VAR_SPEED, ls.VAR_LANE_ID, ls.VAR_LANEPOSITION)
     lane_ids = net.lane_ids
     links = net.signal_ids
-    by_tls: dict[str, list[tuple[int, int]]] = {}
+    by_tls: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # light -> (link indices, signal ids)
     for (tls, link), sig in links.items():
-        by_tls.setdefault(tls, []).append((link, sig))
+        by_tls.setdefault(tls, ([], []))
+        by_tls[tls][0].append(link)
+        by_tls[tls][1].append(sig)
+    by_tls = {tls: (np.array(ln), np.array(sg)) for tls, (ln, sg) in by_tls.items()}
     code = {c: SIGNAL_CODE[s] for c, s in SIGNAL_CHARS.items()}
     signal_codes = np.zeros((steps, len(links)), dtype=np.int8)
-    rows: dict[str, list] = {}
-    order: list[str] = []
+    live: dict[str, int] = {}  # vehicles in the simulation -> track number, in order of departure
+    meta: list[tuple[str, str, int, float]] = []  # per track: vehicle id, type, first recorded step, length
+    columns: dict[str, list] = {k: [] for k in _COLUMNS}  # per recorded vehicle-step, in step order
     solid = _solid_sections(net)
     crossers: dict[str, str] = {}  # solid-line crosser -> the last solid-section edge it was sent across
     rng_cross = np.random.default_rng([seed, 5])
@@ -125,6 +136,8 @@ def run_simulation(net: NetworkGraph, routes: Path, seed: int, steps: int, dt: f
         ls.start(cmd)
     except Exception as err:  # libsumo raises its own TraCIException / FatalTraCIError
         raise SumoError(f"SUMO could not load network {net.network.path} with routes {routes}: {err}") from err
+    v = ls.vehicle
+    getters = _getters(ls)
     try:
         rng = np.random.default_rng([seed, 3])
         for tls in sorted(by_tls):  # a random point in each light's cycle
@@ -132,63 +145,82 @@ def run_simulation(net: NetworkGraph, routes: Path, seed: int, steps: int, dt: f
             k = int(rng.integers(len(phases)))
             ls.trafficlight.setPhase(tls, k)
             ls.trafficlight.setPhaseDuration(tls, float(rng.uniform(0.5, phases[k].duration)))
+        states = dict.fromkeys(by_tls, "")
         for step in range(steps):
             ls.simulationStep()
+            for vid in ls.simulation.getArrivedIDList():
+                del live[vid]
             for vid in ls.simulation.getDepartedIDList():
-                ls.vehicle.subscribe(vid, variables)
-                if "runner" in ls.vehicle.getTypeID(vid):
-                    ls.vehicle.setSpeedMode(vid, RUNNER_SPEED_MODE)
-                if "crosser" in ls.vehicle.getTypeID(vid):
+                vtype = v.getTypeID(vid)
+                if "runner" in vtype:
+                    v.setSpeedMode(vid, RUNNER_SPEED_MODE)
+                if "crosser" in vtype:
                     crossers[vid] = ""
-                rows[vid] = [step, ls.vehicle.getTypeID(vid), [], ls.vehicle.getLength(vid)]
-                order.append(vid)
-            results = ls.vehicle.getAllSubscriptionResults()
-            for vid in [v for v in crossers if v in results]:
-                lane = results[vid][ls.VAR_LANE_ID]
+                live[vid] = len(meta)
+                meta.append((vid, vtype, max(step, record_from), v.getLength(vid)))
+            if step >= record_from:
+                ids = list(live)
+                columns["track"] += live.values()
+                for name, get in getters.items():
+                    columns[name] += map(get, ids)
+            for vid in [c for c in crossers if c in live]:
+                lane = v.getLaneID(vid)
                 if lane in solid and crossers[vid] != solid[lane][0]:
                     # into the solid section: change across its divider (SUMO lets this class do it)
                     edge, choices = solid[lane]
                     crossers[vid] = edge
-                    ls.vehicle.changeLane(vid, int(choices[int(rng_cross.integers(len(choices)))]), CROSSING_S)
-            for vid, res in results.items():
-                rows[vid][2].append(
-                    (
-                        *res[ls.VAR_POSITION],
-                        res[ls.VAR_ANGLE],
-                        res[ls.VAR_SPEED],
-                        lane_ids.get(res[ls.VAR_LANE_ID], -1),
-                        res[ls.VAR_LANEPOSITION],
-                    )
-                )
-            for tls, pairs in by_tls.items():
+                    v.changeLane(vid, int(choices[int(rng_cross.integers(len(choices)))]), CROSSING_S)
+            for tls, (link, sig) in by_tls.items():
                 state = ls.trafficlight.getRedYellowGreenState(tls)
-                for link, sig in pairs:
-                    signal_codes[step, sig] = code.get(state[link], 0) if link < len(state) else 0
+                if state != states[tls]:  # held until the light changes again
+                    states[tls] = state
+                    codes = np.array([code.get(c, 0) for c in state] + [0], dtype=np.int8)
+                    signal_codes[step:, sig] = codes[np.minimum(link, len(state))]
     except Exception as err:
         if isinstance(err, SumoError):
             raise
         raise SumoError(f"SUMO failed while simulating {net.network.path} with routes {routes}: {err}") from err
     finally:
         ls.close()
+    return Recording(_tracks(meta, columns, lane_ids), signal_codes, steps, dt)
+
+
+def _tracks(meta: list[tuple[str, str, int, float]], columns: dict[str, list], lane_ids: dict[str, int]) -> list[Track]:
+    """The recorded vehicle-steps (in step order) grouped into one ``Track`` per vehicle with any."""
+    if not columns["track"]:
+        return []
+    track = np.array(columns["track"])
+    xy = np.array(columns["position"], dtype=np.float64)
+    angle, speed, lane_pos = (np.array(columns[k], dtype=np.float64) for k in ("angle", "speed", "lane_position"))
+    lane = np.array([lane_ids.get(ln, -1) for ln in columns["lane"]], dtype=np.int64)
+    order = np.argsort(track, kind="stable")  # per track, in step order
+    bounds = np.concatenate([[0], np.cumsum(np.bincount(track, minlength=len(meta)))])
     tracks = []
-    for vid in order:
-        start, vtype, samples, length = rows[vid]
-        if not samples:
+    for k, (vid, vtype, start, length) in enumerate(meta):
+        rows = order[bounds[k] : bounds[k + 1]]
+        if not len(rows):
             continue
-        a = np.array(samples, dtype=np.float64)
-        heading = np.radians(90.0 - a[:, 2])
+        heading = np.radians(90.0 - angle[rows])
         direction = np.stack([np.cos(heading), np.sin(heading)], axis=1)
-        centre = a[:, 0:2] - direction * (length / 2)  # SUMO's position is the front bumper
-        tracks.append(
-            Track(
-                vid,
-                vtype,
-                start,
-                centre,
-                (heading + math.pi) % (2 * math.pi) - math.pi,
-                a[:, 3],
-                a[:, 4].astype(np.int64),
-                a[:, 5],
-            )
-        )
-    return Recording(tracks, signal_codes, steps, dt)
+        centre = xy[rows] - direction * (length / 2)  # SUMO's position is the front bumper
+        heading = (heading + math.pi) % (2 * math.pi) - math.pi
+        tracks.append(Track(vid, vtype, start, centre, heading, speed[rows], lane[rows], lane_pos[rows]))
+    return tracks
+
+
+_COLUMNS = ("track", "position", "angle", "speed", "lane", "lane_position")
+
+
+def _getters(ls: ModuleType) -> dict[str, Callable]:
+    """The per-vehicle getters of the recorded values (``_COLUMNS`` after ``track``): libsumo's compiled
+    functions where its build exposes them (a Python frame less per call, ~10^6 calls per simulation), else
+    its wrappers."""
+    flat = getattr(ls, "_libsumo", None)
+    names = {
+        "position": "getPosition",
+        "angle": "getAngle",
+        "speed": "getSpeed",
+        "lane": "getLaneID",
+        "lane_position": "getLanePosition",
+    }
+    return {k: getattr(flat, f"vehicle_{n}", None) or getattr(ls.vehicle, n) for k, n in names.items()}
