@@ -12,20 +12,27 @@ class SumoConfig:
     """One simulation per seed on ``layouts[seed % len(layouts)]`` (or ``network_files``), cut into scenarios.
 
     Every scenario has ``scenario_s`` at ``dt`` (the AV2 length: 1 s of history before the first prediction
-    time, 5 s after the last), taken every ``scenario_stride_s`` after ``warmup_s``; each window yields up to
-    ``sdvs_per_window`` scenarios around different SDVs, each actor in the one of its nearest SDV (within
-    ``crop_radius_m``), so no actor is in two scenarios.
+    time, 5 s after the last), taken every ``scenario_stride_s`` after ``warmup_s``; each window yields
+    ``sdvs_per_window`` scenarios around different SDVs (None: one per junction of the network, a node with
+    3+ roads), each actor in the one of its nearest SDV (within ``crop_radius_m``), so no actor is in two
+    scenarios; with the stride equal to the window no actor-step is either.
     """
 
     layouts: tuple[str, ...] = DEFAULT_LAYOUTS
     network_files: tuple[str, ...] = ()  # user networks (.net.xml, e.g. from ``import_osm``): replace layouts
     network_version: int = NETWORK_VERSION
     dt: float = 0.1  # s, simulation and recording step (the AV2 rate)
+    # s, how often each driver decides (SUMO's action step: speed and lane-change decisions, held in between;
+    # positions still move every ``dt``): a reaction interval, still below a human's ~1 s; a multiple of dt,
+    # None: every dt. 0.2 halves SUMO's time per step (BENCHMARKS.md, issue 9)
+    action_step_s: float | None = 0.2
     warmup_s: float = 60.0  # simulated before the first scenario, so the network fills
     scenario_s: float = 11.0  # recorded per scenario (110 steps)
     scenario_stride_s: float = 11.0  # between scenario starts (no overlap in time)
     scenarios_per_simulation: int = 20  # windows per simulation
-    sdvs_per_window: int = 4  # scenarios per window, around SDVs at different junctions
+    # scenarios per window, around SDVs at different junctions; None: one per junction (6 on grid3x2, 4 on
+    # grid2x2). A network with junctions few vehicles cross (an OSM import) may want a number.
+    sdvs_per_window: int | None = None
     crop_radius_m: float = 60.0  # actors farther from every SDV are left out
     # demand
     entry_rate: float = 0.2  # vehicles per second per entry road (Poisson)
@@ -46,6 +53,11 @@ class SumoConfig:
         for name in ("turn_left", "turn_right", "red_light_runner_fraction", "solid_line_crosser_fraction"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"SumoConfig.{name} must be in [0, 1], got {getattr(self, name)}")
+        steps = None if self.action_step_s is None else self.action_step_s / self.dt
+        if steps is not None and not (round(steps) >= 1 and abs(steps - round(steps)) < 1e-6):
+            raise ValueError(f"SumoConfig.action_step_s must be a positive multiple of dt, got {self.action_step_s}")
+        if self.sdvs_per_window is not None and self.sdvs_per_window < 1:
+            raise ValueError(f"SumoConfig.sdvs_per_window must be >= 1 or None, got {self.sdvs_per_window}")
         if self.turn_left + self.turn_right > 1.0:
             raise ValueError(f"SumoConfig: turn_left + turn_right = {self.turn_left + self.turn_right} > 1")
         if not (self.layouts or self.network_files):

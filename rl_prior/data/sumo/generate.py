@@ -1,10 +1,11 @@
 """SUMO scenarios from a seed: build (or reuse) the network, draw the demand, simulate, cut into scenarios.
 
 Deterministic from ``(seed, SumoConfig)``: the demand and the SDV choice come from generators seeded by the
-seed, and SUMO runs with ``--seed``. Scenario ``n`` of a source is scenario ``n % per_simulation`` of
-simulation ``n // per_simulation``; a process keeps its last simulations (``functools.lru_cache``) so loading
-the scenarios of one simulation one by one runs it once. ``generate_scenarios`` runs simulations in parallel
-processes with a progress bar; a scenario that fails is skipped and counted.
+seed, and SUMO runs with ``--seed``. The scenarios of a source are those of simulations 0, 1, ... in order,
+``per_simulation(cfg, seed)`` each (``locate``: scenario ``n`` -> simulation and index); a process keeps its
+last simulations (``functools.lru_cache``) so loading the scenarios of one simulation one by one runs it once.
+``generate_scenarios`` runs simulations in parallel processes with a progress bar; a scenario that fails is
+skipped and counted.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from rl_prior.data.sumo.demand import write_routes
 from rl_prior.data.sumo.lanegraph import NetworkGraph, network_lane_graph
 from rl_prior.data.sumo.netfile import read_network
 from rl_prior.data.sumo.networks import build_layout
-from rl_prior.data.sumo.scenarios import cut_scenarios, first_recorded_step
+from rl_prior.data.sumo.scenarios import NetworkFacts, cut_scenarios, first_recorded_step, sdvs_per_window
 from rl_prior.data.sumo.simulation import run_simulation
 from rl_prior.data.sumo.tools import SumoError
 
@@ -49,8 +50,26 @@ def load_network(name: str) -> NetworkGraph:
     return network_lane_graph(read_network(path))
 
 
-def per_simulation(cfg: SumoConfig) -> int:
-    return cfg.scenarios_per_simulation * cfg.sdvs_per_window
+@lru_cache(maxsize=8)
+def _facts(name: str) -> NetworkFacts:
+    return NetworkFacts.of(load_network(name))
+
+
+def per_simulation(cfg: SumoConfig, seed: int) -> int:
+    """Scenarios of simulation ``seed``: windows x scenarios per window on its network."""
+    return cfg.scenarios_per_simulation * sdvs_per_window(cfg, _facts(cfg.networks[seed % len(cfg.networks)]))
+
+
+def locate(n: int, cfg: SumoConfig = DEFAULT_CONFIG) -> tuple[int, int]:
+    """Scenario ``n`` of the source as ``(simulation seed, index in it)``: simulations in seed order, each
+    holding ``per_simulation`` scenarios (the networks take turns, so the counts repeat every cycle of them)."""
+    counts = [per_simulation(cfg, k) for k in range(len(cfg.networks))]
+    cycle, rest = divmod(n, sum(counts))
+    for k, count in enumerate(counts):
+        if rest < count:
+            return cycle * len(counts) + k, rest
+        rest -= count
+    raise AssertionError("unreachable")
 
 
 @dataclass
@@ -62,7 +81,7 @@ class SimulationResult:
 
 @lru_cache(maxsize=2)
 def simulate(seed: int, cfg: SumoConfig = DEFAULT_CONFIG) -> SimulationResult:
-    """Simulation ``seed`` cut into its ``per_simulation(cfg)`` scenarios, with the rule-event counts."""
+    """Simulation ``seed`` cut into its ``per_simulation(cfg, seed)`` scenarios, with the rule-event counts."""
     nets = cfg.networks
     name = nets[seed % len(nets)]
     ng = load_network(name)
@@ -70,7 +89,7 @@ def simulate(seed: int, cfg: SumoConfig = DEFAULT_CONFIG) -> SimulationResult:
     routes = _workdir() / f"{Path(name).stem}-{seed}.rou.xml"
     write_routes(ng.network, cfg, seed, steps * cfg.dt, routes)
     try:
-        rec = run_simulation(ng, routes, seed, steps, cfg.dt, first_recorded_step(cfg))
+        rec = run_simulation(ng, routes, seed, steps, cfg.dt, first_recorded_step(cfg), cfg.action_step_s)
     finally:
         routes.unlink(missing_ok=True)
     scenarios, counts, step_events = cut_scenarios(rec, ng, cfg, seed, Path(name).stem.removesuffix(".net"))
@@ -79,7 +98,8 @@ def simulate(seed: int, cfg: SumoConfig = DEFAULT_CONFIG) -> SimulationResult:
 
 def load_scenario(n: int, cfg: SumoConfig = DEFAULT_CONFIG) -> Scenario:
     """Scenario ``n`` (see the module docstring); one that could not be made raises ``SumoError``."""
-    result = simulate(n // per_simulation(cfg), cfg).scenarios[n % per_simulation(cfg)]
+    seed, index = locate(n, cfg)
+    result = simulate(seed, cfg).scenarios[index]
     if isinstance(result, str):
         raise SumoError(f"SUMO scenario {n}: {result}")
     return result
@@ -115,7 +135,7 @@ def generate_scenarios(
     try:
         for seed, res in tqdm(results, total=len(jobs), desc="SUMO simulations", disable=not progress):
             if isinstance(res, str):
-                out.failed += [res] * per_simulation(cfg)
+                out.failed += [res] * per_simulation(cfg, seed)
                 continue
             for k, v in res.counts.items():
                 out.counts[k] = out.counts.get(k, 0) + v

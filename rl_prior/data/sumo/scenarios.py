@@ -1,6 +1,6 @@
 """A recording cut into AV2-like ``Scenario``s: windows of ``scenario_s`` after the warm-up, each split
-around up to ``sdvs_per_window`` SDVs (vehicles that cross a junction in the window), with the per-track
-violator labels and the rule events measured on the recording.
+around SDVs (vehicles that cross a junction in the window; ``sdvs_per_window``, by default one per junction),
+with the per-track violator labels and the rule events measured on the recording.
 
 Events (what the compliance figures count): a vehicle *ran a red light* when it moved from a lane onto a
 junction path whose signal was red at that step; it *crossed a solid line* when it changed between two lanes
@@ -44,6 +44,11 @@ class NetworkFacts:
     solid_right: np.ndarray
     length: np.ndarray
     junction: list[str | None]  # a junction with 3+ roads for a path across it, else None
+    on_junction: np.ndarray  # [lanes + 1] bool: ``junction`` is not None; the last entry (lane -1) False
+
+    @property
+    def junctions(self) -> list[str]:
+        return sorted({j for j in self.junction if j is not None})
 
     @classmethod
     def of(cls, ng: NetworkGraph) -> NetworkFacts:
@@ -66,7 +71,8 @@ class NetworkFacts:
             length.append(ng.graph.segments[i].length)
             node = lane.edge[1:].rsplit("_", 1)[0] if lane.internal else None
             junction.append(node if node is not None and len(degree.get(node, ())) >= 3 else None)
-        return cls(signal, edge, index, sl, sr, np.array(length), junction)
+        on_junction = np.array([j is not None for j in junction] + [False])
+        return cls(signal, edge, index, sl, sr, np.array(length), junction, on_junction)
 
 
 def track_events(
@@ -98,13 +104,11 @@ def track_events(
                 and facts.edge[begun] == facts.edge[a]
             ):
                 crossed[i + 1] = True
-    # the link a vehicle takes out of each lane: the next lane it is recorded on
-    nxt = np.full(len(lane), -1)
-    upcoming = -1
-    for i in range(len(lane) - 1, -1, -1):
-        if i + 1 < len(lane) and lane[i + 1] != lane[i]:
-            upcoming = lane[i + 1]
-        nxt[i] = upcoming if upcoming != lane[i] else -1
+    # the link a vehicle takes out of each lane: the next lane it is recorded on (after the first change at or
+    # after each step)
+    change = np.flatnonzero(lane[1:] != lane[:-1])
+    first = np.searchsorted(change, np.arange(len(lane)))
+    nxt = np.append(lane[change + 1], -1)[first]
     ok = (nxt >= 0) & (lane >= 0)
     sig = np.where(ok, facts.signal[np.maximum(nxt, 0)], -1)
     near = ok & (facts.length[np.maximum(lane, 0)] - track.lane_pos < FACED_RED_M) & ~leaders
@@ -117,6 +121,11 @@ def track_events(
     return {"ran_red_light": ran, "crossed_solid_line": crossed, "faced_red_light": faced, "approaching_red": approach}
 
 
+def sdvs_per_window(cfg: SumoConfig, facts: NetworkFacts) -> int:
+    """Scenarios per window: ``cfg.sdvs_per_window``, or one per junction of the network when it is None."""
+    return cfg.sdvs_per_window or len(facts.junctions)
+
+
 def first_recorded_step(cfg: SumoConfig) -> int:
     """The first step the simulation records: one lane change before the first window, since the events of a
     window's first steps look back (a lane change of the step before; where a crossing began, half a lane
@@ -125,28 +134,28 @@ def first_recorded_step(cfg: SumoConfig) -> int:
 
 
 def _leaders(rec: Recording) -> list[np.ndarray]:
-    """Per track and step, whether another vehicle is ahead on the same lane."""
-    best: dict[tuple[int, int], float] = {}  # (step, lane) -> furthest position along it
-    for tr in rec.tracks:
-        for j, (ln, pos) in enumerate(zip(tr.lane, tr.lane_pos, strict=True)):
-            key = (tr.start + j, int(ln))
-            if pos > best.get(key, -1.0):
-                best[key] = pos
-    return [
-        np.array(
-            [pos < best[(tr.start + j, int(ln))] for j, (ln, pos) in enumerate(zip(tr.lane, tr.lane_pos, strict=True))]
-        )
-        for tr in rec.tracks
-    ]
+    """Per track and step, whether another vehicle is ahead on the same lane (further along it at that step)."""
+    if not rec.tracks:
+        return []
+    step = np.concatenate([np.arange(t.start, t.end) for t in rec.tracks])
+    lane = np.concatenate([t.lane for t in rec.tracks])
+    pos = np.concatenate([t.lane_pos for t in rec.tracks])
+    key = step * (int(lane.max()) + 2) + (lane + 1)  # one per (step, lane), lane -1 included
+    uniq, inverse = np.unique(key, return_inverse=True)
+    best = np.full(len(uniq), -1.0)
+    np.maximum.at(best, inverse, pos)
+    ahead = pos < best[inverse]
+    return np.split(ahead, np.cumsum([len(t.lane) for t in rec.tracks])[:-1])
 
 
 def cut_scenarios(
     rec: Recording, ng: NetworkGraph, cfg: SumoConfig, seed: int, name: str
 ) -> tuple[list[Scenario | str], dict[str, int], list[dict[str, np.ndarray] | None]]:
-    """Scenarios ``[windows x sdvs_per_window]`` in order (an error message where a window has too few SDV
+    """Scenarios ``[windows x sdvs_per_window(cfg, facts)]`` in order (an error message where a window has too few SDV
     candidates), the rule-event counts over the recorded windows (motor vehicles), and per scenario the
     per-step events ``STEP_EVENTS`` ``[A, T]`` (None for a failed one)."""
     facts = NetworkFacts.of(ng)
+    n_sdvs = sdvs_per_window(cfg, facts)
     leaders = _leaders(rec)
     kinds = [parse_type_id(t.vtype) for t in rec.tracks]
     events = [track_events(t, facts, rec.signal_codes, ld, rec.dt) for t, ld in zip(rec.tracks, leaders, strict=True)]
@@ -175,15 +184,13 @@ def cut_scenarios(
         s0 = warm + w * stride
         window = [i for i, t in enumerate(rec.tracks) if t.start < s0 + length and t.end > s0]
         _count(counts, rec, facts, kinds, events, window, s0, s0 + length)
-        sdvs = _choose_sdvs(
-            rec, facts, kinds, window, s0, length, cfg.sdvs_per_window, np.random.default_rng([seed, w])
-        )
+        sdvs = _choose_sdvs(rec, facts, kinds, window, s0, length, n_sdvs, np.random.default_rng([seed, w]))
         groups = _assign(rec, window, sdvs, s0 + length // 2, cfg.crop_radius_m)
-        for k in range(cfg.sdvs_per_window):
+        for k in range(n_sdvs):
             if k >= len(sdvs):
                 out.append(
                     f"window {w} of {name}-{seed} has {len(sdvs)} SDV candidates (a vehicle crossing a junction), "
-                    f"fewer than sdvs_per_window={cfg.sdvs_per_window}"
+                    f"fewer than its {n_sdvs} scenarios per window (sdvs_per_window={cfg.sdvs_per_window})"
                 )
                 step_events.append(None)
                 continue
@@ -246,9 +253,9 @@ def _choose_sdvs(
         if runner or crosser or not KINDS[kind].motor or t.start > s0 or t.end < s0 + length:
             continue
         lanes = t.lane[s0 - t.start : s0 - t.start + length]
-        junctions = [facts.junction[ln] for ln in lanes if ln >= 0 and facts.junction[ln] is not None]
-        if junctions:
-            by_junction.setdefault(junctions[0], []).append(i)
+        crossing = np.flatnonzero(facts.on_junction[lanes])  # lane -1 indexes the last entry, False
+        if len(crossing):
+            by_junction.setdefault(facts.junction[lanes[crossing[0]]], []).append(i)
     names = sorted(by_junction)
     picked = []
     for j in rng.permutation(len(names))[:n]:
@@ -259,24 +266,20 @@ def _choose_sdvs(
     return picked + [rest[j] for j in extra]
 
 
-def _position_at(t: Track, step: int, lo: int, hi: int) -> np.ndarray:
-    j = int(np.clip(step, max(t.start, lo), min(t.end, hi) - 1)) - t.start
-    return t.xy[j]
-
-
 def _assign(rec: Recording, window: list[int], sdvs: list[int], mid: int, radius: float) -> list[list[int]]:
-    """Each window track to the scenario of its nearest SDV at the middle step, if within ``radius``."""
+    """Each window track to the scenario of its nearest SDV at the middle step (a track not logged then: at its
+    nearest logged step), if within ``radius``."""
     groups: list[list[int]] = [[s] for s in sdvs]
-    if not sdvs:
+    others = [i for i in window if i not in sdvs]
+    if not sdvs or not others:
         return groups
-    centres = np.array([_position_at(rec.tracks[s], mid, mid, mid + 1) for s in sdvs])
-    lo, hi = mid - 10**6, mid + 10**6
-    for i in window:
-        if i in sdvs:
-            continue
-        d = np.linalg.norm(centres - _position_at(rec.tracks[i], mid, lo, hi), axis=1)
-        k = int(d.argmin())
-        if d[k] <= radius:
+    centres = np.array([rec.tracks[s].xy[mid - rec.tracks[s].start] for s in sdvs])  # logged over the window
+    tracks = [rec.tracks[i] for i in others]
+    at = np.array([t.xy[min(max(mid, t.start), t.end - 1) - t.start] for t in tracks])
+    d = np.linalg.norm(centres[None] - at[:, None], axis=-1)  # [others, SDVs]
+    nearest = d.argmin(1)
+    for i, k, dk in zip(others, nearest, d[np.arange(len(others)), nearest], strict=True):
+        if dk <= radius:
             groups[k].append(i)
     return groups
 

@@ -12,6 +12,7 @@ import io
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from itertools import chain, repeat
 from pathlib import Path
 from types import ModuleType
 
@@ -83,11 +84,18 @@ def _solid_sections(net: NetworkGraph) -> dict[str, tuple[str, list[int]]]:
 
 
 def run_simulation(
-    net: NetworkGraph, routes: Path, seed: int, steps: int, dt: float, record_from: int = 0
+    net: NetworkGraph,
+    routes: Path,
+    seed: int,
+    steps: int,
+    dt: float,
+    record_from: int = 0,
+    action_step: float | None = None,
 ) -> Recording:
     """Simulate ``steps`` steps of ``dt`` on ``net`` with the demand in ``routes``, recording every vehicle from
-    step ``record_from`` on (the warm-up before it is simulated, not recorded); SUMO's errors (a network it
-    cannot load, a route it cannot drive) raise ``SumoError`` naming the files.
+    step ``record_from`` on (the warm-up before it is simulated, not recorded); drivers decide (car following,
+    lane changes) every ``action_step`` seconds (None: every step). SUMO's errors (a network it cannot load, a
+    route it cannot drive) raise ``SumoError`` naming the files.
 
     Vehicles are read with libsumo's getters, one call per value: cheaper than per-vehicle subscriptions,
     which SUMO evaluates into result objects every step and Python converts into dicts. The values are the
@@ -116,6 +124,8 @@ def run_simulation(
         "--begin",
         "0",
     ]
+    if action_step is not None:
+        cmd += ["--default.action-step-length", str(action_step)]
     lane_ids = net.lane_ids
     links = net.signal_ids
     by_tls: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # light -> (link indices, signal ids)
@@ -156,6 +166,10 @@ def run_simulation(
                     v.setSpeedMode(vid, RUNNER_SPEED_MODE)
                 if "crosser" in vtype:
                     crossers[vid] = ""
+                    # steered across the line at the step it enters a solid section, so it decides every step
+                    # (SUMO 1.28 also crashes on close after such a lane change under a longer action step)
+                    if action_step is not None:
+                        v.setActionStepLength(vid, dt)
                 live[vid] = len(meta)
                 meta.append((vid, vtype, max(step, record_from), v.getLength(vid)))
             if step >= record_from:
@@ -164,7 +178,7 @@ def run_simulation(
                 for name, get in getters.items():
                     columns[name] += map(get, ids)
             for vid in [c for c in crossers if c in live]:
-                lane = v.getLaneID(vid)
+                lane = getters["lane"](vid)
                 if lane in solid and crossers[vid] != solid[lane][0]:
                     # into the solid section: change across its divider (SUMO lets this class do it)
                     edge, choices = solid[lane]
@@ -189,10 +203,11 @@ def _tracks(meta: list[tuple[str, str, int, float]], columns: dict[str, list], l
     """The recorded vehicle-steps (in step order) grouped into one ``Track`` per vehicle with any."""
     if not columns["track"]:
         return []
-    track = np.array(columns["track"])
-    xy = np.array(columns["position"], dtype=np.float64)
-    angle, speed, lane_pos = (np.array(columns[k], dtype=np.float64) for k in ("angle", "speed", "lane_position"))
-    lane = np.array([lane_ids.get(ln, -1) for ln in columns["lane"]], dtype=np.int64)
+    n = len(columns["track"])
+    track = np.fromiter(columns["track"], np.int64, n)
+    xy = np.fromiter(chain.from_iterable(columns["position"]), np.float64, 2 * n).reshape(n, 2)
+    angle, speed, lane_pos = (np.fromiter(columns[k], np.float64, n) for k in ("angle", "speed", "lane_position"))
+    lane = np.fromiter(map(lane_ids.get, columns["lane"], repeat(-1)), np.int64, n)
     order = np.argsort(track, kind="stable")  # per track, in step order
     bounds = np.concatenate([[0], np.cumsum(np.bincount(track, minlength=len(meta)))])
     tracks = []
