@@ -6,17 +6,19 @@ map priors (traffic rules, reachable lanes, SDV route, masks), rasterisation (in
 on 16 cores are extrapolated from the per-core rate. The simulator, SUMO: scenarios/s per core for the
 simulation alone and end to end (simulation + priors + samples with the same sample builder); BENCHMARKS.md
 records one run beside the retired highway-env source. Every rate is also given as a ratio to 10
-scenarios/s/core.
+scenarios/s/core. Times are the process's CPU time (``time.process_time``, one thread), so other jobs on a
+shared machine slow them less than wall time would; the load average is printed beside them.
 Then the data figures of the SUMO issue on the main job's default data and held-out split: turning actors,
 actors approaching a red light, logged futures inside the reachable lanes, violators.
 
-    PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sumo-simulations 2] [--skip-av2]
+    PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sumo-simulations 2] [--sumo-repeats 3] [--skip-av2]
     PYTHONPATH=. python benchmarks/data_throughput.py --storage   # cache bytes per sample, decoding rate
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -30,12 +32,16 @@ from rl_prior.data.actions import action_labels
 from rl_prior.data.samples import map_input_raster, map_prior_factory
 from rl_prior.data.scenario import VEHICLE_TYPES, Scenario
 from rl_prior.data.sumo import SumoConfig, load_network, simulate
+from rl_prior.data.sumo.generate import locate
+from rl_prior.data.sumo.simulation import _libsumo
 from rl_prior.geometry import world_to_actor, wrap_angle
 from rl_prior.maps.priors import ScenarioPriors
 from rl_prior.paths import av2_root
 
 AV2_TRAIN_SCENARIOS = 199_908
 TARGET = 10.0  # scenarios / s / core
+# the retired highway-env source, end to end (simulation + priors + samples), quiet machine (BENCHMARKS.md)
+HIGHWAY_ENV_E2E = 0.44
 
 
 class Timed:
@@ -46,22 +52,22 @@ class Timed:
         self.raster = 0.0
 
     def prior_factory(self, *args, **kwargs):
-        t = time.perf_counter()
+        t = time.process_time()
         masks_of = map_prior_factory(*args, **kwargs)
-        self.priors += time.perf_counter() - t
+        self.priors += time.process_time() - t
 
         def timed(actor):
-            t = time.perf_counter()
+            t = time.process_time()
             out = masks_of(actor)
-            self.priors += time.perf_counter() - t
+            self.priors += time.process_time() - t
             return out
 
         return timed
 
     def raster_fn(self, *args):
-        t = time.perf_counter()
+        t = time.process_time()
         out = map_input_raster(*args)
-        self.raster += time.perf_counter() - t
+        self.raster += time.process_time() - t
         return out
 
 
@@ -72,14 +78,14 @@ def bench_av2(repeats: int, config: SampleConfig, times: str) -> list[tuple]:
     n_scen = n_samples = 0
     for _ in range(repeats):
         for d in dirs:
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             s = load_av2_forecasting(d)
-            t1 = time.perf_counter()
+            t1 = time.process_time()
             mode = "train" if s.has_future else "inference"
             td, counts = build_samples(
                 s, config, mode=mode, prior_factory=timer.prior_factory, raster_fn=timer.raster_fn
             )
-            t2 = time.perf_counter()
+            t2 = time.process_time()
             parse += t1 - t0
             total += t2 - t0
             n_scen += 1
@@ -120,29 +126,37 @@ def _sim_row(name, n, t_sim, t_samples, n_samples, timer, sim_n=None) -> tuple:
     )
 
 
-def bench_sumo(n_sims: int, n_samples_scenarios: int, config: SampleConfig) -> tuple[list[tuple], float, float]:
-    """SUMO: simulation alone over ``n_sims`` default simulations (network built beforehand, as a process
-    reuses it), then samples of the first ``n_samples_scenarios`` scenarios. Returns rows, end-to-end
-    scenarios/s and simulation-only scenarios/s."""
+def bench_sumo(
+    n_sims: int, n_samples_scenarios: int, config: SampleConfig, repeats: int = 1
+) -> tuple[list[tuple], float, float]:
+    """SUMO: simulation alone over ``n_sims`` default simulations (networks built and libsumo imported
+    beforehand, as a process reuses them; each simulation's fastest of ``repeats`` runs, the usual estimate of
+    its cost on a quiet core), then samples of ``n_samples_scenarios`` scenarios spread evenly over them (both
+    layouts). Returns rows, end-to-end scenarios/s and simulation-only scenarios/s."""
     cfg = SumoConfig()
     for name in cfg.layouts:
         load_network(name)
+    _libsumo()
     t_sim = 0.0
     scenarios = []
     for seed in range(n_sims):
-        simulate.cache_clear()
-        t0 = time.perf_counter()
-        result = simulate(seed, cfg)
-        t_sim += time.perf_counter() - t0
+        best = float("inf")
+        for _ in range(repeats):
+            simulate.cache_clear()
+            t0 = time.process_time()
+            result = simulate(seed, cfg)
+            best = min(best, time.process_time() - t0)
+        t_sim += best
         scenarios += [s for s in result.scenarios if isinstance(s, Scenario)]
     timer = Timed()
     t_samples, n_samples = 0.0, 0
-    for s in scenarios[:n_samples_scenarios]:
-        t0 = time.perf_counter()
+    picked = scenarios[:: max(len(scenarios) // n_samples_scenarios, 1)][:n_samples_scenarios]
+    for s in picked:
+        t0 = time.process_time()
         _, counts = build_samples(s, config, prior_factory=timer.prior_factory, raster_fn=timer.raster_fn)
-        t_samples += time.perf_counter() - t0
+        t_samples += time.process_time() - t0
         n_samples += counts.samples
-    k = min(n_samples_scenarios, len(scenarios))
+    k = len(picked)
     sim_per = t_sim / len(scenarios)
     row = _sim_row("sumo (default layouts)", k, sim_per * k, t_samples, n_samples, timer)
     row = (
@@ -175,16 +189,19 @@ def composition(config: SampleConfig, containment_scenarios: int) -> list[tuple[
     it (scenario permutation of seed 0, ``val_fraction``)."""
     d = DataConfig()
     cfg = d.sumo
-    per = cfg.scenarios_per_simulation * cfg.sdvs_per_window
+    by_sim: dict[int, list[int]] = {}
+    for n in range(d.scenario_seed, d.scenario_seed + d.num_scenarios):
+        sim, i = locate(n, cfg)
+        by_sim.setdefault(sim, []).append(i)
     scenarios, approach, counts = [], [], {}
-    for sim in range(d.scenario_seed // per, (d.scenario_seed + d.num_scenarios - 1) // per + 1):
+    for sim, rows in sorted(by_sim.items()):
         result = simulate(sim, cfg)
         for k, v in result.counts.items():
             counts[k] = counts.get(k, 0) + v
-        for i, (s, ev) in enumerate(zip(result.scenarios, result.step_events, strict=True)):
-            if d.scenario_seed <= sim * per + i < d.scenario_seed + d.num_scenarios and isinstance(s, Scenario):
-                scenarios.append(s)
-                approach.append(ev["approaching_red"])
+        for i in rows:
+            if isinstance(result.scenarios[i], Scenario):
+                scenarios.append(result.scenarios[i])
+                approach.append(result.step_events[i]["approaching_red"])
     n_val = max(1, round(d.val_fraction * len(scenarios)))
     perm = torch.randperm(len(scenarios), generator=torch.Generator().manual_seed(TrainConfig().seed))
     held_out = sorted(perm[:n_val].tolist())
@@ -292,14 +309,14 @@ def bench_storage(batch: int = 64, repeats: int = 5) -> None:
             per_scenario = n / info.manifest["counts"]["scenarios"]
             full_gb = per_disk * per_scenario * AV2_TRAIN_SCENARIOS / 1e9
             idx = torch.randperm(n, generator=torch.Generator().manual_seed(0))[:batch]
-            t = time.perf_counter()
+            t = time.process_time()
             for _ in range(repeats):
                 ds.samples[idx]
-            t_decode = (time.perf_counter() - t) / repeats
-            t = time.perf_counter()
+            t_decode = (time.process_time() - t) / repeats
+            t = time.process_time()
             for _ in range(repeats):
                 dense[idx]
-            t_dense = (time.perf_counter() - t) / repeats
+            t_dense = (time.process_time() - t) / repeats
             print(
                 f"raster {dtype}: {n} samples, {per_disk / 1e3:.1f} KB/sample on disk vs {per_dense / 1e3:.0f} KB "
                 f"dense ({per_dense / per_disk:.0f}x smaller, {per_disk / 65536:.2f} of the 64 KB target); "
@@ -314,6 +331,7 @@ def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--sumo-simulations", type=int, default=2)
+    p.add_argument("--sumo-repeats", type=int, default=3, help="runs per simulation, the fastest counted")
     p.add_argument("--sumo-sample-scenarios", type=int, default=24, help="SUMO scenarios turned into samples")
     p.add_argument("--containment-scenarios", type=int, default=40)
     p.add_argument("--skip-av2", action="store_true")
@@ -330,7 +348,7 @@ def main() -> None:
         build_samples(load_av2_forecasting(find_av2_forecasting(av2_root())[0]), config)
         rows += bench_av2(args.repeats, config, "every 1 s")
         rows += bench_av2(args.repeats, SampleConfig(prediction_stride_s=100.0), "AV2 step 49 only")
-    sumo_rows, sumo_e2e, sumo_sim = bench_sumo(args.sumo_simulations, args.sumo_sample_scenarios, config)
+    sumo_rows, sumo_e2e, sumo_sim = bench_sumo(args.sumo_simulations, args.sumo_sample_scenarios, config, args.sumo_repeats)
     rows += sumo_rows
     head = (
         "source",
@@ -346,7 +364,11 @@ def main() -> None:
     )
     _table(head, rows)
     print(f"\nSUMO simulation alone: {sumo_sim:.1f} scenarios/s/core (target >= 50)")
-    print(f"SUMO end to end: {sumo_e2e:.2f} scenarios/s/core")
+    print(
+        f"SUMO end to end: {sumo_e2e:.2f} scenarios/s/core (target >= 10 x highway-env's 0.44 = 4.4; "
+        f"{sumo_e2e / HIGHWAY_ENV_E2E:.1f}x)"
+    )
+    print(f"load average (1, 5, 15 min): {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
     print()
     _table(("figure (default data)", "measured", "target"), composition(config, args.containment_scenarios))
 

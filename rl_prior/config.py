@@ -25,7 +25,9 @@ from rl_prior.rewards import PriorRewardConfig
 class DataConfig:
     source: str = "sumo"  # sumo (the simulator, the default) | av2_forecasting | av2_sensor
     root: str | None = None  # AV2 data root; default: $RL_PRIOR_DATA_ROOT or ../shared/data/av2
-    num_scenarios: int = 160  # simulator: scenarios (SUMO: 80 per simulation, numbers seed .. seed + n - 1)
+    # simulator: scenarios, numbers seed .. seed + n - 1 (SUMO default: simulation 0 on grid3x2 holds 120, 1 on
+    # grid2x2 80)
+    num_scenarios: int = 200
     scenario_seed: int = 0  # simulator: first scenario number
     sumo: SumoConfig = field(default_factory=SumoConfig)  # the SUMO source: network, demand, violators
     val_fraction: float = 0.5  # share of scenarios held out for evaluation (split by scenario, not actor)

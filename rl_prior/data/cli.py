@@ -32,7 +32,10 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--root", default=None, help="AV2 data root (default: $RL_PRIOR_DATA_ROOT or ../shared/data/av2)")
     b.add_argument("--split", action="append", default=None, help="AV2 forecasting split(s), repeatable")
     b.add_argument(
-        "--num-scenarios", type=int, default=DataConfig.num_scenarios, help="simulator: scenarios (80 per simulation)"
+        "--num-scenarios",
+        type=int,
+        default=DataConfig.num_scenarios,
+        help="simulator: scenarios (SUMO: 120 + 80 per two)",
     )
     b.add_argument("--seed", type=int, default=0, help="simulator: first scenario number")
     b.add_argument("--mode", choices=("train", "inference"), default="train")
