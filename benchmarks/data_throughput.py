@@ -11,7 +11,8 @@ shared machine slow them less than wall time would; the load average is printed 
 Then the data figures of the SUMO issue on the main job's default data and held-out split: turning actors,
 actors approaching a red light, logged futures inside the reachable lanes, violators.
 
-    PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sumo-simulations 2] [--sumo-repeats 3] [--skip-av2]
+    PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sumo-simulations 2] [--sumo-repeats 3] \
+        [--skip-av2]
     PYTHONPATH=. python benchmarks/data_throughput.py --storage   # cache bytes per sample, decoding rate
 """
 
@@ -348,7 +349,9 @@ def main() -> None:
         build_samples(load_av2_forecasting(find_av2_forecasting(av2_root())[0]), config)
         rows += bench_av2(args.repeats, config, "every 1 s")
         rows += bench_av2(args.repeats, SampleConfig(prediction_stride_s=100.0), "AV2 step 49 only")
-    sumo_rows, sumo_e2e, sumo_sim = bench_sumo(args.sumo_simulations, args.sumo_sample_scenarios, config, args.sumo_repeats)
+    sumo_rows, sumo_e2e, sumo_sim = bench_sumo(
+        args.sumo_simulations, args.sumo_sample_scenarios, config, args.sumo_repeats
+    )
     rows += sumo_rows
     head = (
         "source",
