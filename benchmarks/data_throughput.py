@@ -11,8 +11,8 @@ shared machine slow them less than wall time would; the load average is printed 
 Then the data figures of the SUMO issue on the main job's default data and held-out split: turning actors,
 actors approaching a red light, logged futures inside the reachable lanes, violators.
 
-    PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sumo-simulations 2] [--sumo-repeats 3] \
-        [--skip-av2]
+    PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sumo-simulations 2] [--skip-av2]
+        [--sumo-repeats 3] [--sumo-sample-scenarios 24] [--containment-scenarios 40]
     PYTHONPATH=. python benchmarks/data_throughput.py --storage   # cache bytes per sample, decoding rate
 """
 
