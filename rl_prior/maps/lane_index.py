@@ -55,7 +55,10 @@ class LaneIndex:
         tree: an STRtree over ``polygons``.
         centerlines: per lane, the centerline ``[N, 2]``.
         arc: per lane, cumulative arc length at each centerline vertex ``[N]``.
-        length: ``[L]`` centerline lengths, metres.
+        length: ``[L]`` centerline lengths, metres; ``length_of``: lane id -> length.
+        outlines: per lane, its surface ring ``[P, 2]`` (``LaneSegment.polygon``), for rasterising.
+        memo: what callers derive from the (immutable) graph alone, kept here under their own keys (the
+            rule-pruned edges that do not depend on signal states, ...).
     """
 
     def __init__(self, graph: LaneGraph) -> None:
@@ -74,11 +77,23 @@ class LaneIndex:
             np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=-1))]) for c in self.centerlines
         ]
         self.length = np.array([a[-1] for a in self.arc])
+        self.length_of: dict[int, float] = dict(zip(self.ids, self.length.tolist(), strict=True))
+        self.outlines = [graph.segments[lane].polygon for lane in self.ids]
+        self.memo: dict[object, object] = {}
+        self._last_box: tuple[bytes, np.ndarray] | None = None
         self.quads, self.quad_direction, self.quad_start = _direction_quads([graph.segments[lane] for lane in self.ids])
 
     def in_box(self, corners: np.ndarray) -> np.ndarray:
-        """Positions (into ``ids``) of the lanes whose polygon intersects the polygon ``corners [4, 2]``."""
-        return np.sort(self.tree.query(shapely.Polygon(corners), predicate="intersects"))
+        """Positions (into ``ids``) of the lanes whose polygon intersects the polygon ``corners [4, 2]``.
+        The last answer is kept: one actor's rasters ask for the same extent several times."""
+        key = np.ascontiguousarray(corners, dtype=np.float64).tobytes()
+        last = self._last_box
+        if last is not None and last[0] == key:
+            return last[1]
+        found = np.sort(self.tree.query(shapely.Polygon(corners), predicate="intersects"))
+        found.flags.writeable = False
+        self._last_box = (key, found)
+        return found
 
     def project(self, lane: int, point: np.ndarray) -> tuple[float, float, float]:
         """Closest point of ``lane``'s centerline to ``point``: ``(arc position, distance, lane heading)``."""

@@ -51,7 +51,8 @@ def _many_to_pixels(arrays: list[np.ndarray], pose: np.ndarray, grid: RasterGrid
     if not arrays:
         return []
     px = to_pixels(np.concatenate(arrays), pose, grid)
-    return np.split(px, np.cumsum([len(a) for a in arrays])[:-1])
+    ends = np.cumsum([len(a) for a in arrays]).tolist()
+    return [px[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]
 
 
 def extent_corners(pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
@@ -90,12 +91,36 @@ def draw_polylines(
         cv2.polylines(img, px, False, value, thickness=1, lineType=cv2.LINE_8, shift=_SHIFT)
 
 
+def _fill_pixel_polygons(polygons: Iterable[np.ndarray], grid: RasterGrid) -> np.ndarray:
+    img = np.zeros(grid.shape, dtype=np.uint8)
+    for px in polygons:
+        cv2.fillPoly(img, [px], 1, lineType=cv2.LINE_8, shift=_SHIFT)
+    return img.view(bool)
+
+
+def _visible_outlines(graph: LaneGraph, pose: np.ndarray, grid: RasterGrid) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Positions (into ``graph.index.ids``) of the lanes in the raster extent of ``pose`` and their outlines
+    in pixels. The last answer is kept: an actor's input raster and prior masks draw the same lanes."""
+    pose = np.asarray(pose, dtype=np.float64)
+    index = graph.index
+    key = ("visible outlines", pose.tobytes(), grid)
+    last = index.memo.get("last view")
+    if last is not None and last[0] == key:
+        return last[1]
+    visible = index.in_box(extent_corners(pose, grid))
+    view = (visible, _many_to_pixels([index.outlines[i] for i in visible], pose, grid))
+    index.memo["last view"] = (key, view)
+    return view
+
+
 def lane_mask(graph: LaneGraph, lanes: Iterable[int], pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
     """The union of the given lane segments' surfaces, ``[X, Y]`` bool in the frame of ``pose``."""
     lanes = set(lanes)
-    if lanes:
-        lanes &= visible_lanes(graph, pose, grid)
-    return fill_polygons((graph.segments[lane].polygon for lane in sorted(lanes)), pose, grid)
+    if not lanes:
+        return np.zeros(grid.shape, dtype=bool)
+    visible, outlines = _visible_outlines(graph, pose, grid)
+    ids = graph.index.ids
+    return _fill_pixel_polygons((px for i, px in zip(visible, outlines, strict=True) if ids[i] in lanes), grid)
 
 
 def reachable_distance_field(mask: np.ndarray, grid: RasterGrid) -> np.ndarray:
@@ -134,11 +159,12 @@ def input_raster(
     rules = rules or TrafficRulesConfig()
     pose = np.array([position[0], position[1], heading], dtype=np.float64)
     index = graph.index
-    visible = index.in_box(extent_corners(pose, grid))
+    visible, outlines = _visible_outlines(graph, pose, grid)
     segs = [graph.segments[index.ids[i]] for i in visible]
-    drivable = [i for i, s in zip(visible, segs, strict=True) if s.lane_type in (LaneType.VEHICLE, LaneType.BUS)]
+    vehicle = [s.lane_type in (LaneType.VEHICLE, LaneType.BUS) for s in segs]
+    drivable = [i for i, v in zip(visible, vehicle, strict=True) if v]
     out = np.zeros((len(INPUT_CHANNELS), *grid.shape), dtype=np.float32)
-    out[0] = fill_polygons((graph.segments[index.ids[i]].polygon for i in drivable), pose, grid)
+    out[0] = _fill_pixel_polygons((px for px, v in zip(outlines, vehicle, strict=True) if v), grid)
     solid = np.zeros(grid.shape, dtype=np.uint8)
     dashed = np.zeros(grid.shape, dtype=np.uint8)
     marks = [(m, line) for s in segs for m, line in ((s.left_mark, s.left_boundary), (s.right_mark, s.right_boundary))]
@@ -148,6 +174,11 @@ def input_raster(
     if drivable:
         q = np.concatenate([np.arange(index.quad_start[i], index.quad_start[i + 1]) for i in drivable])
         quads = to_pixels(index.quads[q], pose, grid)  # [Q, 4, 2]
+        # a quad wholly a pixel or more outside the image draws nothing: skipped (the same raster)
+        lo, hi = quads.min(1), quads.max(1)  # (col, row)
+        size = np.array([grid.shape[1], grid.shape[0]])
+        inside = ((hi >= -_ONE) & (lo < (size + 1) * _ONE)).all(1)
+        quads, q = quads[inside], q[inside]
         c, s = np.cos(heading), np.sin(heading)
         d = index.quad_direction[q]
         cos_sin = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1).tolist()
@@ -155,6 +186,17 @@ def input_raster(
         for quad, value in zip(quads, cos_sin, strict=True):
             cv2.fillPoly(direction, [quad], value, lineType=cv2.LINE_8, shift=_SHIFT)
         out[3], out[4] = direction[..., 0], direction[..., 1]
-    out[5] = lane_mask(graph, red_lanes(graph, signal_states or {}, rules), pose, grid)
+    out[5] = lane_mask(graph, _red_lanes(graph, signal_states or {}, rules), pose, grid)
     out[6] = fill_polygons(graph.crosswalks, pose, grid)
     return out
+
+
+def _red_lanes(graph: LaneGraph, signal_states: Mapping[int, SignalState], rules: TrafficRulesConfig) -> set[int]:
+    """``rules.red_lanes``, the last answer kept: every actor at one prediction time has the same."""
+    key = ("red lanes", rules, tuple(sorted(signal_states.items())))
+    last = graph.index.memo.get("last red lanes")
+    if last is not None and last[0] == key:
+        return last[1]
+    red = red_lanes(graph, signal_states, rules)
+    graph.index.memo["last red lanes"] = (key, red)
+    return red

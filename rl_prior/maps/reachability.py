@@ -55,14 +55,13 @@ def bounded_search(
     length). Lanes reached only through an oncoming lane change are kept but not expanded (one cannot follow
     an oncoming lane's successors). Returns lane -> shortest label.
     """
-    length = {lane: graph.index.length[graph.index.position[lane]] for lane in graph.segments}
-    step_edges: dict[int, list[Edge]] = {}
+    length = graph.index.length_of
+    step_edges: Mapping[int, Iterable[Edge]] = edges
     if reverse:
+        step_edges = {}
         for src, out in edges.items():
             for e in out:
                 step_edges.setdefault(e.target, []).append(Edge(src, e.kind, e.oncoming))
-    else:
-        step_edges = {lane: list(out) for lane, out in edges.items()}
 
     best: dict[tuple[int, int], float] = {}  # (lane, lane changes used) -> label
     stack = [(lane, float(label), 0, False) for lane, label in start.items() if label <= bound]

@@ -86,7 +86,15 @@ def _is_oncoming(graph: LaneGraph, a: int, b: int) -> bool:
 
 
 def lane_graph_edges(graph: LaneGraph) -> Edges:
-    """All directed edges of the map before any traffic rule: successors and lane changes into neighbours."""
+    """All directed edges of the map before any traffic rule: successors and lane changes into neighbours
+    (built once per graph, a copy returned)."""
+    memo = graph.index.memo
+    if "lane graph edges" not in memo:
+        memo["lane graph edges"] = _lane_graph_edges(graph)
+    return dict(memo["lane graph edges"])
+
+
+def _lane_graph_edges(graph: LaneGraph) -> Edges:
     edges: Edges = {}
     for lane, seg in graph.segments.items():
         out = [Edge(s, EdgeKind.SUCCESSOR) for s in seg.successors]
@@ -171,9 +179,12 @@ def apply_traffic_rules(
     config: TrafficRulesConfig = TrafficRulesConfig(),
 ) -> Edges:
     """The lane graph's edges after every traffic rule: lane infractions, oncoming lanes, lanes closed to
-    vehicles, red lights."""
-    edges = prune_lane_infractions(graph, lane_graph_edges(graph), config)
-    edges = prune_lanes_closed_to_vehicles(graph, edges, config.vehicle_lane_types)
-    if not config.oncoming_lane_changes:
-        edges = prune_oncoming_lane_changes(edges)
-    return prune_red_lights(graph, edges, signal_states or {}, config)
+    vehicles (these three once per graph and config: they do not change over time), red lights."""
+    memo, key = graph.index.memo, ("static rules", config)
+    if key not in memo:
+        edges = prune_lane_infractions(graph, lane_graph_edges(graph), config)
+        edges = prune_lanes_closed_to_vehicles(graph, edges, config.vehicle_lane_types)
+        if not config.oncoming_lane_changes:
+            edges = prune_oncoming_lane_changes(edges)
+        memo[key] = edges
+    return prune_red_lights(graph, dict(memo[key]), signal_states or {}, config)
