@@ -173,18 +173,25 @@ def input_raster(
     out[1], out[2] = solid, dashed
     if drivable:
         q = np.concatenate([np.arange(index.quad_start[i], index.quad_start[i + 1]) for i in drivable])
+        lane = np.repeat(drivable, np.diff(index.quad_start)[drivable])
         quads = to_pixels(index.quads[q], pose, grid)  # [Q, 4, 2]
         # a quad wholly a pixel or more outside the image draws nothing: skipped (the same raster)
         lo, hi = quads.min(1), quads.max(1)  # (col, row)
         size = np.array([grid.shape[1], grid.shape[0]])
         inside = ((hi >= -_ONE) & (lo < (size + 1) * _ONE)).all(1)
-        quads, q = quads[inside], q[inside]
+        quads, q, lane = quads[inside], q[inside], lane[inside]
         c, s = np.cos(heading), np.sin(heading)
         d = index.quad_direction[q]
-        cos_sin = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1).tolist()
+        cos_sin = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
+        # consecutive quads of one lane with the same value as stored (float32; straight stretches) are filled
+        # in one call: they only touch, so their union is what filling them one by one leaves
+        stored = cos_sin.astype(np.float32)
+        starts = np.flatnonzero(
+            np.concatenate([[True], (lane[1:] != lane[:-1]) | (stored[1:] != stored[:-1]).any(1)])
+        ).tolist()
         direction = np.zeros((*grid.shape, 2), dtype=np.float32)
-        for quad, value in zip(quads, cos_sin, strict=True):
-            cv2.fillPoly(direction, [quad], value, lineType=cv2.LINE_8, shift=_SHIFT)
+        for a, b in zip(starts, [*starts[1:], len(q)], strict=True):
+            cv2.fillPoly(direction, quads[a:b], cos_sin[a].tolist(), lineType=cv2.LINE_8, shift=_SHIFT)
         out[3], out[4] = direction[..., 0], direction[..., 1]
     out[5] = lane_mask(graph, _red_lanes(graph, signal_states or {}, rules), pose, grid)
     out[6] = fill_polygons(graph.crosswalks, pose, grid)
