@@ -184,15 +184,16 @@ def input_raster(
         d = index.quad_direction[q]
         cos_sin = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
         # consecutive quads of one lane with the same value as stored (float32; straight stretches) are filled
-        # in one call: they only touch, so their union is what filling them one by one leaves
+        # in one call: they only touch, so their union is what filling them one by one leaves. The calls fill
+        # the group's number into a label image (the last group drawn at a pixel wins, as with the values),
+        # which then looks the values up: cheaper than filling two float channels.
         stored = cos_sin.astype(np.float32)
-        starts = np.flatnonzero(
-            np.concatenate([[True], (lane[1:] != lane[:-1]) | (stored[1:] != stored[:-1]).any(1)])
-        ).tolist()
-        direction = np.zeros((*grid.shape, 2), dtype=np.float32)
-        for a, b in zip(starts, [*starts[1:], len(q)], strict=True):
-            cv2.fillPoly(direction, quads[a:b], cos_sin[a].tolist(), lineType=cv2.LINE_8, shift=_SHIFT)
-        out[3], out[4] = direction[..., 0], direction[..., 1]
+        starts = np.flatnonzero(np.concatenate([[True], (lane[1:] != lane[:-1]) | (stored[1:] != stored[:-1]).any(1)]))
+        label = np.zeros(grid.shape, dtype=np.int32)
+        for g, (a, b) in enumerate(zip(starts.tolist(), [*starts[1:].tolist(), len(q)], strict=True)):
+            cv2.fillPoly(label, quads[a:b], g + 1, lineType=cv2.LINE_8, shift=_SHIFT)
+        values = np.concatenate([np.zeros((1, 2), np.float32), stored[starts]])
+        out[3], out[4] = values[label, 0], values[label, 1]
     out[5] = lane_mask(graph, _red_lanes(graph, signal_states or {}, rules), pose, grid)
     out[6] = fill_polygons(graph.crosswalks, pose, grid)
     return out
