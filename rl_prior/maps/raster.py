@@ -11,6 +11,7 @@ polygons fills their overlaps with the even-odd rule (overlapping lanes would ca
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -159,21 +160,22 @@ def input_raster(
     rules = rules or TrafficRulesConfig()
     pose = np.array([position[0], position[1], heading], dtype=np.float64)
     index = graph.index
+    layers = _layers(graph)
     visible, outlines = _visible_outlines(graph, pose, grid)
-    segs = [graph.segments[index.ids[i]] for i in visible]
-    vehicle = [s.lane_type in (LaneType.VEHICLE, LaneType.BUS) for s in segs]
-    drivable = [i for i, v in zip(visible, vehicle, strict=True) if v]
+    vehicle = layers.drivable[visible].tolist()
+    drivable = visible[layers.drivable[visible]]
     out = np.zeros((len(INPUT_CHANNELS), *grid.shape), dtype=np.float32)
     out[0] = _fill_pixel_polygons((px for px, v in zip(outlines, vehicle, strict=True) if v), grid)
     solid = np.zeros(grid.shape, dtype=np.uint8)
     dashed = np.zeros(grid.shape, dtype=np.uint8)
-    marks = [(m, line) for s in segs for m, line in ((s.left_mark, s.left_boundary), (s.right_mark, s.right_boundary))]
-    draw_polylines([line for m, line in marks if m in _SOLID], pose, grid, solid, 1)
-    draw_polylines([line for m, line in marks if m in _DASHED], pose, grid, dashed, 1)
+    draw_polylines([line for i in visible.tolist() for line in layers.solid[i]], pose, grid, solid, 1)
+    draw_polylines([line for i in visible.tolist() for line in layers.dashed[i]], pose, grid, dashed, 1)
     out[1], out[2] = solid, dashed
-    if drivable:
-        q = np.concatenate([np.arange(index.quad_start[i], index.quad_start[i + 1]) for i in drivable])
-        lane = np.repeat(drivable, np.diff(index.quad_start)[drivable])
+    if len(drivable):
+        shown = np.zeros(len(index.ids), dtype=bool)
+        shown[drivable] = True
+        q = np.flatnonzero(shown[layers.quad_lane])  # the drivable lanes' quads, lane by lane
+        lane = layers.quad_lane[q]
         quads = to_pixels(index.quads[q], pose, grid)  # [Q, 4, 2]
         # a quad wholly a pixel or more outside the image draws nothing: skipped (the same raster)
         lo, hi = quads.min(1), quads.max(1)  # (col, row)
@@ -197,6 +199,31 @@ def input_raster(
     out[5] = lane_mask(graph, _red_lanes(graph, signal_states or {}, rules), pose, grid)
     out[6] = fill_polygons(graph.crosswalks, pose, grid)
     return out
+
+
+@dataclass(frozen=True)
+class _Layers:
+    """Per lane (position in ``LaneIndex.ids``): drawn on the drivable channel, its boundary lines with a solid
+    and with a dashed marking; per direction quad, its lane."""
+
+    drivable: np.ndarray
+    solid: list[list[np.ndarray]]
+    dashed: list[list[np.ndarray]]
+    quad_lane: np.ndarray
+
+
+def _layers(graph: LaneGraph) -> _Layers:
+    memo = graph.index.memo
+    if "raster layers" not in memo:
+        segs = [graph.segments[lane] for lane in graph.index.ids]
+        marks = [((s.left_mark, s.left_boundary), (s.right_mark, s.right_boundary)) for s in segs]
+        memo["raster layers"] = _Layers(
+            drivable=np.array([s.lane_type in (LaneType.VEHICLE, LaneType.BUS) for s in segs], dtype=bool),
+            solid=[[line for m, line in sides if m in _SOLID] for sides in marks],
+            dashed=[[line for m, line in sides if m in _DASHED] for sides in marks],
+            quad_lane=np.repeat(np.arange(len(segs)), np.diff(graph.index.quad_start)),
+        )
+    return memo["raster layers"]
 
 
 def _red_lanes(graph: LaneGraph, signal_states: Mapping[int, SignalState], rules: TrafficRulesConfig) -> set[int]:
