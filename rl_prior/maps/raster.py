@@ -35,6 +35,8 @@ INPUT_CHANNELS: tuple[str, ...] = (
     "crosswalks",  # 1 on pedestrian crossings
 )
 
+_BYTE_LABELS = 255  # direction groups a uint8 label image holds (0 is no lane)
+
 _SOLID = {m for m in MarkType if "SOLID" in m.value}
 _DASHED = {m for m in MarkType if "DASH" in m.value}
 
@@ -191,11 +193,17 @@ def input_raster(
         # which then looks the values up: cheaper than filling two float channels.
         stored = cos_sin.astype(np.float32)
         starts = np.flatnonzero(np.concatenate([[True], (lane[1:] != lane[:-1]) | (stored[1:] != stored[:-1]).any(1)]))
-        label = np.zeros(grid.shape, dtype=np.int32)
+        few = len(starts) <= _BYTE_LABELS  # labels fit a byte: OpenCV's table lookup, else numpy's
+        label = np.zeros(grid.shape, dtype=np.uint8 if few else np.int32)
         for g, (a, b) in enumerate(zip(starts.tolist(), [*starts[1:].tolist(), len(q)], strict=True)):
             cv2.fillPoly(label, quads[a:b], g + 1, lineType=cv2.LINE_8, shift=_SHIFT)
-        values = np.concatenate([np.zeros((1, 2), np.float32), stored[starts]])
-        out[3], out[4] = values[label, 0], values[label, 1]
+        table = np.zeros((256 if few else len(starts) + 1, 2), dtype=np.float32)  # label 0: no lane, 0
+        table[1 : len(starts) + 1] = stored[starts]
+        for channel, column in ((3, table[:, 0].copy()), (4, table[:, 1].copy())):
+            if few:
+                cv2.LUT(label, column, dst=out[channel])
+            else:
+                np.take(column, label, out=out[channel])
     out[5] = lane_mask(graph, _red_lanes(graph, signal_states or {}, rules), pose, grid)
     out[6] = fill_polygons(graph.crosswalks, pose, grid)
     return out
