@@ -62,6 +62,16 @@ def associate_lanes(
         raise ValueError(f"associate_lanes: position [2] and heading must be finite, got {position}, {heading}")
     if not (length > 0 and width > 0):
         raise ValueError(f"associate_lanes: box size must be positive, got length={length}, width={width}")
+    key = (position.tobytes(), float(heading), float(length), float(width), config)
+    # kept per box: a stopped actor keeps it over prediction times, and the SDV is also an actor
+    return graph.index.remember(
+        "association", key, lambda: _associate(graph, position, heading, length, width, config), size=256
+    )
+
+
+def _associate(
+    graph: LaneGraph, position: np.ndarray, heading: float, length: float, width: float, config: AssociationConfig
+) -> LaneAssociation:
     index = graph.index
     box = shapely.Polygon(oriented_box(position, heading, length, width))
     max_diff = np.deg2rad(config.max_heading_diff_deg)
@@ -73,15 +83,17 @@ def associate_lanes(
         return abs(float(wrap_angle(lane_heading - heading))) <= max_diff
 
     candidates = index.tree.query(box, predicate="intersects")
+    overlap = shapely.area(shapely.intersection(index.tree.geometries[candidates], box))
     overlapping = [
         index.ids[i]
-        for i in candidates
-        if index.polygons[i].intersection(box).area >= config.min_overlap * box.area and compatible(index.ids[i])
+        for i, area in zip(candidates.tolist(), overlap.tolist(), strict=True)
+        if area >= config.min_overlap * box.area and compatible(index.ids[i])
     ]
     if overlapping:
         return LaneAssociation(tuple(sorted(overlapping)), AssociationStatus.OVERLAP)
     near = index.tree.query(box, predicate="dwithin", distance=config.fallback_radius_m)
-    near = sorted((float(index.polygons[i].distance(box)), index.ids[i]) for i in near)
+    gap = shapely.distance(index.tree.geometries[near], box)
+    near = sorted(zip(gap.tolist(), [index.ids[i] for i in near.tolist()], strict=True))
     for _, lane in near:
         if compatible(lane):
             return LaneAssociation((lane,), AssociationStatus.NEAREST)

@@ -5,7 +5,9 @@ immutable after the first query.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections import OrderedDict
+from collections.abc import Callable, Hashable
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 import shapely
@@ -15,6 +17,8 @@ if TYPE_CHECKING:
     from collections.abc import Sequence
 
     from rl_prior.maps.lane_graph import LaneGraph, LaneSegment
+
+T = TypeVar("T")
 
 
 def lane_polygon(left: np.ndarray, right: np.ndarray) -> shapely.Geometry:
@@ -57,8 +61,10 @@ class LaneIndex:
         arc: per lane, cumulative arc length at each centerline vertex ``[N]``.
         length: ``[L]`` centerline lengths, metres; ``length_of``: lane id -> length.
         outlines: per lane, its surface ring ``[P, 2]`` (``LaneSegment.polygon``), for rasterising.
-        memo: what callers derive from the (immutable) graph alone, kept here under their own keys (the
-            rule-pruned edges that do not depend on signal states, ...).
+
+    ``remember`` keeps what callers derive from the (immutable) graph: the rule pruning that does not depend on
+    signal states, the lanes and rasters seen from an actor pose (an actor's input raster and prior masks look
+    at the same pose; a stopped actor keeps it over prediction times), ...
     """
 
     def __init__(self, graph: LaneGraph) -> None:
@@ -79,21 +85,32 @@ class LaneIndex:
         self.length = np.array([a[-1] for a in self.arc])
         self.length_of: dict[int, float] = dict(zip(self.ids, self.length.tolist(), strict=True))
         self.outlines = [graph.segments[lane].polygon for lane in self.ids]
-        self.memo: dict[object, object] = {}
-        self._last_box: tuple[bytes, np.ndarray] | None = None
+        self._memo: dict[str, OrderedDict] = {}
         self.quads, self.quad_direction, self.quad_start = _direction_quads([graph.segments[lane] for lane in self.ids])
 
+    def remember(self, kind: str, key: Hashable, compute: Callable[[], T], size: int = 1) -> T:
+        """``compute()``, kept among the last ``size`` answers of its ``kind`` under ``key`` (which must say
+        everything the answer depends on besides the graph); treat the answer as read-only."""
+        store = self._memo.setdefault(kind, OrderedDict())
+        if key in store:
+            store.move_to_end(key)
+            return store[key]
+        value = store[key] = compute()
+        if len(store) > size:
+            store.popitem(last=False)
+        return value
+
     def in_box(self, corners: np.ndarray) -> np.ndarray:
-        """Positions (into ``ids``) of the lanes whose polygon intersects the polygon ``corners [4, 2]``.
-        The last answer is kept: one actor's rasters ask for the same extent several times."""
-        key = np.ascontiguousarray(corners, dtype=np.float64).tobytes()
-        last = self._last_box
-        if last is not None and last[0] == key:
-            return last[1]
-        found = np.sort(self.tree.query(shapely.Polygon(corners), predicate="intersects"))
-        found.flags.writeable = False
-        self._last_box = (key, found)
-        return found
+        """Positions (into ``ids``) of the lanes whose polygon intersects the polygon ``corners [4, 2]``
+        (read-only)."""
+        corners = np.ascontiguousarray(corners, dtype=np.float64)
+
+        def query() -> np.ndarray:
+            found = np.sort(self.tree.query(shapely.Polygon(corners), predicate="intersects"))
+            found.flags.writeable = False
+            return found
+
+        return self.remember("in box", corners.tobytes(), query)
 
     def project(self, lane: int, point: np.ndarray) -> tuple[float, float, float]:
         """Closest point of ``lane``'s centerline to ``point``: ``(arc position, distance, lane heading)``."""

@@ -106,24 +106,28 @@ def _visible_outlines(graph: LaneGraph, pose: np.ndarray, grid: RasterGrid) -> t
     in pixels. The last answer is kept: an actor's input raster and prior masks draw the same lanes."""
     pose = np.asarray(pose, dtype=np.float64)
     index = graph.index
-    key = ("visible outlines", pose.tobytes(), grid)
-    last = index.memo.get("last view")
-    if last is not None and last[0] == key:
-        return last[1]
-    visible = index.in_box(extent_corners(pose, grid))
-    view = (visible, _many_to_pixels([index.outlines[i] for i in visible], pose, grid))
-    index.memo["last view"] = (key, view)
-    return view
+
+    def view() -> tuple[np.ndarray, list[np.ndarray]]:
+        visible = index.in_box(extent_corners(pose, grid))
+        return visible, _many_to_pixels([index.outlines[i] for i in visible], pose, grid)
+
+    return index.remember("visible outlines", (pose.tobytes(), grid), view)
 
 
 def lane_mask(graph: LaneGraph, lanes: Iterable[int], pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
     """The union of the given lane segments' surfaces, ``[X, Y]`` bool in the frame of ``pose``."""
-    lanes = set(lanes)
+    lanes = frozenset(lanes)
     if not lanes:
         return np.zeros(grid.shape, dtype=bool)
-    visible, outlines = _visible_outlines(graph, pose, grid)
-    ids = graph.index.ids
-    return _fill_pixel_polygons((px for i, px in zip(visible, outlines, strict=True) if ids[i] in lanes), grid)
+    pose = np.asarray(pose, dtype=np.float64)
+
+    def fill() -> np.ndarray:
+        visible, outlines = _visible_outlines(graph, pose, grid)
+        ids = graph.index.ids
+        return _fill_pixel_polygons((px for i, px in zip(visible, outlines, strict=True) if ids[i] in lanes), grid)
+
+    # kept per pose and lanes (an actor's reachable lanes and the route stay while it stands), a copy returned
+    return graph.index.remember("lane mask", (pose.tobytes(), grid, lanes), fill, size=256).copy()
 
 
 def reachable_distance_field(mask: np.ndarray, grid: RasterGrid) -> np.ndarray:
@@ -161,18 +165,31 @@ def input_raster(
     grid = grid or RasterGrid()
     rules = rules or TrafficRulesConfig()
     pose = np.array([position[0], position[1], heading], dtype=np.float64)
+    # the channels of the map alone, kept per pose: a stopped actor keeps its pose over prediction times
+    binary, direction = graph.index.remember(
+        "map channels", (pose.tobytes(), grid), lambda: _map_channels(graph, pose, grid), size=64
+    )
+    out = np.empty((len(INPUT_CHANNELS), *grid.shape), dtype=np.float32)
+    out[[0, 1, 2, 6]] = binary
+    out[3:5] = direction
+    out[5] = lane_mask(graph, _red_lanes(graph, signal_states or {}, rules), pose, grid)
+    return out
+
+
+def _map_channels(graph: LaneGraph, pose: np.ndarray, grid: RasterGrid) -> tuple[np.ndarray, np.ndarray]:
+    """``input_raster``'s channels that do not depend on signal states: drivable lanes, solid and dashed
+    boundaries, crosswalks ``[4, X, Y]`` uint8 0/1, and the lane direction ``[2, X, Y]`` float32."""
     index = graph.index
     layers = _layers(graph)
     visible, outlines = _visible_outlines(graph, pose, grid)
     vehicle = layers.drivable[visible].tolist()
     drivable = visible[layers.drivable[visible]]
-    out = np.zeros((len(INPUT_CHANNELS), *grid.shape), dtype=np.float32)
-    out[0] = _fill_pixel_polygons((px for px, v in zip(outlines, vehicle, strict=True) if v), grid)
-    solid = np.zeros(grid.shape, dtype=np.uint8)
-    dashed = np.zeros(grid.shape, dtype=np.uint8)
-    draw_polylines([line for i in visible.tolist() for line in layers.solid[i]], pose, grid, solid, 1)
-    draw_polylines([line for i in visible.tolist() for line in layers.dashed[i]], pose, grid, dashed, 1)
-    out[1], out[2] = solid, dashed
+    binary = np.zeros((4, *grid.shape), dtype=np.uint8)
+    direction = np.zeros((2, *grid.shape), dtype=np.float32)
+    binary[0] = _fill_pixel_polygons((px for px, v in zip(outlines, vehicle, strict=True) if v), grid)
+    draw_polylines([line for i in visible.tolist() for line in layers.solid[i]], pose, grid, binary[1], 1)
+    draw_polylines([line for i in visible.tolist() for line in layers.dashed[i]], pose, grid, binary[2], 1)
+    binary[3] = fill_polygons(graph.crosswalks, pose, grid)
     if len(drivable):
         shown = np.zeros(len(index.ids), dtype=bool)
         shown[drivable] = True
@@ -184,7 +201,7 @@ def input_raster(
         size = np.array([grid.shape[1], grid.shape[0]])
         inside = ((hi >= -_ONE) & (lo < (size + 1) * _ONE)).all(1)
         quads, q, lane = quads[inside], q[inside], lane[inside]
-        c, s = np.cos(heading), np.sin(heading)
+        c, s = np.cos(pose[2]), np.sin(pose[2])
         d = index.quad_direction[q]
         cos_sin = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
         # consecutive quads of one lane with the same value as stored (float32; straight stretches) are filled
@@ -199,14 +216,13 @@ def input_raster(
             cv2.fillPoly(label, quads[a:b], g + 1, lineType=cv2.LINE_8, shift=_SHIFT)
         table = np.zeros((256 if few else len(starts) + 1, 2), dtype=np.float32)  # label 0: no lane, 0
         table[1 : len(starts) + 1] = stored[starts]
-        for channel, column in ((3, table[:, 0].copy()), (4, table[:, 1].copy())):
+        for channel, column in ((0, table[:, 0].copy()), (1, table[:, 1].copy())):
             if few:
-                cv2.LUT(label, column, dst=out[channel])
+                cv2.LUT(label, column, dst=direction[channel])
             else:
-                np.take(column, label, out=out[channel])
-    out[5] = lane_mask(graph, _red_lanes(graph, signal_states or {}, rules), pose, grid)
-    out[6] = fill_polygons(graph.crosswalks, pose, grid)
-    return out
+                np.take(column, label, out=direction[channel])
+    binary.flags.writeable = direction.flags.writeable = False
+    return binary, direction
 
 
 @dataclass(frozen=True)
@@ -221,25 +237,20 @@ class _Layers:
 
 
 def _layers(graph: LaneGraph) -> _Layers:
-    memo = graph.index.memo
-    if "raster layers" not in memo:
+    def layers() -> _Layers:
         segs = [graph.segments[lane] for lane in graph.index.ids]
         marks = [((s.left_mark, s.left_boundary), (s.right_mark, s.right_boundary)) for s in segs]
-        memo["raster layers"] = _Layers(
+        return _Layers(
             drivable=np.array([s.lane_type in (LaneType.VEHICLE, LaneType.BUS) for s in segs], dtype=bool),
             solid=[[line for m, line in sides if m in _SOLID] for sides in marks],
             dashed=[[line for m, line in sides if m in _DASHED] for sides in marks],
             quad_lane=np.repeat(np.arange(len(segs)), np.diff(graph.index.quad_start)),
         )
-    return memo["raster layers"]
+
+    return graph.index.remember("raster layers", None, layers)
 
 
 def _red_lanes(graph: LaneGraph, signal_states: Mapping[int, SignalState], rules: TrafficRulesConfig) -> set[int]:
-    """``rules.red_lanes``, the last answer kept: every actor at one prediction time has the same."""
-    key = ("red lanes", rules, tuple(sorted(signal_states.items())))
-    last = graph.index.memo.get("last red lanes")
-    if last is not None and last[0] == key:
-        return last[1]
-    red = red_lanes(graph, signal_states, rules)
-    graph.index.memo["last red lanes"] = (key, red)
-    return red
+    """``rules.red_lanes``, kept: every actor at one prediction time has the same."""
+    key = (rules, tuple(sorted(signal_states.items())))
+    return graph.index.remember("red lanes", key, lambda: red_lanes(graph, signal_states, rules))

@@ -88,10 +88,7 @@ def _is_oncoming(graph: LaneGraph, a: int, b: int) -> bool:
 def lane_graph_edges(graph: LaneGraph) -> Edges:
     """All directed edges of the map before any traffic rule: successors and lane changes into neighbours
     (built once per graph, a copy returned)."""
-    memo = graph.index.memo
-    if "lane graph edges" not in memo:
-        memo["lane graph edges"] = _lane_graph_edges(graph)
-    return dict(memo["lane graph edges"])
+    return dict(graph.index.remember("lane graph edges", None, lambda: _lane_graph_edges(graph)))
 
 
 def _lane_graph_edges(graph: LaneGraph) -> Edges:
@@ -180,11 +177,11 @@ def apply_traffic_rules(
 ) -> Edges:
     """The lane graph's edges after every traffic rule: lane infractions, oncoming lanes, lanes closed to
     vehicles (these three once per graph and config: they do not change over time), red lights."""
-    memo, key = graph.index.memo, ("static rules", config)
-    if key not in memo:
+
+    def static() -> Edges:
         edges = prune_lane_infractions(graph, lane_graph_edges(graph), config)
         edges = prune_lanes_closed_to_vehicles(graph, edges, config.vehicle_lane_types)
-        if not config.oncoming_lane_changes:
-            edges = prune_oncoming_lane_changes(edges)
-        memo[key] = edges
-    return prune_red_lights(graph, dict(memo[key]), signal_states or {}, config)
+        return edges if config.oncoming_lane_changes else prune_oncoming_lane_changes(edges)
+
+    edges = dict(graph.index.remember("static rules", config, static, size=8))
+    return prune_red_lights(graph, edges, signal_states or {}, config)
