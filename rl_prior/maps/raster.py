@@ -170,8 +170,7 @@ def input_raster(
         "map channels", (pose.tobytes(), grid), lambda: _map_channels(graph, pose, grid), size=64
     )
     out = np.empty((len(INPUT_CHANNELS), *grid.shape), dtype=np.float32)
-    out[[0, 1, 2, 6]] = binary
-    out[3:5] = direction
+    out[0:3], out[3:5], out[6] = binary[0:3], direction, binary[3]
     out[5] = lane_mask(graph, _red_lanes(graph, signal_states or {}, rules), pose, grid)
     return out
 
