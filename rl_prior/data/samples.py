@@ -119,14 +119,30 @@ def map_prior_factory(
     )
 
     path_config = LanePathConfig()
+    # what the pruned edges depend on besides the graph: the lane path is kept per pose under it (a stopped
+    # actor keeps its pose over prediction times)
+    edges_key = (scene.config.rules, tuple(sorted(signal_states.items())))
 
     def actor_masks(actor: ActorState) -> PriorMasks:
         p = scene.actor(actor.position, actor.heading, actor.length, actor.width, actor.speed)
         length = actor.speed * scene.config.reachability.horizon_s + path_config.margin_m
-        path = lane_following_path(
-            graph, scene.edges, p.association.lanes, actor.position, actor.heading, actor.speed, actor.yaw_rate, length
-        )
         pose = np.array([*actor.position, actor.heading])
+        path = graph.index.remember(
+            "lane path",
+            (edges_key, pose.tobytes(), actor.speed, actor.yaw_rate, length, p.association.lanes, path_config),
+            lambda: lane_following_path(
+                graph,
+                scene.edges,
+                p.association.lanes,
+                actor.position,
+                actor.heading,
+                actor.speed,
+                actor.yaw_rate,
+                length,
+                path_config,
+            ),
+            size=256,
+        )
         path = None if path is None else world_to_actor(path, pose)
         return PriorMasks(p.reachable_mask, p.route_mask, p.centerline_distance, p.reachable_distance, path)
 

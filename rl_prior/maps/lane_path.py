@@ -36,15 +36,19 @@ class LanePathConfig:
 
 def _along(polyline: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Points at arc lengths ``s`` along ``polyline [N, 2]``, continued straight past its end."""
-    seg = np.linalg.norm(np.diff(polyline, axis=0), axis=-1)
-    keep = np.concatenate([[True], seg > 1e-9])
-    polyline, arc = polyline[keep], np.concatenate([[0.0], np.cumsum(seg[seg > 1e-9])])
+    d = np.diff(polyline, axis=0)
+    seg = np.sqrt((d * d).sum(-1))
+    moved = seg > 1e-9
+    polyline, arc = polyline[np.concatenate([[True], moved])], np.concatenate([[0.0], np.cumsum(seg[moved])])
     if len(polyline) < 2:
         return np.repeat(polyline[:1], len(s), axis=0)
-    pts = np.stack([np.interp(s, arc, polyline[:, 0]), np.interp(s, arc, polyline[:, 1])], -1)
-    d = (polyline[-1] - polyline[-2]) / np.linalg.norm(polyline[-1] - polyline[-2])
-    beyond = np.clip(s - arc[-1], 0.0, None)
-    return np.where((s > arc[-1])[:, None], polyline[-1] + beyond[:, None] * d, pts)
+    pts = np.empty((len(s), 2))
+    pts[:, 0], pts[:, 1] = np.interp(s, arc, polyline[:, 0]), np.interp(s, arc, polyline[:, 1])
+    past = s > arc[-1]
+    if past.any():
+        last = polyline[-1] - polyline[-2]
+        pts[past] = polyline[-1] + (s[past] - arc[-1])[:, None] * (last / np.linalg.norm(last))
+    return pts
 
 
 def _tail(centerline: np.ndarray, arc: np.ndarray, s0: float) -> np.ndarray:
