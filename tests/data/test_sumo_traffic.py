@@ -3,7 +3,9 @@ violators and their labels, and compliant vehicles that never break a rule."""
 
 from __future__ import annotations
 
-from dataclasses import fields
+import hashlib
+from dataclasses import fields, replace
+from importlib.metadata import version
 
 import numpy as np
 import pytest
@@ -12,7 +14,8 @@ from sumo_configs import SMALL, VIOLATORS
 from rl_prior.actions import Action
 from rl_prior.data.actions import action_labels
 from rl_prior.data.scenario import VEHICLE_TYPES, ActorType, Scenario
-from rl_prior.data.sumo import SumoConfig, generate_scenarios, load_scenario, simulate
+from rl_prior.data.sumo import SumoConfig, generate_scenarios, load_network, load_scenario, simulate
+from rl_prior.data.sumo.generate import locate, per_simulation
 from rl_prior.geometry import world_to_actor, wrap_angle
 
 
@@ -37,7 +40,7 @@ def test_same_seed_same_scenarios_bit_for_bit():
     first = simulate(1, SMALL).scenarios
     simulate.cache_clear()
     again = simulate(1, SMALL).scenarios
-    assert len(first) == len(again) == 12
+    assert len(first) == len(again) == 18  # 3 windows x one per junction of grid3x2 (6)
     assert all(_same(a, b) for a, b in zip(first, again, strict=True))
     other = simulate(2, SMALL).scenarios
     assert not _same(first[0], other[0])
@@ -47,14 +50,14 @@ def test_same_seed_same_scenarios_bit_for_bit():
 def test_parallel_generation_equals_sequential():
     one = generate_scenarios([3, 4], SMALL, workers=1)
     two = generate_scenarios([3, 4], SMALL, workers=2, progress=True)
-    assert len(one.scenarios) == len(two.scenarios) == 24 - len(one.failed)
+    assert len(one.scenarios) == len(two.scenarios) == 36 - len(one.failed)  # 2 simulations x 3 windows x 6
     assert one.failed == two.failed and one.counts == two.counts
     assert all(_same(a, b) for a, b in zip(one.scenarios, two.scenarios, strict=True))
 
 
 def test_scenarios_are_av2_like():
     """110 steps at 10 Hz; the SDV (row 0) is a compliant motor vehicle logged throughout that crosses a
-    junction; no actor is in two scenarios of one window; labels per track."""
+    junction, one scenario per junction; no actor is in two scenarios of one window; labels per track."""
     scenarios = simulate(1, SMALL).scenarios
     for s in scenarios:
         assert s.num_steps == 110 and s.dt == pytest.approx(0.1) and s.source == "sumo"
@@ -65,9 +68,57 @@ def test_scenarios_are_av2_like():
         assert set(s.violations) == {"red_light", "solid_line"}
         assert set(s.signal_states) == set(s.lane_graph.signals)
     for w in range(3):
-        ids = [t for s in scenarios[4 * w : 4 * w + 4] for t in s.track_ids]
+        window = scenarios[6 * w : 6 * w + 6]
+        ids = [t for s in window for t in s.track_ids]
         assert len(ids) == len(set(ids))
-    assert load_scenario(12 + 5, SMALL) is scenarios[5]  # scenario n: simulation n // 12, its scenario n % 12
+        sdv_junctions = {_first_junction(s) for s in window}
+        assert len(sdv_junctions) >= 5  # a junction no SDV candidate crossed gets a second SDV elsewhere
+    assert load_scenario(18 + 5, SMALL) is scenarios[5]  # scenario n: simulation n // 18, its scenario n % 18
+
+
+def _first_junction(s: Scenario) -> str:
+    """The junction the SDV crosses first: its first junction path (SUMO internal lanes are named ":<node>_")."""
+    lanes = s.lane_graph.segments
+    path = next(lane for lane in s.sdv_route if lanes[lane].is_intersection)
+    return [k for k, v in load_network(s.city).lane_ids.items() if v == path][0][1:].rsplit("_", 2)[0]
+
+
+def test_scenario_numbers_follow_the_networks():
+    """Default layouts: simulation 0 (grid3x2) holds 20 x 6 scenarios, 1 (grid2x2) 20 x 4, then again."""
+    assert [per_simulation(SumoConfig(), seed) for seed in range(3)] == [120, 80, 120]
+    assert locate(0) == (0, 0) and locate(119) == (0, 119) and locate(120) == (1, 0) and locate(200) == (2, 0)
+    assert locate(205, SumoConfig(sdvs_per_window=4)) == (2, 45)
+
+
+# ``_digest`` of simulation 1 of SMALL made by the code before the recording change (f71a611: per-vehicle
+# subscriptions, every step recorded, per-step loops in the cutting), SUMO 1.28.0
+PREVIOUS_DIGEST = "5476ac2e102295e30bc63fbbcb760d486123f6460b2141e370297df8b644a398"
+
+
+def _digest(scenarios: list[Scenario | str]) -> str:
+    """sha256 over every scenario's ids, arrays, labels, violations, signal states and SDV route."""
+    h = hashlib.sha256()
+    for s in scenarios:
+        if isinstance(s, str):
+            h.update(s.encode())
+            continue
+        h.update(" ".join([s.scenario_id, *s.track_ids]).encode())
+        for a in (s.actor_types, s.positions, s.headings, s.velocities, s.box_sizes, s.valid):
+            h.update(np.ascontiguousarray(a).tobytes())
+        for d in (s.track_labels, s.violations, s.signal_states):
+            for k in sorted(d):
+                h.update(str(k).encode() + np.ascontiguousarray(d[k]).tobytes())
+        h.update(np.array(s.sdv_route, dtype=np.int64).tobytes())
+    return h.hexdigest()
+
+
+@pytest.mark.skipif(version("libsumo") != "1.28.0", reason="the digest was recorded with SUMO 1.28.0")
+def test_previous_recording_reproduced_bit_for_bit():
+    """The recording change (getters, the warm-up simulated but not recorded, vectorised cutting) keeps the
+    output: with the previous defaults (drivers deciding every step, 4 SDVs per window) simulation 1 of SMALL
+    is bit for bit what the code before it made."""
+    cfg = replace(SMALL, action_step_s=None, sdvs_per_window=4)
+    assert _digest(simulate(1, cfg).scenarios) == PREVIOUS_DIGEST
 
 
 def _labels(scenarios: list[Scenario]) -> np.ndarray:
