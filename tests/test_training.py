@@ -23,7 +23,7 @@ from rl_prior.training.loop import CHECKPOINT, NonFiniteError, train
 REPO = Path(__file__).parent.parent
 TINY = [  # a CPU-sized run: a few simulated scenarios, a small model, few samples
     "data.num_scenarios=6",
-    "data.sumo.scenarios_per_simulation=2",  # one short SUMO simulation: 2 windows x 4 SDVs
+    "data.sumo.scenarios_per_simulation=2",  # one short SUMO simulation: 2 windows x 6 SDVs (one per junction)
     "data.sumo.warmup_s=30",
     "data.batch_size=32",
     "data.workers=1",

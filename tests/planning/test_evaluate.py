@@ -16,7 +16,7 @@ from rl_prior.planning.evaluate import SCENE_KEY
 from rl_prior.planning.figures import plot_plan_comparison, plot_scene_forecasts, plot_training_curves
 from rl_prior.planning.metrics import RECALL_MIN_ADE_M, RECALL_MIN_FDE_M
 
-SEED, SCENARIO = 1, 12  # a SUMO scenario (27 actors) with a labelled red-light run and solid-line crossings
+SEED, SCENARIO = 1, 24  # a SUMO scenario (25 actors) with a labelled red-light run and solid-line crossings
 
 
 @pytest.fixture(scope="module")
