@@ -11,12 +11,15 @@ import numpy as np
 import pytest
 from sumo_configs import SMALL, VIOLATORS
 
+from rl_prior import keys
 from rl_prior.actions import Action
 from rl_prior.data.actions import action_labels
+from rl_prior.data.samples import SampleConfig, build_samples
 from rl_prior.data.scenario import VEHICLE_TYPES, ActorType, Scenario
 from rl_prior.data.sumo import SumoConfig, generate_scenarios, load_network, load_scenario, simulate
 from rl_prior.data.sumo.generate import locate, per_simulation
 from rl_prior.geometry import world_to_actor, wrap_angle
+from rl_prior.maps.raster import INPUT_CHANNELS, input_raster
 
 
 def _same(a: Scenario, b: Scenario) -> bool:
@@ -117,7 +120,7 @@ def test_previous_recording_reproduced_bit_for_bit():
     """The recording change (getters, the warm-up simulated but not recorded, vectorised cutting) keeps the
     output: with the previous defaults (drivers deciding every step, 4 SDVs per window) simulation 1 of SMALL
     is bit for bit what the code before it made."""
-    cfg = replace(SMALL, action_step_s=None, sdvs_per_window=4)
+    cfg = replace(SMALL, action_step_s=None, sdvs_per_window=4, pedestrian_rate=0.0)
     assert _digest(simulate(1, cfg).scenarios) == PREVIOUS_DIGEST
 
 
@@ -191,3 +194,38 @@ def test_no_violators_configured_none_labelled_none_seen():
         for k in ("red_light_runner", "solid_line_crosser"):
             assert not s.track_labels[k].any()
         assert not any(steps.any() for steps in s.violations.values())
+
+
+PEDESTRIANS = replace(SMALL, pedestrian_rate=0.05)  # persons per second per junction: 0.3/s on grid3x2
+
+
+def test_pedestrians_walk_on_sidewalks_and_are_neighbours_only():
+    """With pedestrians the layout has sidewalks (pedestrians only, not in the lane graph) and crossings (the
+    lane graph's crosswalks, drawn on the input raster). Pedestrians are in most scenarios (simulation 1: 49
+    in 18 scenarios, 15 with any; at least 30 and 12 asserted), typed PEDESTRIAN, never the SDV, at walking
+    speeds (SUMO's ~1.4 m/s, at most 2.5 asserted); in the samples they are neighbours, never a sampled actor
+    (as AV2's pedestrians); the simulation is bit for bit repeatable."""
+    ng = load_network("grid3x2", sidewalks=True)
+    sidewalks = [lane for lane in ng.network.lanes.values() if lane.allow == frozenset({"pedestrian"})]
+    assert sidewalks and not any(lane.id in ng.lane_ids for lane in sidewalks)
+    assert len(ng.graph.crosswalks) == 24  # 4 per junction, the priority junction's included
+    simulate.cache_clear()
+    scenarios = simulate(1, PEDESTRIANS).scenarios
+    simulate.cache_clear()
+    assert all(_same(a, b) for a, b in zip(scenarios, simulate(1, PEDESTRIANS).scenarios, strict=True))
+    walking = [s.actor_types == ActorType.PEDESTRIAN for s in scenarios]
+    assert sum(int(p.sum()) for p in walking) >= 30 and sum(bool(p.any()) for p in walking) >= 12
+    assert not any(p[s.sdv_index] for s, p in zip(scenarios, walking, strict=True))
+    speed = np.concatenate(
+        [np.linalg.norm(s.velocities[p], axis=-1)[s.valid[p]] for s, p in zip(scenarios, walking, strict=True)]
+    )
+    assert speed.max() <= 2.5
+    neighbours = sampled = 0
+    for s in scenarios:
+        samples, _ = build_samples(s, SampleConfig())
+        neighbours += int((samples.get(keys.NEIGHBOURS_TYPE) == ActorType.PEDESTRIAN).sum())
+        sampled += int((s.actor_types[samples.get(keys.TRACK_INDEX).numpy()] == ActorType.PEDESTRIAN).sum())
+    assert neighbours > 0 and sampled == 0
+    s = next(s for s, p in zip(scenarios, walking, strict=True) if p.any())
+    raster = input_raster(s.lane_graph, {}, s.positions[0, 50], float(s.headings[0, 50]))
+    assert raster[INPUT_CHANNELS.index("crosswalks")].sum() > 0

@@ -43,6 +43,12 @@ class SumoConfig:
     truck_share: float = 0.07
     bus_share: float = 0.05
     bicycle_share: float = 0.04
+    # pedestrians: persons per second per junction (a node with 3+ roads), each walking from a random sidewalk
+    # to another over SUMO's crossings (neighbours in the samples, never predicted); > 0 builds the layouts
+    # with sidewalks and crossings, 0 without (a user network needs sidewalks of its own). Off by default:
+    # SUMO's pedestrian model costs ~4 vehicles each, and 0.02 (about 2 pedestrians per scenario, in 3 of 4
+    # scenarios) takes the simulation below its 50 scenarios/s/core (BENCHMARKS.md, issue 9)
+    pedestrian_rate: float = 0.0
     red_light_runner_fraction: float = 0.05  # motor vehicles that drive through red lights
     solid_line_crosser_fraction: float = 0.05  # motor vehicles that change lanes across solid lines
 
@@ -56,6 +62,8 @@ class SumoConfig:
         steps = None if self.action_step_s is None else self.action_step_s / self.dt
         if steps is not None and not (round(steps) >= 1 and abs(steps - round(steps)) < 1e-6):
             raise ValueError(f"SumoConfig.action_step_s must be a positive multiple of dt, got {self.action_step_s}")
+        if not self.pedestrian_rate >= 0:
+            raise ValueError(f"SumoConfig.pedestrian_rate must be >= 0, got {self.pedestrian_rate}")
         if self.sdvs_per_window is not None and self.sdvs_per_window < 1:
             raise ValueError(f"SumoConfig.sdvs_per_window must be >= 1 or None, got {self.sdvs_per_window}")
         if self.turn_left + self.turn_right > 1.0:

@@ -1,5 +1,6 @@
 """Traffic demand for a network: vehicle types (cars, trucks, buses, cyclists; red-light runners and
-solid-line crossers as their own types) and one explicit route per vehicle, written as a SUMO route file.
+solid-line crossers as their own types) and one explicit route per vehicle, and pedestrians walking between
+random sidewalks (``draw_walks``), written as a SUMO route file.
 
 Routes are drawn here (not by a SUMO router) so the turning share is what the config says: from an entry road
 (one no connection leads into) the route takes, at every junction, a left turn with probability ``turn_left``,
@@ -44,6 +45,11 @@ KINDS: dict[str, VehicleKind] = {
     "bus": VehicleKind("bus", ActorType.BUS, 12.0, 2.5, 25.0),
     "bicycle": VehicleKind("bicycle", ActorType.CYCLIST, 1.7, 0.65, 5.5, motor=False),
 }
+PEDESTRIAN = "pedestrian"  # the persons' type (walking at SUMO's pedestrian speeds, about 1.4 m/s)
+ACTOR_KINDS: dict[str, VehicleKind] = {
+    **KINDS,
+    PEDESTRIAN: VehicleKind("pedestrian", ActorType.PEDESTRIAN, 0.5, 0.6, 1.4, False),
+}
 RUNNER, CROSSER = "runner", "crosser"
 _TURN = {"l": "left", "L": "left", "r": "right", "R": "right", "s": "straight"}
 
@@ -53,7 +59,8 @@ def type_id(kind: str, runner: bool, crosser: bool) -> str:
 
 
 def parse_type_id(vtype: str) -> tuple[str, bool, bool]:
-    """``(kind, red-light runner, solid-line crosser)`` of a vehicle type written by ``write_routes``."""
+    """``(kind, red-light runner, solid-line crosser)`` of a type written by ``write_routes`` (a key of
+    ``ACTOR_KINDS``)."""
     parts = vtype.split("_")
     return parts[0], RUNNER in parts[1:], CROSSER in parts[1:]
 
@@ -92,13 +99,38 @@ def draw_route(
     return route
 
 
-def write_routes(net: SumoNetwork, cfg: SumoConfig, seed: int, end_s: float, path: Path) -> int:
-    """Draw the demand of one simulation into ``path``; returns the number of vehicles. A network with no
-    entry road or no route out of it raises ``SumoError``."""
+def draw_walks(net: SumoNetwork, cfg: SumoConfig, seed: int, end_s: float, junctions: int) -> list[tuple]:
+    """Pedestrians: Poisson departures at ``cfg.pedestrian_rate * junctions`` per second, each ``(depart,
+    from sidewalk edge, to another)`` (SUMO routes the walk over sidewalks, walking areas and crossings);
+    none on a network without sidewalks."""
+    sidewalks = sorted(
+        e
+        for e, (_, _, lanes) in net.edges.items()
+        if any(net.lanes[ln].permits("pedestrian") and not net.lanes[ln].permits("passenger") for ln in lanes)
+    )
+    rate = cfg.pedestrian_rate * junctions
+    if rate <= 0 or len(sidewalks) < 2:
+        return []
+    rng = np.random.default_rng([seed, 9])  # its own stream: the vehicles' demand does not depend on it
+    walks = []
+    t = rng.exponential(1.0 / rate)
+    while t < end_s:
+        a, b = rng.choice(len(sidewalks), 2, replace=False)
+        walks.append((round(t, 1), sidewalks[a], sidewalks[b]))
+        t += rng.exponential(1.0 / rate)
+    return walks
+
+
+def write_routes(net: SumoNetwork, cfg: SumoConfig, seed: int, end_s: float, path: Path, junctions: int = 0) -> int:
+    """Draw the demand of one simulation into ``path`` (vehicles; pedestrians, ``draw_walks``, on a network
+    with ``junctions`` junctions); returns the number of vehicles. A network with no entry road or no route
+    out of it raises ``SumoError``."""
     moves = edge_moves(net)
     fed = {d for m in moves.values() for ts in m.values() for d in ts}
     entries = sorted(
-        e for e in net.edges if e not in fed and moves[e] and net.lanes[net.edges[e][2][0]].permits("passenger")
+        e
+        for e in net.edges
+        if e not in fed and moves[e] and any(net.lanes[ln].permits("passenger") for ln in net.edges[e][2])
     )
     if not entries:
         raise SumoError(f"SUMO network {net.path}: no entry road (every road is fed by another)")
@@ -136,10 +168,21 @@ def write_routes(net: SumoNetwork, cfg: SumoConfig, seed: int, end_s: float, pat
                 if runner:
                     attrs.update(jmDriveAfterRedTime="1000", jmDriveAfterYellowTime="1000")
                 ET.SubElement(root, "vType", attrs)
-    for n, (t, _, vtype, route) in enumerate(vehicles):
-        v = ET.SubElement(
-            root, "vehicle", id=f"v{n}", type=vtype, depart=f"{t:.1f}", departLane="best", departSpeed="max"
+    walks = draw_walks(net, cfg, seed, end_s, junctions)
+    if walks:
+        walker = ACTOR_KINDS[PEDESTRIAN]
+        ET.SubElement(
+            root, "vType", id=PEDESTRIAN, vClass=walker.vclass, length=str(walker.length), width=str(walker.width)
         )
+    departures = []  # SUMO reads them in order of departure
+    for n, (t, _, vtype, route) in enumerate(vehicles):
+        v = ET.Element("vehicle", id=f"v{n}", type=vtype, depart=f"{t:.1f}", departLane="best", departSpeed="max")
         ET.SubElement(v, "route", edges=" ".join(route))
+        departures.append((t, 0, n, v))
+    for n, (t, start, end) in enumerate(walks):
+        p = ET.Element("person", id=f"p{n}", type=PEDESTRIAN, depart=f"{t:.1f}", departPos="random")
+        ET.SubElement(p, "walk", {"from": start, "to": end, "arrivalPos": "random"})
+        departures.append((t, 1, n, p))
+    root.extend(element for *_, element in sorted(departures, key=lambda d: d[:3]))
     ET.ElementTree(root).write(path)
     return len(vehicles)

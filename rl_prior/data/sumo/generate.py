@@ -44,20 +44,30 @@ def _workdir() -> Path:
 
 
 @lru_cache(maxsize=8)
-def load_network(name: str) -> NetworkGraph:
-    """A default layout (built once per process) or a user's ``.net.xml``, as a lane graph."""
-    path = Path(name) if name.endswith(".xml") else build_layout(name, _workdir() / name)
+def load_network(name: str, sidewalks: bool = False) -> NetworkGraph:
+    """A default layout (built once per process; with sidewalks and crossings when asked) or a user's
+    ``.net.xml`` (as it is), as a lane graph."""
+    if name.endswith(".xml"):
+        path = Path(name)
+    else:
+        path = build_layout(name, _workdir() / (f"{name}-sidewalks" if sidewalks else name), sidewalks=sidewalks)
     return network_lane_graph(read_network(path))
 
 
+def network_of(cfg: SumoConfig, seed: int) -> NetworkGraph:
+    """The network simulation ``seed`` runs on."""
+    return load_network(cfg.networks[seed % len(cfg.networks)], cfg.pedestrian_rate > 0)
+
+
 @lru_cache(maxsize=8)
-def _facts(name: str) -> NetworkFacts:
-    return NetworkFacts.of(load_network(name))
+def _facts(name: str, sidewalks: bool) -> NetworkFacts:
+    return NetworkFacts.of(load_network(name, sidewalks))
 
 
 def per_simulation(cfg: SumoConfig, seed: int) -> int:
     """Scenarios of simulation ``seed``: windows x scenarios per window on its network."""
-    return cfg.scenarios_per_simulation * sdvs_per_window(cfg, _facts(cfg.networks[seed % len(cfg.networks)]))
+    name = cfg.networks[seed % len(cfg.networks)]
+    return cfg.scenarios_per_simulation * sdvs_per_window(cfg, _facts(name, cfg.pedestrian_rate > 0))
 
 
 def locate(n: int, cfg: SumoConfig = DEFAULT_CONFIG) -> tuple[int, int]:
@@ -82,12 +92,12 @@ class SimulationResult:
 @lru_cache(maxsize=2)
 def simulate(seed: int, cfg: SumoConfig = DEFAULT_CONFIG) -> SimulationResult:
     """Simulation ``seed`` cut into its ``per_simulation(cfg, seed)`` scenarios, with the rule-event counts."""
-    nets = cfg.networks
-    name = nets[seed % len(nets)]
-    ng = load_network(name)
+    name = cfg.networks[seed % len(cfg.networks)]
+    ng = network_of(cfg, seed)
     steps = round((cfg.warmup_s + (cfg.scenarios_per_simulation - 1) * cfg.scenario_stride_s + cfg.scenario_s) / cfg.dt)
     routes = _workdir() / f"{Path(name).stem}-{seed}.rou.xml"
-    write_routes(ng.network, cfg, seed, steps * cfg.dt, routes)
+    junctions = len(_facts(name, cfg.pedestrian_rate > 0).junctions)
+    write_routes(ng.network, cfg, seed, steps * cfg.dt, routes, junctions)
     try:
         rec = run_simulation(ng, routes, seed, steps, cfg.dt, first_recorded_step(cfg), cfg.action_step_s)
     finally:

@@ -5,7 +5,8 @@ Markings: between two lanes of one edge the divider is ``SOLID_WHITE`` on a side
 cars to change lanes (``changeLeft`` / ``changeRight`` without ``passenger``), else ``DASHED_WHITE``; the
 rightmost boundary is ``SOLID_WHITE``, the leftmost (towards oncoming traffic) ``DOUBLE_SOLID_YELLOW``;
 paths across a junction have none. Each ``(traffic light, link index)`` becomes one ``TrafficSignal`` governing
-the first lane of its connection across the junction, so the red-light rule forbids entering it.
+the first lane of its connection across the junction, so the red-light rule forbids entering it. Sidewalks
+are left out (pedestrians only); pedestrian crossings become the graph's crosswalks.
 """
 
 from __future__ import annotations
@@ -123,4 +124,8 @@ def network_lane_graph(net: SumoNetwork) -> NetworkGraph:
     links = {k: v for k, v in sorted(net.signal_links().items()) if v in kept}
     signal_ids = {k: i for i, k in enumerate(links)}
     signals = {i: TrafficSignal(id=i, governed_lanes=(ids[links[k]],)) for k, i in signal_ids.items()}
-    return NetworkGraph(LaneGraph(segments=segments, signals=signals), ids, signal_ids, net)
+    crosswalks = []
+    for shape, width in net.crossings:
+        line = _clean(shape)
+        crosswalks.append(np.concatenate([_offset(line, width / 2), _offset(line, -width / 2)[::-1]]))
+    return NetworkGraph(LaneGraph(segments=segments, signals=signals, crosswalks=crosswalks), ids, signal_ids, net)

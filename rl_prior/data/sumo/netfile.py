@@ -1,7 +1,8 @@
 """A SUMO ``.net.xml`` read into what the lane graph and the demand need: lanes, connections, signal links.
 
-SUMO's vocabulary: an *edge* is a road section in one direction holding *lanes* (index 0 the rightmost);
-*internal* edges (ids starting with ``:``) are the paths across a junction; a *connection* joins a lane to a
+SUMO's vocabulary: an *edge* is a road section in one direction holding *lanes* (index 0 the rightmost, a
+sidewalk where there is one); *internal* edges (ids starting with ``:``) are the paths across a junction,
+*crossings* and *walking areas* the pedestrians' (read only as crosswalk shapes); a *connection* joins a lane to a
 lane of the next edge, ``via`` the first internal lane of its path, with a direction (``s``traight,
 ``l``eft, ``r``ight, ``t``urnaround, ``L``/``R`` partial) and, at a signalised junction, the traffic light
 ``tl`` and the ``linkIndex`` of its signal in that light's state string.
@@ -52,6 +53,7 @@ class SumoNetwork:
     edges: dict[str, tuple[str, str, tuple[str, ...]]]  # normal edges: (from node, to node, lanes right->left)
     connections: list[Connection] = field(default_factory=list)
     node_types: dict[str, str] = field(default_factory=dict)
+    crossings: list[tuple[np.ndarray, float]] = field(default_factory=list)  # pedestrian crossings: shape, width
 
     def successors(self) -> dict[str, list[str]]:
         """Lane -> the lanes entered next: a connection's first internal lane (or its target lane directly)."""
@@ -92,8 +94,11 @@ def read_network(path: str | Path) -> SumoNetwork:
         raise SumoError(f"SUMO network {path}: root element is <{root.tag}>, expected <net>")
     lanes: dict[str, SumoLane] = {}
     edges: dict[str, tuple[str, str, tuple[str, ...]]] = {}
+    crossings = []
     for e in root.iter("edge"):
         internal = e.get("function") == "internal"
+        if e.get("function") == "crossing":
+            crossings += [(_shape(ln.get("shape")), float(ln.get("width", "4.0"))) for ln in e.iter("lane")]
         if e.get("function") not in (None, "normal", "internal"):
             continue  # crossings, walking areas
         ids = []
@@ -119,10 +124,13 @@ def read_network(path: str | Path) -> SumoNetwork:
     connections = []
     for c in root.iter("connection"):
         tl, link = c.get("tl"), c.get("linkIndex")
+        from_lane, to_lane = f"{c.get('from')}_{c.get('fromLane')}", f"{c.get('to')}_{c.get('toLane')}"
+        if from_lane not in lanes or to_lane not in lanes:
+            continue  # onto or off a crossing or walking area: pedestrians only
         connections.append(
             Connection(
-                from_lane=f"{c.get('from')}_{c.get('fromLane')}",
-                to_lane=f"{c.get('to')}_{c.get('toLane')}",
+                from_lane=from_lane,
+                to_lane=to_lane,
                 via=c.get("via"),
                 direction=c.get("dir", "s"),
                 tl=tl,
@@ -130,4 +138,4 @@ def read_network(path: str | Path) -> SumoNetwork:
             )
         )
     nodes = {j.get("id"): j.get("type") for j in root.iter("junction") if j.get("type") != "internal"}
-    return SumoNetwork(path, lanes, edges, connections, nodes)
+    return SumoNetwork(path, lanes, edges, connections, nodes, crossings)

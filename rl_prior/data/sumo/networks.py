@@ -84,8 +84,10 @@ LAYOUTS: dict[str, Layout] = {
 DEFAULT_LAYOUTS: tuple[str, ...] = ("grid3x2", "grid2x2")
 
 
-def build_layout(name: str, out_dir: Path, seed: int = 0) -> Path:
-    """Build layout ``name`` into ``out_dir`` (created); returns the ``.net.xml`` path."""
+def build_layout(name: str, out_dir: Path, seed: int = 0, sidewalks: bool = False) -> Path:
+    """Build layout ``name`` into ``out_dir`` (created); returns the ``.net.xml`` path. With ``sidewalks``
+    every road gets one (lane 0, pedestrians only) and every junction crossings (netconvert's guesses), the
+    signal programs then rebuilt with their pedestrian phases (same timings for the vehicles' links)."""
     if name not in LAYOUTS:
         raise SumoError(f"unknown SUMO layout {name!r}; known: {sorted(LAYOUTS)}")
     lay = LAYOUTS[name]
@@ -120,6 +122,8 @@ def build_layout(name: str, out_dir: Path, seed: int = 0) -> Path:
     plain = out_dir / f"{name}.plain"
     run_tool("netconvert", ["-s", str(raw), "--plain-output-prefix", str(plain), "--no-warnings"], f"layout {name}")
     _add_solid_sections(Path(f"{plain}.edg.xml"), Path(f"{plain}.nod.xml"))
+    walking = ["--sidewalks.guess", "--crossings.guess", "--walkingareas"]
+    programs = ["--tls.left-green.time", str(lay.left_green_s)] if sidewalks else ["-i", f"{plain}.tll.xml"]
     run_tool(
         "netconvert",
         [
@@ -129,8 +133,8 @@ def build_layout(name: str, out_dir: Path, seed: int = 0) -> Path:
             f"{plain}.edg.xml",
             "-x",
             f"{plain}.con.xml",
-            "-i",
-            f"{plain}.tll.xml",
+            *programs,
+            *(walking if sidewalks else []),
             "--no-turnarounds",
             "true",
             "--no-warnings",

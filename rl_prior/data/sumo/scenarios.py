@@ -18,7 +18,7 @@ import numpy as np
 
 from rl_prior.data.scenario import SIGNAL_CODE, Scenario
 from rl_prior.data.sumo.config import SumoConfig
-from rl_prior.data.sumo.demand import KINDS, parse_type_id
+from rl_prior.data.sumo.demand import ACTOR_KINDS, parse_type_id
 from rl_prior.data.sumo.lanegraph import NetworkGraph
 from rl_prior.data.sumo.simulation import LANE_CHANGE_S, Recording, Track
 from rl_prior.maps.lane_graph import SignalState
@@ -213,7 +213,7 @@ def _count(
 ) -> None:
     for i in window:
         kind, runner, crosser = kinds[i]
-        if not KINDS[kind].motor:
+        if not ACTOR_KINDS[kind].motor:
             continue
         t = rec.tracks[i]
         sl = slice(max(lo - t.start, 0), max(min(hi - t.start, len(t.lane)), 0))
@@ -250,7 +250,7 @@ def _choose_sdvs(
     for i in window:
         kind, runner, crosser = kinds[i]
         t = rec.tracks[i]
-        if runner or crosser or not KINDS[kind].motor or t.start > s0 or t.end < s0 + length:
+        if runner or crosser or not ACTOR_KINDS[kind].motor or t.start > s0 or t.end < s0 + length:
             continue
         lanes = t.lane[s0 - t.start : s0 - t.start + length]
         crossing = np.flatnonzero(facts.on_junction[lanes])  # lane -1 indexes the last entry, False
@@ -317,8 +317,8 @@ def _scenario(
         vel[r, dst] = t.speed[src, None] * np.stack([np.cos(t.heading[src]), np.sin(t.heading[src])], axis=1)
         valid[r, dst] = True
         kind, runner, crosser = kinds[i]
-        box[r] = (KINDS[kind].length, KINDS[kind].width)
-        types[r] = KINDS[kind].actor_type
+        box[r] = (ACTOR_KINDS[kind].length, ACTOR_KINDS[kind].width)
+        types[r] = ACTOR_KINDS[kind].actor_type
         labels["red_light_runner"][r], labels["solid_line_crosser"][r] = runner, crosser
         for k, ev in events[i].items():
             if k in STEP_EVENTS:

@@ -1,4 +1,5 @@
-"""One long SUMO run in process (libsumo), recorded at every step: vehicle poses, lanes and signal states.
+"""One long SUMO run in process (libsumo), recorded at every step: vehicle and pedestrian poses, vehicle
+lanes, signal states.
 
 SUMO does the driving: Krauss car following, the LC2013 lane-change model with continuous lane changes
 (``--lanechange.duration``, so a change is a smooth lateral move, not a jump), its junction model for right of
@@ -19,7 +20,9 @@ from types import ModuleType
 import numpy as np
 
 from rl_prior.data.scenario import SIGNAL_CODE
+from rl_prior.data.sumo.demand import PEDESTRIAN
 from rl_prior.data.sumo.lanegraph import SIGNAL_CHARS, NetworkGraph
+from rl_prior.data.sumo.networks import SOLID_LINE_CROSSER_CLASS
 from rl_prior.data.sumo.tools import SumoError, SumoNotInstalledError
 
 LANE_CHANGE_S = 2.0  # duration of a lane change
@@ -31,8 +34,8 @@ CROSSING_S = 3.0  # how long a solid-line crosser holds the lane it changed into
 
 @dataclass
 class Track:
-    """One vehicle's recording from its first step: box centre, heading, speed, lane (graph id, -1 none),
-    position along the lane (m)."""
+    """One vehicle's or pedestrian's recording from its first step: box centre, heading, speed, lane (graph id,
+    -1 none: always for a pedestrian), position along the lane (m)."""
 
     vehicle_id: str
     vtype: str
@@ -71,6 +74,7 @@ def _solid_sections(net: NetworkGraph) -> dict[str, tuple[str, list[int]]]:
     """SUMO lane id -> (its edge, the lane indices a crosser may change to) for lanes with a solid divider."""
     out = {}
     for _, _, lanes in net.network.edges.values():
+        drives = [net.network.lanes[lid].permits(SOLID_LINE_CROSSER_CLASS) for lid in lanes]  # not a sidewalk
         for i, lid in enumerate(lanes):
             lane = net.network.lanes[lid]
             targets = []
@@ -78,6 +82,7 @@ def _solid_sections(net: NetworkGraph) -> dict[str, tuple[str, list[int]]]:
                 targets.append(i + 1)
             if i > 0 and lane.change_right is not None and "passenger" not in lane.change_right:
                 targets.append(i - 1)
+            targets = [k for k in targets if drives[k]]
             if targets:
                 out[lid] = (lane.edge, targets)
     return out
@@ -147,7 +152,9 @@ def run_simulation(
     except Exception as err:  # libsumo raises its own TraCIException / FatalTraCIError
         raise SumoError(f"SUMO could not load network {net.network.path} with routes {routes}: {err}") from err
     v = ls.vehicle
-    getters = _getters(ls)
+    getters = _getters(ls, "vehicle", _COLUMNS[1:])
+    person_getters = _getters(ls, "person", ("position", "angle", "speed"))
+    walking: dict[str, int] = {}  # pedestrians in the simulation -> track number, in order of departure
     try:
         rng = np.random.default_rng([seed, 3])
         for tls in sorted(by_tls):  # a random point in each light's cycle
@@ -172,11 +179,23 @@ def run_simulation(
                         v.setActionStepLength(vid, dt)
                 live[vid] = len(meta)
                 meta.append((vid, vtype, max(step, record_from), v.getLength(vid)))
+            for pid in ls.simulation.getArrivedPersonIDList():
+                del walking[pid]
+            for pid in ls.simulation.getDepartedPersonIDList():
+                walking[pid] = len(meta)
+                meta.append((pid, PEDESTRIAN, max(step, record_from), ls.person.getLength(pid)))
             if step >= record_from:
                 ids = list(live)
                 columns["track"] += live.values()
                 for name, get in getters.items():
                     columns[name] += map(get, ids)
+                if walking:  # on no lane of the lane graph: lane "" (-1), position 0
+                    ids = list(walking)
+                    columns["track"] += walking.values()
+                    for name, get in person_getters.items():
+                        columns[name] += map(get, ids)
+                    columns["lane"] += [""] * len(ids)
+                    columns["lane_position"] += [0.0] * len(ids)
             for vid in [c for c in crossers if c in live]:
                 lane = getters["lane"](vid)
                 if lane in solid and crossers[vid] != solid[lane][0]:
@@ -226,10 +245,10 @@ def _tracks(meta: list[tuple[str, str, int, float]], columns: dict[str, list], l
 _COLUMNS = ("track", "position", "angle", "speed", "lane", "lane_position")
 
 
-def _getters(ls: ModuleType) -> dict[str, Callable]:
-    """The per-vehicle getters of the recorded values (``_COLUMNS`` after ``track``): libsumo's compiled
-    functions where its build exposes them (a Python frame less per call, ~10^6 calls per simulation), else
-    its wrappers."""
+def _getters(ls: ModuleType, domain: str, columns: tuple[str, ...]) -> dict[str, Callable]:
+    """The getters of ``columns`` (of ``_COLUMNS``) in libsumo's ``domain`` (vehicle, person): libsumo's
+    compiled functions where its build exposes them (a Python frame less per call, ~10^6 calls per
+    simulation), else its wrappers."""
     flat = getattr(ls, "_libsumo", None)
     names = {
         "position": "getPosition",
@@ -238,4 +257,4 @@ def _getters(ls: ModuleType) -> dict[str, Callable]:
         "lane": "getLaneID",
         "lane_position": "getLanePosition",
     }
-    return {k: getattr(flat, f"vehicle_{n}", None) or getattr(ls.vehicle, n) for k, n in names.items()}
+    return {k: getattr(flat, f"{domain}_{names[k]}", None) or getattr(getattr(ls, domain), names[k]) for k in columns}
