@@ -12,7 +12,7 @@ Then the data figures of the SUMO issue on the main job's default data and held-
 actors approaching a red light, logged futures inside the reachable lanes, violators.
 
     PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sumo-simulations 2] [--skip-av2]
-        [--sumo-repeats 3] [--sumo-sample-scenarios 24] [--containment-scenarios 40]
+        [--sumo-repeats 3] [--sumo-sample-scenarios 24] [--containment-scenarios 40] [--pedestrian-rate 0.02]
     PYTHONPATH=. python benchmarks/data_throughput.py --storage   # cache bytes per sample, decoding rate
 """
 
@@ -31,7 +31,7 @@ from rl_prior.config import DataConfig, TrainConfig
 from rl_prior.data import SampleConfig, build_samples, find_av2_forecasting, load_av2_forecasting, prediction_times
 from rl_prior.data.actions import action_labels
 from rl_prior.data.samples import map_input_raster, map_prior_factory
-from rl_prior.data.scenario import VEHICLE_TYPES, Scenario
+from rl_prior.data.scenario import VEHICLE_TYPES, ActorType, Scenario
 from rl_prior.data.sumo import SumoConfig, load_network, simulate
 from rl_prior.data.sumo.generate import locate
 from rl_prior.data.sumo.simulation import _libsumo
@@ -167,6 +167,34 @@ def bench_sumo(
         *row[3:],
     )
     return [row], k / (sim_per * k + t_samples), len(scenarios) / t_sim
+
+
+def bench_pedestrians(rate: float, n_sims: int, repeats: int) -> str:
+    """Simulation alone with pedestrians (``SumoConfig.pedestrian_rate``), fastest of ``repeats`` per
+    simulation, beside the same without; pedestrians per scenario."""
+    out = {}
+    for r in (0.0, rate):
+        cfg = SumoConfig(pedestrian_rate=r)
+        for name in cfg.layouts:
+            load_network(name, r > 0)
+        t_sim, scenarios = 0.0, []
+        for seed in range(n_sims):
+            best = float("inf")
+            for _ in range(repeats):
+                simulate.cache_clear()
+                t0 = time.process_time()
+                result = simulate(seed, cfg)
+                best = min(best, time.process_time() - t0)
+            t_sim += best
+            scenarios += [s for s in result.scenarios if isinstance(s, Scenario)]
+        walking = [int((s.actor_types == ActorType.PEDESTRIAN).sum()) for s in scenarios]
+        out[r] = (len(scenarios) / t_sim, np.mean(walking), np.mean(np.array(walking) > 0))
+    (base, _, _), (rate_ped, per, share) = out[0.0], out[rate]
+    return (
+        f"SUMO simulation alone with pedestrians (pedestrian_rate={rate}): {rate_ped:.1f} scenarios/s/core "
+        f"({rate_ped / base:.0%} of the {base:.1f} without); {per:.2f} pedestrians per scenario, {share:.0%} of "
+        "scenarios with any"
+    )
 
 
 def _moving_labels(s: Scenario, config: SampleConfig) -> list[tuple[int, int, int]]:
@@ -333,6 +361,7 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--sumo-simulations", type=int, default=2)
     p.add_argument("--sumo-repeats", type=int, default=3, help="runs per simulation, the fastest counted")
+    p.add_argument("--pedestrian-rate", type=float, default=0.02, help="also time SUMO with pedestrians (0: not)")
     p.add_argument("--sumo-sample-scenarios", type=int, default=24, help="SUMO scenarios turned into samples")
     p.add_argument("--containment-scenarios", type=int, default=40)
     p.add_argument("--skip-av2", action="store_true")
@@ -371,6 +400,8 @@ def main() -> None:
         f"SUMO end to end: {sumo_e2e:.2f} scenarios/s/core (target >= 10 x highway-env's 0.44 = 4.4; "
         f"{sumo_e2e / HIGHWAY_ENV_E2E:.1f}x)"
     )
+    if args.pedestrian_rate > 0:
+        print(bench_pedestrians(args.pedestrian_rate, args.sumo_simulations, args.sumo_repeats))
     print(f"load average (1, 5, 15 min): {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
     print()
     _table(("figure (default data)", "measured", "target"), composition(config, args.containment_scenarios))
