@@ -23,9 +23,9 @@ from rl_prior.maps.priors import ScenarioPriors
 from rl_prior.maps.rules import EdgeKind, apply_traffic_rules
 
 
-@pytest.fixture(scope="module")
-def grid():
-    return load_network("grid3x2")
+@pytest.fixture(scope="module", params=[False, True], ids=["roads", "sidewalks"])
+def grid(request):
+    return load_network("grid3x2", sidewalks=request.param)
 
 
 def _solid_lanes(ng) -> list[int]:
@@ -112,10 +112,14 @@ def test_signals_and_an_unsignalised_junction(grid):
 
 
 def test_default_layouts_build_the_same_network_twice(tmp_path):
-    """Same layout, same network: everything after netconvert's header comment (its time and paths)."""
+    """Same layout, same network, with or without sidewalks: everything after netconvert's header comment (its
+    time and paths)."""
     a = build_layout("grid2x2", tmp_path / "a").read_text().split("-->", 1)[1]
     b = build_layout("grid2x2", tmp_path / "b").read_text().split("-->", 1)[1]
     assert a == b and "<tlLogic" in a
+    a = build_layout("grid2x2", tmp_path / "c", sidewalks=True).read_text().split("-->", 1)[1]
+    b = build_layout("grid2x2", tmp_path / "d", sidewalks=True).read_text().split("-->", 1)[1]
+    assert a == b and 'function="crossing"' in a
 
 
 OSM = """<?xml version="1.0" encoding="UTF-8"?>
