@@ -133,7 +133,8 @@ def bench_sumo(
     """SUMO: simulation alone over ``n_sims`` default simulations (networks built and libsumo imported
     beforehand, as a process reuses them; each simulation's fastest of ``repeats`` runs, the usual estimate of
     its cost on a quiet core), then samples of ``n_samples_scenarios`` scenarios spread evenly over them (both
-    layouts). Returns rows, end-to-end scenarios/s and simulation-only scenarios/s."""
+    layouts; the fastest of ``repeats`` passes). Returns rows, end-to-end scenarios/s and simulation-only
+    scenarios/s."""
     cfg = SumoConfig()
     for name in cfg.layouts:
         load_network(name)
@@ -149,14 +150,19 @@ def bench_sumo(
             best = min(best, time.process_time() - t0)
         t_sim += best
         scenarios += [s for s in result.scenarios if isinstance(s, Scenario)]
-    timer = Timed()
-    t_samples, n_samples = 0.0, 0
     picked = scenarios[:: max(len(scenarios) // n_samples_scenarios, 1)][:n_samples_scenarios]
-    for s in picked:
-        t0 = time.process_time()
-        _, counts = build_samples(s, config, prior_factory=timer.prior_factory, raster_fn=timer.raster_fn)
-        t_samples += time.process_time() - t0
-        n_samples += counts.samples
+    best = None
+    for _ in range(repeats):  # the fastest pass, as for the simulations
+        timer = Timed()
+        t_samples, n_samples = 0.0, 0
+        for s in picked:
+            t0 = time.process_time()
+            _, counts = build_samples(s, config, prior_factory=timer.prior_factory, raster_fn=timer.raster_fn)
+            t_samples += time.process_time() - t0
+            n_samples += counts.samples
+        if best is None or t_samples < best[0]:
+            best = (t_samples, n_samples, timer)
+    t_samples, n_samples, timer = best
     k = len(picked)
     sim_per = t_sim / len(scenarios)
     row = _sim_row("sumo (default layouts)", k, sim_per * k, t_samples, n_samples, timer)
