@@ -11,6 +11,7 @@ polygons fills their overlaps with the even-odd rule (overlapping lanes would ca
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -34,6 +35,8 @@ INPUT_CHANNELS: tuple[str, ...] = (
     "crosswalks",  # 1 on pedestrian crossings
 )
 
+_BYTE_LABELS = 255  # direction groups a uint8 label image holds (0 is no lane)
+
 _SOLID = {m for m in MarkType if "SOLID" in m.value}
 _DASHED = {m for m in MarkType if "DASH" in m.value}
 
@@ -51,7 +54,8 @@ def _many_to_pixels(arrays: list[np.ndarray], pose: np.ndarray, grid: RasterGrid
     if not arrays:
         return []
     px = to_pixels(np.concatenate(arrays), pose, grid)
-    return np.split(px, np.cumsum([len(a) for a in arrays])[:-1])
+    ends = np.cumsum([len(a) for a in arrays]).tolist()
+    return [px[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]
 
 
 def extent_corners(pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
@@ -90,12 +94,40 @@ def draw_polylines(
         cv2.polylines(img, px, False, value, thickness=1, lineType=cv2.LINE_8, shift=_SHIFT)
 
 
+def _fill_pixel_polygons(polygons: Iterable[np.ndarray], grid: RasterGrid) -> np.ndarray:
+    img = np.zeros(grid.shape, dtype=np.uint8)
+    for px in polygons:
+        cv2.fillPoly(img, [px], 1, lineType=cv2.LINE_8, shift=_SHIFT)
+    return img.view(bool)
+
+
+def _visible_outlines(graph: LaneGraph, pose: np.ndarray, grid: RasterGrid) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Positions (into ``graph.index.ids``) of the lanes in the raster extent of ``pose`` and their outlines
+    in pixels. The last answer is kept: an actor's input raster and prior masks draw the same lanes."""
+    pose = np.asarray(pose, dtype=np.float64)
+    index = graph.index
+
+    def view() -> tuple[np.ndarray, list[np.ndarray]]:
+        visible = index.in_box(extent_corners(pose, grid))
+        return visible, _many_to_pixels([index.outlines[i] for i in visible], pose, grid)
+
+    return index.remember("visible outlines", (pose.tobytes(), grid), view)
+
+
 def lane_mask(graph: LaneGraph, lanes: Iterable[int], pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
     """The union of the given lane segments' surfaces, ``[X, Y]`` bool in the frame of ``pose``."""
-    lanes = set(lanes)
-    if lanes:
-        lanes &= visible_lanes(graph, pose, grid)
-    return fill_polygons((graph.segments[lane].polygon for lane in sorted(lanes)), pose, grid)
+    lanes = frozenset(lanes)
+    if not lanes:
+        return np.zeros(grid.shape, dtype=bool)
+    pose = np.asarray(pose, dtype=np.float64)
+
+    def fill() -> np.ndarray:
+        visible, outlines = _visible_outlines(graph, pose, grid)
+        ids = graph.index.ids
+        return _fill_pixel_polygons((px for i, px in zip(visible, outlines, strict=True) if ids[i] in lanes), grid)
+
+    # kept per pose and lanes (an actor's reachable lanes and the route stay while it stands), a copy returned
+    return graph.index.remember("lane mask", (pose.tobytes(), grid, lanes), fill, size=256).copy()
 
 
 def reachable_distance_field(mask: np.ndarray, grid: RasterGrid) -> np.ndarray:
@@ -133,28 +165,91 @@ def input_raster(
     grid = grid or RasterGrid()
     rules = rules or TrafficRulesConfig()
     pose = np.array([position[0], position[1], heading], dtype=np.float64)
-    index = graph.index
-    visible = index.in_box(extent_corners(pose, grid))
-    segs = [graph.segments[index.ids[i]] for i in visible]
-    drivable = [i for i, s in zip(visible, segs, strict=True) if s.lane_type in (LaneType.VEHICLE, LaneType.BUS)]
-    out = np.zeros((len(INPUT_CHANNELS), *grid.shape), dtype=np.float32)
-    out[0] = fill_polygons((graph.segments[index.ids[i]].polygon for i in drivable), pose, grid)
-    solid = np.zeros(grid.shape, dtype=np.uint8)
-    dashed = np.zeros(grid.shape, dtype=np.uint8)
-    marks = [(m, line) for s in segs for m, line in ((s.left_mark, s.left_boundary), (s.right_mark, s.right_boundary))]
-    draw_polylines([line for m, line in marks if m in _SOLID], pose, grid, solid, 1)
-    draw_polylines([line for m, line in marks if m in _DASHED], pose, grid, dashed, 1)
-    out[1], out[2] = solid, dashed
-    if drivable:
-        q = np.concatenate([np.arange(index.quad_start[i], index.quad_start[i + 1]) for i in drivable])
-        quads = to_pixels(index.quads[q], pose, grid)  # [Q, 4, 2]
-        c, s = np.cos(heading), np.sin(heading)
-        d = index.quad_direction[q]
-        cos_sin = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1).tolist()
-        direction = np.zeros((*grid.shape, 2), dtype=np.float32)
-        for quad, value in zip(quads, cos_sin, strict=True):
-            cv2.fillPoly(direction, [quad], value, lineType=cv2.LINE_8, shift=_SHIFT)
-        out[3], out[4] = direction[..., 0], direction[..., 1]
-    out[5] = lane_mask(graph, red_lanes(graph, signal_states or {}, rules), pose, grid)
-    out[6] = fill_polygons(graph.crosswalks, pose, grid)
+    # the channels of the map alone, kept per pose: a stopped actor keeps its pose over prediction times
+    binary, direction = graph.index.remember(
+        "map channels", (pose.tobytes(), grid), lambda: _map_channels(graph, pose, grid), size=64
+    )
+    out = np.empty((len(INPUT_CHANNELS), *grid.shape), dtype=np.float32)
+    out[0:3], out[3:5], out[6] = binary[0:3], direction, binary[3]
+    out[5] = lane_mask(graph, _red_lanes(graph, signal_states or {}, rules), pose, grid)
     return out
+
+
+def _map_channels(graph: LaneGraph, pose: np.ndarray, grid: RasterGrid) -> tuple[np.ndarray, np.ndarray]:
+    """``input_raster``'s channels that do not depend on signal states: drivable lanes, solid and dashed
+    boundaries, crosswalks ``[4, X, Y]`` uint8 0/1, and the lane direction ``[2, X, Y]`` float32."""
+    index = graph.index
+    layers = _layers(graph)
+    visible, outlines = _visible_outlines(graph, pose, grid)
+    vehicle = layers.drivable[visible].tolist()
+    drivable = visible[layers.drivable[visible]]
+    binary = np.zeros((4, *grid.shape), dtype=np.uint8)
+    direction = np.zeros((2, *grid.shape), dtype=np.float32)
+    binary[0] = _fill_pixel_polygons((px for px, v in zip(outlines, vehicle, strict=True) if v), grid)
+    draw_polylines([line for i in visible.tolist() for line in layers.solid[i]], pose, grid, binary[1], 1)
+    draw_polylines([line for i in visible.tolist() for line in layers.dashed[i]], pose, grid, binary[2], 1)
+    binary[3] = fill_polygons(graph.crosswalks, pose, grid)
+    if len(drivable):
+        shown = np.zeros(len(index.ids), dtype=bool)
+        shown[drivable] = True
+        q = np.flatnonzero(shown[layers.quad_lane])  # the drivable lanes' quads, lane by lane
+        lane = layers.quad_lane[q]
+        quads = to_pixels(index.quads[q], pose, grid)  # [Q, 4, 2]
+        # a quad wholly a pixel or more outside the image draws nothing: skipped (the same raster)
+        lo, hi = quads.min(1), quads.max(1)  # (col, row)
+        size = np.array([grid.shape[1], grid.shape[0]])
+        inside = ((hi >= -_ONE) & (lo < (size + 1) * _ONE)).all(1)
+        quads, q, lane = quads[inside], q[inside], lane[inside]
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        d = index.quad_direction[q]
+        cos_sin = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
+        # consecutive quads of one lane with the same value as stored (float32; straight stretches) are filled
+        # in one call: they only touch, so their union is what filling them one by one leaves. The calls fill
+        # the group's number into a label image (the last group drawn at a pixel wins, as with the values),
+        # which then looks the values up: cheaper than filling two float channels.
+        stored = cos_sin.astype(np.float32)
+        starts = np.flatnonzero(np.concatenate([[True], (lane[1:] != lane[:-1]) | (stored[1:] != stored[:-1]).any(1)]))
+        few = len(starts) <= _BYTE_LABELS  # labels fit a byte: OpenCV's table lookup, else numpy's
+        label = np.zeros(grid.shape, dtype=np.uint8 if few else np.int32)
+        for g, (a, b) in enumerate(zip(starts.tolist(), [*starts[1:].tolist(), len(q)], strict=True)):
+            cv2.fillPoly(label, quads[a:b], g + 1, lineType=cv2.LINE_8, shift=_SHIFT)
+        table = np.zeros((256 if few else len(starts) + 1, 2), dtype=np.float32)  # label 0: no lane, 0
+        table[1 : len(starts) + 1] = stored[starts]
+        for channel, column in ((0, table[:, 0].copy()), (1, table[:, 1].copy())):
+            if few:
+                cv2.LUT(label, column, dst=direction[channel])
+            else:
+                np.take(column, label, out=direction[channel])
+    binary.flags.writeable = direction.flags.writeable = False
+    return binary, direction
+
+
+@dataclass(frozen=True)
+class _Layers:
+    """Per lane (position in ``LaneIndex.ids``): drawn on the drivable channel, its boundary lines with a solid
+    and with a dashed marking; per direction quad, its lane."""
+
+    drivable: np.ndarray
+    solid: list[list[np.ndarray]]
+    dashed: list[list[np.ndarray]]
+    quad_lane: np.ndarray
+
+
+def _layers(graph: LaneGraph) -> _Layers:
+    def layers() -> _Layers:
+        segs = [graph.segments[lane] for lane in graph.index.ids]
+        marks = [((s.left_mark, s.left_boundary), (s.right_mark, s.right_boundary)) for s in segs]
+        return _Layers(
+            drivable=np.array([s.lane_type in (LaneType.VEHICLE, LaneType.BUS) for s in segs], dtype=bool),
+            solid=[[line for m, line in sides if m in _SOLID] for sides in marks],
+            dashed=[[line for m, line in sides if m in _DASHED] for sides in marks],
+            quad_lane=np.repeat(np.arange(len(segs)), np.diff(graph.index.quad_start)),
+        )
+
+    return graph.index.remember("raster layers", None, layers)
+
+
+def _red_lanes(graph: LaneGraph, signal_states: Mapping[int, SignalState], rules: TrafficRulesConfig) -> set[int]:
+    """``rules.red_lanes``, kept: every actor at one prediction time has the same."""
+    key = (rules, tuple(sorted(signal_states.items())))
+    return graph.index.remember("red lanes", key, lambda: red_lanes(graph, signal_states, rules))
