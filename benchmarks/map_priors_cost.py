@@ -2,7 +2,8 @@
 
 Per scenario (prediction time): traffic rules (graph pruning) and the SDV route. Per actor: lane association,
 reachable lanes (bounded search), rasterising the reachable-lanes and SDV-route masks, and, reported apart,
-the relaxations' distance fields and the model's input raster. Single process, one thread.
+the relaxations' distance fields and the model's input raster. Single process, one thread; each repeat on a
+fresh lane index, so no answer the index keeps (``LaneIndex.remember``) carries over from the last.
 
     python benchmarks/map_priors_cost.py [--repeats 3]
 """
@@ -31,11 +32,12 @@ def main() -> None:
     cv2.setNumThreads(1)
     grid = RasterGrid()
     scenes = av2_scenes()
-    for _, graph, _ in scenes:
-        graph.index  # noqa: B018  built once per map (reported separately below)
     best: dict[str, float] = defaultdict(lambda: float("inf"))
     n_actors = n_scenes = 0
     for rep in range(args.repeats):
+        for _, graph, _ in scenes:  # a fresh index per repeat: no answer kept from the last (LaneIndex.remember)
+            graph.__dict__.pop("index", None)
+            graph.index  # noqa: B018  built once per map (reported separately below)
         tot: dict[str, float] = defaultdict(float)
         n_actors = n_scenes = 0
         for _, graph, vehicles in scenes:
