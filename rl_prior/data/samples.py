@@ -119,17 +119,15 @@ def map_prior_factory(
     )
 
     path_config = LanePathConfig()
-    # what the pruned edges depend on besides the graph: the lane path is kept per pose under it (a stopped
-    # actor keeps its pose over prediction times)
-    edges_key = (scene.config.rules, tuple(sorted(signal_states.items())))
 
     def actor_masks(actor: ActorState) -> PriorMasks:
         p = scene.actor(actor.position, actor.heading, actor.length, actor.width, actor.speed)
         length = actor.speed * scene.config.reachability.horizon_s + path_config.margin_m
         pose = np.array([*actor.position, actor.heading])
+        # kept per pose under the pruned edges (a stopped actor keeps its pose over prediction times)
         path = graph.index.remember(
             "lane path",
-            (edges_key, pose.tobytes(), actor.speed, actor.yaw_rate, length, p.association.lanes, path_config),
+            (scene.edges_key, pose.tobytes(), actor.speed, actor.yaw_rate, length, p.association.lanes, path_config),
             lambda: lane_following_path(
                 graph,
                 scene.edges,

@@ -73,6 +73,8 @@ class ScenarioPriors:
             raise ValueError("ScenarioPriors: the lane graph has no lane segments")
         self.graph, self.config = graph, config
         self.edges = apply_traffic_rules(graph, signal_states, config.rules)
+        # what ``edges`` depends on besides the graph: answers derived from them are kept under it
+        self.edges_key = (config.rules, tuple(sorted((signal_states or {}).items())))
         if sdv_position is None or sdv_future is None:
             self.route = SdvRoute(frozenset(), "no_sdv")
         else:
@@ -101,8 +103,13 @@ class ScenarioPriors:
         """Reachable-lanes and SDV-route masks of one actor (world-frame box ``position``, ``heading``)."""
         cfg = self.config
         assoc = associate_lanes(self.graph, position, heading, length, width, cfg.association)
-        lanes = frozenset(reachable_lanes(self.graph, self.edges, assoc, position, speed, cfg.reachability))
         pose = np.array([position[0], position[1], heading], dtype=np.float64)
+        lanes = self.graph.index.remember(
+            "reachable lanes",
+            (self.edges_key, assoc.lanes, pose[:2].tobytes(), float(speed), cfg.reachability),
+            lambda: frozenset(reachable_lanes(self.graph, self.edges, assoc, position, speed, cfg.reachability)),
+            size=256,
+        )
         reach = lane_mask(self.graph, lanes, pose, cfg.grid)
         route = lane_mask(self.graph, self.route.lanes, pose, cfg.grid)
         fields = {}

@@ -103,7 +103,8 @@ def _fill_pixel_polygons(polygons: Iterable[np.ndarray], grid: RasterGrid) -> np
 
 def _visible_outlines(graph: LaneGraph, pose: np.ndarray, grid: RasterGrid) -> tuple[np.ndarray, list[np.ndarray]]:
     """Positions (into ``graph.index.ids``) of the lanes in the raster extent of ``pose`` and their outlines
-    in pixels. The last answer is kept: an actor's input raster and prior masks draw the same lanes."""
+    in pixels, kept per pose: an actor's input raster and prior masks draw the same lanes, and a stopped actor
+    keeps its pose."""
     pose = np.asarray(pose, dtype=np.float64)
     index = graph.index
 
@@ -111,7 +112,7 @@ def _visible_outlines(graph: LaneGraph, pose: np.ndarray, grid: RasterGrid) -> t
         visible = index.in_box(extent_corners(pose, grid))
         return visible, _many_to_pixels([index.outlines[i] for i in visible], pose, grid)
 
-    return index.remember("visible outlines", (pose.tobytes(), grid), view)
+    return index.remember("visible outlines", (pose.tobytes(), grid), view, size=64)
 
 
 def lane_mask(graph: LaneGraph, lanes: Iterable[int], pose: np.ndarray, grid: RasterGrid) -> np.ndarray:
