@@ -16,7 +16,7 @@ from rl_prior.planning.evaluate import SCENE_KEY
 from rl_prior.planning.figures import plot_plan_comparison, plot_scene_forecasts, plot_training_curves
 from rl_prior.planning.metrics import RECALL_MIN_ADE_M, RECALL_MIN_FDE_M
 
-SEED, SCENARIO = 1, 24  # a SUMO scenario (25 actors) with a labelled red-light run and solid-line crossings
+SEED, SCENARIO = 1, 13  # a SUMO scenario (21 actors, 2 pedestrians) with a red-light run and a solid-line crossing
 
 
 @pytest.fixture(scope="module")

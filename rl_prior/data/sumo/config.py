@@ -45,11 +45,11 @@ class SumoConfig:
     bicycle_share: float = 0.04
     # pedestrians: persons per second per junction (a node with 3+ roads), each walking from a random sidewalk
     # to another over SUMO's crossings (neighbours in the samples, never predicted); > 0 builds the layouts
-    # with sidewalks and crossings, 0 without (a user network needs sidewalks of its own). Off by default:
-    # SUMO's pedestrian model costs about 4 vehicles each, and 0.01 (0.8 pedestrians per scenario, in half of
-    # them) already costs 14-37 % of the simulation, which then misses its 50 scenarios/s/core on a loaded
-    # core; 0.02 gives 2 per scenario, in 3 of 4, at 75 % of the speed (BENCHMARKS.md, issue 9)
-    pedestrian_rate: float = 0.0
+    # with sidewalks and crossings, 0 without (a user network needs sidewalks of its own). SUMO's pedestrian
+    # model costs about 4 vehicles each: 0.01 gives 0.8 pedestrians per scenario (in half of them) at 82 % of
+    # the simulation's speed, 0.02 gives 2 (in 3 of 4) at 75-86 %; both stay above 50 scenarios/s/core on a
+    # quiet core, 0.01 with the margin (BENCHMARKS.md, issue 9)
+    pedestrian_rate: float = 0.01
     red_light_runner_fraction: float = 0.05  # motor vehicles that drive through red lights
     solid_line_crosser_fraction: float = 0.05  # motor vehicles that change lanes across solid lines
 
