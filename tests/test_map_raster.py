@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import shapely
 import torch
 from hand_maps import LANE_WIDTH, four_way_intersection, lane, two_lane_road
 
@@ -101,3 +102,76 @@ def test_actor_prior_masks_reachable_and_route():
     assert on_right.reachable_mask[own].all() and not on_right.reachable_mask[c[..., 1] > shift + 0.1].any()
     with pytest.raises(ValueError, match="no lane segments"):
         ScenarioPriors(LaneGraph(segments={}), {})
+
+
+def _reference_raster(graph: LaneGraph, signal_states, position, heading, grid: RasterGrid) -> np.ndarray:
+    """``input_raster`` written plainly, as before its speed-ups: every visible lane's polygon and every
+    crosswalk filled one by one, every direction quad filled with its value one by one (later ones win)."""
+    import cv2
+
+    from rl_prior.maps.lane_graph import LaneType
+    from rl_prior.maps.raster import _DASHED, _SHIFT, _SOLID, draw_polylines, extent_corners, fill_polygons, to_pixels
+    from rl_prior.maps.rules import red_lanes
+
+    pose = np.array([position[0], position[1], heading])
+    index = graph.index
+    visible = np.sort(index.tree.query(shapely.Polygon(extent_corners(pose, grid)), predicate="intersects"))
+    segs = [graph.segments[index.ids[i]] for i in visible]
+    drivable = [i for i, s in zip(visible, segs, strict=True) if s.lane_type in (LaneType.VEHICLE, LaneType.BUS)]
+    out = np.zeros((len(INPUT_CHANNELS), *grid.shape), dtype=np.float32)
+    out[0] = fill_polygons([graph.segments[index.ids[i]].polygon for i in drivable], pose, grid)
+    solid, dashed = np.zeros(grid.shape, np.uint8), np.zeros(grid.shape, np.uint8)
+    marks = [(m, line) for s in segs for m, line in ((s.left_mark, s.left_boundary), (s.right_mark, s.right_boundary))]
+    draw_polylines([line for m, line in marks if m in _SOLID], pose, grid, solid, 1)
+    draw_polylines([line for m, line in marks if m in _DASHED], pose, grid, dashed, 1)
+    out[1], out[2] = solid, dashed
+    if drivable:
+        q = np.concatenate([np.arange(index.quad_start[i], index.quad_start[i + 1]) for i in drivable])
+        quads = to_pixels(index.quads[q], pose, grid)
+        c, s = np.cos(heading), np.sin(heading)
+        d = index.quad_direction[q]
+        values = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1).tolist()
+        direction = np.zeros((*grid.shape, 2), dtype=np.float32)
+        for quad, value in zip(quads, values, strict=True):
+            cv2.fillPoly(direction, [quad], value, lineType=cv2.LINE_8, shift=_SHIFT)
+        out[3], out[4] = direction[..., 0], direction[..., 1]
+    red = set(red_lanes(graph, signal_states)) & {index.ids[i] for i in visible}
+    out[5] = fill_polygons([graph.segments[lane].polygon for lane in sorted(red)], pose, grid)
+    out[6] = fill_polygons(graph.crosswalks, pose, grid)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("byte_labels", [True, False], ids=["byte labels", "int32 labels"])
+def test_input_raster_equals_the_plain_rasterisation_on_real_maps(av2_root, monkeypatch, byte_labels):
+    """The input raster's speed-ups (quads grouped per lane and value, filled as labels and looked up; quads
+    and crosswalks off the image skipped; views and map channels kept per pose) leave it bit for bit the plain
+    rasterisation, for every vehicle of a real SUMO scenario with sidewalks and crosswalks (two prediction
+    times, the second pass over kept answers) and of the AV2 forecasting samples."""
+    from dataclasses import replace
+
+    from sumo_configs import SMALL
+
+    from rl_prior.data import find_av2_forecasting, load_av2_forecasting
+    from rl_prior.data.scenario import VEHICLE_TYPES, Scenario
+    from rl_prior.data.sumo import simulate
+
+    if not byte_labels:
+        monkeypatch.setattr("rl_prior.maps.raster._BYTE_LABELS", 0)
+    grid = RasterGrid()
+    sumo = [s for s in simulate(1, replace(SMALL, pedestrian_rate=0.05)).scenarios if isinstance(s, Scenario)]
+    scenes = [(s, t) for s in sumo[:2] for t in (29, 39, 39)] + [
+        (load_av2_forecasting(d), 49) for d in find_av2_forecasting(av2_root)
+    ]
+    checked = 0
+    for s, t in scenes:
+        states = s.signal_states_at(t)
+        for r in np.flatnonzero(s.valid[:, t] & np.isin(s.actor_types, list(VEHICLE_TYPES))):
+            position, heading = s.positions[r, t], float(s.headings[r, t])
+            got = input_raster(s.lane_graph, states, position, heading, grid)
+            assert np.array_equal(got, _reference_raster(s.lane_graph, states, position, heading, grid))
+            checked += 1
+    assert checked >= 100
+    assert any(
+        _reference_raster(s.lane_graph, {}, s.positions[0, 29], float(s.headings[0, 29]), grid)[6].any() for s in sumo
+    )

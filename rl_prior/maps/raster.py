@@ -189,7 +189,11 @@ def _map_channels(graph: LaneGraph, pose: np.ndarray, grid: RasterGrid) -> tuple
     binary[0] = _fill_pixel_polygons((px for px, v in zip(outlines, vehicle, strict=True) if v), grid)
     draw_polylines([line for i in visible.tolist() for line in layers.solid[i]], pose, grid, binary[1], 1)
     draw_polylines([line for i in visible.tolist() for line in layers.dashed[i]], pose, grid, binary[2], 1)
-    binary[3] = fill_polygons(graph.crosswalks, pose, grid)
+    # crosswalks whose box is a pixel or more off the extent's box draw nothing: skipped (the same raster)
+    corners = extent_corners(pose, grid)
+    lo, hi = corners.min(0) - grid.resolution, corners.max(0) + grid.resolution
+    near = ((layers.crosswalk_boxes[:, 2:] >= lo) & (layers.crosswalk_boxes[:, :2] <= hi)).all(1)
+    binary[3] = fill_polygons([graph.crosswalks[k] for k in np.flatnonzero(near)], pose, grid)
     if len(drivable):
         shown = np.zeros(len(index.ids), dtype=bool)
         shown[drivable] = True
@@ -228,12 +232,13 @@ def _map_channels(graph: LaneGraph, pose: np.ndarray, grid: RasterGrid) -> tuple
 @dataclass(frozen=True)
 class _Layers:
     """Per lane (position in ``LaneIndex.ids``): drawn on the drivable channel, its boundary lines with a solid
-    and with a dashed marking; per direction quad, its lane."""
+    and with a dashed marking; per direction quad, its lane; per crosswalk, its box."""
 
     drivable: np.ndarray
     solid: list[list[np.ndarray]]
     dashed: list[list[np.ndarray]]
     quad_lane: np.ndarray
+    crosswalk_boxes: np.ndarray  # [K, 4] min x, min y, max x, max y of each crosswalk
 
 
 def _layers(graph: LaneGraph) -> _Layers:
@@ -245,6 +250,9 @@ def _layers(graph: LaneGraph) -> _Layers:
             solid=[[line for m, line in sides if m in _SOLID] for sides in marks],
             dashed=[[line for m, line in sides if m in _DASHED] for sides in marks],
             quad_lane=np.repeat(np.arange(len(segs)), np.diff(graph.index.quad_start)),
+            crosswalk_boxes=np.array(
+                [[*np.min(c, 0), *np.max(c, 0)] for c in graph.crosswalks], dtype=np.float64
+            ).reshape(-1, 4),
         )
 
     return graph.index.remember("raster layers", None, layers)
