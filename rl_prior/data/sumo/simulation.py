@@ -97,14 +97,14 @@ def run_simulation(
     record_from: int = 0,
     action_step: float | None = None,
 ) -> Recording:
-    """Simulate ``steps`` steps of ``dt`` on ``net`` with the demand in ``routes``, recording every vehicle from
-    step ``record_from`` on (the warm-up before it is simulated, not recorded); drivers decide (car following,
-    lane changes) every ``action_step`` seconds (None: every step). SUMO's errors (a network it cannot load, a
-    route it cannot drive) raise ``SumoError`` naming the files.
+    """Simulate ``steps`` steps of ``dt`` on ``net`` with the demand in ``routes``, recording every vehicle and
+    pedestrian from step ``record_from`` on (the warm-up before it is simulated, not recorded); drivers decide
+    (car following, lane changes) every ``action_step`` seconds (None: every step). SUMO's errors (a network
+    it cannot load, a route it cannot drive) raise ``SumoError`` naming the files.
 
-    Vehicles are read with libsumo's getters, one call per value: cheaper than per-vehicle subscriptions,
-    which SUMO evaluates into result objects every step and Python converts into dicts. The values are the
-    same (SUMO serves both from one function)."""
+    Vehicles and pedestrians are read with libsumo's getters, one call per value: cheaper than per-vehicle
+    subscriptions, which SUMO evaluates into result objects every step and Python converts into dicts. The
+    values are the same (SUMO serves both from one function)."""
     ls = _libsumo()
     cmd = [
         "sumo",
