@@ -83,6 +83,16 @@ def points_along(path: Tensor, s: Tensor) -> Tensor:
     return torch.where((s > arc[:, -1:])[..., None], beyond, inside)
 
 
+def lane_constant_velocity_path(path: Tensor, valid: Tensor, velocity: Tensor, times: Tensor) -> Tensor:
+    """``[B, T, 2]``: the current speed ``|v|`` held along ``path [B, N, 2]`` (module docstring's formula),
+    ``y_k = v t_k`` where ``valid [B]`` is False. Shared by the baseline and the predictor's lane anchor."""
+    speed = torch.linalg.vector_norm(velocity, dim=-1)  # [B]
+    along = points_along(path, speed[:, None] * times[None, :])  # [B, T, 2]
+    blend = (1.0 - times / times[-1].clamp_min(1e-9)).clamp_min(0.0)  # 1 at t=0 -> 0 at the horizon
+    lane = along - blend[None, :, None] * path[:, :1]
+    return torch.where(valid[:, None, None], lane, constant_velocity_path(velocity, times))
+
+
 def lane_constant_velocity(
     batch: TensorDictBase, num_waypoints: int | None = None, waypoint_dt: float = WAYPOINT_DT
 ) -> Tensor:
@@ -93,11 +103,7 @@ def lane_constant_velocity(
         if key not in batch.keys(include_nested=True):
             raise KeyError(f"baselines: the batch has no {'.'.join(key)} (a sample cache from before it? rebuild)")
     path, valid = batch.get(keys.LANE_PATH).float(), batch.get(keys.LANE_PATH_VALID)
-    speed = torch.linalg.vector_norm(last_velocity(batch.get(keys.HISTORY)), dim=-1)  # [B]
-    along = points_along(path, speed[:, None] * t[None, :])  # [B, T, 2]
-    blend = (1.0 - t / t[-1].clamp_min(1e-9)).clamp_min(0.0)  # 1 at t=0 -> 0 at the horizon
-    lane = along - blend[None, :, None] * path[:, :1]
-    return torch.where(valid[:, None, None], lane, constant_velocity(batch, len(t), waypoint_dt))
+    return lane_constant_velocity_path(path, valid, last_velocity(batch.get(keys.HISTORY)), t)
 
 
 def lane_path_fallback(batch: TensorDictBase) -> Tensor:

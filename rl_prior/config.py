@@ -46,6 +46,7 @@ class ObjectiveSection:
     beta: float = 0.1  # weight of L_symmetric (paper 0.1)
     gamma: float = 0.1  # weight of the prior term (paper 0.1)
     prior_logit_weight: float = 1.0  # REINFORCE: share of its gradient through the mode logits (paper: 1)
+    prior_scale_tril_weight: float = 1.0  # REINFORCE: share of its gradient through the covariances (paper: 1)
     prior: str = "reinforce"  # none | reinforce | relaxed | reconstruction (the last adds the model's head)
     relaxed_field: str = "reachable"  # relaxed prior: reachable (distance to the lanes) | centerline
     relaxed_on: str = "reparam"  # relaxed prior applied to: mean | reparam (estimator.num_samples rsamples)

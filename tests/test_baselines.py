@@ -197,8 +197,9 @@ def test_lane_baseline_beats_constant_velocity_on_real_turning_actors(av2_root) 
 
 @pytest.mark.slow
 def test_unimodal_config_trains_and_the_run_reports_the_baselines(tmp_path) -> None:
-    """``experiment=spagnn_unimodal`` (K = 1): the MTP loss falls (measured 73.6 -> 20.9 in 30 steps:
-    the means start at the constant-velocity forecast, so the first loss is already far below a free model's),
+    """``experiment=spagnn_unimodal`` (K = 1): the MTP loss falls (measured 32.5 -> 24.4 in 30 steps: the one
+    mode starts on the lane-following forecast, so the first loss is already far below a free model's, and
+    below the constant-velocity anchor's 73.6),
     and the run evaluates the baselines on the same held-out actors as the trained row; ``rl-prior evaluate``
     prints them."""
     from test_training import config
@@ -208,7 +209,7 @@ def test_unimodal_config_trains_and_the_run_reports_the_baselines(tmp_path) -> N
 
     run = tmp_path / "run"
     result = train(config(run, str(tmp_path / "cache"), "experiment=spagnn_unimodal", "optim.steps=30", "log_every=5"))
-    assert result.history[-1]["loss"] < 0.5 * result.history[0]["loss"]
+    assert result.history[-1]["loss"] < 0.85 * result.history[0]["loss"]
     assert set(result.baselines) == {"constant_velocity", "lane_constant_velocity"}
     for name, row in result.baselines.items():
         assert row["count/mean_ade/all"] == result.metrics["count/mean_ade/all"], name

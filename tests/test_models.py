@@ -34,9 +34,21 @@ def observation(b: int, scenario: list[int], seed: int = 0) -> TensorDict:
             keys.WORLD_POSE: torch.randn(b, 3, generator=g, dtype=torch.float64) * 20,
             keys.SCENARIO_INDEX: torch.tensor(scenario),
             keys.TIME_INDEX: torch.zeros(b, dtype=torch.long),
+            # a path curving left from just beside the actor; the last actor has no lane
+            keys.LANE_PATH: lane_paths(b, generator=g),
+            keys.LANE_PATH_VALID: torch.arange(b) < max(b - 1, 1),
         },
         batch_size=[b],
     )
+
+
+def lane_paths(b: int, generator: torch.Generator, n: int = 32) -> torch.Tensor:
+    """``[b, n, 2]``: arcs of random radius (25-75 m) over 60 m, offset up to 1 m sideways."""
+    s = torch.linspace(0, 60, n)
+    radius = 25 + 50 * torch.rand(b, 1, generator=generator)
+    offset = torch.rand(b, 1, generator=generator) - 0.5
+    angle = s / radius
+    return torch.stack([radius * torch.sin(angle), radius * (1 - torch.cos(angle)) + offset], -1)
 
 
 @pytest.fixture
@@ -123,27 +135,54 @@ def test_history_scale_names_the_sample_features_in_order() -> None:
     assert tuple(HISTORY_SCALE) == HISTORY_FEATURES
 
 
-def test_constant_velocity_anchor_is_the_mean_of_a_zero_head() -> None:
-    """With the head's output zeroed, every mode's mean is the constant-velocity forecast ``v t_k`` (the
-    baseline's own function), and with ``anchor=none`` it is the present position."""
-    from rl_prior.baselines import constant_velocity
+def test_anchors_are_the_means_of_a_zero_head() -> None:
+    """With the head's output zeroed, every mode's mean is its anchor: with ``anchor=lane`` the first half of
+    the modes follow the lane-following baseline (its own function; constant velocity for the actor without a
+    lane) and the rest constant velocity ``v t_k``; with ``constant_velocity`` all of them; with ``none`` the
+    present position."""
+    from rl_prior.baselines import constant_velocity, lane_constant_velocity
 
     obs = observation(3, [0, 1, 2])
     times = torch.arange(CONFIG.num_waypoints) * CONFIG.waypoint_dt
     v = obs.get(keys.HISTORY)[:, -1, 4:6]
-    for anchor in ("constant_velocity", "none"):
-        policy = make_policy(ModelConfig(**{**CONFIG.__dict__, "anchor": anchor}))
-        last = policy.module.head[-1]
-        torch.nn.init.zeros_(last.weight)
-        torch.nn.init.zeros_(last.bias)
-        loc = policy(obs.clone()).get(keys.LOC)  # [B, K, T, 2]
-        expected = times[None, :, None] * v[:, None, :] if anchor == "constant_velocity" else torch.zeros(3, 5, 2)
-        torch.testing.assert_close(loc, expected[:, None].expand_as(loc))
-    torch.testing.assert_close(constant_velocity(obs, CONFIG.num_waypoints), times[None, :, None] * v[:, None])
+    cv = times[None, :, None] * v[:, None, :]
+    lane = lane_constant_velocity(obs, CONFIG.num_waypoints)
+    assert (lane[:2] - cv[:2]).abs().amax() > 0.1 and torch.equal(lane[2], cv[2])  # the lane-less actor: CV
+    k = CONFIG.num_modes  # 3: one lane mode (K // 2), two constant-velocity modes
+    expected = {
+        "lane": torch.stack([lane, cv, cv], 1),
+        "constant_velocity": cv[:, None].expand(-1, k, -1, -1),
+        "none": torch.zeros(3, k, CONFIG.num_waypoints, 2),
+    }
+    for anchor, want in expected.items():
+        for lane_input in (True, False):
+            policy = make_policy(ModelConfig(**{**CONFIG.__dict__, "anchor": anchor, "lane_path_input": lane_input}))
+            assert (keys.LANE_PATH in policy.in_keys) == (anchor == "lane" or lane_input)
+            last = policy.module.head[-1]
+            torch.nn.init.zeros_(last.weight)
+            torch.nn.init.zeros_(last.bias)
+            loc = policy(obs.clone()).get(keys.LOC)  # [B, K, T, 2]
+            torch.testing.assert_close(loc, want)
+    torch.testing.assert_close(constant_velocity(obs, CONFIG.num_waypoints), cv)
     with pytest.raises(ValueError, match="model.anchor must be one of"):
-        make_policy(ModelConfig(**{**CONFIG.__dict__, "anchor": "lane"}))
+        make_policy(ModelConfig(**{**CONFIG.__dict__, "anchor": "lanes"}))
     with pytest.raises(ValueError, match="reads vx, vy"):
         make_policy(ModelConfig(**{**CONFIG.__dict__, "num_features": 4}))
+    with pytest.raises(ValueError, match="reads the lane path"):
+        make_policy(CONFIG).module(*(obs.get(key) for key in POLICY_IN_KEYS[:-2]))
+
+
+def test_lane_path_feature_changes_the_forecast_only_through_the_lane() -> None:
+    """The lane-path encoder is an input: a different path changes the forecast of a lane actor; for the
+    actor without a lane (validity False) the path's values are ignored."""
+    torch.manual_seed(0)
+    policy = make_policy(ModelConfig(**{**CONFIG.__dict__, "anchor": "constant_velocity"}))
+    obs = observation(3, [0, 1, 2])
+    other = obs.clone()
+    other.set(keys.LANE_PATH, lane_paths(3, torch.Generator().manual_seed(7)))
+    a, b = policy(obs.clone()).get(keys.LOC), policy(other).get(keys.LOC)
+    assert (a[0] - b[0]).abs().amax() > 1e-4
+    torch.testing.assert_close(a[2], b[2])
 
 
 def test_inputs_are_divided_by_the_history_scale() -> None:

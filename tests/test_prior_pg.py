@@ -426,10 +426,10 @@ def test_split_half_variance_is_nan_when_a_half_has_too_few_samples_per_mode():
     assert split_half_variance(d, y, r, plain, sample_modes=modes) >= 0
 
 
-@pytest.mark.parametrize("weight", [0.0, 0.25])
-def test_logit_weight_scales_only_the_mode_logit_gradient(weight):
-    """``logit_weight = w``: same loss value; the gradient w.r.t. the logits is exactly w times the paper's
-    (w = 1), the gradient w.r.t. the means and covariances unchanged."""
+@pytest.mark.parametrize(("logit_w", "tril_w"), [(0.0, 1.0), (0.25, 1.0), (1.0, 0.0), (0.25, 0.5)])
+def test_gradient_weights_scale_only_their_parameter(logit_w, tril_w):
+    """``logit_weight``, ``scale_tril_weight``: same loss value; the gradient w.r.t. the logits (covariance
+    factors) is exactly that weight times the paper's (both 1), the gradient w.r.t. the means unchanged."""
     policy, td, env = policy_and_batch(b=8)
     actors = policy(env.reset(td))
     params = [actors.get(k).detach().requires_grad_() for k in keys.MIXTURE_PARAMS]
@@ -439,17 +439,19 @@ def test_logit_weight_scales_only_the_mode_logit_gradient(weight):
     samples = TrajectoryMixture(*params).sample((12,))
     stepped = env.step(broadcast_to_samples(actors, samples))
     grads = {}
-    for w in (1.0, weight):
-        loss = PriorPolicyGradientLoss(EstimatorConfig(num_samples=12), gamma=1.0, logit_weight=w)(stepped)
+    for w in ((1.0, 1.0), (logit_w, tril_w)):
+        loss = PriorPolicyGradientLoss(EstimatorConfig(num_samples=12), gamma=1.0, logit_weight=w[0],
+                                       scale_tril_weight=w[1])(stepped)  # fmt: skip
         grads[w] = (loss["loss_prior"].detach(), torch.autograd.grad(loss["loss_prior"], params))
-    (value_1, (logits_1, loc_1, tril_1)), (value_w, (logits_w, loc_w, tril_w)) = grads[1.0], grads[weight]
+    (value_1, (logits_1, loc_1, tril_1)), (value_w, (logits_g, loc_g, tril_g)) = grads[1.0, 1.0], grads[logit_w, tril_w]
     torch.testing.assert_close(value_w, value_1)
-    assert logits_1.abs().max() > 0
-    torch.testing.assert_close(logits_w, weight * logits_1)
-    torch.testing.assert_close(loc_w, loc_1)
-    torch.testing.assert_close(tril_w, tril_1)
-    with pytest.raises(ValueError, match="logit_weight must be in"):
-        PriorPolicyGradientLoss(EstimatorConfig(), logit_weight=1.5)
+    assert logits_1.abs().max() > 0 and tril_1.abs().max() > 0
+    torch.testing.assert_close(logits_g, logit_w * logits_1)
+    torch.testing.assert_close(loc_g, loc_1)
+    torch.testing.assert_close(tril_g, tril_w * tril_1)
+    for name in ("logit_weight", "scale_tril_weight"):
+        with pytest.raises(ValueError, match=f"{name} must be in"):
+            PriorPolicyGradientLoss(EstimatorConfig(), **{name: 1.5})
 
 
 def test_normalized_advantage_of_equal_rewards_is_zero_not_amplified_rounding():

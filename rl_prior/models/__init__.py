@@ -8,6 +8,7 @@ from rl_prior.models.predictor import (
     ModelConfig,
     make_actor,
     make_policy,
+    policy_in_keys,
     scene_ids,
 )
 
@@ -20,5 +21,6 @@ __all__ = [
     "make_actor",
     "make_critic",
     "make_policy",
+    "policy_in_keys",
     "scene_ids",
 ]

@@ -98,3 +98,27 @@ class RasterEncoder(nn.Module):
     def forward(self, raster: Tensor) -> tuple[Tensor, Tensor]:
         fmap = self.features(raster.float())
         return torch.relu(self.proj(fmap.amax((-2, -1)))), fmap
+
+
+class LanePathEncoder(nn.Module):
+    """An MLP over the lane-following path ``[B, N, 2]`` (actor frame, ``keys.LANE_PATH``) and its validity.
+
+    Returns ``[B, width]``. The path says where the lane goes (a turn, its length ahead) in a form the small
+    raster CNN needs many steps to extract; points are divided by ``LANE_PATH_SCALE`` metres, and an actor
+    without a lane (all-zero path) is flagged by the validity input.
+    """
+
+    def __init__(self, width: int, num_points: int = 32) -> None:
+        super().__init__()
+        self.num_points = num_points
+        self.net = nn.Sequential(nn.Linear(2 * num_points + 1, width), nn.ReLU(), nn.Linear(width, width), nn.ReLU())
+
+    def forward(self, path: Tensor, valid: Tensor) -> Tensor:
+        if path.shape[-2] != self.num_points:
+            raise ValueError(f"LanePathEncoder: expected {self.num_points} path points, got {path.shape[-2]}")
+        x = (path.float() / LANE_PATH_SCALE) * valid[..., None, None]
+        return self.net(torch.cat([x.flatten(-2), valid[..., None].float()], -1))
+
+
+LANE_PATH_SCALE = 20.0
+"""Metres per unit of the lane-path encoder's input (as the history's positions, ``HISTORY_SCALE``)."""

@@ -83,12 +83,15 @@ class PriorPolicyGradientLoss(LossModule):
         critic: torch.nn.Module | None = None,
         value_coef: float = 1.0,
         logit_weight: float = 1.0,
+        scale_tril_weight: float = 1.0,
         reduction: Reduction = "mean",
     ) -> None:
         super().__init__()
-        if not 0.0 <= logit_weight <= 1.0:
-            raise ValueError(f"logit_weight must be in [0, 1], got {logit_weight}")
+        for name, w in (("logit_weight", logit_weight), ("scale_tril_weight", scale_tril_weight)):
+            if not 0.0 <= w <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {w}")
         self.logit_weight = float(logit_weight)
+        self.scale_tril_weight = float(scale_tril_weight)
         self.config = config if config is not None else EstimatorConfig()
         if self.config.baseline == "critic" and critic is None:
             raise ValueError("baseline='critic' needs a critic (a ValueOperator writing 'state_value' [B, T])")
@@ -139,10 +142,12 @@ class PriorPolicyGradientLoss(LossModule):
                 f"{list(tensordict.batch_size[1:])}, got {list(per_actor.batch_size)}"
             )
         dist = self.distribution(tensordict, per_actor)
-        if self.logit_weight != 1.0:
-            # the prior then shapes the modes more than it re-weights them (issue 11: the default's trade-off)
+        if self.logit_weight != 1.0 or self.scale_tril_weight != 1.0:
+            # less through the logits: the prior shapes the modes more than it re-weights them; less through the
+            # covariances: it moves the modes more than it narrows them (issue 11: the trade-offs with minADE)
             logits = scale_gradient(dist.logits, self.logit_weight)
-            dist = TrajectoryMixture(logits, dist.loc, dist.scale_tril, validate_args=False)
+            tril = scale_gradient(dist.scale_tril, self.scale_tril_weight)
+            dist = TrajectoryMixture(logits, dist.loc, tril, validate_args=False)
         samples = tensordict.get(k.action)
         rewards = tensordict.get(k.waypoint_reward).detach()
         modes = tensordict.get(k.sample_mode, None) if cfg.rao_blackwell_modes else None

@@ -41,6 +41,7 @@ def model_config(cfg: TrainConfig, example: TensorDictBase) -> ModelConfig:
         num_features=history.shape[-1],
         history_steps=history.shape[-2],
         raster_channels=example.get(keys.RASTER).shape[-3],
+        lane_path_points=example.get(keys.LANE_PATH).shape[-2] if keys.LANE_PATH in example.keys(True) else 32,
         waypoint_dt=sample_config(cfg).waypoint_dt,
         reconstruction=cfg.objective.prior == "reconstruction",
     )
@@ -69,7 +70,12 @@ def build_objective(cfg: TrainConfig, example: TensorDictBase, grid: RasterGrid)
         if o.estimator.baseline == "critic":
             critic = make_critic(model_config(cfg, example))
         prior = PriorPolicyGradientLoss(
-            o.estimator, gamma=o.gamma, critic=critic, logit_weight=o.prior_logit_weight, reduction="sum"
+            o.estimator,
+            gamma=o.gamma,
+            critic=critic,
+            logit_weight=o.prior_logit_weight,
+            scale_tril_weight=o.prior_scale_tril_weight,
+            reduction="sum",
         )
     elif o.prior == "relaxed":
         field_key = RELAXED_FIELDS.get(o.relaxed_field)

@@ -47,8 +47,9 @@ def validate_config(cfg: Any) -> None:
         problems.append(f"optim.schedule={cfg.optim.schedule!r} must be one of {SCHEDULES}")
     if not 0 < cfg.optim.min_lr_ratio <= 1:
         problems.append(f"optim.min_lr_ratio={cfg.optim.min_lr_ratio} must be in (0, 1]")
-    if not 0 <= cfg.objective.prior_logit_weight <= 1:
-        problems.append(f"objective.prior_logit_weight={cfg.objective.prior_logit_weight} must be in [0, 1]")
+    for name in ("prior_logit_weight", "prior_scale_tril_weight"):
+        if not 0 <= getattr(cfg.objective, name) <= 1:
+            problems.append(f"objective.{name}={getattr(cfg.objective, name)} must be in [0, 1]")
     if not 0 <= cfg.data.val_fraction < 1:
         problems.append(f"data.val_fraction={cfg.data.val_fraction} must be in [0, 1)")
     # The estimator's own options are checked by ``EstimatorConfig``; here what spans sections.
