@@ -139,17 +139,7 @@ def bench_sumo(
     for name in cfg.layouts:
         load_network(name)
     _libsumo()
-    t_sim = 0.0
-    scenarios = []
-    for seed in range(n_sims):
-        best = float("inf")
-        for _ in range(repeats):
-            simulate.cache_clear()
-            t0 = time.process_time()
-            result = simulate(seed, cfg)
-            best = min(best, time.process_time() - t0)
-        t_sim += best
-        scenarios += [s for s in result.scenarios if isinstance(s, Scenario)]
+    t_sim, scenarios = fastest_simulations(cfg, n_sims, repeats)
     picked = scenarios[:: max(len(scenarios) // n_samples_scenarios, 1)][:n_samples_scenarios]
     best = None
     for _ in range(repeats):  # the fastest pass, as for the simulations
@@ -175,6 +165,22 @@ def bench_sumo(
     return [row], k / (sim_per * k + t_samples), len(scenarios) / t_sim
 
 
+def fastest_simulations(cfg: SumoConfig, n_sims: int, repeats: int) -> tuple[float, list[Scenario]]:
+    """Simulations of seeds ``0 .. n_sims-1``: the sum over seeds of the fastest of ``repeats`` runs (process
+    CPU time, the memo cleared before each), and the scenarios they cut."""
+    t_sim, scenarios = 0.0, []
+    for seed in range(n_sims):
+        best = float("inf")
+        for _ in range(repeats):
+            simulate.cache_clear()
+            t0 = time.process_time()
+            result = simulate(seed, cfg)
+            best = min(best, time.process_time() - t0)
+        t_sim += best
+        scenarios += [s for s in result.scenarios if isinstance(s, Scenario)]
+    return t_sim, scenarios
+
+
 def bench_pedestrians(rate: float, n_sims: int, repeats: int) -> str:
     """Simulation alone with pedestrians (``SumoConfig.pedestrian_rate``), fastest of ``repeats`` per
     simulation, beside the same without; pedestrians per scenario."""
@@ -183,16 +189,7 @@ def bench_pedestrians(rate: float, n_sims: int, repeats: int) -> str:
         cfg = SumoConfig(pedestrian_rate=r)
         for name in cfg.layouts:
             load_network(name, r > 0)
-        t_sim, scenarios = 0.0, []
-        for seed in range(n_sims):
-            best = float("inf")
-            for _ in range(repeats):
-                simulate.cache_clear()
-                t0 = time.process_time()
-                result = simulate(seed, cfg)
-                best = min(best, time.process_time() - t0)
-            t_sim += best
-            scenarios += [s for s in result.scenarios if isinstance(s, Scenario)]
+        t_sim, scenarios = fastest_simulations(cfg, n_sims, repeats)
         walking = [int((s.actor_types == ActorType.PEDESTRIAN).sum()) for s in scenarios]
         out[r] = (len(scenarios) / t_sim, np.mean(walking), np.mean(np.array(walking) > 0))
     (base, _, _), (rate_ped, per, share) = out[0.0], out[rate]
