@@ -172,6 +172,23 @@ def test_anchors_are_the_means_of_a_zero_head() -> None:
         make_policy(CONFIG).module(*(obs.get(key) for key in POLICY_IN_KEYS[:-2]))
 
 
+def test_mode_logits_read_each_modes_trajectory() -> None:
+    """With ``score_trajectories``, a mode's logit is a function of the state and its own mean: with the head
+    zeroed, modes with the same anchor get the same logit and the lane mode another (where the lane path
+    differs from constant velocity: not for the lane-less actor); without it all logits are equal."""
+    obs = observation(3, [0, 1, 2])
+    for scored in (True, False):
+        torch.manual_seed(0)
+        policy = make_policy(ModelConfig(**{**CONFIG.__dict__, "score_trajectories": scored}))
+        last = policy.module.head[-1]
+        torch.nn.init.zeros_(last.weight)
+        torch.nn.init.zeros_(last.bias)
+        logits = policy(obs.clone()).get(keys.LOGITS)  # [3, K=3]: modes (lane, cv, cv)
+        torch.testing.assert_close(logits[:, 1], logits[:, 2])
+        torch.testing.assert_close(logits[2, 0], logits[2, 1])  # no lane: the lane mode is constant velocity
+        assert ((logits[:2, 0] - logits[:2, 1]).abs() > 1e-6).all() == scored
+
+
 def test_lane_path_feature_changes_the_forecast_only_through_the_lane() -> None:
     """The lane-path encoder is an input: a different path changes the forecast of a lane actor; for the
     actor without a lane (validity False) the path's values are ignored."""
