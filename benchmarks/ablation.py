@@ -37,6 +37,7 @@ ROWS = (
     "reachable_reparam",
     "reinforce_reach",
     "reinforce_reach_route",
+    "reinforce_reach_route_paper",
 )
 ACTIONS = ("straight", "left", "right")
 METRICS = (("FLE %", "fle", 100.0), ("meanADE m", "mean_ade", 1.0), ("minADE m", "min_ade", 1.0),
