@@ -118,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
             data.grid,
             args.samples,
             cfg.data.batch_size,
+            seed=cfg.seed,  # the run's own evaluation seed: the figures the training run wrote, reproduced
             figures=args.figures,
             figure_dir=Path(run) / "figures",
             credit=credit,

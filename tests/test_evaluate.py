@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import torch
 
@@ -49,3 +50,19 @@ def test_a_run_is_loaded_and_evaluated_from_its_checkpoint(tiny_config, tmp_path
     assert (tmp_path / "forecasting.md").read_text().count(cfg.experiment) == 1
     assert cfg.experiment in capsys.readouterr().out
     assert math.isfinite(len(data.val_index))
+
+
+def test_evaluate_reproduces_the_training_runs_own_metrics(tiny_config, tmp_path) -> None:
+    """``rl-prior evaluate`` on a finished run samples with the run's seed: it rewrites ``metrics.json`` with the
+    values the training run computed (a seed-1 run is not re-scored with another seed's samples)."""
+    import json
+
+    cfg = tiny_config("optim.steps=1", "seed=1", "eval_samples=8", "eval_figures=0")
+    result = train(cfg)
+    assert main([cfg.run_dir, "--samples", "8", "--figures", "0", "--no-planning", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "forecasting.md").exists()
+    again = json.loads((Path(cfg.run_dir) / "metrics.json").read_text())
+    keys = [k for k, v in result.metrics.items() if isinstance(v, float) and math.isfinite(v)]
+    assert len(keys) > 10
+    for k in keys:
+        assert again[k] == result.metrics[k], k
