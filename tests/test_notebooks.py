@@ -21,8 +21,8 @@ FIGURES = {
 
 def check_trained_study(folder: Path) -> None:
     """The estimators on the trained model's held-out batch, at the notebook's own (small) parameters: the
-    unbiased leave-one-out options' variance falls with every step in S, leave-one-out beats no baseline
-    from S = 8 on, no unbiased option shows a bias beyond 4 standard errors, and the plain mean baseline's bias
+    unbiased leave-one-out options' variance falls with every step in S, leave-one-out has less than half the
+    variance of no baseline from S = 8 on, no unbiased option shows a bias beyond 4 standard errors, and the plain mean baseline's bias
     is within 4 of them of its -1/S."""
     results = json.loads((folder / "estimator_variance_trained.json").read_text())
     rows = {(r["option"], r["num_samples"]): r for r in results["rows"]}
@@ -34,9 +34,9 @@ def check_trained_study(folder: Path) -> None:
         for s in sizes:
             if s >= 8:
                 none = rows[f"{estimator}/none", s]["variance"]
-                # how much a baseline removes depends on the rewards' mean against their spread (a property of
-                # the data: 2x here on the default SUMO data at S = 8), so the claim is only that it removes some
-                assert rows[f"{estimator}/leave_one_out", s]["variance"] < none, (estimator, s)
+                # the reduction is the rewards' mean against their spread: measured 4.9-5.5x (trajectory) and
+                # 2.9-2.95x (waypoint) for S = 8..64 with the default model on this data; at least 2x is claimed
+                assert rows[f"{estimator}/leave_one_out", s]["variance"] < none / 2, (estimator, s)
     for (name, s), r in rows.items():
         if r["unbiased"]:
             assert abs(r["bias_z"]) < 4, (name, s, r["bias"], r["bias_se"])
