@@ -23,7 +23,7 @@ from rl_prior.data.scenario import Scenario
 from rl_prior.data.sumo import simulate
 from rl_prior.geometry import world_to_actor
 from rl_prior.planning import Obstacles, PlannerConfig, plan_scene, scene_from_scenario
-from rl_prior.planning.collision import collision_flags, collision_flags_reference
+from rl_prior.planning.collision import collision_flags, collision_flags_reference, flags_from_hits
 from rl_prior.planning.costs import cost_terms
 from rl_prior.planning.planner import make_scene_proposals
 
@@ -103,7 +103,7 @@ def main() -> None:
     t, c = time.perf_counter(), time.process_time()
     reference = collision_flags_reference(ego, boxes, obstacles.valid)
     ref_s, ref_cpu = time.perf_counter() - t, time.process_time() - c
-    flags = cost_terms(proposals, scene, obstacles)[1]
+    flags = flags_from_hits(cost_terms(proposals, scene, obstacles)[1], tuple(reference.shape))
     agree = float((flags == reference).double().mean())
     gen = torch.Generator().manual_seed(0)
     agree_random, pairs, hits = [], 0, 0

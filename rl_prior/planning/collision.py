@@ -61,6 +61,50 @@ def box_corners(boxes: Tensor) -> Tensor:
     return torch.stack([x, y], -1)
 
 
+def collision_hits(ego: Tensor, actors: Tensor, actors_valid: Tensor | None = None) -> tuple[Tensor, ...]:
+    """The overlapping (ego, actor) box pairs, sparse: index tensors ``(p, s, a, t)``, one entry a pair.
+
+    Args as ``collision_flags``; ``collision_flags`` is this, densified. The planner's cost reads the sparse
+    form: a few per cent of the pairs overlap, and reducing the dense ``[P, S, A, T]`` flags over t cost more
+    than finding them.
+    """
+    if ego.dim() != 3 or ego.shape[-1] != 5:
+        raise ValueError(f"collision_flags: ego must be [P, T, 5], got {list(ego.shape)}")
+    if actors.dim() != 4 or actors.shape[-1] != 5 or actors.shape[2] != ego.shape[1]:
+        raise ValueError(f"collision_flags: actors must be [S, A, T={ego.shape[1]}, 5], got {list(actors.shape)}")
+    P, T = ego.shape[:2]
+    S, A = actors.shape[:2]
+    found: list[tuple[Tensor, Tensor, int]] = []
+    if P > 0 and S * A > 0:
+        ego_f = _features(ego).transpose(0, 1)  # [T, P, 7]
+        act_f = _features(actors).permute(2, 0, 1, 3).reshape(T, S * A, 7)  # [T, S*A, 7]
+        # stage 1, per actor box: near the bounding rectangle of all the ego centres at that time
+        margin = ego_f[..., 6].amax(1, keepdim=True) + act_f[..., 6] + BROAD_PHASE_MARGIN_M  # [T, S*A]
+        lo, hi = ego_f[..., :2].amin(1, keepdim=True), ego_f[..., :2].amax(1, keepdim=True)  # [T, 1, 2]
+        gap = torch.maximum(lo - act_f[..., :2], act_f[..., :2] - hi).clamp_min(0.0)  # [T, S*A, 2]
+        candidate = (gap * gap).sum(-1) <= margin * margin
+        if actors_valid is not None:
+            candidate &= actors_valid.expand(S, A, T).permute(2, 0, 1).reshape(T, S * A)
+        for t in range(T):  # stage 2, per pair: the circles meet; then the exact test
+            j = torch.nonzero(candidate[t]).squeeze(-1)
+            if j.numel() == 0:
+                continue
+            a, e = act_f[t, j], ego_f[t]  # [J, 7], [P, 7]
+            dist = torch.cdist(e[:, :2], a[:, :2])  # [P, J]
+            p, k = torch.nonzero(dist <= e[:, 6, None] + a[None, :, 6] + BROAD_PHASE_MARGIN_M, as_tuple=True)
+            if p.numel() == 0:
+                continue
+            hit = _overlap(e[p], a[k])
+            found.append((p[hit], j[k[hit]], t))
+    if not found:
+        empty = torch.zeros(0, dtype=torch.long, device=ego.device)
+        return empty, empty, empty, empty
+    p = torch.cat([f[0] for f in found])
+    jj = torch.cat([f[1] for f in found])
+    t = torch.cat([torch.full_like(f[0], f[2]) for f in found])
+    return p, jj // A, jj % A, t
+
+
 def collision_flags(ego: Tensor, actors: Tensor, actors_valid: Tensor | None = None) -> Tensor:
     """Which ego boxes overlap which actor boxes, per time step.
 
@@ -72,36 +116,13 @@ def collision_flags(ego: Tensor, actors: Tensor, actors_valid: Tensor | None = N
     Returns:
         ``[P, S, A, T]`` bool, exactly ``boxes_overlap`` of every pair (module docstring).
     """
-    if ego.dim() != 3 or ego.shape[-1] != 5:
-        raise ValueError(f"collision_flags: ego must be [P, T, 5], got {list(ego.shape)}")
-    if actors.dim() != 4 or actors.shape[-1] != 5 or actors.shape[2] != ego.shape[1]:
-        raise ValueError(f"collision_flags: actors must be [S, A, T={ego.shape[1]}, 5], got {list(actors.shape)}")
-    P, T = ego.shape[:2]
-    S, A = actors.shape[:2]
-    out = torch.zeros(P, S, A, T, dtype=torch.bool, device=ego.device)
-    if P == 0 or S * A == 0:
-        return out
-    ego_f = _features(ego).transpose(0, 1)  # [T, P, 7]
-    act_f = _features(actors).permute(2, 0, 1, 3).reshape(T, S * A, 7)  # [T, S*A, 7]
-    # stage 1, per actor box: near the bounding rectangle of all the ego centres at that time
-    margin = ego_f[..., 6].amax(1, keepdim=True) + act_f[..., 6] + BROAD_PHASE_MARGIN_M  # [T, S*A]
-    lo, hi = ego_f[..., :2].amin(1, keepdim=True), ego_f[..., :2].amax(1, keepdim=True)  # [T, 1, 2]
-    gap = torch.maximum(lo - act_f[..., :2], act_f[..., :2] - hi).clamp_min(0.0)  # [T, S*A, 2]
-    candidate = (gap * gap).sum(-1) <= margin * margin
-    if actors_valid is not None:
-        candidate &= actors_valid.expand(S, A, T).permute(2, 0, 1).reshape(T, S * A)
-    for t in range(T):  # stage 2, per pair: the circles meet; then the exact test
-        j = torch.nonzero(candidate[t]).squeeze(-1)
-        if j.numel() == 0:
-            continue
-        a, e = act_f[t, j], ego_f[t]  # [J, 7], [P, 7]
-        dist = torch.cdist(e[:, :2], a[:, :2])  # [P, J]
-        p, k = torch.nonzero(dist <= e[:, 6, None] + a[None, :, 6] + BROAD_PHASE_MARGIN_M, as_tuple=True)
-        if p.numel() == 0:
-            continue
-        hit = _overlap(e[p], a[k])
-        p, jj = p[hit], j[k[hit]]
-        out[p, jj // A, jj % A, t] = True
+    return flags_from_hits(collision_hits(ego, actors, actors_valid), (ego.shape[0], *actors.shape[:2], ego.shape[1]))
+
+
+def flags_from_hits(hits: tuple[Tensor, ...], shape: tuple[int, int, int, int]) -> Tensor:
+    """The dense ``[P, S, A, T]`` bool flags of ``collision_hits``' index tensors."""
+    out = torch.zeros(shape, dtype=torch.bool, device=hits[0].device)
+    out[hits] = True
     return out
 
 

@@ -31,7 +31,7 @@ import torch
 from torch import Tensor
 
 from rl_prior.grid import RasterGrid, flat_pixel_index
-from rl_prior.planning.collision import collision_flags
+from rl_prior.planning.collision import collision_hits
 from rl_prior.planning.kinematics import jerk, lateral_acceleration
 from rl_prior.planning.proposals import Proposals
 from rl_prior.planning.scene import Obstacles, PlanningScene
@@ -71,10 +71,13 @@ class CostWeights:
         return torch.tensor([values[t] for t in COST_TERMS], dtype=torch.float64)
 
 
-def collision_cost(flags: Tensor, counted: Tensor) -> Tensor:
-    """Expected actors hit ``[P]`` from ``collision_flags [P, S, A, T]``, over the actors ``counted [A]``
-    (module docstring)."""
-    hit = flags.view(torch.uint8)[..., 1:].amax(-1)  # [P, S, A]: any t >= 1 (a byte max beats a bool any)
+def collision_cost(hits: tuple[Tensor, ...], num_proposals: int, num_samples: int, counted: Tensor) -> Tensor:
+    """Expected actors hit ``[P]`` from ``collision_hits`` ``(p, s, a, t)`` of ``num_proposals`` proposals x
+    ``num_samples`` samples, over the actors ``counted [A]`` (module docstring): a pair counts from t >= 1."""
+    p, s, a, t = hits
+    later = t >= 1
+    hit = torch.zeros(num_proposals, num_samples, counted.shape[0], dtype=torch.uint8, device=counted.device)
+    hit[p[later], s[later], a[later]] = 1  # [P, S, A]: any t >= 1
     return hit.to(torch.float32).mean(1).to(torch.float64) @ counted.to(torch.float64)
 
 
@@ -109,13 +112,15 @@ def map_costs(proposals: Proposals, scene: PlanningScene) -> tuple[Tensor, ...]:
 
 
 def cost_terms(proposals: Proposals, scene: PlanningScene, obstacles: Obstacles) -> tuple[Tensor, Tensor]:
-    """``(terms [P, len(COST_TERMS)], collision_flags [P, S, A, T])`` of every proposal (module docstring)."""
+    """``(terms [P, len(COST_TERMS)], collision_hits)`` of every proposal (module docstring); the hits are
+    ``collision_hits``' sparse ``(p, s, a, t)`` (``flags_from_hits`` densifies them)."""
     ego = proposals.boxes(*scene.sdv_size).to(torch.float32)
-    flags = collision_flags(ego, obstacles.boxes.to(torch.float32), obstacles.valid)
+    hits = collision_hits(ego, obstacles.boxes.to(torch.float32), obstacles.valid)
+    P, S = ego.shape[0], obstacles.boxes.shape[0]
     drivable, wrong, lane, solid, red = map_costs(proposals, scene)
     terms = torch.stack(
         [
-            collision_cost(flags, ~obstacles.follower),
+            collision_cost(hits, P, S, ~obstacles.follower),
             -(proposals.s[:, -1] - proposals.s[:, 0]),
             lateral_acceleration(proposals.xy, scene.dt).abs().mean(-1),
             jerk(proposals.xy, scene.dt).mean(-1),
@@ -128,4 +133,4 @@ def cost_terms(proposals: Proposals, scene: PlanningScene, obstacles: Obstacles)
         ],
         -1,
     )
-    return terms, flags
+    return terms, hits

@@ -163,7 +163,6 @@ def evaluate_planning(
         totals.add_scene(metrics)
         result.per_scene[key] = metrics
         if key in records:
-            plan.flags = plan.flags[..., :0]  # [P, S, A, T] is large and no figure needs it
             result.records[key] = SceneRecord(scene, obstacles, plan, metrics)
     result.metrics = totals.compute()
     return result

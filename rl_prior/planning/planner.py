@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
+from rl_prior.planning.collision import flags_from_hits
 from rl_prior.planning.costs import COST_TERMS, CostWeights, cost_terms
 from rl_prior.planning.proposals import ProposalConfig, Proposals, make_proposals
 from rl_prior.planning.scene import Obstacles, PlanningScene
@@ -27,13 +28,19 @@ class PlannerConfig:
 @dataclass
 class Plan:
     """``proposals`` (``P``), ``terms [P, len(COST_TERMS)]``, ``total [P]``, ``chosen`` (index), and the
-    collision flags ``[P, S, A, T]`` against the obstacles the planner saw."""
+    overlapping box pairs against the obstacles the planner saw (``collision_hits``' ``(p, s, a, t)``; the
+    dense ``[P, S, A, T]`` flags are ``flags()``)."""
 
     proposals: Proposals
     terms: Tensor
     total: Tensor
     chosen: int
-    flags: Tensor
+    hits: tuple[Tensor, ...]
+    shape: tuple[int, int, int, int]  # (P, S, A, T) of the flags
+
+    def flags(self) -> Tensor:
+        """The collision flags ``[P, S, A, T]`` (``collision_flags``)."""
+        return flags_from_hits(self.hits, self.shape)
 
     @property
     def xy(self) -> Tensor:
@@ -56,8 +63,9 @@ def plan_scene(scene: PlanningScene, obstacles: Obstacles, config: PlannerConfig
     """The lowest expected-cost proposal of ``scene`` against ``obstacles`` (ties: the first in grid order)."""
     config = config or PlannerConfig()
     proposals = make_scene_proposals(scene, config.proposals)
-    terms, flags = cost_terms(proposals, scene, obstacles)
+    terms, hits = cost_terms(proposals, scene, obstacles)
     total = terms @ config.weights.vector()
     if not torch.isfinite(total).all():
         raise ValueError(f"planner: non-finite proposal costs in scene {scene.scenario_id}@{scene.time_index}")
-    return Plan(proposals, terms, total, int(total.argmin()), flags)
+    shape = (proposals.xy.shape[0], *obstacles.boxes.shape[:3])
+    return Plan(proposals, terms, total, int(total.argmin()), hits, shape)

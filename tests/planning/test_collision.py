@@ -85,3 +85,29 @@ def test_invalid_actors_collide_with_nothing() -> None:
 def test_bad_shapes_are_named() -> None:
     with pytest.raises(ValueError, match="actors must be"):
         collision_flags(torch.zeros(2, 3, 5), torch.zeros(1, 1, 4, 5))
+
+
+def test_collision_cost_from_the_sparse_hits_is_the_dense_expectation() -> None:
+    """The planner's collision cost reads ``collision_hits``' pairs; it equals the expectation over samples of
+    the counted actors hit at any t >= 1, computed from the dense flags (a pair at t = 0 only does not count)."""
+    from rl_prior.planning.collision import collision_hits, flags_from_hits
+    from rl_prior.planning.costs import collision_cost
+
+    gen = torch.Generator().manual_seed(3)
+    P, S, A, T = 30, 6, 9, 11
+    ego = torch.zeros(P, T, 5)
+    ego[..., 0] = torch.rand(P, 1, generator=gen) * 4 + torch.arange(T) * 3
+    ego[..., 1] = torch.randn(P, 1, generator=gen) * 2
+    ego[..., 3], ego[..., 4] = 4.5, 2.0
+    act = torch.zeros(S, A, T, 5)
+    act[..., 0] = torch.rand(1, A, 1, generator=gen) * 35 + torch.randn(S, A, T, generator=gen)
+    act[..., 1] = torch.randn(1, A, 1, generator=gen) * 4
+    act[..., 2] = torch.rand(S, A, T, generator=gen) * 6.3
+    act[..., 3], act[..., 4] = 4.0, 1.8
+    counted = torch.rand(A, generator=gen) > 0.3
+    hits = collision_hits(ego, act)
+    flags = flags_from_hits(hits, (P, S, A, T))
+    assert torch.equal(flags, collision_flags(ego, act))
+    expected = flags[..., 1:].any(-1).double().mean(1) @ counted.double()
+    assert flags[..., 0].any() and expected.sum() > 0  # pairs at t = 0 exist and must not count
+    torch.testing.assert_close(collision_cost(hits, P, S, counted), expected)
