@@ -10,7 +10,8 @@ constant-velocity and lane-following baselines on the same actors; it is printed
 ``<out>/ablation.md|.csv``.
 
 Run (repo root): ``python benchmarks/ablation.py`` (every row, seed 0), ``python benchmarks/ablation.py --rows
-mtp_only reinforce_reach_route --seeds 0 1 2``; ``--table`` only prints what the runs under ``--out`` hold.
+mtp_only reinforce_reach_route --seeds 0 1 2``; ``--table`` only prints what the runs under ``--out`` hold;
+``--relative mtp_only`` adds each row's change against that row (the prior's form candidates).
 Planning columns (Tables 2/4): ``rl-prior evaluate <out>/<row>/seed<S> ...`` on the same runs.
 """
 
@@ -102,6 +103,29 @@ def table(out: Path) -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
+def relative_table(out: Path, reference: str) -> list[str]:
+    """Markdown lines: per row, the change of FLE, meanADE and minADE against row ``reference`` (means over
+    seeds, per action, %), and the point forecast's ADE (m)."""
+    means = {}
+    for row_dir in sorted(p for p in out.iterdir() if p.is_dir()):
+        runs = [json.loads(p.read_text()) for p in sorted(row_dir.glob("seed*/metrics.json"))]
+        if runs:
+            means[row_dir.name] = (len(runs), {k: statistics.mean(r[k] for r in runs) for k in runs[0]
+                                               if all(isinstance(r.get(k), float) for r in runs)})  # fmt: skip
+    if reference not in means:
+        raise SystemExit(f"--relative {reference}: no runs of that row under {out}")
+    base = means[reference][1]
+    lines = [f"| row (seeds) | FLE vs {reference} | meanADE | minADE | pointADE m |", "| --- | --- | --- | --- | --- |"]
+    for name, (n, m) in means.items():
+        if name == reference:
+            continue
+        cells = [" / ".join(f"{100 * (m[f'{key}/{a}'] / base[f'{key}/{a}'] - 1):+.0f}" for a in ACTIONS) + " %"
+                 for key in ("fle", "mean_ade", "min_ade")]  # fmt: skip
+        cells.append(" / ".join(f"{m[f'point_ade/{a}']:.2f}" for a in ACTIONS))
+        lines.append(f"| {name} ({n}) | " + " | ".join(cells) + " |")
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rows", nargs="*", default=list(ROWS), help="experiments (configs/experiment)")
@@ -109,6 +133,7 @@ def main() -> None:
     parser.add_argument("--seeds", nargs="*", type=int, default=[0])
     parser.add_argument("--out", default="runs/ablation")
     parser.add_argument("--table", action="store_true", help="only print the table of the runs under --out")
+    parser.add_argument("--relative", metavar="ROW", help="also print every row's change against ROW (%%)")
     parser.add_argument("overrides", nargs="*", help="training overrides for every row (e.g. optim.steps=600)")
     args = parser.parse_args()
     out = Path(args.out)
@@ -126,6 +151,8 @@ def main() -> None:
     with open(out / "ablation.csv", "w", newline="") as f:
         csv.writer(f).writerows([header, *rows])
     print(f"wrote {out / 'ablation.md'} and {out / 'ablation.csv'}")
+    if args.relative:
+        print("\n" + "\n".join(relative_table(out, args.relative)))
 
 
 if __name__ == "__main__":

@@ -125,7 +125,9 @@ def main(argv: list[str] | None = None) -> int:
         )
         if planning is not None:
             rows[name].update(planning.add_run(run, name, policy, cfg, data))
-        (Path(run) / "metrics.json").write_text(json.dumps(rows[name], indent=1))
+        path = Path(run) / "metrics.json"  # updated, not replaced: what the run or a benchmark added stays
+        saved = json.loads(path.read_text()) if path.exists() else {}
+        path.write_text(json.dumps({**saved, **rows[name]}, indent=1, default=str))
         if not baselines:  # on the first run's held-out split, planned like the runs
             baselines = evaluate_baselines(data.samples, data.val_index, data.grid)
             forecasters = dict(BASELINES)

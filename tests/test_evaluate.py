@@ -54,11 +54,14 @@ def test_a_run_is_loaded_and_evaluated_from_its_checkpoint(tiny_config, tmp_path
 
 def test_evaluate_reproduces_the_training_runs_own_metrics(tiny_config, tmp_path) -> None:
     """``rl-prior evaluate`` on a finished run samples with the run's seed: it rewrites ``metrics.json`` with the
-    values the training run computed (a seed-1 run is not re-scored with another seed's samples)."""
+    values the training run computed (a seed-1 run is not re-scored with another seed's samples), and keeps the
+    keys it does not compute."""
     import json
 
     cfg = tiny_config("optim.steps=1", "seed=1", "eval_samples=8", "eval_figures=0")
     result = train(cfg)
+    path = Path(cfg.run_dir) / "metrics.json"
+    path.write_text(json.dumps({**json.loads(path.read_text()), "added_by_a_benchmark": 1}))
     assert main([cfg.run_dir, "--samples", "8", "--figures", "0", "--no-planning", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "forecasting.md").exists()
     again = json.loads((Path(cfg.run_dir) / "metrics.json").read_text())
@@ -66,3 +69,4 @@ def test_evaluate_reproduces_the_training_runs_own_metrics(tiny_config, tmp_path
     assert len(keys) > 10
     for k in keys:
         assert again[k] == result.metrics[k], k
+    assert again["added_by_a_benchmark"] == 1

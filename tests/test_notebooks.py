@@ -22,8 +22,8 @@ FIGURES = {
 def check_trained_study(folder: Path) -> None:
     """The estimators on the trained model's held-out batch, at the notebook's own (small) parameters: the
     unbiased leave-one-out options' variance falls with every step in S, leave-one-out has less than half the
-    variance of no baseline from S = 8 on, no unbiased option shows a bias beyond 4 standard errors, and the plain mean baseline's bias
-    is within 4 of them of its -1/S."""
+    variance of no baseline from S = 8 on, no unbiased option shows a bias beyond 4 standard errors, and the
+    plain mean baseline's bias is within 4 of them of its -1/S."""
     results = json.loads((folder / "estimator_variance_trained.json").read_text())
     rows = {(r["option"], r["num_samples"]): r for r in results["rows"]}
     sizes = results["parameters"]["sample_sizes"]
