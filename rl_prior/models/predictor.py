@@ -156,11 +156,11 @@ class ModeScorer(nn.Module):
     """Each mode's logit from the actor's state and that mode's own mean trajectory: ``s_k = f(h, mu^k)``.
 
     The head's logits alone read only ``h``, one vector for all K modes, and have to learn which output slot
-    holds which kind of trajectory; on the anchored modes they learnt the slots' marginal frequencies and put
-    the most likely mode on constant velocity for every actor (issue 11: the point forecast equal to the
-    constant-velocity ADE). Scoring the trajectory itself, as MultiPath scores its anchors and TNT its
-    candidate trajectories, lets the logit compare a mode's speed and turn with the context. The means enter
-    detached, in units of ``LANE_PATH_SCALE``: the cross-entropy ranks the modes; it does not move them.
+    holds which kind of trajectory. Scoring the trajectory itself, as MultiPath scores its anchors and TNT its
+    candidate trajectories, lets the logit compare a mode's speed and turn with the context. Measured at 300
+    steps (BENCHMARKS, issue 11), it brings the left turners' point forecast from 9.20 to 6.58 m and leaves
+    straight traffic at the constant-velocity guess. The means enter detached, in units of
+    ``LANE_PATH_SCALE``: the cross-entropy ranks the modes; it does not move them.
     """
 
     def __init__(self, width: int, num_waypoints: int) -> None:
