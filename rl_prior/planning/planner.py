@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-from rl_prior.planning.collision import flags_from_hits
 from rl_prior.planning.costs import COST_TERMS, CostWeights, cost_terms
 from rl_prior.planning.proposals import ProposalConfig, Proposals, make_proposals
 from rl_prior.planning.scene import Obstacles, PlanningScene
@@ -28,19 +27,14 @@ class PlannerConfig:
 @dataclass
 class Plan:
     """``proposals`` (``P``), ``terms [P, len(COST_TERMS)]``, ``total [P]``, ``chosen`` (index), and the
-    overlapping box pairs against the obstacles the planner saw (``collision_hits``' ``(p, s, a, t)``; the
-    dense ``[P, S, A, T]`` flags are ``flags()``)."""
+    overlapping box pairs against the obstacles the planner saw (``collision_hits``' ``(p, s, a, t)``;
+    ``flags_from_hits`` makes the dense ``[P, S, A, T]`` flags)."""
 
     proposals: Proposals
     terms: Tensor
     total: Tensor
     chosen: int
     hits: tuple[Tensor, ...]
-    shape: tuple[int, int, int, int]  # (P, S, A, T) of the flags
-
-    def flags(self) -> Tensor:
-        """The collision flags ``[P, S, A, T]`` (``collision_flags``)."""
-        return flags_from_hits(self.hits, self.shape)
 
     @property
     def xy(self) -> Tensor:
@@ -67,5 +61,4 @@ def plan_scene(scene: PlanningScene, obstacles: Obstacles, config: PlannerConfig
     total = terms @ config.weights.vector()
     if not torch.isfinite(total).all():
         raise ValueError(f"planner: non-finite proposal costs in scene {scene.scenario_id}@{scene.time_index}")
-    shape = (proposals.xy.shape[0], *obstacles.boxes.shape[:3])
-    return Plan(proposals, terms, total, int(total.argmin()), hits, shape)
+    return Plan(proposals, terms, total, int(total.argmin()), hits)

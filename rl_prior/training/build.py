@@ -41,7 +41,11 @@ def model_config(cfg: TrainConfig, example: TensorDictBase) -> ModelConfig:
         num_features=history.shape[-1],
         history_steps=history.shape[-2],
         raster_channels=example.get(keys.RASTER).shape[-3],
-        lane_path_points=example.get(keys.LANE_PATH).shape[-2] if keys.LANE_PATH in example.keys(True) else 32,
+        lane_path_points=(
+            example.get(keys.LANE_PATH).shape[-2]
+            if keys.LANE_PATH in example.keys(True)
+            else cfg.model.lane_path_points
+        ),
         waypoint_dt=sample_config(cfg).waypoint_dt,
         reconstruction=cfg.objective.prior == "reconstruction",
     )
