@@ -9,7 +9,12 @@ axis among their four edge normals separates their projections (the separating-a
 
 (``u`` along the heading, ``v`` to the left). Touching boxes count as overlapping (no strict separation),
 as shapely's ``intersects`` does. ``collision_flags`` runs the exact test only on the pairs whose bounding
-circles (radius half the diagonal) meet, found with one batched distance matrix per time step.
+circles (radius half the diagonal) meet, found with one matrix product per time step: with ``r_j`` the
+largest ego radius plus actor box ``j``'s (plus a margin; all proposals share the SDV's size),
+
+    |e_p - a_j|^2 <= r_j^2   <=>   [2 e_p, -|e_p|^2] . [a_j, 1] >= |a_j|^2 - r_j^2
+
+is one ``[P, 3] @ [3, J]`` product compared with a row: no ``[P, J]`` sums, no square roots.
 """
 
 from __future__ import annotations
@@ -74,35 +79,38 @@ def collision_hits(ego: Tensor, actors: Tensor, actors_valid: Tensor | None = No
         raise ValueError(f"collision_flags: actors must be [S, A, T={ego.shape[1]}, 5], got {list(actors.shape)}")
     P, T = ego.shape[:2]
     S, A = actors.shape[:2]
-    found: list[tuple[Tensor, Tensor, int]] = []
-    if P > 0 and S * A > 0:
-        ego_f = _features(ego).transpose(0, 1)  # [T, P, 7]
-        act_f = _features(actors).permute(2, 0, 1, 3).reshape(T, S * A, 7)  # [T, S*A, 7]
-        # stage 1, per actor box: near the bounding rectangle of all the ego centres at that time
-        margin = ego_f[..., 6].amax(1, keepdim=True) + act_f[..., 6] + BROAD_PHASE_MARGIN_M  # [T, S*A]
-        lo, hi = ego_f[..., :2].amin(1, keepdim=True), ego_f[..., :2].amax(1, keepdim=True)  # [T, 1, 2]
-        gap = torch.maximum(lo - act_f[..., :2], act_f[..., :2] - hi).clamp_min(0.0)  # [T, S*A, 2]
-        candidate = (gap * gap).sum(-1) <= margin * margin
-        if actors_valid is not None:
-            candidate &= actors_valid.expand(S, A, T).permute(2, 0, 1).reshape(T, S * A)
-        for t in range(T):  # stage 2, per pair: the circles meet; then the exact test
-            j = torch.nonzero(candidate[t]).squeeze(-1)
-            if j.numel() == 0:
-                continue
-            a, e = act_f[t, j], ego_f[t]  # [J, 7], [P, 7]
-            dist = torch.cdist(e[:, :2], a[:, :2])  # [P, J]
-            p, k = torch.nonzero(dist <= e[:, 6, None] + a[None, :, 6] + BROAD_PHASE_MARGIN_M, as_tuple=True)
-            if p.numel() == 0:
-                continue
-            hit = _overlap(e[p], a[k])
-            found.append((p[hit], j[k[hit]], t))
-    if not found:
-        empty = torch.zeros(0, dtype=torch.long, device=ego.device)
+    empty = torch.zeros(0, dtype=torch.long, device=ego.device)
+    if P == 0 or S * A == 0:
         return empty, empty, empty, empty
-    p = torch.cat([f[0] for f in found])
-    jj = torch.cat([f[1] for f in found])
-    t = torch.cat([torch.full_like(f[0], f[2]) for f in found])
-    return p, jj // A, jj % A, t
+    ego_f = _features(ego).transpose(0, 1)  # [T, P, 7]
+    act_f = _features(actors).permute(2, 0, 1, 3).reshape(T, S * A, 7)  # [T, S*A, 7]
+    # stage 1, per actor box: near the bounding rectangle of all the ego centres at that time
+    margin = ego_f[..., 6].amax(1, keepdim=True) + act_f[..., 6] + BROAD_PHASE_MARGIN_M  # [T, S*A]
+    lo, hi = ego_f[..., :2].amin(1, keepdim=True), ego_f[..., :2].amax(1, keepdim=True)  # [T, 1, 2]
+    gap = torch.maximum(lo - act_f[..., :2], act_f[..., :2] - hi).clamp_min(0.0)  # [T, S*A, 2]
+    candidate = (gap * gap).sum(-1) <= margin * margin
+    if actors_valid is not None:
+        candidate &= actors_valid.expand(S, A, T).permute(2, 0, 1).reshape(T, S * A)
+    # stage 2, per pair and time: the circles meet (module docstring), collected as flat (t, p) / (t, j) rows
+    xy = ego_f[..., :2]
+    ego_aug = torch.cat([2 * xy, -(xy * xy).sum(-1, keepdim=True)], -1)  # [T, P, 3]
+    ego_rows, act_rows = [], []
+    for t in range(T):
+        j = torch.nonzero(candidate[t]).squeeze(-1)
+        if j.numel() == 0:
+            continue
+        a, r = act_f[t, j, :2], margin[t, j]  # [J, 2], [J]
+        bound = (a * a).sum(-1) - r * r  # [J]
+        p, k = torch.nonzero(ego_aug[t] @ torch.cat([a, torch.ones_like(r)[:, None]], -1).T >= bound, as_tuple=True)
+        ego_rows.append(t * P + p)
+        act_rows.append(t * S * A + j[k])
+    if not ego_rows:
+        return empty, empty, empty, empty
+    # stage 3, once over all times (one batched call, not one per time): the exact test
+    e, j = torch.cat(ego_rows), torch.cat(act_rows)
+    hit = _overlap(ego_f.reshape(-1, 7).index_select(0, e), act_f.reshape(-1, 7).index_select(0, j))
+    e, j = e[hit], j[hit] % (S * A)
+    return e % P, j // A, j % A, e // P
 
 
 def collision_flags(ego: Tensor, actors: Tensor, actors_valid: Tensor | None = None) -> Tensor:
