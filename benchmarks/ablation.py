@@ -1,16 +1,19 @@
 """The paper's ablation (Tables 3/4) on the default data: one training run per row and seed, then the table.
 
 Each row is ``configs/experiment/<row>.yaml`` (or a named variant: ``--variant name=override,override``, e.g. a
-candidate form of the prior) trained with the same data and budget and evaluated on the same held-out split
+candidate form of the prior) trained with the same data and budget (``--steps``, default ``EVIDENCE_STEPS``:
+shorter runs leave the forecasters short of their plateau, BENCHMARKS.md) and evaluated on the same held-out split
 (the default SUMO data's held-out half) with 50 smooth samples per actor. Runs go to ``<out>/<row>/seed<S>``;
 a finished run (its ``metrics.json``) is read back, an interrupted one resumes from its checkpoint, so the
-script can be stopped and started again. The table gives, per row, the mean +- std over its seeds of FLE,
+script can be stopped and started again. The table gives, per row, the training steps and the mean +- std over
+its seeds of FLE,
 meanADE, minADE and the point forecast's ADE per action, the per-action actor counts, and the
 constant-velocity and lane-following baselines on the same actors; it is printed and written to
 ``<out>/ablation.md|.csv``.
 
 Run (repo root): ``python benchmarks/ablation.py`` (every row, seed 0), ``python benchmarks/ablation.py --rows
-mtp_only reinforce_reach_route --seeds 0 1 2``; ``--table`` only prints what the runs under ``--out`` hold;
+mtp_only reinforce_reach_route --seeds 0 1 2 -- threads=1 data.workers=1`` (one core per run: two such commands
+side by side on a 2-core machine; about 16 min per run); ``--table`` only prints what the runs under ``--out`` hold;
 ``--relative mtp_only`` adds each row's change against that row (the prior's form candidates).
 Planning columns (Tables 2/4): ``rl-prior evaluate <out>/<row>/seed<S> ...`` on the same runs.
 """
@@ -41,6 +44,9 @@ ROWS = (
     "reinforce_reach_route_paper",
 )
 ACTIONS = ("straight", "left", "right")
+EVIDENCE_STEPS = 4000
+"""The ablation's default budget: mtp_only's held-out errors fall until about here (BENCHMARKS.md, the plateau
+figures); at 300 steps (the main job's budget) the rows are ranked on underfit models."""
 METRICS = (("FLE %", "fle", 100.0), ("meanADE m", "mean_ade", 1.0), ("minADE m", "min_ade", 1.0),
            ("pointADE m", "point_ade", 1.0))  # fmt: skip
 
@@ -67,6 +73,7 @@ def run_one(out: Path, row: str, overrides: list[str], seed: int, extra: list[st
     metrics = dict(result.metrics)
     metrics["baselines"] = result.baselines
     metrics["train_s"] = time.perf_counter() - t0
+    metrics["steps"] = result.steps
     metrics_path.write_text(json.dumps(metrics, indent=1, default=str))
     print(f"{row} seed {seed}: done in {metrics['train_s']:.0f} s", flush=True)
     return metrics
@@ -82,20 +89,22 @@ def cell(values: list[float]) -> str:
 
 def table(out: Path) -> tuple[list[str], list[list[str]]]:
     """Header and rows: every ``<out>/<row>/seed*/metrics.json``, then the baselines of the first run."""
-    header = ["model", "seeds"] + [f"{m} {a}" for m, _, _ in METRICS for a in ACTIONS] + [f"n {a}" for a in ACTIONS]
+    header = (
+        ["model", "seeds", "steps"] + [f"{m} {a}" for m, _, _ in METRICS for a in ACTIONS] + [f"n {a}" for a in ACTIONS]
+    )
     rows, baselines = [], None
     for row_dir in sorted(p for p in out.iterdir() if p.is_dir()):
         runs = [json.loads(p.read_text()) for p in sorted(row_dir.glob("seed*/metrics.json"))]
         if not runs:
             continue
-        line = [row_dir.name, str(len(runs))]
+        line = [row_dir.name, str(len(runs)), "/".join(sorted({str(r.get("steps", "?")) for r in runs}))]
         for _, key, scale in METRICS:
             line += [cell([r[f"{key}/{a}"] * scale for r in runs if f"{key}/{a}" in r]) for a in ACTIONS]
         line += ["/".join(str(r.get(f"count/mean_ade/{a}", 0)) for r in runs) for a in ACTIONS]
         rows.append(line)
         baselines = baselines or runs[0].get("baselines")
     for name, b in (baselines or {}).items():
-        line = [name, "-"]
+        line = [name, "-", "-"]
         for _, key, scale in METRICS:
             line += [cell([b[f"{key}/{a}"] * scale] if f"{key}/{a}" in b else []) for a in ACTIONS]
         line += [str(b.get(f"count/mean_ade/{a}", 0)) for a in ACTIONS]
@@ -132,16 +141,17 @@ def main() -> None:
     parser.add_argument("--variant", action="append", type=parse_variant, default=[], help="name=overrides")
     parser.add_argument("--seeds", nargs="*", type=int, default=[0])
     parser.add_argument("--out", default="runs/ablation")
+    parser.add_argument("--steps", type=int, default=EVIDENCE_STEPS, help="training steps of every run")
     parser.add_argument("--table", action="store_true", help="only print the table of the runs under --out")
     parser.add_argument("--relative", metavar="ROW", help="also print every row's change against ROW (%%)")
-    parser.add_argument("overrides", nargs="*", help="training overrides for every row (e.g. optim.steps=600)")
+    parser.add_argument("overrides", nargs="*", help="training overrides for every row (e.g. threads=1)")
     args = parser.parse_args()
     out = Path(args.out)
     if not args.table:
         plan = [(row, [f"experiment={row}"]) for row in args.rows] + list(args.variant)
         for seed in args.seeds:  # seed-major: a stopped script has every row at the first seeds
             for row, overrides in plan:
-                run_one(out, row, overrides, seed, args.overrides)
+                run_one(out, row, overrides, seed, [f"optim.steps={args.steps}", *args.overrides])
     header, rows = table(out)
     lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
