@@ -6,12 +6,13 @@
 # leave-one-out baseline (unbiased; see README, estimator table).
 # Changed from the paper by measured ablation (BENCHMARKS.md, issue 11): the prior's gradient does not reach
 # the mode logits (prior_logit_weight 0: the prior shapes the modes' means and covariances, the MTP loss alone
-# weights them) and gamma = 2 (the paper's 0.1 with that form barely moves FLE). The paper's literal form is
+# weights them) and gamma = 1 (the paper's 0.1 with that form barely moves FLE; chosen at the evidence budget of
+# 4000 steps, where gamma = 2 overshoots: FLE -87 % but straight minADE +9 %). The paper's literal form is
 # experiment=reinforce_reach_route_paper.
 experiment: reinforce_reach_route
 objective:
   prior: reinforce
-  gamma: 2.0
+  gamma: 1.0
   prior_logit_weight: 0.0
   reward:
     route_weight: 1.0
