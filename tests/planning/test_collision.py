@@ -37,6 +37,23 @@ def test_closed_form_pairs(other: torch.Tensor, expected: bool) -> None:
     assert bool(flags.squeeze()) is expected
 
 
+@pytest.mark.parametrize("origin", [(0.0, 0.0), (250.0, -180.0)])
+@pytest.mark.parametrize(("inset", "expected"), [(0.002, True), (-0.002, False)])
+def test_corner_to_corner_pairs_at_the_broad_phase_limit(
+    origin: tuple[float, float], inset: float, expected: bool
+) -> None:
+    """Two 4 x 2 m boxes meeting corner to corner along their diagonal: the centres are exactly the sum of the
+    bounding-circle radii apart, where the matrix-product circle test is tightest; 2 mm of overlap or gap must
+    still be decided right in float32, at the origin and 300 m from it."""
+    x0, y0 = origin
+    a = box(x0, y0, 0.0)
+    b = box(x0 + 4.0 - inset, y0 + 2.0 - inset, 0.0)
+    assert bool(boxes_overlap(a, b)) is expected
+    ego = torch.stack([box(x0 - 30.0, y0, 0.0), a])[:, None].float()  # [P = 2, T = 1, 5]
+    flags = collision_flags(ego, b[None, None, None].float())
+    assert flags.squeeze().tolist() == [False, expected]
+
+
 def test_only_the_other_boxes_axes_separate() -> None:
     """A thin diagonal bar beside a square's corner: the square's own axes overlap, only the bar's separate
     (a test on one box's axes alone would call it a collision)."""
