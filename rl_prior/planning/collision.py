@@ -91,19 +91,24 @@ def collision_hits(ego: Tensor, actors: Tensor, actors_valid: Tensor | None = No
     candidate = (gap * gap).sum(-1) <= margin * margin
     if actors_valid is not None:
         candidate &= actors_valid.expand(S, A, T).permute(2, 0, 1).reshape(T, S * A)
-    # stage 2, per pair and time: the circles meet (module docstring), collected as flat (t, p) / (t, j) rows
+    # stage 2, per pair and time: the circles meet (module docstring), collected as flat (t, p) / (t, j) rows;
+    # the candidates of all times are gathered at once and cut per time (one product per time is left)
+    t_of, j = torch.nonzero(candidate, as_tuple=True)  # sorted by t
+    if j.numel() == 0:
+        return empty, empty, empty, empty
+    a, r = act_f[t_of, j, :2], margin[t_of, j]  # [K, 2], [K]
+    act_aug = torch.cat([a, torch.ones_like(r)[:, None]], -1).T  # [3, K]
+    bound = (a * a).sum(-1) - r * r  # [K]
     xy = ego_f[..., :2]
     ego_aug = torch.cat([2 * xy, -(xy * xy).sum(-1, keepdim=True)], -1)  # [T, P, 3]
+    ends = torch.bincount(t_of, minlength=T).cumsum(0).tolist()
     ego_rows, act_rows = [], []
-    for t in range(T):
-        j = torch.nonzero(candidate[t]).squeeze(-1)
-        if j.numel() == 0:
+    for t, (lo_k, hi_k) in enumerate(zip([0, *ends[:-1]], ends, strict=True)):
+        if hi_k == lo_k:
             continue
-        a, r = act_f[t, j, :2], margin[t, j]  # [J, 2], [J]
-        bound = (a * a).sum(-1) - r * r  # [J]
-        p, k = torch.nonzero(ego_aug[t] @ torch.cat([a, torch.ones_like(r)[:, None]], -1).T >= bound, as_tuple=True)
+        p, k = torch.nonzero(ego_aug[t] @ act_aug[:, lo_k:hi_k] >= bound[lo_k:hi_k], as_tuple=True)
         ego_rows.append(t * P + p)
-        act_rows.append(t * S * A + j[k])
+        act_rows.append(t * S * A + j[lo_k + k])
     if not ego_rows:
         return empty, empty, empty, empty
     # stage 3, once over all times (one batched call, not one per time): the exact test
