@@ -1,20 +1,19 @@
 """The paper's ablation (Tables 3/4) on the default data: one training run per row and seed, then the table.
 
 Each row is ``configs/experiment/<row>.yaml`` (or a named variant: ``--variant name=override,override``, e.g. a
-candidate form of the prior) trained with the same data and budget (``--steps``, default ``EVIDENCE_STEPS``:
-shorter runs leave the forecasters short of their plateau, BENCHMARKS.md) and evaluated on the same held-out split
-(the default SUMO data's held-out half) with 50 smooth samples per actor. Runs go to ``<out>/<row>/seed<S>``;
-a finished run (its ``metrics.json``) is read back, an interrupted one resumes from its checkpoint, so the
-script can be stopped and started again. The table gives, per row, the training steps and the mean +- std over
-its seeds of FLE,
-meanADE, minADE and the point forecast's ADE per action, the per-action actor counts, and the
-constant-velocity and lane-following baselines on the same actors; it is printed and written to
-``<out>/ablation.md|.csv``.
+candidate form of the prior) trained with the same data and budget (``--steps``, default ``EVIDENCE_STEPS``)
+and evaluated on the same held-out split (the default SUMO data's held-out half) with 50 smooth samples per
+actor. Runs go to ``<out>/<row>/seed<S>``; a finished run (its ``metrics.json``) is read back, an interrupted one
+resumes from its checkpoint, so the script can be stopped and started again. The table gives, per row, the
+training steps and the mean +- std over its seeds of FLE, meanADE, minADE and the point forecast's ADE per
+action, the per-action actor counts, and the constant-velocity and lane-following baselines on the same actors;
+it is printed and written to ``<out>/ablation.md|.csv``.
 
 Run (repo root): ``python benchmarks/ablation.py`` (every row, seed 0), ``python benchmarks/ablation.py --rows
 mtp_only reinforce_reach_route --seeds 0 1 2 -- threads=1 data.workers=1`` (one core per run: two such commands
-side by side on a 2-core machine; about 16 min per run); ``--table`` only prints what the runs under ``--out`` hold;
-``--relative mtp_only`` adds each row's change against that row (the prior's form candidates).
+side by side on a 2-core machine; 13-16 min per run); ``--table`` only prints what the runs under ``--out`` hold;
+``--relative mtp_only`` adds each row's change against that row (the prior's form candidates); ``--paper`` prints
+each row of the paper's Table 3 beside this data's (means over seeds) and both changes against MTP alone.
 Planning columns (Tables 2/4): ``rl-prior evaluate <out>/<row>/seed<S> ...`` on the same runs.
 """
 
@@ -45,10 +44,23 @@ ROWS = (
 )
 ACTIONS = ("straight", "left", "right")
 EVIDENCE_STEPS = 4000
-"""The ablation's default budget: mtp_only's held-out errors fall until about here (BENCHMARKS.md, the plateau
-figures); at 300 steps (the main job's budget) the rows are ranked on underfit models."""
+"""The ablation's default budget, 13-16 min per run on one core. At the main job's 1500 steps the forecasters are
+still far from converged; beyond 4000 mtp_only keeps improving until about 8000 steps (BENCHMARKS.md, the
+plateau figures), where the prior's row was checked too."""
 METRICS = (("FLE %", "fle", 100.0), ("meanADE m", "mean_ade", 1.0), ("minADE m", "min_ade", 1.0),
            ("pointADE m", "point_ade", 1.0))  # fmt: skip
+
+
+PAPER_TABLE_3 = {  # row: FLE % straight/left/right, meanADE m, minADE m (Casas et al. 2020, Table 3)
+    "mtp_only": ((10.07, 47.92, 39.60), (2.35, 4.53, 4.89), (0.53, 1.39, 1.26)),
+    "reconstruction": ((10.08, 48.02, 38.21), (2.37, 4.48, 4.85), (0.53, 1.32, 1.24)),
+    "centerline_mean": ((11.95, 53.78, 46.11), (2.80, 11.07, 9.03), (0.63, 2.07, 1.95)),
+    "reachable_mean": ((9.68, 47.65, 39.73), (2.24, 4.98, 5.12), (0.55, 1.58, 1.53)),
+    "centerline_reparam": ((7.22, 40.21, 30.66), (2.36, 4.81, 5.24), (0.57, 1.80, 1.90)),
+    "reachable_reparam": ((6.84, 37.75, 27.55), (2.29, 4.46, 4.91), (0.56, 1.68, 1.86)),
+    "reinforce_reach": ((6.74, 41.57, 29.80), (2.25, 4.47, 4.82), (0.55, 1.68, 1.65)),
+    "reinforce_reach_route": ((6.28, 39.13, 28.07), (2.17, 4.16, 4.57), (0.54, 1.60, 1.51)),
+}
 
 
 def parse_variant(text: str) -> tuple[str, list[str]]:
@@ -135,6 +147,40 @@ def relative_table(out: Path, reference: str) -> list[str]:
     return lines
 
 
+def paper_table(out: Path) -> list[str]:
+    """Markdown lines: each row of ``PAPER_TABLE_3`` with runs under ``out``, its means over seeds beside the
+    paper's values, then both changes against MTP alone (%), per action."""
+    ours = {}
+    for row in PAPER_TABLE_3:
+        runs = [json.loads(p.read_text()) for p in sorted((out / row).glob("seed*/metrics.json"))]
+        if runs:
+            ours[row] = (len(runs), [[statistics.mean(r[f"{key}/{a}"] * scale for r in runs) for a in ACTIONS]
+                                     for _, key, scale in METRICS[:3]])  # fmt: skip
+    if "mtp_only" not in ours:
+        raise SystemExit(f"--paper: no mtp_only runs under {out}")
+    fmt = lambda v: " / ".join(f"{x:.2f}" for x in v)  # noqa: E731
+    change = lambda v, b: " / ".join(f"{100 * (x / y - 1):+.0f}" for x, y in zip(v, b, strict=True))  # noqa: E731
+    names = [name for name, _, _ in METRICS[:3]]
+    lines = ["| row (seeds) | " + " | ".join(f"{n} here | {n} paper" for n in names) + " |", "|" + " --- |" * 7]
+    for row, (n, values) in ours.items():
+        lines.append(
+            f"| {row} ({n}) | "
+            + " | ".join(f"{fmt(v)} | {fmt(p)}" for v, p in zip(values, PAPER_TABLE_3[row], strict=True))
+            + " |"
+        )
+    lines += ["", "| row: change vs mtp_only (%) | " + " | ".join(f"{n} here | {n} paper" for n in names) + " |",
+              "|" + " --- |" * 7]  # fmt: skip
+    base, paper_base = ours["mtp_only"][1], PAPER_TABLE_3["mtp_only"]
+    for row, (_, values) in ours.items():
+        if row != "mtp_only":
+            cells = [
+                f"{change(v, b)} | {change(p, pb)}"
+                for v, b, p, pb in zip(values, base, PAPER_TABLE_3[row], paper_base, strict=True)
+            ]
+            lines.append(f"| {row} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rows", nargs="*", default=list(ROWS), help="experiments (configs/experiment)")
@@ -144,6 +190,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=EVIDENCE_STEPS, help="training steps of every run")
     parser.add_argument("--table", action="store_true", help="only print the table of the runs under --out")
     parser.add_argument("--relative", metavar="ROW", help="also print every row's change against ROW (%%)")
+    parser.add_argument("--paper", action="store_true", help="also print the rows beside the paper's Table 3")
     parser.add_argument("overrides", nargs="*", help="training overrides for every row (e.g. threads=1)")
     args = parser.parse_args()
     out = Path(args.out)
@@ -163,6 +210,8 @@ def main() -> None:
     print(f"wrote {out / 'ablation.md'} and {out / 'ablation.csv'}")
     if args.relative:
         print("\n" + "\n".join(relative_table(out, args.relative)))
+    if args.paper:
+        print("\n" + "\n".join(paper_table(out)))
 
 
 if __name__ == "__main__":
