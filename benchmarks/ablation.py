@@ -14,7 +14,10 @@ mtp_only reinforce_reach_route --seeds 0 1 2 -- threads=1 data.workers=1`` (one 
 side by side on a 2-core machine; 13-16 min per run); ``--table`` only prints what the runs under ``--out`` hold;
 ``--relative mtp_only`` adds each row's change against that row (the prior's form candidates); ``--paper`` prints
 each row of the paper's Table 3 beside this data's (means over seeds) and both changes against MTP alone.
-Planning columns (Tables 2/4): ``rl-prior evaluate <out>/<row>/seed<S> ...`` on the same runs.
+Planning columns (Tables 2/4): ``rl-prior evaluate <out>/<row>/seed<S> ...`` on the same runs writes them into
+each run's ``metrics.json``; ``--planning mtp_only`` then prints them per row (means +- std over seeds) beside the
+paper's Table 4, and each row's collision, at-fault collision and L2 *at equal progress*: read off each run's
+progress frontier (``rl_prior.planning.frontier``) at the given row's mean progress, with the change against it.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 
+from rl_prior.planning.frontier import PROGRESS_KEY, equal_progress
 from rl_prior.train import CONFIG_DIR, to_train_config
 from rl_prior.training.loop import train
 
@@ -61,6 +65,30 @@ PAPER_TABLE_3 = {  # row: FLE % straight/left/right, meanADE m, minADE m (Casas 
     "reinforce_reach": ((6.74, 41.57, 29.80), (2.25, 4.47, 4.82), (0.55, 1.68, 1.65)),
     "reinforce_reach_route": ((6.28, 39.13, 28.07), (2.17, 4.16, 4.57), (0.54, 1.60, 1.51)),
 }
+
+
+PAPER_TABLE_4 = {  # row: collision % up to 5 s, L2 m @ 5 s, lat. acc. m/s2, jerk m/s3, progress m @ 5 s (Table 4)
+    "mtp_only": (3.33, 5.52, 2.77, 2.56, 33.11),
+    "reconstruction": (3.58, 5.54, 2.80, 2.56, 33.10),
+    "centerline_mean": (3.94, 5.72, 2.81, 2.75, 32.40),
+    "reachable_mean": (3.30, 5.46, 2.75, 2.55, 32.99),
+    "centerline_reparam": (3.61, 5.52, 2.70, 2.56, 33.00),
+    "reachable_reparam": (3.25, 5.49, 2.70, 2.52, 33.04),
+    "reinforce_reach": (3.00, 5.45, 2.70, 2.51, 33.02),
+    "reinforce_reach_route": (2.75, 5.43, 2.67, 2.47, 33.09),
+}
+AT_EQUAL_PROGRESS = (
+    ("collision %", "planning_collision", 100.0),
+    ("at-fault %", "planning_at_fault_collision", 100.0),
+    ("L2 5s m", "planning_l2_5s", 1.0),
+)
+PLANNING = AT_EQUAL_PROGRESS + (
+    ("lat. acc.", "planning_lateral_acceleration", 1.0),
+    ("jerk", "planning_jerk", 1.0),
+    ("progress m", "planning_progress_5s", 1.0),
+    ("violator recall %", "recall_violator", 100.0),
+    ("compliant recall %", "recall_compliant", 100.0),
+)
 
 
 def parse_variant(text: str) -> tuple[str, list[str]]:
@@ -181,6 +209,55 @@ def paper_table(out: Path) -> list[str]:
     return lines
 
 
+def planning_table(out: Path, reference: str) -> list[str]:
+    """Markdown lines: per row with planned runs, the planning columns (means +- std over seeds) and the paper's
+    Table 4 values; then, at ``reference``'s mean progress, each row's collision, at-fault collision and L2
+    (from each run's ``planning_frontier``) and their change against ``reference`` there (%)."""
+    planned = {}
+    for row_dir in sorted(p for p in out.iterdir() if p.is_dir()):
+        runs = [json.loads(p.read_text()) for p in sorted(row_dir.glob("seed*/metrics.json"))]
+        runs = [r for r in runs if PROGRESS_KEY in r]
+        if runs:
+            planned[row_dir.name] = runs
+    if reference not in planned:
+        raise SystemExit(f"--planning {reference}: no planned runs of that row under {out} (rl-prior evaluate first)")
+    header = [name for name, _, _ in PLANNING]
+    lines = ["| row (seeds, scenes) | " + " | ".join(header) + " | paper: collision / L2 / lat. / jerk / progress |",
+             "|" + " --- |" * (len(header) + 2)]  # fmt: skip
+    for row, runs in planned.items():
+        cells = [cell([r[f"{key}/all"] * scale for r in runs if f"{key}/all" in r]) for _, key, scale in PLANNING]
+        paper = " / ".join(f"{v:.2f}" for v in PAPER_TABLE_4[row]) if row in PAPER_TABLE_4 else "-"
+        scenes = "/".join(str(r["count/planning_collision/all"]) for r in runs)
+        lines.append(f"| {row} ({len(runs)}, {scenes}) | " + " | ".join(cells) + f" | {paper} |")
+    progress = statistics.mean(r[PROGRESS_KEY] for r in planned[reference])
+    at = {
+        row: [equal_progress(r.get("planning_frontier", []), progress) for r in runs] for row, runs in planned.items()
+    }
+    means = {
+        row: {
+            key: [v[f"{key}_equal_progress/all"] * scale for v in values if f"{key}_equal_progress/all" in v]
+            for _, key, scale in AT_EQUAL_PROGRESS
+        }
+        for row, values in at.items()
+    }
+    names = [name for name, _, _ in AT_EQUAL_PROGRESS]
+    lines += ["", f"At equal progress: {progress:.2f} m, the mean progress of {reference} (each run's frontier)", "",
+              "| row (seeds on it) | " + " | ".join(f"{n} | vs {reference}" for n in names) + " | weight there |",
+              "|" + " --- |" * (2 * len(names) + 2)]  # fmt: skip
+    base = means[reference]
+    for row, values in at.items():
+        cells = []
+        for _, key, _ in AT_EQUAL_PROGRESS:
+            v, b = means[row][key], base[key]
+            change = f"{100 * (statistics.mean(v) / statistics.mean(b) - 1):+.1f} %" if v and b else "-"
+            cells += [cell(v), change]
+        weight = [v["planning_progress_weight_equal_progress/all"] for v in values if v.get(
+            "count/planning_progress_weight_equal_progress/all")]  # fmt: skip
+        n = sum(1 for v in values if v.get("count/planning_collision_equal_progress/all"))
+        lines.append(f"| {row} ({n}/{len(values)}) | " + " | ".join(cells) + f" | {cell(weight)} |")
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rows", nargs="*", default=list(ROWS), help="experiments (configs/experiment)")
@@ -191,6 +268,7 @@ def main() -> None:
     parser.add_argument("--table", action="store_true", help="only print the table of the runs under --out")
     parser.add_argument("--relative", metavar="ROW", help="also print every row's change against ROW (%%)")
     parser.add_argument("--paper", action="store_true", help="also print the rows beside the paper's Table 3")
+    parser.add_argument("--planning", metavar="ROW", help="also print the planning table, at ROW's progress too")
     parser.add_argument("overrides", nargs="*", help="training overrides for every row (e.g. threads=1)")
     args = parser.parse_args()
     out = Path(args.out)
@@ -212,6 +290,8 @@ def main() -> None:
         print("\n" + "\n".join(relative_table(out, args.relative)))
     if args.paper:
         print("\n" + "\n".join(paper_table(out)))
+    if args.planning:
+        print("\n" + "\n".join(planning_table(out, args.planning)))
 
 
 if __name__ == "__main__":

@@ -147,8 +147,13 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out or args.runs[0])
     md, csv = write_table(rows, out / "forecasting", columns)
     print(f"wrote {md} and {csv}")
-    if planning is not None and (figure := planning.finish(out)) is not None:
-        print(f"wrote {figure}")
+    if planning is not None:
+        if planning.reference_progress is not None:
+            at = f"{planning.reference_progress:.2f} m"
+            print(f"@ equal progress: each row's planning metrics at {at}, the first run's progress at 5 s, read off")
+            print("its progress frontier (rl_prior.planning.frontier; progress_frontier.png)")
+        for figure in planning.finish(out):
+            print(f"wrote {figure}")
     return 0
 
 

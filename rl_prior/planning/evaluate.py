@@ -10,7 +10,7 @@ violation labels), loaded again from the run's source by ``SceneLoader``.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -23,6 +23,7 @@ from torch import Tensor
 from rl_prior import keys
 from rl_prior.data.scenario import Scenario
 from rl_prior.grid import RasterGrid
+from rl_prior.planning.frontier import FrontierPoint, ProgressFrontier
 from rl_prior.planning.metrics import PlanningTotals, covered, plan_metrics
 from rl_prior.planning.planner import Plan, PlannerConfig, plan_scene
 from rl_prior.planning.scene import Obstacles, PlanningScene, scene_from_scenario
@@ -109,12 +110,14 @@ class SceneRecord:
 @dataclass
 class PlanningResult:
     """``metrics``: the table keys (``PlanningTotals.compute``); ``per_scene``: scene key -> its metrics;
-    ``records``: the scenes asked for, in full, for figures."""
+    ``records``: the scenes asked for, in full, for figures; ``frontier``: the progress frontier's points
+    (``rl_prior.planning.frontier``), empty unless weights were swept."""
 
     metrics: dict
     per_scene: dict[int, dict] = field(default_factory=dict)
     records: dict[int, SceneRecord] = field(default_factory=dict)
     skipped: dict[str, int] = field(default_factory=dict)
+    frontier: list[FrontierPoint] = field(default_factory=list)
 
 
 def evaluate_planning(
@@ -127,15 +130,19 @@ def evaluate_planning(
     scenes: Collection[int] | None = None,
     records: Collection[int] = (),
     waypoint_dt: float = 0.5,
+    progress_weights: Sequence[float] = (),
 ) -> PlanningResult:
     """Plan every scene of ``samples[index]`` with ``forecaster`` and score it (module docstring).
 
     Scenes are the ``(scenario, time)`` pairs (keys ``SCENE_KEY``), in order, or only those in ``scenes``;
     each is one forecaster call on its actors. A scene whose SDV is not logged at the prediction time is
-    skipped and counted (``skipped``). The scenes in ``records`` are returned in full, for figures.
+    skipped and counted (``skipped``). The scenes in ``records`` are returned in full, for figures. With
+    ``progress_weights``, every plan is also re-chosen under each (``ProgressFrontier``): ``frontier``.
     """
     from rl_prior.metrics import per_actor_metrics
 
+    config = config or PlannerConfig()
+    frontier = ProgressFrontier(config.weights, progress_weights) if progress_weights else None
     totals = PlanningTotals()
     result = PlanningResult({}, skipped={"sdv_not_logged": 0})
     scene_key = samples.get(keys.SCENARIO_INDEX)[index] * SCENE_KEY + samples.get(keys.TIME_INDEX)[index]
@@ -161,10 +168,13 @@ def evaluate_planning(
         plan = plan_scene(scene, obstacles, config)
         metrics = plan_metrics(scene, plan.xy, plan.heading)
         totals.add_scene(metrics)
+        if frontier is not None:
+            frontier.add_scene(scene, plan)
         result.per_scene[key] = metrics
         if key in records:
             result.records[key] = SceneRecord(scene, obstacles, plan, metrics)
     result.metrics = totals.compute()
+    result.frontier = frontier.compute() if frontier is not None else []
     return result
 
 

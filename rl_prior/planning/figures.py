@@ -8,7 +8,10 @@
 - ``plot_training_curves``: the training curves of a run against the step, one panel per ``TRAINING_PANELS``
   entry it logged: the reward, the periodic held-out evaluation (FLE; meanADE, minADE and point ADE), the
   loss; from the run's CSV logs (``<run>/logs/scalars/<name>.csv``), else its checkpoint's history. A run
-  without the held-out scalars gets a note in their place.
+  without the held-out scalars gets a note in their place;
+- ``plot_progress_frontier``: every row's progress frontier (``rl_prior.planning.frontier``): collision,
+  at-fault collision and L2 at 5 s against progress at 5 s, one point per swept progress weight, the
+  planner's own weight starred, the compared progress dashed.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import torch
 
 from rl_prior.planning.collision import box_corners
 from rl_prior.planning.evaluate import SceneRecord
+from rl_prior.planning.frontier import PROGRESS_KEY, WEIGHT_KEY, FrontierPoint
 from rl_prior.planning.metrics import AT_FAULT, CollisionKind, collision_events
 
 if TYPE_CHECKING:
@@ -216,6 +220,49 @@ def plot_training_curves(run_dir: str | Path, path: str | Path) -> Path | None:
     logged none of ``TRAINING_PANELS``."""
     fig = training_figure(read_training_series(run_dir), "/".join(Path(run_dir).parts[-2:]))
     return None if fig is None else _save(fig, path)
+
+
+FRONTIER_PANELS = (
+    ("collision up to 5 s (%)", "planning_collision/all", 100.0),
+    ("at-fault collision up to 5 s (%)", "planning_at_fault_collision/all", 100.0),
+    ("L2 to the logged SDV at 5 s (m)", "planning_l2_5s/all", 1.0),
+)
+"""``(title, key, scale)`` of each panel of ``frontier_figure``, against progress at 5 s."""
+
+
+def frontier_figure(
+    frontiers: Mapping[str, Sequence[FrontierPoint]], default_weight: float, reference: float | None = None
+) -> Figure:
+    """``FRONTIER_PANELS``, one line per row (its points in weight order), the point at ``default_weight``
+    starred and ``reference`` (the compared progress) dashed."""
+    fig, axes = _figure(len(FRONTIER_PANELS))
+    for ax, (title, key, scale) in zip(axes, FRONTIER_PANELS, strict=True):
+        for name, points in frontiers.items():
+            rows = [(p[PROGRESS_KEY], p[key] * scale, p[WEIGHT_KEY]) for p in points if PROGRESS_KEY in p and key in p]
+            if not rows:
+                continue
+            x, y, w = map(np.array, zip(*rows, strict=True))
+            (line,) = ax.plot(x, y, "-o", ms=3, label=name)
+            at = np.isclose(w, default_weight)
+            ax.plot(x[at], y[at], "*", ms=11, color=line.get_color())
+        if reference is not None:
+            ax.axvline(reference, color="0.4", ls="--", lw=1)
+        ax.set_xlabel("progress at 5 s (m)")
+        ax.set_title(title, fontsize=9)
+        ax.set_box_aspect(1)
+    axes[0].legend(fontsize=6, loc="best")
+    fig.suptitle(f"progress frontier: progress weight swept, * = the planner's {default_weight:g}", fontsize=10)
+    return fig
+
+
+def plot_progress_frontier(
+    frontiers: Mapping[str, Sequence[FrontierPoint]],
+    path: str | Path,
+    default_weight: float,
+    reference: float | None = None,
+) -> Path:
+    """``frontier_figure`` to ``path``."""
+    return _save(frontier_figure(frontiers, default_weight, reference), path)
 
 
 def _save(fig: Figure, path: str | Path) -> Path:

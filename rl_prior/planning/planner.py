@@ -53,12 +53,19 @@ def make_scene_proposals(scene: PlanningScene, config: ProposalConfig) -> Propos
     return make_proposals(scene.reference, scene.s0, scene.d0, scene.sdv_speed, 0.0, scene.times, config)
 
 
+def choose(terms: Tensor, weights: CostWeights) -> tuple[Tensor, int]:
+    """``(total [P], chosen)``: the weighted cost of each proposal's ``terms [P, len(COST_TERMS)]`` and the
+    index of the lowest (ties: the first in grid order)."""
+    total = terms @ weights.vector()
+    return total, int(total.argmin())
+
+
 def plan_scene(scene: PlanningScene, obstacles: Obstacles, config: PlannerConfig | None = None) -> Plan:
-    """The lowest expected-cost proposal of ``scene`` against ``obstacles`` (ties: the first in grid order)."""
+    """The lowest expected-cost proposal of ``scene`` against ``obstacles`` (``choose``)."""
     config = config or PlannerConfig()
     proposals = make_scene_proposals(scene, config.proposals)
     terms, hits = cost_terms(proposals, scene, obstacles)
-    total = terms @ config.weights.vector()
+    total, chosen = choose(terms, config.weights)
     if not torch.isfinite(total).all():
         raise ValueError(f"planner: non-finite proposal costs in scene {scene.scenario_id}@{scene.time_index}")
-    return Plan(proposals, terms, total, int(total.argmin()), hits)
+    return Plan(proposals, terms, total, chosen, hits)

@@ -4,6 +4,7 @@ the Markdown and CSV tables, and the planning figures in the runs' folders."""
 from __future__ import annotations
 
 import csv
+import json
 
 import pytest
 from hydra import compose, initialize_config_dir
@@ -12,6 +13,7 @@ from rl_prior.baselines import BASELINES
 from rl_prior.evaluate import ORACLE_ROW
 from rl_prior.evaluate import main as evaluate_main
 from rl_prior.planning import PLANNING_COLUMNS
+from rl_prior.planning.frontier import PROGRESS_WEIGHTS, WEIGHT_KEY
 from rl_prior.train import CONFIG_DIR, to_train_config
 from rl_prior.training.loop import train
 
@@ -52,7 +54,14 @@ def test_evaluate_prints_and_writes_the_planning_columns(tmp_path) -> None:
     assert float(oracle["meanADE (m) straight"]) == 0.0  # the logged future forecasts itself
     assert float(oracle["at-fault collision 5s (%)"]) <= float(oracle["collision 5s (%)"])
     assert "collision 5s (%)" in (tmp_path / "out" / "forecasting.md").read_text()
-    assert (tmp_path / "out" / "plan_comparison.png").stat().st_size > 10_000
+    # the first run at its own progress is itself; every row's frontier is kept with its metrics
+    first = rows[0]
+    assert float(first["collision @ equal progress (%)"]) == pytest.approx(float(first["collision 5s (%)"]))
+    assert float(first["L2 5s @ equal progress (m)"]) == pytest.approx(float(first["L2 5s (m)"]))
+    saved = json.loads((tmp_path / runs[1] / "metrics.json").read_text())["planning_frontier"]
+    assert [p[WEIGHT_KEY] for p in saved] == list(PROGRESS_WEIGHTS)
+    for name in ("plan_comparison.png", "progress_frontier.png"):
+        assert (tmp_path / "out" / name).stat().st_size > 10_000
     for run in runs:
         assert (tmp_path / run / "figures" / "scene_forecasts.png").stat().st_size > 10_000
         assert (tmp_path / run / "figures" / "training_curves.png").stat().st_size > 10_000

@@ -100,6 +100,34 @@ def test_every_scene_is_planned_and_figures_are_written(scenario_samples, tmp_pa
     assert plot_training_curves(tmp_path / "nothing", tmp_path / "none.png") is None
 
 
+def test_the_frontier_re_chooses_every_plan(scenario_samples) -> None:
+    """On a real scene set: the frontier's point at the planner's own weight is the evaluation itself, and
+    every point is what planning again with that weight gives (the whole path: new proposals, costs, plan)."""
+    from dataclasses import replace
+
+    from rl_prior.planning.frontier import PROGRESS_KEY, WEIGHT_KEY, at_progress
+    from rl_prior.planning.planner import PlannerConfig
+
+    scenario, samples = scenario_samples
+    index = torch.arange(samples.batch_size[0])
+    grid = SampleConfig().grid
+    weights = (0.05, 0.2, 1.0)
+    result = evaluate_planning(standing, samples, index, lambda i: scenario, grid, progress_weights=weights)
+    assert [p[WEIGHT_KEY] for p in result.frontier] == list(weights)
+    planning = lambda m: {k: v for k, v in m.items() if "planning_" in k}  # noqa: E731
+    default = result.frontier[1]
+    assert set(default) == {WEIGHT_KEY, *planning(result.metrics)}
+    assert planning(default) == planning(result.metrics)
+    for point in (result.frontier[0], result.frontier[2]):
+        config = PlannerConfig(weights=replace(PlannerConfig().weights, progress=point[WEIGHT_KEY]))
+        again = evaluate_planning(standing, samples, index, lambda i: scenario, grid, config).metrics
+        assert planning(point) == pytest.approx(planning(again))
+    progress = [p[PROGRESS_KEY] for p in result.frontier]
+    assert progress == sorted(progress) and progress[0] < progress[-1]  # the weight moves the plans
+    value = at_progress(result.frontier, default[PROGRESS_KEY], "planning_collision/all")
+    assert value is not None and 0.0 <= value <= 1.0
+
+
 def test_training_curves_have_the_held_out_panels(tmp_path) -> None:
     """A history with the periodic held-out scalars (logged every 50 steps, the training scalars every 10)
     gets the reward, FLE, ADE and loss panels, each line its logged points; without them, a note says so."""
