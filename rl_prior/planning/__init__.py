@@ -9,6 +9,8 @@ planning metrics, the non-compliance recall, and the planning figures.
 - ``costs`` / ``planner``: the cost terms and the lowest expected-cost proposal.
 - ``metrics``: open-loop metrics against the logged future (the paper's collision % and an at-fault one, by
   ``CollisionKind``); non-compliance recall.
+- ``frontier``: every plan re-chosen under swept progress weights; the metrics at a given progress (the
+  paper's "at equal progress").
 - ``evaluate`` / ``report``: every held-out scene of a run, with any forecaster or the ground-truth ``ORACLE``;
   the ``rl-prior evaluate`` columns and figures.
 """
