@@ -249,7 +249,8 @@ def planning_table(out: Path, reference: str) -> list[str]:
         cells = []
         for _, key, _ in AT_EQUAL_PROGRESS:
             v, b = means[row][key], base[key]
-            change = f"{100 * (statistics.mean(v) / statistics.mean(b) - 1):+.1f} %" if v and b else "-"
+            defined = v and b and statistics.mean(b) != 0
+            change = f"{100 * (statistics.mean(v) / statistics.mean(b) - 1):+.1f} %" if defined else "-"
             cells += [cell(v), change]
         weight = [v["planning_progress_weight_equal_progress/all"] for v in values if v.get(
             "count/planning_progress_weight_equal_progress/all")]  # fmt: skip
