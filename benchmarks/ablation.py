@@ -17,7 +17,9 @@ each row of the paper's Table 3 beside this data's (means over seeds) and both c
 Planning columns (Tables 2/4): ``rl-prior evaluate <out>/<row>/seed<S> ...`` on the same runs writes them into
 each run's ``metrics.json``; ``--planning mtp_only`` then prints them per row (means +- std over seeds) beside the
 paper's Table 4, and each row's collision, at-fault collision and L2 *at equal progress*: read off each run's
-progress frontier (``rl_prior.planning.frontier``) at the given row's mean progress, with the change against it.
+progress frontier (``rl_prior.planning.frontier``) at the given row's mean progress, with the change against it
+(``--planning-metrics metrics-scenarios-F-C.json``: the same on unseen simulator scenarios, ``rl-prior evaluate
+--scenarios F:C``).
 """
 
 from __future__ import annotations
@@ -209,13 +211,13 @@ def paper_table(out: Path) -> list[str]:
     return lines
 
 
-def planning_table(out: Path, reference: str) -> list[str]:
+def planning_table(out: Path, reference: str, metrics: str = "metrics.json") -> list[str]:
     """Markdown lines: per row with planned runs, the planning columns (means +- std over seeds) and the paper's
     Table 4 values; then, at ``reference``'s mean progress, each row's collision, at-fault collision and L2
     (from each run's ``planning_frontier``) and their change against ``reference`` there (%)."""
     planned = {}
     for row_dir in sorted(p for p in out.iterdir() if p.is_dir()):
-        runs = [json.loads(p.read_text()) for p in sorted(row_dir.glob("seed*/metrics.json"))]
+        runs = [json.loads(p.read_text()) for p in sorted(row_dir.glob(f"seed*/{metrics}"))]
         runs = [r for r in runs if PROGRESS_KEY in r]
         if runs:
             planned[row_dir.name] = runs
@@ -270,6 +272,12 @@ def main() -> None:
     parser.add_argument("--relative", metavar="ROW", help="also print every row's change against ROW (%%)")
     parser.add_argument("--paper", action="store_true", help="also print the rows beside the paper's Table 3")
     parser.add_argument("--planning", metavar="ROW", help="also print the planning table, at ROW's progress too")
+    parser.add_argument(
+        "--planning-metrics",
+        default="metrics.json",
+        help="the runs' file the planning table reads (rl-prior evaluate --scenarios F:C writes "
+        "metrics-scenarios-F-C.json)",
+    )
     parser.add_argument("overrides", nargs="*", help="training overrides for every row (e.g. threads=1)")
     args = parser.parse_args()
     out = Path(args.out)
@@ -292,7 +300,7 @@ def main() -> None:
     if args.paper:
         print("\n" + "\n".join(paper_table(out)))
     if args.planning:
-        print("\n" + "\n".join(planning_table(out, args.planning)))
+        print("\n" + "\n".join(planning_table(out, args.planning, args.planning_metrics)))
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -73,14 +74,42 @@ def evaluate_policy(
     return metrics.compute()
 
 
-def load_run(run_dir: str | Path, device: torch.device | str = "cpu") -> tuple[TensorDictModule, TrainConfig, RunData]:
-    """``(policy, config, data)`` of a finished or interrupted run (its critic, if any, is not needed)."""
+def unseen_scenarios(cfg: TrainConfig, first: int, count: int) -> TrainConfig:
+    """``cfg`` with its data moved to simulator scenarios ``first .. first + count - 1`` (new simulations, as
+    ``rl_prior.data.sumo.generate.locate`` numbers them), all held out; an error names any overlap with the
+    scenarios the run was trained on (``data.scenario_seed``, ``data.num_scenarios``)."""
+    d = cfg.data
+    if d.source != "sumo":
+        raise ValueError(f"--scenarios: only the simulator makes new scenarios; this run's source is {d.source!r}")
+    if first < 0 or count < 1:
+        raise ValueError(f"--scenarios: want FIRST:COUNT with FIRST >= 0 and COUNT >= 1, got {first}:{count}")
+    trained = range(d.scenario_seed, d.scenario_seed + d.num_scenarios)
+    overlap = range(max(first, trained.start), min(first + count, trained.stop))
+    if len(overlap):
+        raise ValueError(
+            f"--scenarios {first}:{count}: scenarios {overlap.start}..{overlap.stop - 1} are the run's own "
+            f"({trained.start}..{trained.stop - 1}, training and held-out); start at {trained.stop} or later"
+        )
+    return replace(cfg, data=replace(d, scenario_seed=first, num_scenarios=count))
+
+
+def load_run(
+    run_dir: str | Path, device: torch.device | str = "cpu", scenarios: tuple[int, int] | None = None
+) -> tuple[TensorDictModule, TrainConfig, RunData]:
+    """``(policy, config, data)`` of a finished or interrupted run (its critic, if any, is not needed); with
+    ``scenarios = (first, count)``, the data are those unseen simulator scenarios, every one held out
+    (``unseen_scenarios``; the config returned says so)."""
     path = Path(run_dir) / CHECKPOINT
     state = load_checkpoint(path)
     if state is None:
         raise FileNotFoundError(f"{path}: no checkpoint (train first: rl-prior train run_dir={run_dir})")
     cfg: TrainConfig = OmegaConf.to_object(OmegaConf.merge(schema(), state["config"]))
+    if scenarios is not None:
+        cfg = unseen_scenarios(cfg, *scenarios)
     data = build_data(cfg, progress=False)
+    if scenarios is not None:  # nothing of them was trained on: all held out
+        every = torch.arange(len(data.scene_of))
+        data = replace(data, train_index=every[:0], val_index=every)
     if len(data.val_index) == 0:  # say why, rather than fail deep in the policy on an empty batch
         raise ValueError(
             f"{run_dir}: nothing to evaluate on: no held-out samples in {data.cache_path} (logged above why)"
@@ -91,6 +120,19 @@ def load_run(run_dir: str | Path, device: torch.device | str = "cpu") -> tuple[T
     return policy.to(device), cfg, data
 
 
+def metrics_file(scenarios: tuple[int, int] | None) -> str:
+    """Where ``evaluate`` writes a run's rows: ``metrics.json`` (its own held-out split), or
+    ``metrics-scenarios-FIRST-COUNT.json`` on unseen scenarios (``--scenarios``)."""
+    return "metrics.json" if scenarios is None else "metrics-scenarios-{}-{}.json".format(*scenarios)
+
+
+def _scenario_range(text: str) -> tuple[int, int]:
+    first, sep, count = text.partition(":")
+    if not sep or not first.isdigit() or not count.isdigit():
+        raise argparse.ArgumentTypeError(f"want FIRST:COUNT (two integers), got {text!r}")
+    return int(first), int(count)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="rl-prior evaluate", description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", help="run directories (with checkpoint.pt)")
@@ -98,6 +140,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--samples", type=int, default=50)
     parser.add_argument("--figures", type=int, default=4, help="forecast figures per run (run_dir/figures)")
     parser.add_argument("--no-planning", action="store_true", help="skip the planning columns and figures")
+    parser.add_argument("--no-baselines", action="store_true", help="skip the baseline and oracle rows")
+    parser.add_argument(
+        "--scenarios",
+        metavar="FIRST:COUNT",
+        type=_scenario_range,
+        help="simulator runs: evaluate on scenarios FIRST .. FIRST+COUNT-1 instead, new simulations none of the "
+        "runs saw (all held out); e.g. 200:400 after the default 200",
+    )
     args = parser.parse_args(argv)
     rows, sources, baselines = {}, set(), {}
     from rl_prior.metrics import DEFAULT_COLUMNS
@@ -106,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
 
     planning = None if args.no_planning else PlanningReport(args.samples)
     for run in args.runs:
-        policy, cfg, data = load_run(run)
+        policy, cfg, data = load_run(run, scenarios=args.scenarios)
         sources.add(cfg.data.source)
         credit = AV2_CREDIT if cfg.data.source.startswith("av2") else None
         name = f"{cfg.experiment} ({run})"  # one row per run: two seeds of one experiment are two rows
@@ -125,10 +175,10 @@ def main(argv: list[str] | None = None) -> int:
         )
         if planning is not None:
             rows[name].update(planning.add_run(run, name, policy, cfg, data))
-        path = Path(run) / "metrics.json"  # updated, not replaced: what the run or a benchmark added stays
+        path = Path(run) / metrics_file(args.scenarios)  # updated, not replaced: what else was added stays
         saved = json.loads(path.read_text()) if path.exists() else {}
         path.write_text(json.dumps({**saved, **rows[name]}, indent=1, default=str))
-        if not baselines:  # on the first run's held-out split, planned like the runs
+        if not baselines and not args.no_baselines:  # on the first run's held-out split, planned like the runs
             baselines = evaluate_baselines(data.samples, data.val_index, data.grid)
             forecasters = dict(BASELINES)
             if planning is not None:  # the planner on the logged future of every actor: its own floor

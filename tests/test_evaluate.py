@@ -70,3 +70,39 @@ def test_evaluate_reproduces_the_training_runs_own_metrics(tiny_config, tmp_path
     for k in keys:
         assert again[k] == result.metrics[k], k
     assert again["added_by_a_benchmark"] == 1
+
+
+def test_unseen_scenarios_are_all_held_out_and_never_the_runs_own(tiny_config, tmp_path) -> None:
+    """``--scenarios FIRST:COUNT``: simulator scenarios the run never saw, every one evaluated, written beside
+    (not over) the run's own ``metrics.json``; a range that touches the run's own scenarios is refused."""
+    import json
+    from dataclasses import replace
+
+    import pytest
+
+    from rl_prior.evaluate import metrics_file, unseen_scenarios
+
+    cfg = tiny_config("experiment=mtp_only", "optim.steps=1", "evaluate=false")
+    train(cfg)
+    with pytest.raises(ValueError, match=r"scenarios 1\.\.1 are the run's own \(0\.\.1"):
+        unseen_scenarios(cfg, 1, 3)
+    moved = unseen_scenarios(cfg, 2, 1)
+    assert (moved.data.scenario_seed, moved.data.num_scenarios) == (2, 1) and moved.data.sumo == cfg.data.sumo
+    with pytest.raises(ValueError, match="only the simulator"):
+        unseen_scenarios(replace(cfg, data=replace(cfg.data, source="av2_forecasting")), 2, 1)
+
+    _, _, own = load_run(cfg.run_dir)
+    _, loaded, data = load_run(cfg.run_dir, scenarios=(2, 1))
+    assert loaded.data.scenario_seed == 2 and data.cache_path != own.cache_path
+    assert len(data.train_index) == 0 and len(data.val_index) == len(data.scene_of) > 0
+    before = (Path(cfg.run_dir) / "metrics.json").read_text() if (Path(cfg.run_dir) / "metrics.json").exists() else None
+    args = ["--samples", "8", "--figures", "0", "--no-planning", "--no-baselines", "--out", str(tmp_path)]
+    assert main([cfg.run_dir, "--scenarios", "2:1", *args]) == 0
+    written = json.loads((Path(cfg.run_dir) / metrics_file((2, 1))).read_text())
+    assert written["count/mean_ade/all"] > 0
+    after = (Path(cfg.run_dir) / "metrics.json").read_text() if (Path(cfg.run_dir) / "metrics.json").exists() else None
+    assert after == before
+    rows = (tmp_path / "forecasting.md").read_text()
+    assert "constant_velocity" not in rows  # --no-baselines
+    with pytest.raises(SystemExit):
+        main([cfg.run_dir, "--scenarios", "2-1", *args])
