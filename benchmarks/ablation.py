@@ -29,6 +29,7 @@ import csv
 import json
 import statistics
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
@@ -211,10 +212,10 @@ def paper_table(out: Path) -> list[str]:
     return lines
 
 
-def planning_table(out: Path, reference: str, metrics: str = "metrics.json") -> list[str]:
+def planning_table(out: Path, reference: str, metrics: str = "metrics.json", at: Sequence[float] = ()) -> list[str]:
     """Markdown lines: per row with planned runs, the planning columns (means +- std over seeds) and the paper's
-    Table 4 values; then, at ``reference``'s mean progress, each row's collision, at-fault collision and L2
-    (from each run's ``planning_frontier``) and their change against ``reference`` there (%)."""
+    Table 4 values; then, at ``reference``'s mean progress and at each progress in ``at`` (m), every row's
+    collision, at-fault collision and L2 (``equal_progress_table``)."""
     planned = {}
     for row_dir in sorted(p for p in out.iterdir() if p.is_dir()):
         runs = [json.loads(p.read_text()) for p in sorted(row_dir.glob(f"seed*/{metrics}"))]
@@ -232,6 +233,16 @@ def planning_table(out: Path, reference: str, metrics: str = "metrics.json") -> 
         scenes = "/".join(str(r["count/planning_collision/all"]) for r in runs)
         lines.append(f"| {row} ({len(runs)}, {scenes}) | " + " | ".join(cells) + f" | {paper} |")
     progress = statistics.mean(r[PROGRESS_KEY] for r in planned[reference])
+    lines += ["", *equal_progress_table(planned, reference, progress, f"the mean progress of {reference}")]
+    for metres in at:
+        lines += ["", *equal_progress_table(planned, reference, metres, "--at-progress")]
+    return lines
+
+
+def equal_progress_table(planned: dict[str, list[dict]], reference: str, progress: float, why: str) -> list[str]:
+    """Markdown lines: every row's collision, at-fault collision and L2 at ``progress`` (m), read off each of
+    its runs' ``planning_frontier``, means +- std over the runs that reach it, and the change against
+    ``reference`` there (%)."""
     at = {
         row: [equal_progress(r.get("planning_frontier", []), progress) for r in runs] for row, runs in planned.items()
     }
@@ -243,9 +254,9 @@ def planning_table(out: Path, reference: str, metrics: str = "metrics.json") -> 
         for row, values in at.items()
     }
     names = [name for name, _, _ in AT_EQUAL_PROGRESS]
-    lines += ["", f"At equal progress: {progress:.2f} m, the mean progress of {reference} (each run's frontier)", "",
-              "| row (seeds on it) | " + " | ".join(f"{n} | vs {reference}" for n in names) + " | weight there |",
-              "|" + " --- |" * (2 * len(names) + 2)]  # fmt: skip
+    lines = [f"At equal progress: {progress:.2f} m ({why}; each run's frontier)", "",
+             "| row (seeds on it) | " + " | ".join(f"{n} | vs {reference}" for n in names) + " | weight there |",
+             "|" + " --- |" * (2 * len(names) + 2)]  # fmt: skip
     base = means[reference]
     for row, values in at.items():
         cells = []
@@ -272,6 +283,7 @@ def main() -> None:
     parser.add_argument("--relative", metavar="ROW", help="also print every row's change against ROW (%%)")
     parser.add_argument("--paper", action="store_true", help="also print the rows beside the paper's Table 3")
     parser.add_argument("--planning", metavar="ROW", help="also print the planning table, at ROW's progress too")
+    parser.add_argument("--at-progress", nargs="*", type=float, default=[], help="--planning: also at these m")
     parser.add_argument(
         "--planning-metrics",
         default="metrics.json",
@@ -300,7 +312,7 @@ def main() -> None:
     if args.paper:
         print("\n" + "\n".join(paper_table(out)))
     if args.planning:
-        print("\n" + "\n".join(planning_table(out, args.planning, args.planning_metrics)))
+        print("\n" + "\n".join(planning_table(out, args.planning, args.planning_metrics, args.at_progress)))
 
 
 if __name__ == "__main__":
