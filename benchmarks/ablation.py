@@ -34,6 +34,8 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 
+from rl_prior.planning.costs import CostWeights
+from rl_prior.planning.figures import plot_progress_frontier
 from rl_prior.planning.frontier import PROGRESS_KEY, equal_progress
 from rl_prior.train import CONFIG_DIR, to_train_config
 from rl_prior.training.loop import train
@@ -218,7 +220,7 @@ def planning_table(out: Path, reference: str, metrics: str = "metrics.json", at:
     collision, at-fault collision and L2 (``equal_progress_table``)."""
     planned = {}
     for row_dir in sorted(p for p in out.iterdir() if p.is_dir()):
-        runs = [json.loads(p.read_text()) for p in sorted(row_dir.glob(f"seed*/{metrics}"))]
+        runs = [{**json.loads(p.read_text()), "run": p.parent.name} for p in sorted(row_dir.glob(f"seed*/{metrics}"))]
         runs = [r for r in runs if PROGRESS_KEY in r]
         if runs:
             planned[row_dir.name] = runs
@@ -234,6 +236,14 @@ def planning_table(out: Path, reference: str, metrics: str = "metrics.json", at:
         lines.append(f"| {row} ({len(runs)}, {scenes}) | " + " | ".join(cells) + f" | {paper} |")
     progress = statistics.mean(r[PROGRESS_KEY] for r in planned[reference])
     lines += ["", *equal_progress_table(planned, reference, progress, f"the mean progress of {reference}")]
+    figure = out / f"progress_frontier{Path(metrics).stem.removeprefix('metrics')}.png"
+    frontiers, colors = {}, {}
+    for i, (row, runs) in enumerate(planned.items()):
+        for r in runs:
+            frontiers[f"{row} {r['run']}"] = r.get("planning_frontier", [])
+            colors[f"{row} {r['run']}"] = f"C{i}"
+    plot_progress_frontier(frontiers, figure, CostWeights().progress, progress, colors)
+    lines += ["", f"wrote {figure} (every run's frontier, one colour per row)"]
     for metres in at:
         lines += ["", *equal_progress_table(planned, reference, metres, "--at-progress")]
     return lines

@@ -231,10 +231,13 @@ FRONTIER_PANELS = (
 
 
 def frontier_figure(
-    frontiers: Mapping[str, Sequence[FrontierPoint]], default_weight: float, reference: float | None = None
+    frontiers: Mapping[str, Sequence[FrontierPoint]],
+    default_weight: float,
+    reference: float | None = None,
+    colors: Mapping[str, str] | None = None,
 ) -> Figure:
-    """``FRONTIER_PANELS``, one line per row (its points in weight order), the point at ``default_weight``
-    starred and ``reference`` (the compared progress) dashed."""
+    """``FRONTIER_PANELS``, one line per row (its points in weight order; ``colors`` by row name, else the
+    colour cycle), the point at ``default_weight`` starred and ``reference`` (the compared progress) dashed."""
     fig, axes = _figure(len(FRONTIER_PANELS))
     for ax, (title, key, scale) in zip(axes, FRONTIER_PANELS, strict=True):
         for name, points in frontiers.items():
@@ -242,7 +245,7 @@ def frontier_figure(
             if not rows:
                 continue
             x, y, w = map(np.array, zip(*rows, strict=True))
-            (line,) = ax.plot(x, y, "-o", ms=3, label=name)
+            (line,) = ax.plot(x, y, "-o", ms=3, label=name, color=(colors or {}).get(name))
             at = np.isclose(w, default_weight)
             ax.plot(x[at], y[at], "*", ms=11, color=line.get_color())
         if reference is not None:
@@ -260,9 +263,10 @@ def plot_progress_frontier(
     path: str | Path,
     default_weight: float,
     reference: float | None = None,
+    colors: Mapping[str, str] | None = None,
 ) -> Path:
     """``frontier_figure`` to ``path``."""
-    return _save(frontier_figure(frontiers, default_weight, reference), path)
+    return _save(frontier_figure(frontiers, default_weight, reference, colors), path)
 
 
 def _save(fig: Figure, path: str | Path) -> Path:
