@@ -4,7 +4,8 @@
 from the config stored with it (the sample cache is reused), draws 50 smooth samples per actor and prints one
 row per run, then the baselines' rows (``rl_prior.baselines``, on the first run's held-out split) and, with the
 planning columns, the oracle row (``ORACLE_ROW``: every actor's logged future as the forecast, the planner's
-own floor); the table is also written as Markdown and CSV.
+own floor); the table is also written as Markdown and CSV. With ``--scenarios FIRST:COUNT`` a simulator run is
+scored on scenarios it never saw instead (``unseen_scenarios``), its rows kept apart (``metrics_file``).
 """
 
 from __future__ import annotations
