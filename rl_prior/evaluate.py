@@ -5,7 +5,8 @@ from the config stored with it (the sample cache is reused), draws 50 smooth sam
 row per run, then the baselines' rows (``rl_prior.baselines``, on the first run's held-out split) and, with the
 planning columns, the oracle row (``ORACLE_ROW``: every actor's logged future as the forecast, the planner's
 own floor); the table is also written as Markdown and CSV. With ``--scenarios FIRST:COUNT`` a simulator run is
-scored on scenarios it never saw instead (``unseen_scenarios``), its rows kept apart (``metrics_file``).
+scored on scenarios it never saw instead (``unseen_scenarios``), its rows and figures kept apart (``metrics_file``,
+``figure_folder``).
 """
 
 from __future__ import annotations
@@ -127,6 +128,12 @@ def metrics_file(scenarios: tuple[int, int] | None) -> str:
     return "metrics.json" if scenarios is None else "metrics-scenarios-{}-{}.json".format(*scenarios)
 
 
+def figure_folder(scenarios: tuple[int, int] | None) -> str:
+    """Where in a run ``evaluate`` draws its figures: ``figures`` (the training run's own), or
+    ``figures-scenarios-FIRST-COUNT`` on unseen scenarios, so those do not replace the run's own."""
+    return "figures" if scenarios is None else "figures-scenarios-{}-{}".format(*scenarios)
+
+
 def _scenario_range(text: str) -> tuple[int, int]:
     first, sep, count = text.partition(":")
     if not sep or not first.isdigit() or not count.isdigit():
@@ -171,11 +178,12 @@ def main(argv: list[str] | None = None) -> int:
             cfg.data.batch_size,
             seed=cfg.seed,  # the run's own evaluation seed: the figures the training run wrote, reproduced
             figures=args.figures,
-            figure_dir=Path(run) / "figures",
+            figure_dir=Path(run) / figure_folder(args.scenarios),
             credit=credit,
         )
         if planning is not None:
-            rows[name].update(planning.add_run(run, name, policy, cfg, data))
+            figure_dir = Path(run) / figure_folder(args.scenarios)
+            rows[name].update(planning.add_run(run, name, policy, cfg, data, figure_dir=figure_dir))
         path = Path(run) / metrics_file(args.scenarios)  # updated, not replaced: what else was added stays
         saved = json.loads(path.read_text()) if path.exists() else {}
         path.write_text(json.dumps({**saved, **rows[name]}, indent=1, default=str))

@@ -73,14 +73,14 @@ def test_evaluate_reproduces_the_training_runs_own_metrics(tiny_config, tmp_path
 
 
 def test_unseen_scenarios_are_all_held_out_and_never_the_runs_own(tiny_config, tmp_path) -> None:
-    """``--scenarios FIRST:COUNT``: simulator scenarios the run never saw, every one evaluated, written beside
-    (not over) the run's own ``metrics.json``; a range that touches the run's own scenarios is refused."""
+    """``--scenarios FIRST:COUNT``: simulator scenarios the run never saw, every one evaluated, its rows and
+    figures beside (not over) the run's own; a range that touches the run's own scenarios is refused."""
     import json
     from dataclasses import replace
 
     import pytest
 
-    from rl_prior.evaluate import metrics_file, unseen_scenarios
+    from rl_prior.evaluate import figure_folder, metrics_file, unseen_scenarios
 
     cfg = tiny_config("experiment=mtp_only", "optim.steps=1", "evaluate=false")
     train(cfg)
@@ -96,10 +96,13 @@ def test_unseen_scenarios_are_all_held_out_and_never_the_runs_own(tiny_config, t
     assert loaded.data.scenario_seed == 2 and data.cache_path != own.cache_path
     assert len(data.train_index) == 0 and len(data.val_index) == len(data.scene_of) > 0
     before = (Path(cfg.run_dir) / "metrics.json").read_text() if (Path(cfg.run_dir) / "metrics.json").exists() else None
-    args = ["--samples", "8", "--figures", "0", "--no-planning", "--no-baselines", "--out", str(tmp_path)]
+    args = ["--samples", "8", "--figures", "1", "--no-baselines", "--out", str(tmp_path)]
     assert main([cfg.run_dir, "--scenarios", "2:1", *args]) == 0
     written = json.loads((Path(cfg.run_dir) / metrics_file((2, 1))).read_text())
-    assert written["count/mean_ade/all"] > 0
+    assert written["count/mean_ade/all"] > 0 and written["count/planning_collision/all"] > 0
+    figures = Path(cfg.run_dir) / figure_folder((2, 1))
+    assert (figures / "scene_forecasts.png").exists() and len(list(figures.glob("forecast_*.png"))) == 1
+    assert not (Path(cfg.run_dir) / "figures" / "scene_forecasts.png").exists()  # the run's own stay as they were
     after = (Path(cfg.run_dir) / "metrics.json").read_text() if (Path(cfg.run_dir) / "metrics.json").exists() else None
     assert after == before
     rows = (tmp_path / "forecasting.md").read_text()

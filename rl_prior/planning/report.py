@@ -97,10 +97,11 @@ class PlanningReport:
         cfg: TrainConfig,
         data: RunData,
         forecaster: Forecaster | None = None,
+        figure_dir: str | Path | None = None,
     ) -> dict:
         """Plan the held-out scenes of a run with its policy's samples (or ``forecaster``: a baseline); writes
-        ``figures/scene_forecasts.png`` and ``figures/training_curves.png``; returns the table keys, the
-        frontier's points under ``planning_frontier``."""
+        ``scene_forecasts.png`` and ``training_curves.png`` to ``figure_dir`` (default ``run_dir/figures``);
+        returns the table keys, the frontier's points under ``planning_frontier``."""
         trained = forecaster is None
         forecaster = forecaster or policy_forecaster(policy, self.num_samples, seed=cfg.seed)
         loader = SceneLoader(cfg, data.cache_path)
@@ -117,7 +118,7 @@ class PlanningReport:
         self.runs.append(run)
         if self.reference_progress is None and PROGRESS_KEY in result.metrics:
             self.reference_progress = result.metrics[PROGRESS_KEY]
-        figures = Path(run_dir) / "figures"
+        figures = Path(figure_dir) if figure_dir is not None else Path(run_dir) / "figures"
         if result.per_scene:
             key = _busiest_scene(run)
             record = self._record(run, key)
