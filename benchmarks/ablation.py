@@ -132,6 +132,12 @@ def cell(values: list[float]) -> str:
     return f"{statistics.mean(values):.2f} +- {statistics.stdev(values):.2f}"
 
 
+def row_runs(row_dir: Path, metrics: str = "metrics.json") -> list[dict]:
+    """The ``metrics`` file of each ``<row_dir>/seed*`` run that has one, in seed order, each with its run
+    folder's name under ``"run"``."""
+    return [{**json.loads(p.read_text()), "run": p.parent.name} for p in sorted(row_dir.glob(f"seed*/{metrics}"))]
+
+
 def table(out: Path) -> tuple[list[str], list[list[str]]]:
     """Header and rows: every ``<out>/<row>/seed*/metrics.json``, then the baselines of the first run."""
     header = (
@@ -139,7 +145,7 @@ def table(out: Path) -> tuple[list[str], list[list[str]]]:
     )
     rows, baselines = [], None
     for row_dir in sorted(p for p in out.iterdir() if p.is_dir()):
-        runs = [json.loads(p.read_text()) for p in sorted(row_dir.glob("seed*/metrics.json"))]
+        runs = row_runs(row_dir)
         if not runs:
             continue
         line = [row_dir.name, str(len(runs)), "/".join(sorted({str(r.get("steps", "?")) for r in runs}))]
@@ -162,7 +168,7 @@ def relative_table(out: Path, reference: str) -> list[str]:
     seeds, per action, %), and the point forecast's ADE (m)."""
     means = {}
     for row_dir in sorted(p for p in out.iterdir() if p.is_dir()):
-        runs = [json.loads(p.read_text()) for p in sorted(row_dir.glob("seed*/metrics.json"))]
+        runs = row_runs(row_dir)
         if runs:
             means[row_dir.name] = (len(runs), {k: statistics.mean(r[k] for r in runs) for k in runs[0]
                                                if all(isinstance(r.get(k), float) for r in runs)})  # fmt: skip
@@ -185,7 +191,7 @@ def paper_table(out: Path) -> list[str]:
     paper's values, then both changes against MTP alone (%), per action."""
     ours = {}
     for row in PAPER_TABLE_3:
-        runs = [json.loads(p.read_text()) for p in sorted((out / row).glob("seed*/metrics.json"))]
+        runs = row_runs(out / row)
         if runs:
             ours[row] = (len(runs), [[statistics.mean(r[f"{key}/{a}"] * scale for r in runs) for a in ACTIONS]
                                      for _, key, scale in METRICS[:3]])  # fmt: skip
@@ -220,8 +226,7 @@ def planning_table(out: Path, reference: str, metrics: str = "metrics.json", at:
     collision, at-fault collision and L2 (``equal_progress_table``)."""
     planned = {}
     for row_dir in sorted(p for p in out.iterdir() if p.is_dir()):
-        runs = [{**json.loads(p.read_text()), "run": p.parent.name} for p in sorted(row_dir.glob(f"seed*/{metrics}"))]
-        runs = [r for r in runs if PROGRESS_KEY in r]
+        runs = [r for r in row_runs(row_dir, metrics) if PROGRESS_KEY in r]
         if runs:
             planned[row_dir.name] = runs
     if reference not in planned:

@@ -122,16 +122,21 @@ def load_run(
     return policy.to(device), cfg, data
 
 
+def _scenarios_tag(scenarios: tuple[int, int] | None) -> str:
+    """``""`` on a run's own split, ``"-scenarios-FIRST-COUNT"`` on unseen scenarios (``--scenarios``)."""
+    return "" if scenarios is None else "-scenarios-{}-{}".format(*scenarios)
+
+
 def metrics_file(scenarios: tuple[int, int] | None) -> str:
     """Where ``evaluate`` writes a run's rows: ``metrics.json`` (its own held-out split), or
     ``metrics-scenarios-FIRST-COUNT.json`` on unseen scenarios (``--scenarios``)."""
-    return "metrics.json" if scenarios is None else "metrics-scenarios-{}-{}.json".format(*scenarios)
+    return f"metrics{_scenarios_tag(scenarios)}.json"
 
 
 def figure_folder(scenarios: tuple[int, int] | None) -> str:
     """Where in a run ``evaluate`` draws its figures: ``figures`` (the training run's own), or
     ``figures-scenarios-FIRST-COUNT`` on unseen scenarios, so those do not replace the run's own."""
-    return "figures" if scenarios is None else "figures-scenarios-{}-{}".format(*scenarios)
+    return f"figures{_scenarios_tag(scenarios)}"
 
 
 def _scenario_range(text: str) -> tuple[int, int]:
@@ -168,6 +173,7 @@ def main(argv: list[str] | None = None) -> int:
         sources.add(cfg.data.source)
         credit = AV2_CREDIT if cfg.data.source.startswith("av2") else None
         name = f"{cfg.experiment} ({run})"  # one row per run: two seeds of one experiment are two rows
+        figure_dir = Path(run) / figure_folder(args.scenarios)
         rows[name] = evaluate_policy(
             policy,
             data.samples,
@@ -178,11 +184,10 @@ def main(argv: list[str] | None = None) -> int:
             cfg.data.batch_size,
             seed=cfg.seed,  # the run's own evaluation seed: the figures the training run wrote, reproduced
             figures=args.figures,
-            figure_dir=Path(run) / figure_folder(args.scenarios),
+            figure_dir=figure_dir,
             credit=credit,
         )
         if planning is not None:
-            figure_dir = Path(run) / figure_folder(args.scenarios)
             rows[name].update(planning.add_run(run, name, policy, cfg, data, figure_dir=figure_dir))
         path = Path(run) / metrics_file(args.scenarios)  # updated, not replaced: what else was added stays
         saved = json.loads(path.read_text()) if path.exists() else {}

@@ -169,7 +169,7 @@ def evaluate_planning(
         metrics = plan_metrics(scene, plan.xy, plan.heading)
         totals.add_scene(metrics)
         if frontier is not None:
-            frontier.add_scene(scene, plan)
+            frontier.add_scene(scene, plan, metrics)
         result.per_scene[key] = metrics
         if key in records:
             result.records[key] = SceneRecord(scene, obstacles, plan, metrics)

@@ -51,9 +51,10 @@ class ProgressFrontier:
         self.weights = [replace(base, progress=float(w)) for w in progress_weights]
         self.totals = [PlanningTotals() for _ in progress_weights]
 
-    def add_scene(self, scene: PlanningScene, plan: Plan) -> None:
-        """Re-choose ``plan``'s proposal under every swept weight and add its metrics."""
-        metrics_of: dict[int, dict[str, float | None]] = {}
+    def add_scene(self, scene: PlanningScene, plan: Plan, metrics: dict[str, float | None] | None = None) -> None:
+        """Re-choose ``plan``'s proposal under every swept weight and add its metrics; ``metrics``, when given,
+        are those of ``plan.chosen`` already (``plan_metrics``), not computed again."""
+        metrics_of: dict[int, dict[str, float | None]] = {} if metrics is None else {plan.chosen: metrics}
         for weights, totals in zip(self.weights, self.totals, strict=True):
             _, chosen = choose(plan.terms, weights)
             if chosen not in metrics_of:
