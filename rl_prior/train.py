@@ -14,9 +14,9 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from rl_prior.config import TrainConfig, register_configs, schema
-from rl_prior.paths import REPO_ROOT
+from rl_prior.paths import config_dir
 
-CONFIG_DIR = str(REPO_ROOT / "configs")
+CONFIG_DIR = str(config_dir())
 register_configs()
 
 

@@ -42,7 +42,7 @@ from rl_prior.data.samples import (
 from rl_prior.data.sources import ScenarioSource
 from rl_prior.data.storage import StoredSamples, encode, storage_layout, write_blobs
 from rl_prior.locks import file_lock
-from rl_prior.paths import REPO_ROOT
+from rl_prior.paths import cache_home
 
 log = logging.getLogger(__name__)
 CACHE_FORMAT = 3  # bump when the stored sample layout changes (2: compact storage; 3: the lane-following path)
@@ -57,8 +57,9 @@ SIMULATOR_KNOBS = ("num_scenarios", "seed")
 
 
 def default_cache_root() -> Path:
-    """``$RL_PRIOR_CACHE`` when set, else ``.cache/samples`` in the repository (git-ignored)."""
-    return Path(os.environ.get("RL_PRIOR_CACHE", REPO_ROOT / ".cache" / "samples"))
+    """``$RL_PRIOR_CACHE`` when set, else ``samples`` under ``paths.cache_home()`` (git-ignored ``.cache/`` in a
+    checkout)."""
+    return Path(os.environ.get("RL_PRIOR_CACHE", cache_home() / "samples"))
 
 
 def _name(fn: object) -> str:
