@@ -221,6 +221,20 @@ def prediction_times(scenario: Scenario, config: SampleConfig, mode: str = "trai
     return list(range(anchor - ((anchor - first) // stride) * stride, last + 1, stride))
 
 
+def eligible_actors(scenario: Scenario, t0: int, config: SampleConfig, mode: str = "train") -> np.ndarray:
+    """``[A]`` bool, the sampling rule whatever the actor type: valid at step ``t0`` with at least
+    ``min_history_steps`` of the ``history_steps`` history steps logged, and in ``"train"`` mode at least one
+    logged waypoint after ``t0`` (``build_samples`` keeps the ``VEHICLE_TYPES`` among them)."""
+    s = scenario
+    hist_steps = t0 - _steps(config.history_dt, s.dt, "history_dt") * np.arange(config.history_steps - 1, -1, -1)
+    hist_valid = s.valid[:, np.clip(hist_steps, 0, None)] & (hist_steps >= 0)
+    eligible = s.valid[:, t0] & (hist_valid.sum(1) >= config.min_history_steps)
+    if mode == "train":
+        fut_steps = t0 + _steps(config.waypoint_dt, s.dt, "waypoint_dt") * np.arange(1, config.num_waypoints)
+        eligible &= (s.valid[:, np.clip(fut_steps, None, s.num_steps - 1)] & (fut_steps < s.num_steps)).any(1)
+    return eligible
+
+
 def _features(s: Scenario, rows: np.ndarray, steps: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``HISTORY_FEATURES`` of tracks ``rows [...]`` at ``steps [H]`` in the frames ``pose [..., 3]``.
 
@@ -269,13 +283,9 @@ def build_samples(
     for t0 in times:
         hist_steps = t0 - hist_stride * np.arange(config.history_steps - 1, -1, -1)
         fut_steps = t0 + wp_stride * np.arange(config.num_waypoints)
-        hist_valid = s.valid[:, np.clip(hist_steps, 0, None)] & (hist_steps >= 0)
         fut_st = np.clip(fut_steps, None, s.num_steps - 1)
         fut_valid_all = s.valid[:, fut_st] & (fut_steps < s.num_steps)
-        eligible = is_vehicle & s.valid[:, t0] & (hist_valid.sum(1) >= config.min_history_steps)
-        if mode == "train":
-            eligible &= fut_valid_all[:, 1:].any(1)
-        rows = np.flatnonzero(eligible)
+        rows = np.flatnonzero(is_vehicle & eligible_actors(s, t0, config, mode))
         if len(rows) == 0:
             continue
         pose = np.concatenate([s.positions[rows, t0], s.headings[rows, t0, None]], -1)  # [B, 3]
