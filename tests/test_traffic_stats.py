@@ -3,6 +3,8 @@ answer, W1 of known distributions, and the real AV2 samples."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -20,7 +22,7 @@ from rl_prior.data.traffic_stats import (
     summarize,
     traffic_features,
 )
-from rl_prior.maps.lane_graph import LaneGraph, SignalState
+from rl_prior.maps.lane_graph import LaneGraph, LaneType, SignalState
 from tests.hand_maps import four_way_intersection, lane, straight_road
 
 DT = 0.1
@@ -138,6 +140,16 @@ def test_stopped_at_a_red_light(state, expected):
     assert f.counts["vehicle"]["moving"] == 0  # stationary, yet counted in the share stopped at a red light
     assert f.values["vehicle"]["stopped_at_red"].tolist() == [expected] * PREDICTION_TIMES
     assert f.counts["all"] == {"scenarios": 1, "scenarios_with_signals": 1}
+
+
+def test_a_cyclist_is_placed_on_its_bike_lane():
+    bike = replace(lane(2, (0, -3.5), (300, -3.5)), lane_type=LaneType.BIKE)  # beside a vehicle lane at y = 0
+    graph = LaneGraph(segments={1: lane(1, (0, 0), (300, 0)), 2: bike})
+    x = 5.0 * TIMES
+    s = scenario(
+        np.stack([x, np.full(T, -3.3)], -1)[None], np.zeros((1, T)), np.full((1, T), 5.0), graph, [ActorType.CYCLIST]
+    )
+    np.testing.assert_allclose(traffic_features([s]).values["cyclist"]["lateral_offset"], 0.2)
 
 
 def test_pedestrians_have_no_lane_features():

@@ -22,7 +22,8 @@ is the logged speed (world-frame velocity norm), ``t0`` the prediction time, ``H
   quadratic filter; pooled likewise.
 - ``lateral_offset`` (m, left of the lane's direction of travel positive): at ``t0``, the signed distance of
   the box centre from the centerline of the associated lane (``rl_prior.maps.association``; of several, the
-  nearest), for types in ``LANE_TYPES``; actors without a lane (off-map) have none and are counted.
+  nearest; a cyclist's lanes include bike lanes), for types in ``LANE_TYPES``; actors without a lane
+  (off-map) have none and are counted.
 - ``time_headway`` (s): at ``t0``, ``gap / s(t0)`` to the leader, for ``LANE_TYPES`` with a lane and
   ``s(t0) >= headway_min_speed_mps``. The leader is the nearest other ``LANE_TYPES`` actor valid at ``t0``
   whose associated lanes include the actor's lane ahead of it or a lane reached along successors, with its
@@ -50,7 +51,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.signal import savgol_filter
@@ -62,7 +63,7 @@ from rl_prior.data.samples import SampleConfig, eligible_actors, prediction_time
 from rl_prior.data.scenario import VEHICLE_TYPES, ActorType, Scenario
 from rl_prior.geometry import world_to_actor, wrap_angle
 from rl_prior.maps.association import AssociationConfig, associate_lanes
-from rl_prior.maps.lane_graph import LaneGraph
+from rl_prior.maps.lane_graph import LaneGraph, LaneType
 from rl_prior.maps.rules import red_lanes
 
 TRACKED_TYPES: tuple[ActorType, ...] = (
@@ -97,7 +98,13 @@ class TrafficStatsConfig:
     headway_min_speed_mps: float = 1.0  # slower followers have no time headway (gap / speed diverges)
     stopped_speed_mps: float = 0.5  # below it an actor is stopped
     red_light_range_m: float = 50.0  # a red-governed lane this far ahead (about 7 queued cars) stops the actor
-    association: AssociationConfig = field(default_factory=AssociationConfig)
+    association: AssociationConfig = field(default_factory=AssociationConfig)  # cyclists': with bike lanes
+
+    def association_of(self, actor_type: int) -> AssociationConfig:
+        """The lane association of an actor type: the project's, bike lanes added for cyclists."""
+        if actor_type != ActorType.CYCLIST or LaneType.BIKE in self.association.lane_types:
+            return self.association
+        return replace(self.association, lane_types=(*self.association.lane_types, LaneType.BIKE))
 
     def __post_init__(self) -> None:
         horizon = (self.samples.num_waypoints - 1) * self.samples.waypoint_dt
@@ -366,7 +373,11 @@ def _lane_features(
         return
     # every road user present at t0 can lead; associated once per step
     users = np.flatnonzero(on_lanes & s.valid[:, t0])
-    road_users = {int(r): on for r in users if (on := lane_position(s, int(r), t0, config.association)) is not None}
+    road_users = {}
+    for r in users.tolist():
+        on = lane_position(s, r, t0, config.association_of(int(s.actor_types[r])))
+        if on is not None:
+            road_users[r] = on
     red = red_lanes(s.lane_graph, s.signal_states_at(t0)) if signals else set()
     for row, ty, mv in zip(rows[wanted].tolist(), types[wanted].tolist(), moving[wanted].tolist(), strict=True):
         on = road_users.get(row)
