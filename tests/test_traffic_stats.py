@@ -181,6 +181,7 @@ def test_w1_of_known_distributions():
     assert reference_scale(ref) == pytest.approx(0.3)
     assert share.normalised == pytest.approx(1.0)
     assert mean_normalised_w1({**d, **{"turn_left": share}}) == pytest.approx(0.8)
+    assert mean_normalised_w1({**d, **{"turn_left": share}}, ["turn_left", "jerk"]) == pytest.approx(1.0)
     constant = distances({"lateral_offset": np.zeros(5)}, {"lateral_offset": np.ones(5)})["lateral_offset"]
     assert constant.w1 == pytest.approx(1.0) and np.isnan(constant.normalised)  # no scale to divide by
 

@@ -450,8 +450,9 @@ def distances(reference: Mapping[str, np.ndarray], other: Mapping[str, np.ndarra
     return out
 
 
-def mean_normalised_w1(dist: Mapping[str, Distance]) -> float:
-    """Mean of the defined normalised W1 over the features (equal weights): one number to minimise when
-    calibrating a simulator against a reference; NaN when none is defined."""
-    values = [d.normalised for d in dist.values() if math.isfinite(d.normalised)]
+def mean_normalised_w1(dist: Mapping[str, Distance], features: Iterable[str] | None = None) -> float:
+    """Mean of the defined normalised W1 over ``features`` (default: all in ``dist``), equal weights: one
+    number to minimise when calibrating a simulator against a reference; NaN when none is defined."""
+    names = dist.keys() if features is None else [f for f in features if f in dist]
+    values = [dist[f].normalised for f in names if math.isfinite(dist[f].normalised)]
     return float(np.mean(values)) if values else math.nan
