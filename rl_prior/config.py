@@ -60,7 +60,7 @@ class OptimSection:
     lr: float = 1e-3  # Adam (the paper's 5e-6 x batch scaling targets a far larger model and dataset)
     weight_decay: float = 0.0
     grad_clip: float = 10.0  # max global gradient norm
-    steps: int = 2500  # optimisation steps (the main job; the ablation trains 4000; errors fall until ~8000)
+    steps: int = 2500  # optimisation steps (the main job; the ablation trains 4000; see BENCHMARKS.md, "The main job")
     schedule: str = "cosine"  # learning rate: cosine (warm-up, then cosine decay to min_lr_ratio x lr) | constant
     warmup_steps: int = 20  # linear warm-up from lr / warmup_steps (cosine schedule)
     min_lr_ratio: float = 0.05  # final learning rate over lr (cosine schedule)

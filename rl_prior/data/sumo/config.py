@@ -24,7 +24,7 @@ class SumoConfig:
     dt: float = 0.1  # s, simulation and recording step (the AV2 rate)
     # s, how often each driver decides (SUMO's action step: speed and lane-change decisions, held in between;
     # positions still move every ``dt``): a reaction interval, still below a human's ~1 s; a multiple of dt,
-    # None: every dt. 0.2 halves SUMO's time per step (BENCHMARKS.md, issue 9)
+    # None: every dt. 0.2 for the simulation's speed: see BENCHMARKS.md, "Data: the SUMO default and AV2"
     action_step_s: float | None = 0.2
     warmup_s: float = 60.0  # simulated before the first scenario, so the network fills
     scenario_s: float = 11.0  # recorded per scenario (110 steps)
@@ -45,10 +45,8 @@ class SumoConfig:
     bicycle_share: float = 0.04
     # pedestrians: persons per second per junction (a node with 3+ roads), each walking from a random sidewalk
     # to another over SUMO's crossings (neighbours in the samples, never predicted); > 0 builds the layouts
-    # with sidewalks and crossings, 0 without (a user network needs sidewalks of its own). SUMO's pedestrian
-    # model costs about 4 vehicles each: 0.01 gives 0.8 pedestrians per scenario (in half of them) at 82 % of
-    # the simulation's speed, 0.02 gives 2 (in 3 of 4) at 75-86 %; both stay above 50 scenarios/s/core on a
-    # quiet core, 0.01 with the margin (BENCHMARKS.md, issue 9)
+    # with sidewalks and crossings, 0 without (a user network needs sidewalks of its own). Pedestrians per
+    # scenario and their cost in simulation speed: see BENCHMARKS.md, "Data: the SUMO default and AV2"
     pedestrian_rate: float = 0.01
     red_light_runner_fraction: float = 0.05  # motor vehicles that drive through red lights
     solid_line_crosser_fraction: float = 0.05  # motor vehicles that change lanes across solid lines
