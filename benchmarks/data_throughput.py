@@ -41,7 +41,8 @@ from rl_prior.paths import av2_root
 
 AV2_TRAIN_SCENARIOS = 199_908
 TARGET = 10.0  # scenarios / s / core
-# the retired highway-env source, end to end (simulation + priors + samples), quiet machine (BENCHMARKS.md)
+# the retired highway-env source, end to end (simulation + priors + samples), quiet machine
+# (docs/benchmarks-history.md)
 HIGHWAY_ENV_E2E = 0.44
 
 

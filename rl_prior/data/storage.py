@@ -6,7 +6,7 @@ blob per sample (``encode``: binary planes bit-packed, the others in ``SampleCon
 in a flat ``blobs.bin`` with ``blob_offsets.npy`` ``[N + 1]``; the other keys stay a memory-mapped TensorDict.
 ``StoredSamples`` indexes like that TensorDict and returns decoded samples (raster float16, masks bool), so
 consumers see the same keys, shapes and dtypes as from ``build_samples``. Measured on the AV2 samples
-(``benchmarks/data_throughput.py --storage``, see BENCHMARKS.md): ~9 KB per sample instead of ~0.5 MB.
+(``benchmarks/data_throughput.py --storage``, see BENCHMARKS.md): ~8 KB per sample instead of ~0.5 MB.
 """
 
 from __future__ import annotations

@@ -158,8 +158,8 @@ class ModeScorer(nn.Module):
     The head's logits alone read only ``h``, one vector for all K modes, and have to learn which output slot
     holds which kind of trajectory. Scoring the trajectory itself, as MultiPath scores its anchors and TNT its
     candidate trajectories, lets the logit compare a mode's speed and turn with the context. Measured at 300
-    steps (BENCHMARKS, issue 11), it brings the left turners' point forecast from 9.20 to 6.58 m and leaves
-    straight traffic at the constant-velocity guess. The means enter detached, in units of
+    steps (docs/benchmarks-history.md, issue 11), it brings the left turners' point forecast from 9.20 to
+    6.58 m and leaves straight traffic at the constant-velocity guess. The means enter detached, in units of
     ``LANE_PATH_SCALE``: the cross-entropy ranks the modes; it does not move them.
     """
 
