@@ -23,8 +23,9 @@ from rl_prior.rewards import PriorRewardConfig
 
 @dataclass
 class DataConfig:
-    source: str = "sumo"  # sumo (the simulator, the default) | av2_forecasting | av2_sensor
-    root: str | None = None  # AV2 data root; default: $RL_PRIOR_DATA_ROOT or ../shared/data/av2
+    source: str = "sumo"  # sumo (the simulator, the default) | av2_forecasting | av2_sensor | womd
+    # data root; default: AV2 $RL_PRIOR_DATA_ROOT or ../shared/data/av2, WOMD $RL_PRIOR_WOMD_ROOT or ../shared/data/womd
+    root: str | None = None
     # simulator: scenarios, numbers seed .. seed + n - 1 (SUMO default: simulation 0 on grid3x2 holds 120, 1 on
     # grid2x2 80)
     num_scenarios: int = 200
@@ -32,7 +33,7 @@ class DataConfig:
     sumo: SumoConfig = field(default_factory=SumoConfig)  # the SUMO source: network, demand, violators
     val_fraction: float = 0.5  # share of scenarios held out for evaluation (split by scenario, not actor)
     split_seed: int = 0  # draws the held-out scenarios: every training seed is judged on the same split
-    splits: list[str] | None = None  # full AV2 download: [train split, evaluation split], e.g. [train,val]
+    splits: list[str] | None = None  # full AV2 / WOMD download: [train split, evaluation split], e.g. [train,val]
     cache_root: str | None = None  # sample cache; default: $RL_PRIOR_CACHE or .cache/samples
     workers: int = 2  # processes building the cache
     batch_size: int = 64  # actors per optimisation step (global, across processes)

@@ -41,6 +41,7 @@ from rl_prior.data.samples import (
 )
 from rl_prior.data.sources import ScenarioSource
 from rl_prior.data.storage import StoredSamples, encode, storage_layout, write_blobs
+from rl_prior.data.womd import reader as womd_reader
 from rl_prior.locks import file_lock
 from rl_prior.paths import REPO_ROOT
 
@@ -52,6 +53,7 @@ MANIFEST = "manifest.json"
 INPUT_FILES: dict[str, Callable[[str], list[Path]]] = {
     "av2_forecasting": av2_forecasting.input_files,
     "av2_sensor": av2_sensor.input_files,
+    "womd": womd_reader.input_files,
 }
 SIMULATOR_KNOBS = ("num_scenarios", "seed")
 

@@ -8,6 +8,7 @@ Examples::
     python -m rl_prior.data build-cache --source sumo --num-scenarios 1000 --workers 8
     python -m rl_prior.data build-cache --source av2_forecasting --root /data/av2 --split train
     python -m rl_prior.data build-cache --source av2_forecasting --split test --mode inference
+    python -m rl_prior.data build-cache --source womd --root /data/womd/scenario --split train --split val
 """
 
 from __future__ import annotations
@@ -29,8 +30,13 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     b = sub.add_parser("build-cache", help="build the per-actor sample cache of a scenario source (or reuse it)")
     b.add_argument("--source", choices=SOURCES, default="sumo")
-    b.add_argument("--root", default=None, help="AV2 data root (default: $RL_PRIOR_DATA_ROOT or ../shared/data/av2)")
-    b.add_argument("--split", action="append", default=None, help="AV2 forecasting split(s), repeatable")
+    b.add_argument(
+        "--root",
+        default=None,
+        help="data root (AV2 default: $RL_PRIOR_DATA_ROOT or ../shared/data/av2; WOMD: $RL_PRIOR_WOMD_ROOT or "
+        "../shared/data/womd)",
+    )
+    b.add_argument("--split", action="append", default=None, help="AV2 forecasting / WOMD split(s), repeatable")
     b.add_argument(
         "--num-scenarios",
         type=int,

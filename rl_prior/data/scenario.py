@@ -63,7 +63,7 @@ class Scenario:
 
     Attributes:
         scenario_id: the source's id of the scenario (log id for sensor logs, seed-derived for the simulator).
-        source: ``"av2_forecasting"``, ``"av2_sensor"`` or ``"sumo"``.
+        source: ``"av2_forecasting"``, ``"av2_sensor"``, ``"womd"`` or ``"sumo"``.
         city: the city (or simulator layout) name.
         dt: seconds between timesteps.
         track_ids: ``[A]`` the source's track ids.
@@ -83,7 +83,8 @@ class Scenario:
             None (the route is then derived from the SDV's logged future).
         path: the file or directory it was read from ("" for the simulator).
         track_labels: per-track labels ``[A]`` a simulator knows and real logs do not, e.g. the SUMO source's
-            ``"red_light_runner"`` / ``"solid_line_crosser"`` (the vehicle's disposition); empty for AV2.
+            ``"red_light_runner"`` / ``"solid_line_crosser"`` (the vehicle's disposition); empty for AV2; WOMD's
+            ``"tracks_to_predict"`` / ``"objects_of_interest"`` (bool).
         violations: rule violations the source labels (the simulator): kind (``VIOLATION_KINDS``) ->
             ``[A, T]`` bool, True at the step a track commits one; empty when the source has no labels.
     """

@@ -17,10 +17,11 @@ from rl_prior.data.av2_sensor import find_av2_sensor_logs, load_av2_sensor_log
 from rl_prior.data.scenario import Scenario
 from rl_prior.data.sumo.config import SumoConfig
 from rl_prior.data.sumo.generate import load_scenario
-from rl_prior.paths import av2_root
+from rl_prior.data.womd.reader import find_womd, load_womd
+from rl_prior.paths import av2_root, womd_root
 
 log = logging.getLogger(__name__)
-SOURCES = ("sumo", "av2_forecasting", "av2_sensor")
+SOURCES = ("sumo", "av2_forecasting", "av2_sensor", "womd")
 
 
 @dataclass(frozen=True)
@@ -28,9 +29,12 @@ class ScenarioSource:
     """A set of scenarios.
 
     Attributes:
-        kind: ``"sumo"`` (the simulator, the default), ``"av2_forecasting"`` or ``"av2_sensor"``.
-        root: AV2 data root (a full download ``train|val|test/<id>/`` or the samples); default ``av2_root()``.
-        splits: AV2 forecasting splits to read when ``root`` has them.
+        kind: ``"sumo"`` (the simulator, the default), ``"av2_forecasting"``, ``"av2_sensor"`` or ``"womd"``.
+        root: AV2 data root (a full download ``train|val|test/<id>/`` or the samples), default ``av2_root()``;
+            WOMD: a download (``training|validation|testing/`` shards), a folder of shards or one file,
+            default ``womd_root()``.
+        splits: AV2 forecasting splits / WOMD split folders (``train`` = ``training/`` ...) to read when
+            ``root`` has them.
         num_scenarios: simulator: how many scenarios (numbers ``seed .. seed + num_scenarios - 1``).
         seed: simulator: the first scenario number.
         sumo: the simulator's configuration.
@@ -48,9 +52,11 @@ class ScenarioSource:
             raise ValueError(f"ScenarioSource: unknown kind {self.kind!r}; known: {SOURCES}")
 
     def items(self) -> list[str | int]:
-        """Scenario folders (as strings, sorted) or simulator scenario numbers."""
+        """Scenario folders (as strings, sorted), WOMD records ``"<file>#<record>"`` or simulator numbers."""
         if self.kind == "sumo":
             return list(range(self.seed, self.seed + self.num_scenarios))
+        if self.kind == "womd":
+            return find_womd(womd_root(self.root), self.splits)
         root = av2_root(self.root)
         if self.kind == "av2_forecasting":
             return [str(p) for p in find_av2_forecasting(root, self.splits)]
@@ -61,12 +67,19 @@ class ScenarioSource:
             return load_scenario(int(item), self.sumo)
         if self.kind == "av2_forecasting":
             return load_av2_forecasting(item)
+        if self.kind == "womd":
+            return load_womd(str(item))
         return load_av2_sensor_log(item)
 
     def describe(self) -> dict:
         """What identifies the scenarios (for the cache key): kind, settings and the item list."""
         d = asdict(self)
-        if self.kind != "sumo":
+        if self.kind == "womd":  # records are named by their file's path under the root and their index
+            d.pop("sumo")
+            root = womd_root(self.root)
+            d["root"] = str(root)
+            d["items"] = [str(Path(i).relative_to(root)) if root.is_dir() else Path(i).name for i in self.items()]
+        elif self.kind != "sumo":
             d.pop("sumo")
             d["root"] = str(av2_root(self.root))
             d["items"] = [Path(i).name for i in self.items()]

@@ -16,14 +16,16 @@ import torch
 from torch import Tensor
 
 from rl_prior.data.av2_layout import SPLITS
+from rl_prior.data.womd.reader import split_of as womd_split_of
 
 log = logging.getLogger(__name__)
 
 
 def official_split(item: str) -> str:
-    """The AV2 split of a scenario folder (its parent's name when official), else ``""``."""
+    """The official split of an item: an AV2 scenario folder's parent's name when official, a WOMD record's
+    split folder (``training/`` -> ``train``, ``validation/`` -> ``val``, ``testing/`` -> ``test``), else ``""``."""
     parent = Path(str(item)).parent.name
-    return parent if parent in SPLITS else ""
+    return parent if parent in SPLITS else womd_split_of(str(item))
 
 
 def split_samples(

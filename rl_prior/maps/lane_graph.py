@@ -103,14 +103,25 @@ class TrafficSignal:
     governed_lanes: tuple[int, ...]
 
 
+@dataclass(frozen=True)
+class StopSign:
+    """A stop sign at ``position [2]`` controlling ``lanes`` (WOMD maps them; kept, no rule reads them yet)."""
+
+    position: np.ndarray
+    lanes: tuple[int, ...]
+
+
 @dataclass
 class LaneGraph:
-    """Lane segments by id, traffic signals and the other map layers (polygons ``[P, 2]``, world frame)."""
+    """Lane segments by id, traffic signals and the other map layers (polygons ``[P, 2]``, polylines
+    ``[N, 2]``, world frame); ``road_edges`` (curbs, medians) and ``stop_signs`` where the source maps them."""
 
     segments: dict[int, LaneSegment]
     signals: dict[int, TrafficSignal] = field(default_factory=dict)
     crosswalks: list[np.ndarray] = field(default_factory=list)
     drivable_areas: list[np.ndarray] = field(default_factory=list)
+    road_edges: list[np.ndarray] = field(default_factory=list)
+    stop_signs: list[StopSign] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         for seg_id, seg in self.segments.items():
