@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from rl_prior.paths import av2_root as _av2_root
+from rl_prior.paths import womd_root as _womd_root
 
 
 @pytest.fixture(scope="session")
@@ -20,6 +21,18 @@ def av2_root() -> Path:
             pytest.fail("CI: " + msg)
         pytest.skip(msg)
     return root
+
+
+@pytest.fixture(scope="session")
+def womd_file() -> Path:
+    """The shared real WOMD scenario (``womd_scenario_input.tfrecord``): skips without it, fails in CI."""
+    path = _womd_root() / "womd_scenario_input.tfrecord"
+    if not path.is_file():
+        msg = f"WOMD sample not found at {path} (set RL_PRIOR_WOMD_ROOT or place it at ../shared/data/womd)"
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail("CI: " + msg)
+        pytest.skip(msg)
+    return path
 
 
 # a training run small enough for the fast tests: two simulated scenarios, a tiny model, few samples
