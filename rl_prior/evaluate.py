@@ -30,7 +30,7 @@ from rl_prior.data import SampleDataset
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.grid import RasterGrid
 from rl_prior.metrics import ForecastMetrics, evaluation_samples, format_table, plot_batch_actor, write_table
-from rl_prior.metrics.figure import AV2_CREDIT
+from rl_prior.metrics.figure import data_credit
 from rl_prior.training.batching import SceneBatchSampler
 from rl_prior.training.build import build_policy
 from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint
@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     for run in args.runs:
         policy, cfg, data = load_run(run, scenarios=args.scenarios)
         sources.add(cfg.data.source)
-        credit = AV2_CREDIT if cfg.data.source.startswith("av2") else None
+        credit = data_credit(cfg.data.source)
         name = f"{cfg.experiment} ({run})"  # one row per run: two seeds of one experiment are two rows
         figure_dir = Path(run) / figure_folder(args.scenarios)
         rows[name] = evaluate_policy(
@@ -206,8 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     rows.update(baselines)
     columns = DEFAULT_COLUMNS + (planning.columns if planning is not None else ())
     print(format_table(rows, columns) + fallback_note(baselines))
-    if any(source.startswith("av2") for source in sources):
-        print(AV2_CREDIT)  # the data licence asks derived tables to carry it
+    for credit in sorted({data_credit(source) for source in sources} - {None}):
+        print(credit)  # the data licences ask derived tables to carry it
     out = Path(args.out or args.runs[0])
     md, csv = write_table(rows, out / "forecasting", columns)
     print(f"wrote {md} and {csv}")

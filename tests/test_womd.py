@@ -262,3 +262,25 @@ def test_the_shared_scenarios_moving_vehicles_stay_in_their_reachable_lanes(shar
     print(f"\nWOMD shared scenario: moving vehicles' logged 5 s future inside their reachable lanes {inside}/{total}")
     assert vehicles >= 16 and total >= 150
     assert inside / total >= 0.9
+
+
+def test_the_forecast_figure_shows_the_lanes_a_red_light_closes(tmp_path):
+    import matplotlib.image
+
+    from rl_prior.metrics.figure import WOMD_CREDIT, data_credit, plot_batch_actor
+
+    (s,) = _read(tmp_path, junction_scenario(lambda t: {RED_LANE: STOP if t < 30 else GO}))
+    td, _ = build_samples(s, SampleConfig())
+    grid = SampleConfig().grid
+    shaded = {}
+    for t in (10, 40):
+        i = int(((td.get(keys.TIME_INDEX) == t) & (td.get(keys.TRACK_INDEX) == 0)).nonzero()[0, 0])
+        samples = td.get(keys.FUTURE)[i][None, None].expand(1, len(td), -1, -1)  # the logged future as a sample
+        path = plot_batch_actor(td, samples, i, grid, tmp_path / f"t{t}.png", credit=data_credit("womd"))
+        rgb = matplotlib.image.imread(path)[..., :3]
+        # the translucent red over white or grey: red well above green, green equal to blue
+        overlay = (rgb[..., 0] - rgb[..., 1] > 0.3) & (rgb[..., 0] - rgb[..., 1] < 0.45)
+        shaded[t] = int((overlay & (np.abs(rgb[..., 1] - rgb[..., 2]) < 0.03)).sum())
+    # (measured 3676 and 238: the anti-aliased edges of the drawn trajectory match the colour test too)
+    assert shaded[10] > 2000 and shaded[40] < 0.1 * shaded[10], shaded
+    assert data_credit("womd") == WOMD_CREDIT and data_credit("sumo") is None

@@ -1,4 +1,5 @@
-"""One actor's forecast drawn as in the paper's Fig. 4: reachable lanes, ground truth, samples coloured by time.
+"""One actor's forecast drawn as in the paper's Fig. 4: reachable lanes, ground truth, samples coloured by time,
+and the lanes a red light forbids at the prediction time (so a reader sees why a forecast stops).
 
 Bird's-eye view in the actor frame, forward (+x) up and left (+y) to the left, so the picture reads like a map
 seen from above with the actor driving up the page. Rendered with matplotlib's Agg canvas (no display, no
@@ -20,9 +21,20 @@ from rl_prior.grid import RasterGrid
 
 AV2_CREDIT = "Data: Argoverse 2, (c) 2022 Argo AI, LLC, CC BY-NC-SA 4.0"
 """Footer for figures made from the Argoverse 2 samples (their licence asks for attribution)."""
+WOMD_CREDIT = "Data: Waymo Open Dataset, Waymo Dataset License Agreement for Non-Commercial Use"
+"""Footer for figures made from the Waymo Open Motion Dataset (its licence covers anything derived from it)."""
+
+
+def data_credit(source: str) -> str | None:
+    """The footer a figure or table made from ``source`` (``DataConfig.source``) carries, else None."""
+    if source.startswith("av2"):
+        return AV2_CREDIT
+    return WOMD_CREDIT if source == "womd" else None
+
 
 _REACHABLE_RGB = (0.82, 0.82, 0.82)
 _ROUTE_RGBA = (0.25, 0.45, 0.95, 0.35)
+_RED_LIGHT_RGBA = (0.9, 0.1, 0.1, 0.45)
 
 
 def _numpy(x: Tensor | np.ndarray) -> np.ndarray:
@@ -41,6 +53,7 @@ def plot_actor_forecast(
     title: str | None = None,
     credit: str | None = None,
     zoom: bool = True,
+    red_mask: Tensor | np.ndarray | None = None,
 ) -> Path:
     """Draw one actor and save it as a PNG.
 
@@ -56,6 +69,8 @@ def plot_actor_forecast(
         waypoint_dt: seconds between waypoints (colour bar).
         title, credit: optional figure title and footer (pass ``AV2_CREDIT`` for Argoverse 2 data).
         zoom: crop to the drawn trajectories (with a margin) instead of the whole raster extent.
+        red_mask: optional ``[X, Y]`` bool lanes a red light forbids entering at the prediction time
+            (translucent red; the input raster's ``red_lanes`` channel).
 
     Returns:
         ``path`` as a ``Path``.
@@ -90,6 +105,11 @@ def plot_actor_forecast(
         overlay = np.zeros((*route.shape, 4))
         overlay[route] = _ROUTE_RGBA
         ax.imshow(overlay, origin="lower", extent=extent, interpolation="nearest")
+    if red_mask is not None:
+        red = _numpy(red_mask).astype(bool)
+        overlay = np.zeros((*red.shape, 4))
+        overlay[red] = _RED_LIGHT_RGBA
+        ax.imshow(overlay, origin="lower", extent=extent, interpolation="nearest")
 
     cmap = colormaps["rainbow"]
     norm = Normalize(0.0, (T - 1) * waypoint_dt)
@@ -119,6 +139,8 @@ def plot_actor_forecast(
     handles = [Patch(color=_REACHABLE_RGB, label="reachable lanes")]
     if route_mask is not None:
         handles.append(Patch(color=_ROUTE_RGBA, label="SDV route"))
+    if red_mask is not None:
+        handles.append(Patch(color=_RED_LIGHT_RGBA, label="red light: lanes closed"))
     handles += ax.get_legend_handles_labels()[0]
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, fontsize=8, frameon=False)
     fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, label="time into the future (s)", shrink=0.8)
@@ -142,13 +164,20 @@ def plot_batch_actor(
     credit: str | None = None,
 ) -> Path:
     """``plot_actor_forecast`` for actor ``index`` of a per-actor batch ``[B]`` and its samples ``[S, B, T, 2]``;
-    draws the route when the batch has one and titles the figure with the action label and the actor's ids."""
+    draws the route when the batch has one, the lanes closed by a red light when it has the input raster, and
+    titles the figure with the action label and the actor's ids."""
     label = int(batch.get(keys.ACTION_LABEL)[index])
     parts = [f"action {Action(label).label}"]
     for key in (keys.SCENARIO_INDEX, keys.TRACK_INDEX, keys.TIME_INDEX):
         if key in batch.keys(include_nested=True):
             parts.append(f"{key[-1]} {int(batch.get(key)[index])}")
-    route = batch.get(keys.ROUTE_MASK)[index] if keys.ROUTE_MASK in batch.keys(include_nested=True) else None
+    present = batch.keys(include_nested=True)
+    route = batch.get(keys.ROUTE_MASK)[index] if keys.ROUTE_MASK in present else None
+    red = None
+    if keys.RASTER in present:
+        from rl_prior.maps.raster import INPUT_CHANNELS  # deferred: the maps are not needed to draw otherwise
+
+        red = batch.get(keys.RASTER)[index, INPUT_CHANNELS.index("red_lanes")].float() > 0.5
     return plot_actor_forecast(
         batch.get(keys.REACHABLE_MASK)[index],
         batch.get(keys.FUTURE)[index],
@@ -160,4 +189,5 @@ def plot_batch_actor(
         waypoint_dt=waypoint_dt,
         title=", ".join(parts),
         credit=credit,
+        red_mask=red,
     )

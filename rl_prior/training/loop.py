@@ -30,7 +30,7 @@ from rl_prior.baselines import evaluate_baselines
 from rl_prior.config import TrainConfig, to_container
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.evaluate import evaluate_policy
-from rl_prior.metrics.figure import AV2_CREDIT
+from rl_prior.metrics.figure import data_credit
 from rl_prior.objectives import PriorForecastObjective, PriorPolicyGradientLoss, split_half_variance
 from rl_prior.training.batching import BatchPosition, SceneBatchSampler, shard_by_scene
 from rl_prior.training.build import build_env, build_objective, build_policy
@@ -357,7 +357,7 @@ def train(cfg: TrainConfig) -> TrainResult:
             seed=cfg.seed,
             figures=cfg.eval_figures,
             figure_dir=run_dir / "figures",
-            credit=AV2_CREDIT if cfg.data.source.startswith("av2") else None,
+            credit=data_credit(cfg.data.source),
         )
         (run_dir / "metrics.json").write_text(json.dumps(result.metrics, indent=1, default=_json_default))
         result.baselines = evaluate_baselines(data.samples, data.val_index, data.grid)
