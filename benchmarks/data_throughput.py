@@ -10,10 +10,15 @@ scenarios/s/core. Times are the process's CPU time (``time.process_time``, one t
 shared machine slow them less than wall time would; the load average is printed beside them.
 Then the data figures of the SUMO issue on the main job's default data and held-out split: turning actors,
 actors approaching a red light, logged futures inside the reachable lanes, violators.
+WOMD (``--womd``: only it, beside the AV2 rows): the same row for the Waymo Open Motion records under the WOMD
+root (parsing = TFRecord + protobuf + map and tracks conversion; target >= 20 scenarios/s/core), the share of
+moving vehicles' logged 5 s futures inside their reachable lanes per prediction time (red-light rule on), and
+the cache's bytes per sample.
 
     PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sumo-simulations 2] [--skip-av2]
         [--sumo-repeats 3] [--sumo-sample-scenarios 24] [--containment-scenarios 40] [--pedestrian-rate 0.02]
     PYTHONPATH=. python benchmarks/data_throughput.py --storage   # cache bytes per sample, decoding rate
+    PYTHONPATH=. python benchmarks/data_throughput.py --womd [--womd-root PATH] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -35,11 +40,14 @@ from rl_prior.data.scenario import VEHICLE_TYPES, ActorType, Scenario
 from rl_prior.data.sumo import SumoConfig, load_network, simulate
 from rl_prior.data.sumo.generate import locate
 from rl_prior.data.sumo.simulation import _libsumo
+from rl_prior.data.womd.reader import find_womd, load_womd
 from rl_prior.geometry import world_to_actor, wrap_angle
 from rl_prior.maps.priors import ScenarioPriors
-from rl_prior.paths import av2_root
+from rl_prior.paths import av2_root, womd_root
 
 AV2_TRAIN_SCENARIOS = 199_908
+WOMD_TRAIN_SCENARIOS = 486_995  # WOMD v1.x training split
+WOMD_PARSE_TARGET = 20.0  # scenarios / s / core
 TARGET = 10.0  # scenarios / s / core
 # the retired highway-env source, end to end (simulation + priors + samples), quiet machine (BENCHMARKS.md)
 HIGHWAY_ENV_E2E = 0.44
@@ -108,6 +116,97 @@ def bench_av2(repeats: int, config: SampleConfig, times: str) -> list[tuple]:
             f"{hours:.1f}",
         ),
     ]
+
+
+def bench_womd(repeats: int, config: SampleConfig, items: list[str]) -> tuple[list[tuple], float]:
+    """The AV2 row's columns for WOMD records (train mode: every 1 s from the last observed step); returns the
+    rows and the parse-only rate (scenarios/s/core)."""
+    timer = Timed()
+    parse = total = 0.0
+    n_scen = n_samples = 0
+    for _ in range(repeats):
+        for item in items:
+            t0 = time.process_time()
+            s = load_womd(item)
+            t1 = time.process_time()
+            _, counts = build_samples(s, config, prior_factory=timer.prior_factory, raster_fn=timer.raster_fn)
+            t2 = time.process_time()
+            parse += t1 - t0
+            total += t2 - t0
+            n_scen += 1
+            n_samples += counts.samples
+    rate = n_scen / total
+    rest = total - parse - timer.priors - timer.raster
+    hours = WOMD_TRAIN_SCENARIOS / (rate * 16) / 3600
+    row = (
+        "womd, every 1 s",
+        f"{len(items)} x {repeats}",
+        f"{rate:.2f}",
+        f"{n_samples / total:.1f}",
+        f"{rate / TARGET:.2f}",
+        f"{parse / total:.0%}",
+        f"{timer.priors / total:.0%}",
+        f"{timer.raster / total:.0%}",
+        f"{rest / total:.0%}",
+        f"{hours:.1f} (WOMD)",
+    )
+    return [row], n_scen / parse
+
+
+def womd_containment(items: list[str], config: SampleConfig) -> list[tuple]:
+    """tests/test_map_priors_av2.py's measure on WOMD, per prediction time: moving vehicles' (>= 1 m/s) logged
+    5 s future waypoints inside the union of their reachable lanes, the red-light rule applied with the
+    record's own signal states; also the vehicles whose prior was computed."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    from av2_tracks import scenario_vehicles
+
+    per_time: dict[int, list[int]] = {}
+    for item in items:
+        s = load_womd(item)
+        index = s.lane_graph.index
+        for t0 in prediction_times(s, config):
+            scene = ScenarioPriors(s.lane_graph, s.signal_states_at(t0))
+            tally = per_time.setdefault(t0, [0, 0, 0, 0])  # inside, waypoints, vehicles, with signal states
+            tally[3] += bool(s.signal_states)
+            for v in scenario_vehicles(s, (t0,), tag_steps=False):
+                future = v.future[1:]
+                ok = np.isfinite(future).all(-1)
+                if v.speed < 1.0 or not ok.any():
+                    continue
+                p = scene.actor(v.position, v.heading, v.length, v.width, v.speed)
+                polys = [index.polygons[index.position[lane]] for lane in p.reachable_lanes]
+                reach = shapely.union_all(polys) if polys else shapely.Polygon()
+                tally[0] += int(shapely.contains_xy(reach, future[ok, 0], future[ok, 1]).sum())
+                tally[1] += int(ok.sum())
+                tally[2] += 1
+    rows = []
+    for t0, (inside, n, vehicles, signalled) in sorted(per_time.items()):
+        share = f"{inside}/{n} = {inside / max(n, 1):.3f}"
+        rows.append((f"step {t0} ({t0 * 0.1:.0f} s)", f"{signalled}", f"{vehicles}", share))
+    inside, n = sum(v[0] for v in per_time.values()), sum(v[1] for v in per_time.values())
+    vehicles = sum(v[2] for v in per_time.values())
+    rows.append(("all", "", f"{vehicles}", f"{inside}/{n} = {inside / max(n, 1):.3f}"))
+    return rows
+
+
+def womd_storage(root: str) -> str:
+    """Bytes per sample of the WOMD cache (default ``SampleConfig``) against the 64 KB budget."""
+    import tempfile
+    from pathlib import Path
+
+    from rl_prior.data import ScenarioSource, build_cache
+
+    with tempfile.TemporaryDirectory() as tmp:
+        info = build_cache(ScenarioSource("womd", root=root), SampleConfig(), cache_root=tmp, progress=False)
+        disk = sum(f.stat().st_size for f in Path(info.path).rglob("*") if f.is_file())
+        per = disk / info.num_samples
+        return (
+            f"WOMD cache: {info.num_samples} samples, {per / 1e3:.1f} KB/sample on disk ({per / 65536:.2f} of the "
+            f"64 KB budget); {len(info.manifest['failures'])} items skipped"
+        )
 
 
 def _sim_row(name, n, t_sim, t_samples, n_samples, timer, sim_n=None) -> tuple:
@@ -369,12 +468,17 @@ def main() -> None:
     p.add_argument("--containment-scenarios", type=int, default=40)
     p.add_argument("--skip-av2", action="store_true")
     p.add_argument("--storage", action="store_true", help="only the cache-storage section")
+    p.add_argument("--womd", action="store_true", help="only the WOMD section (beside the AV2 rows)")
+    p.add_argument("--womd-root", default=None, help="default: $RL_PRIOR_WOMD_ROOT or ../shared/data/womd")
     args = p.parse_args()
     torch.set_num_threads(1)  # per-core figures
     if args.storage:
         bench_storage()
         return
     config = SampleConfig()
+    if args.womd:
+        main_womd(args, config)
+        return
     # warm-up: imports, torch and OpenCV first calls
     rows = []
     if not args.skip_av2:
@@ -408,6 +512,34 @@ def main() -> None:
     print(f"load average (1, 5, 15 min): {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
     print()
     _table(("figure (default data)", "measured", "target"), composition(config, args.containment_scenarios))
+
+
+HEAD = ("source", "scenarios", "scen/s/core", "samples/s/core", "x target", "parse", "priors", "raster", "rest")
+
+
+def main_womd(args: argparse.Namespace, config: SampleConfig) -> None:
+    """The WOMD row beside the AV2 rows (same process), parse rate, containment per prediction time, storage."""
+    root = str(womd_root(args.womd_root))
+    items = find_womd(root)
+    build_samples(load_womd(items[0]), config)  # warm-up: imports, torch and OpenCV first calls
+    rows = []
+    if not args.skip_av2:
+        build_samples(load_av2_forecasting(find_av2_forecasting(av2_root())[0]), config)
+        rows += bench_av2(args.repeats, config, "every 1 s")
+    womd_rows, parse_rate = bench_womd(args.repeats, config, items)
+    rows += womd_rows
+    _table((*HEAD, "h train @16"), rows)
+    print(
+        f"\nWOMD parsing (TFRecord + protobuf + map and tracks): {parse_rate:.1f} scenarios/s/core "
+        f"(target >= {WOMD_PARSE_TARGET:.0f}: {parse_rate / WOMD_PARSE_TARGET:.2f}x)"
+    )
+    print(f"load average (1, 5, 15 min): {' '.join(f'{x:.1f}' for x in os.getloadavg())}\n")
+    _table(
+        ("WOMD prediction time", "scenarios with signals", "moving vehicles", "5 s future inside reachable lanes"),
+        womd_containment(items, config),
+    )
+    print("\n" + womd_storage(root))
+    print("Data: Waymo Open Dataset, Waymo Dataset License Agreement for Non-Commercial Use")
 
 
 def _table(head: tuple, rows: list[tuple]) -> None:
