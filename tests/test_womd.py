@@ -284,3 +284,23 @@ def test_the_forecast_figure_shows_the_lanes_a_red_light_closes(tmp_path):
     # (measured 3676 and 238: the anti-aliased edges of the drawn trajectory match the colour test too)
     assert shaded[10] > 2000 and shaded[40] < 0.1 * shaded[10], shaded
     assert data_credit("womd") == WOMD_CREDIT and data_credit("sumo") is None
+
+
+def test_the_training_config_reads_a_womd_download_by_split(tmp_path, tiny_config):
+    from rl_prior.training.data import build_data
+
+    root = tmp_path / "scenario"
+    for folder, n in (("training", 2), ("validation", 1), ("testing", 1)):
+        (root / folder).mkdir(parents=True)
+        records = [junction_scenario(scenario_id=f"{folder}{k}") for k in range(n)]
+        write_tfrecord(root / folder / f"{folder}.tfrecord-00000-of-00001", records)
+    cfg = tiny_config(
+        "data.source=womd", f"data.root={root}", "data.splits=[train,val]", f"data.cache_root={tmp_path / 'c'}"
+    )
+    data = build_data(cfg, progress=False)
+    scenario = data.samples.get(keys.SCENARIO_INDEX)
+    items = json.loads((data.samples.path / "manifest.json").read_text())["items"]
+    assert len(items) == 3  # testing/ is not read
+    assert len(data.train_index) == 16 and len(data.val_index) == 8
+    assert {official_split(items[int(i)]) for i in scenario[data.train_index]} == {"train"}
+    assert {official_split(items[int(i)]) for i in scenario[data.val_index]} == {"val"}

@@ -92,7 +92,7 @@ def _index(path: Path) -> RecordIndex:
     return RecordIndex(offsets, None)
 
 
-@lru_cache(maxsize=256)
+@lru_cache(maxsize=4096)
 def _cached_index(path: str, size: int, mtime_ns: int) -> RecordIndex:
     return _index(Path(path))
 
