@@ -2,7 +2,8 @@
 samples and their memory-mapped cache.
 
 - ``Scenario`` (``scenario.py``): tracks, SDV, lane graph, signal states over time, provenance.
-- ``load_av2_forecasting`` / ``load_av2_sensor_log``: the real data; ``rl_prior.data.sumo``: the simulator.
+- ``load_av2_forecasting`` / ``load_av2_sensor_log`` / ``load_womd`` (Waymo Open Motion): the real data;
+  ``rl_prior.data.sumo``: the simulator.
 - ``ScenarioSource`` / ``load_all``: a set of scenarios; a bad one is reported and skipped.
 - ``build_samples``: scenario -> per-actor TensorDict samples; ``build_cache`` / ``SampleDataset`` /
   ``sample_loader``: the on-disk cache and a DataLoader over it; ``python -m rl_prior.data build-cache``.
@@ -23,6 +24,7 @@ from rl_prior.data.samples import (
 from rl_prior.data.scenario import ActorType, DataFormatError, Scenario
 from rl_prior.data.sources import ScenarioSource, load_all
 from rl_prior.data.sumo import SumoConfig, SumoError, generate_scenarios
+from rl_prior.data.womd import find_womd, load_womd
 
 __all__ = [
     "HISTORY_FEATURES",
@@ -42,10 +44,12 @@ __all__ = [
     "cache_key",
     "find_av2_forecasting",
     "find_av2_sensor_logs",
+    "find_womd",
     "generate_scenarios",
     "load_all",
     "load_av2_forecasting",
     "load_av2_sensor_log",
+    "load_womd",
     "prediction_times",
     "sample_loader",
 ]

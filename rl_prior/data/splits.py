@@ -52,7 +52,8 @@ def split_samples(
         if len(chosen[0]) == 0:
             raise ValueError(
                 f"data.splits={list(splits)}: no training samples from split {splits[0]!r}; the cached scenarios "
-                f"with samples are in {found} (a full download is laid out <root>/train|val|test/<id>/)"
+                f"with samples are in {found} (a full download is laid out <root>/train|val|test/<id>/, "
+                "WOMD's <root>/training|validation/*.tfrecord-*)"
             )
         train_scenarios, val_scenarios = chosen
     else:

@@ -62,13 +62,17 @@ _SIGNAL_CODES = {state: SIGNAL_CODE[signal] for state, signal in LANE_STATE_SIGN
 _ITEM = re.compile(r"^(?P<path>.+)#(?P<record>\d+)$")
 
 
-def split_of(path: str | Path) -> str:
-    """The project split (``train`` / ``val`` / ``test``) of a shard from its folder's name, else ``""``."""
-    folder = Path(path).parent.name
+def folder_split(folder: str) -> str:
+    """The project split (``train`` / ``val`` / ``test``) of a WOMD split folder's name, else ``""``."""
     for name, split in SPLIT_FOLDERS.items():
         if folder in {name + v for v in SPLIT_VARIANTS}:
             return split
     return ""
+
+
+def split_of(path: str | Path) -> str:
+    """The project split of a shard (or item) from its folder's name, else ``""``."""
+    return folder_split(Path(path).parent.name)
 
 
 def parse_item(item: str) -> tuple[Path, int]:
@@ -90,9 +94,9 @@ def find_womd(root: str | Path, splits: tuple[str, ...] = ("train", "val", "test
     if root.is_file():
         files = [root]
     elif root.is_dir():
-        split_dirs = [d for d in sorted(root.iterdir()) if d.is_dir() and split_of(d / "x")]
+        split_dirs = [d for d in sorted(root.iterdir()) if d.is_dir() and folder_split(d.name)]
         if split_dirs:
-            chosen = [d for d in split_dirs if split_of(d / "x") in splits]
+            chosen = [d for d in split_dirs if folder_split(d.name) in splits]
             if not chosen:
                 found = [d.name for d in split_dirs]
                 raise DataFormatError(f"{root}: no WOMD folder of the splits {list(splits)} (found {found})")

@@ -65,6 +65,13 @@ class RecordIndex:
 
 
 def _index(path: Path) -> RecordIndex:
+    try:
+        return _walk_headers(path)
+    except OSError as err:  # unreadable: one failing slot, so a listing goes on and a cache build counts it
+        return RecordIndex([0], f"{path}: record 0 (byte 0): cannot read the file ({err})")
+
+
+def _walk_headers(path: Path) -> RecordIndex:
     size = path.stat().st_size
     offsets: list[int] = []
     pos = 0
