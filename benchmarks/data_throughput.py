@@ -15,7 +15,7 @@ root (parsing = TFRecord + protobuf + map and tracks conversion; target >= 20 sc
 moving vehicles' logged 5 s futures inside their reachable lanes per prediction time (red-light rule on), and
 the cache's bytes per sample.
 
-    PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sumo-simulations 2] [--skip-av2]
+    PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sumo-simulations 2] [--skip-av2] [--skip-womd]
         [--sumo-repeats 3] [--sumo-sample-scenarios 24] [--containment-scenarios 40] [--pedestrian-rate 0.02]
     PYTHONPATH=. python benchmarks/data_throughput.py --storage   # cache bytes per sample, decoding rate
     PYTHONPATH=. python benchmarks/data_throughput.py --womd [--womd-root PATH] [--repeats 3]
@@ -467,6 +467,7 @@ def main() -> None:
     p.add_argument("--sumo-sample-scenarios", type=int, default=24, help="SUMO scenarios turned into samples")
     p.add_argument("--containment-scenarios", type=int, default=40)
     p.add_argument("--skip-av2", action="store_true")
+    p.add_argument("--skip-womd", action="store_true", help="leave the WOMD row out of the full run")
     p.add_argument("--storage", action="store_true", help="only the cache-storage section")
     p.add_argument("--womd", action="store_true", help="only the WOMD section (beside the AV2 rows)")
     p.add_argument("--womd-root", default=None, help="default: $RL_PRIOR_WOMD_ROOT or ../shared/data/womd")
@@ -485,6 +486,10 @@ def main() -> None:
         build_samples(load_av2_forecasting(find_av2_forecasting(av2_root())[0]), config)
         rows += bench_av2(args.repeats, config, "every 1 s")
         rows += bench_av2(args.repeats, SampleConfig(prediction_stride_s=100.0), "AV2 step 49 only")
+    if not args.skip_womd:
+        items = find_womd(womd_root(args.womd_root))
+        build_samples(load_womd(items[0]), config)  # warm-up
+        rows += bench_womd(args.repeats, config, items)[0]
     sumo_rows, sumo_e2e, sumo_sim = bench_sumo(
         args.sumo_simulations, args.sumo_sample_scenarios, config, args.sumo_repeats
     )
