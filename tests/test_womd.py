@@ -304,3 +304,43 @@ def test_the_training_config_reads_a_womd_download_by_split(tmp_path, tiny_confi
     assert len(data.train_index) == 16 and len(data.val_index) == 8
     assert {official_split(items[int(i)]) for i in scenario[data.train_index]} == {"train"}
     assert {official_split(items[int(i)]) for i in scenario[data.val_index]} == {"val"}
+
+
+@pytest.mark.womd
+def test_a_red_signal_on_the_shared_scenarios_own_map(womd_file, tmp_path):
+    """The shared record with signal states added (a red light on a lane ahead of each moving vehicle in turn):
+    the lanes past the stop point leave the vehicle's reachable set, the rest stays."""
+    from rl_prior.data.womd.tfrecord import read_record
+
+    raw = read_record(womd_file, 0)
+    s = load_womd(f"{womd_file}#0")
+    t = CURRENT
+    scene = ScenarioPriors(s.lane_graph, {})
+    checked = 0
+    for v in scenario_vehicles(s, (t,), tag_steps=False):
+        if v.speed < MOVING:
+            continue
+        before = scene.actor(v.position, v.heading, v.length, v.width, v.speed)
+        own = set(before.association.lanes)
+        successors = {e for lane in own for e in s.lane_graph.segments[lane].successors}
+        ahead = sorted((successors & before.reachable_lanes) - own)  # entered ahead, not already on it
+        if not ahead:
+            continue
+        lane = ahead[0]
+        msg = schema.Scenario()
+        msg.ParseFromString(raw)
+        start = s.lane_graph.segments[lane].centerline[0]
+        for dyn in msg.dynamic_map_states:
+            ls = dyn.lane_states.add()
+            ls.lane, ls.state = lane, STOP
+            ls.stop_point.x, ls.stop_point.y = float(start[0]), float(start[1])
+        (red,) = _read(tmp_path, msg.SerializeToString(), name=f"red{lane}.tfrecord")
+        assert red.lane_graph.signals[lane].governed_lanes == (lane,)
+        after = ScenarioPriors(red.lane_graph, red.signal_states_at(t)).actor(
+            v.position, v.heading, v.length, v.width, v.speed
+        )
+        assert lane not in after.reachable_lanes and after.reachable_lanes < before.reachable_lanes
+        assert set(before.association.lanes) <= after.reachable_lanes  # the vehicle keeps its own lanes
+        checked += 1
+    print(f"\nred light on a lane ahead: pruned for {checked} moving vehicles of the shared scenario")
+    assert checked >= 3
