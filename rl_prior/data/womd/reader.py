@@ -20,8 +20,9 @@ import re
 from pathlib import Path
 
 import numpy as np
-from google.protobuf.message import DecodeError
+from google.protobuf.message import DecodeError, Message
 
+from rl_prior.data.av2_layout import SPLITS
 from rl_prior.data.scenario import DEFAULT_BOX_SIZE, SIGNAL_CODE, ActorType, DataFormatError, Scenario
 from rl_prior.data.validation import check_tracks
 from rl_prior.data.womd import schema
@@ -32,7 +33,7 @@ from rl_prior.maps.lane_graph import SignalState
 
 WOMD_DT = 0.1
 LAYOUT = "<root>/training|validation|testing/*.tfrecord-XXXXX-of-YYYYY, a folder of *.tfrecord* files, or one file"
-# the official split folders (and their variants) -> the project's split names
+# the official split folders (and their variants) -> the project's split names (``SPLITS``)
 SPLIT_FOLDERS: dict[str, str] = {"training": "train", "validation": "val", "testing": "test"}
 SPLIT_VARIANTS = ("", "_interactive", "_20s")
 
@@ -85,7 +86,7 @@ def _shards(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.is_file() and ".tfrecord" in p.name and not p.name.startswith("."))
 
 
-def find_womd(root: str | Path, splits: tuple[str, ...] = ("train", "val", "test")) -> list[str]:
+def find_womd(root: str | Path, splits: tuple[str, ...] = SPLITS) -> list[str]:
     """Items ``"<file>#<record>"`` under ``root``: a full download's ``<split folder>/`` shards (only those
     whose split is in ``splits``), else the ``*.tfrecord*`` files of ``root``, or ``root`` itself if a file.
     Sorted by file, then record. A file whose framing breaks lists its broken record too (it fails to load,
@@ -134,7 +135,7 @@ def load_womd(item: str, *, return_counts: bool = False) -> Scenario | tuple[Sce
     return (scenario, counts) if return_counts else scenario
 
 
-def _signal_states(where: str, msg: object, num_steps: int) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
+def _signal_states(where: str, msg: Message, num_steps: int) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
     """(lane id -> ``[T]`` int8 signal codes, lane id -> stop point ``[2]``) from ``dynamic_map_states``."""
     states: dict[int, np.ndarray] = {}
     stops: dict[int, np.ndarray] = {}
@@ -164,7 +165,7 @@ def _median_box(sizes: np.ndarray, valid: np.ndarray, types: np.ndarray) -> np.n
     return np.where((n > 0)[:, None], median, default)
 
 
-def scenario_from_proto(msg: object, where: str, path: str = "", split: str = "") -> tuple[Scenario, WomdMapCounts]:
+def scenario_from_proto(msg: Message, where: str, path: str = "", split: str = "") -> tuple[Scenario, WomdMapCounts]:
     """A parsed ``schema.Scenario`` message -> (``Scenario``, what the map conversion dropped)."""
     times = np.asarray(msg.timestamps_seconds, dtype=np.float64)
     t = len(times)

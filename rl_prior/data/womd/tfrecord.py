@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import struct
 from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -50,6 +51,7 @@ def write_tfrecord(path: str | Path, records: Iterable[bytes]) -> Path:
     return path
 
 
+@dataclass(frozen=True)
 class RecordIndex:
     """The byte offsets of a file's records (found from the length headers alone, no data read) and, when the
     framing breaks at record ``len(offsets) - 1``, the error saying why (``None`` when the whole file frames).
@@ -59,9 +61,8 @@ class RecordIndex:
         error: the framing error of the last listed record, or None.
     """
 
-    def __init__(self, offsets: list[int], error: str | None) -> None:
-        self.offsets = offsets
-        self.error = error
+    offsets: list[int]
+    error: str | None
 
 
 def _index(path: Path) -> RecordIndex:
