@@ -139,7 +139,7 @@ def plot_actor_forecast(
     handles = [Patch(color=_REACHABLE_RGB, label="reachable lanes")]
     if route_mask is not None:
         handles.append(Patch(color=_ROUTE_RGBA, label="SDV route"))
-    if red_mask is not None:
+    if red_mask is not None and _numpy(red_mask).any():
         handles.append(Patch(color=_RED_LIGHT_RGBA, label="red light: lanes closed"))
     handles += ax.get_legend_handles_labels()[0]
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, fontsize=8, frameon=False)
