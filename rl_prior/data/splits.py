@@ -16,14 +16,16 @@ import torch
 from torch import Tensor
 
 from rl_prior.data.av2_layout import SPLITS
+from rl_prior.data.womd.reader import split_of as womd_split_of
 
 log = logging.getLogger(__name__)
 
 
 def official_split(item: str) -> str:
-    """The AV2 split of a scenario folder (its parent's name when official), else ``""``."""
+    """The official split of an item: an AV2 scenario folder's parent's name when official, a WOMD record's
+    split folder (``training/`` -> ``train``, ``validation/`` -> ``val``, ``testing/`` -> ``test``), else ``""``."""
     parent = Path(str(item)).parent.name
-    return parent if parent in SPLITS else ""
+    return parent if parent in SPLITS else womd_split_of(str(item))
 
 
 def split_samples(
@@ -50,7 +52,8 @@ def split_samples(
         if len(chosen[0]) == 0:
             raise ValueError(
                 f"data.splits={list(splits)}: no training samples from split {splits[0]!r}; the cached scenarios "
-                f"with samples are in {found} (a full download is laid out <root>/train|val|test/<id>/)"
+                f"with samples are in {found} (a full download is laid out <root>/train|val|test/<id>/, "
+                "WOMD's <root>/training|validation/*.tfrecord-*)"
             )
         train_scenarios, val_scenarios = chosen
     else:
