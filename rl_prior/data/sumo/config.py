@@ -36,6 +36,10 @@ class SumoConfig:
     crop_radius_m: float = 60.0  # actors farther from every SDV are left out
     # demand
     entry_rate: float = 0.2  # vehicles per second per entry road (Poisson)
+    # on a user network (network_files): vehicles per second per km of lane cars may use, shared among its entry
+    # roads (a city has hundreds of entry roads: a rate per road would flood it); 0.28 is the layouts' mean
+    # (entry_rate over their motor-lane km). None: entry_rate per entry road there too. The layouts keep entry_rate
+    entry_rate_per_lane_km: float | None = 0.28
     turn_left: float = 0.45  # share of left turns at each junction where one is possible
     turn_right: float = 0.45  # share of right turns
     max_route_edges: int = 14
@@ -63,6 +67,10 @@ class SumoConfig:
             raise ValueError(f"SumoConfig.action_step_s must be a positive multiple of dt, got {self.action_step_s}")
         if not self.pedestrian_rate >= 0:
             raise ValueError(f"SumoConfig.pedestrian_rate must be >= 0, got {self.pedestrian_rate}")
+        if self.entry_rate_per_lane_km is not None and not self.entry_rate_per_lane_km > 0:
+            raise ValueError(
+                f"SumoConfig.entry_rate_per_lane_km must be > 0 or None, got {self.entry_rate_per_lane_km}"
+            )
         if self.sdvs_per_window is not None and self.sdvs_per_window < 1:
             raise ValueError(f"SumoConfig.sdvs_per_window must be >= 1 or None, got {self.sdvs_per_window}")
         if self.turn_left + self.turn_right > 1.0:

@@ -4,8 +4,13 @@ random sidewalks (``draw_walks``), written as a SUMO route file.
 
 Routes are drawn here (not by a SUMO router) so the turning share is what the config says: from an entry road
 (one no connection leads into) the route takes, at every junction, a left turn with probability ``turn_left``,
-a right turn with ``turn_right`` and straight on otherwise, among the movements the junction offers (the
-shares renormalised), until it reaches an exit road. Departures are Poisson per entry road.
+a right turn with ``turn_right`` and straight on otherwise, among the movements the junction offers the
+vehicle's class (the shares renormalised), until it reaches an exit road. A movement is offered to a class when
+a connection joins a lane it may use to a lane it may use (SUMO's lane permissions); a turn restriction is a
+connection netconvert left out, so routes respect both. Each vehicle's kind is drawn from the mix among the
+kinds that may enter at its entry road (a cyclist never starts on a road closed to bicycles). Departures are
+Poisson per entry road, at ``entry_rate`` on the fixed layouts and, on a user network, at
+``entry_rate_per_lane_km`` times its motor-lane kilometres shared among its entry roads (``entry_rate``).
 
 Violators (motor vehicles only): a *red-light runner* type has ``jmDriveAfterRedTime`` far beyond any red
 phase and, in the simulation, a speed mode that disregards red lights (``simulation.RUNNER_SPEED_MODE``), so
@@ -65,11 +70,16 @@ def parse_type_id(vtype: str) -> tuple[str, bool, bool]:
     return parts[0], RUNNER in parts[1:], CROSSER in parts[1:]
 
 
-def edge_moves(net: SumoNetwork) -> dict[str, dict[str, list[str]]]:
-    """Edge -> movement (left / straight / right) -> the edges it leads to (turnarounds left out)."""
+def edge_moves(net: SumoNetwork, vclass: str | None = None) -> dict[str, dict[str, list[str]]]:
+    """Edge -> movement (left / straight / right) -> the edges it leads to (turnarounds left out); with
+    ``vclass``, only over connections whose lanes (from, across the junction, to) that class may use."""
     moves: dict[str, dict[str, list[str]]] = {e: {} for e in net.edges}
     for c in net.connections:
         if c.from_lane.startswith(":") or c.direction not in _TURN:
+            continue
+        if vclass is not None and not all(
+            net.lanes[ln].permits(vclass) for ln in (c.from_lane, c.via, c.to_lane) if ln in net.lanes
+        ):
             continue
         src, dst = net.lanes[c.from_lane].edge, net.lanes[c.to_lane].edge
         targets = moves[src].setdefault(_TURN[c.direction], [])
@@ -121,11 +131,37 @@ def draw_walks(net: SumoNetwork, cfg: SumoConfig, seed: int, end_s: float, junct
     return walks
 
 
+def motor_lane_km(net: SumoNetwork) -> float:
+    """Kilometres of lane passenger cars may use on the network's roads (junction paths left out)."""
+    return (
+        sum(
+            float(np.linalg.norm(np.diff(net.lanes[ln].shape, axis=0), axis=1).sum())
+            for _, _, lanes in net.edges.values()
+            for ln in lanes
+            if net.lanes[ln].permits("passenger")
+        )
+        / 1000.0
+    )
+
+
+def entry_rate(net: SumoNetwork, cfg: SumoConfig, entries: int) -> float:
+    """Vehicles per second per entry road: ``cfg.entry_rate`` on the fixed layouts (or when
+    ``entry_rate_per_lane_km`` is None); on a user network the network's motor-lane kilometres times
+    ``entry_rate_per_lane_km``, shared among its ``entries`` entry roads, so a city with hundreds of entry
+    roads is not flooded."""
+    if not cfg.network_files or cfg.entry_rate_per_lane_km is None:
+        return cfg.entry_rate
+    return cfg.entry_rate_per_lane_km * motor_lane_km(net) / entries
+
+
 def write_routes(net: SumoNetwork, cfg: SumoConfig, seed: int, end_s: float, path: Path, junctions: int = 0) -> int:
     """Draw the demand of one simulation into ``path`` (vehicles; pedestrians, ``draw_walks``, on a network
-    with ``junctions`` junctions); returns the number of vehicles. A network with no entry road or no route
-    out of it raises ``SumoError``."""
+    with ``junctions`` junctions); returns the number of vehicles. Every route keeps to the lanes and
+    connections its vehicle's class may use. A network with no entry road or no route out of it raises
+    ``SumoError``."""
     moves = edge_moves(net)
+    classes = {k.vclass for k in KINDS.values()} | {SOLID_LINE_CROSSER_CLASS}
+    moves_of = {c: edge_moves(net, c) for c in sorted(classes)}
     fed = {d for m in moves.values() for ts in m.values() for d in ts}
     entries = sorted(
         e
@@ -134,20 +170,30 @@ def write_routes(net: SumoNetwork, cfg: SumoConfig, seed: int, end_s: float, pat
     )
     if not entries:
         raise SumoError(f"SUMO network {net.path}: no entry road (every road is fed by another)")
+
+    def enters(vclass: str, edge: str) -> bool:  # may depart on the edge and leave it
+        return bool(moves_of[vclass][edge]) and any(net.lanes[ln].permits(vclass) for ln in net.edges[edge][2])
+
+    rate = entry_rate(net, cfg, len(entries))
     rng = np.random.default_rng([seed, 7])
-    kinds = list(KINDS)
     mix = np.array([cfg.car_share, cfg.truck_share, cfg.bus_share, cfg.bicycle_share])
     vehicles = []
     for edge in entries:
-        t = rng.exponential(1.0 / cfg.entry_rate)
+        allowed = [k for k in KINDS if enters(KINDS[k].vclass, edge)]
+        p = np.array([m for k, m in zip(KINDS, mix, strict=True) if k in allowed])
+        if not p.sum() > 0:
+            continue  # no kind of the mix may enter here (a road only cyclists may leave, cyclists off)
+        can_cross = enters(SOLID_LINE_CROSSER_CLASS, edge)
+        t = rng.exponential(1.0 / rate)
         while t < end_s:
-            kind = kinds[int(rng.choice(len(kinds), p=mix / mix.sum()))]
+            kind = allowed[int(rng.choice(len(allowed), p=p / p.sum()))]
             motor = KINDS[kind].motor
             runner = motor and bool(rng.random() < cfg.red_light_runner_fraction)
-            crosser = motor and bool(rng.random() < cfg.solid_line_crosser_fraction)
-            route = draw_route(moves, edge, rng, cfg, left=motor)
+            crosser = motor and bool(rng.random() < cfg.solid_line_crosser_fraction) and can_cross
+            vclass = SOLID_LINE_CROSSER_CLASS if crosser else KINDS[kind].vclass
+            route = draw_route(moves_of[vclass], edge, rng, cfg, left=motor)
             vehicles.append((round(t, 1), edge, type_id(kind, runner, crosser), route))
-            t += rng.exponential(1.0 / cfg.entry_rate)
+            t += rng.exponential(1.0 / rate)
     if not any(len(v[3]) > 1 for v in vehicles):
         raise SumoError(f"SUMO network {net.path}: no route leaves any entry road")
     vehicles.sort(key=lambda v: (v[0], v[1]))
