@@ -11,6 +11,7 @@ skipped and counted.
 from __future__ import annotations
 
 import atexit
+import logging
 import shutil
 import tempfile
 from collections.abc import Iterable
@@ -31,6 +32,7 @@ from rl_prior.data.sumo.scenarios import NetworkFacts, cut_scenarios, first_reco
 from rl_prior.data.sumo.simulation import run_simulation
 from rl_prior.data.sumo.tools import SumoError
 
+log = logging.getLogger(__name__)
 _WORKDIR: Path | None = None
 DEFAULT_CONFIG = SumoConfig()
 
@@ -85,7 +87,8 @@ def locate(n: int, cfg: SumoConfig = DEFAULT_CONFIG) -> tuple[int, int]:
 @dataclass
 class SimulationResult:
     scenarios: list[Scenario | str]  # a Scenario, or why it could not be made
-    counts: dict[str, int] = field(default_factory=dict)  # rule events (``scenarios.cut_scenarios``)
+    # rule events (``scenarios.cut_scenarios``), the vehicles demanded and SUMO's drops (``Recording.counts``)
+    counts: dict[str, int] = field(default_factory=dict)
     step_events: list[dict | None] = field(default_factory=list)  # per scenario, e.g. "approaching_red" [A, T]
 
 
@@ -97,13 +100,21 @@ def simulate(seed: int, cfg: SumoConfig = DEFAULT_CONFIG) -> SimulationResult:
     steps = round((cfg.warmup_s + (cfg.scenarios_per_simulation - 1) * cfg.scenario_stride_s + cfg.scenario_s) / cfg.dt)
     routes = _workdir() / f"{Path(name).stem}-{seed}.rou.xml"
     junctions = len(_facts(name, cfg.pedestrian_rate > 0).junctions)
-    write_routes(ng.network, cfg, seed, steps * cfg.dt, routes, junctions)
+    vehicles = write_routes(ng.network, cfg, seed, steps * cfg.dt, routes, junctions)
     try:
         rec = run_simulation(ng, routes, seed, steps, cfg.dt, first_recorded_step(cfg), cfg.action_step_s)
     finally:
         routes.unlink(missing_ok=True)
     scenarios, counts, step_events = cut_scenarios(rec, ng, cfg, seed, Path(name).stem.removesuffix(".net"))
-    return SimulationResult(scenarios, counts, step_events)
+    if rec.counts["vehicles_dropped"]:
+        log.warning(
+            "SUMO simulation %d on %s: %d of %d vehicles dropped (SUMO could not insert them)",
+            seed,
+            name,
+            rec.counts["vehicles_dropped"],
+            vehicles,
+        )
+    return SimulationResult(scenarios, {**counts, **rec.counts, "vehicles_demanded": vehicles}, step_events)
 
 
 def load_scenario(n: int, cfg: SumoConfig = DEFAULT_CONFIG) -> Scenario:

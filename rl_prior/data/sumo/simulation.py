@@ -4,6 +4,11 @@ lanes, signal states.
 SUMO does the driving: Krauss car following, the LC2013 lane-change model with continuous lane changes
 (``--lanechange.duration``, so a change is a smooth lateral move, not a jump), its junction model for right of
 way and red lights. Signal offsets are drawn per seed so junctions are not in lockstep.
+
+A vehicle SUMO cannot insert (its class may not depart on any lane of its first road, a route it cannot
+drive) is dropped by SUMO (``--ignore-route-errors``) and counted, never a failed simulation: the recording's
+``counts`` hold the vehicles dropped, those still waiting to enter at the end (a full entry road) and SUMO's
+teleports (a vehicle stuck for ``--time-to-teleport``, moved on).
 """
 
 from __future__ import annotations
@@ -12,7 +17,7 @@ import contextlib
 import io
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from itertools import chain, repeat
 from pathlib import Path
 from types import ModuleType
@@ -57,6 +62,8 @@ class Recording:
     signal_codes: np.ndarray  # [steps, num_signals] int8 codes of ``SIGNAL_CODES``
     steps: int
     dt: float
+    # vehicles SUMO dropped (could not insert), still waiting to enter at the end, teleported; see the module
+    counts: dict[str, int] = field(default_factory=dict)
 
 
 def _libsumo() -> ModuleType:
@@ -100,7 +107,7 @@ def run_simulation(
     """Simulate ``steps`` steps of ``dt`` on ``net`` with the demand in ``routes``, recording every vehicle and
     pedestrian from step ``record_from`` on (the warm-up before it is simulated, not recorded); drivers decide
     (car following, lane changes) every ``action_step`` seconds (None: every step). SUMO's errors (a network
-    it cannot load, a route it cannot drive) raise ``SumoError`` naming the files.
+    it cannot load) raise ``SumoError`` naming the files; a vehicle it cannot insert is dropped and counted.
 
     Vehicles and pedestrians are read with libsumo's getters, one call per value: cheaper than per-vehicle
     subscriptions, which SUMO evaluates into result objects every step and Python converts into dicts. The
@@ -126,6 +133,8 @@ def run_simulation(
         "120",
         "--collision.action",
         "warn",
+        "--ignore-route-errors",
+        "true",
         "--begin",
         "0",
     ]
@@ -155,7 +164,10 @@ def run_simulation(
     getters = _getters(ls, "vehicle", _COLUMNS[1:])
     person_getters = _getters(ls, "person", ("position", "angle", "speed"))
     walking: dict[str, int] = {}  # pedestrians in the simulation -> track number, in order of departure
+    departed: set[str] = set()
+    teleports = 0
     try:
+        loaded = set(ls.simulation.getLoadedIDList())  # those loaded at the start
         rng = np.random.default_rng([seed, 3])
         for tls in sorted(by_tls):  # a random point in each light's cycle
             phases = ls.trafficlight.getAllProgramLogics(tls)[0].phases
@@ -165,9 +177,12 @@ def run_simulation(
         states = dict.fromkeys(by_tls, "")
         for step in range(steps):
             ls.simulationStep()
+            loaded.update(ls.simulation.getLoadedIDList())
+            teleports += ls.simulation.getStartingTeleportNumber()
             for vid in ls.simulation.getArrivedIDList():
                 del live[vid]
             for vid in ls.simulation.getDepartedIDList():
+                departed.add(vid)
                 vtype = v.getTypeID(vid)
                 if "runner" in vtype:
                     v.setSpeedMode(vid, RUNNER_SPEED_MODE)
@@ -209,13 +224,31 @@ def run_simulation(
                     states[tls] = state
                     codes = np.array([code.get(c, 0) for c in state] + [0], dtype=np.int8)
                     signal_codes[step:, sig] = codes[np.minimum(link, len(state))]
+        waiting = set(ls.simulation.getPendingVehicles())
+        # loaded, never in the network and not waiting: discarded by SUMO, or loaded ahead of a departure time
+        # past the end (SUMO still knows those)
+        dropped = sum(not _known(v, vid) for vid in loaded - departed - waiting)
     except Exception as err:
         if isinstance(err, SumoError):
             raise
         raise SumoError(f"SUMO failed while simulating {net.network.path} with routes {routes}: {err}") from err
     finally:
         ls.close()
-    return Recording(_tracks(meta, columns, lane_ids), signal_codes, steps, dt)
+    counts = {
+        "vehicles_dropped": dropped,
+        "vehicles_not_inserted_at_end": len(waiting),
+        "vehicles_teleported": teleports,
+    }
+    return Recording(_tracks(meta, columns, lane_ids), signal_codes, steps, dt, counts)
+
+
+def _known(vehicles: ModuleType, vid: str) -> bool:
+    """Whether SUMO still holds vehicle ``vid`` (libsumo raises on one it discarded)."""
+    try:
+        vehicles.getTypeID(vid)
+    except Exception:  # libsumo's TraCIException
+        return False
+    return True
 
 
 def _tracks(meta: list[tuple[str, str, int, float]], columns: dict[str, list], lane_ids: dict[str, int]) -> list[Track]:
