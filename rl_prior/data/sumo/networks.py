@@ -167,12 +167,26 @@ def _add_solid_sections(edge_file: Path, node_file: Path) -> None:
     edges.write(edge_file)
 
 
-def import_osm(osm_file: Path, out_file: Path, *, signals_guess: bool = True) -> Path:
-    """Turn an OpenStreetMap extract (``.osm`` XML) into a SUMO network with netconvert (the user's path to a
-    real road network: pass the result as ``SumoConfig(network_files=(...))``). Keeps the roads cars use,
-    guesses signals where OSM has none, joins the nodes of one junction and removes turnarounds."""
+def import_osm(
+    osm_file: Path,
+    out_file: Path,
+    *,
+    signals_guess: bool = True,
+    boundary: tuple[float, float, float, float] | None = None,
+) -> Path:
+    """Turn an OpenStreetMap extract (``.osm`` XML, or gzipped ``.osm.gz``) into a SUMO network with netconvert
+    (the user's path to a real road network: pass the result as ``SumoConfig(network_files=(...))``). Keeps
+    the roads cars use, with OSM's lane permissions (bus lanes, bicycle lanes and roads closed to bicycles:
+    ``--osm.lane-access``, ``--osm.bike-access``) and turn restrictions (connections left out), guesses
+    signals where OSM has none, joins the nodes of one junction and removes turnarounds.
+
+    ``boundary`` (lon_min, lat_min, lon_max, lat_max) keeps only the roads inside it: the area the scenarios
+    are wanted in, so a city's extract is simulated there alone, its roads cut at the box fed by the
+    demand (every road entering the box is an entry road) rather than the whole city simulated."""
     if not Path(osm_file).is_file():
         raise SumoError(f"OSM import: no such file {osm_file}")
+    if boundary is not None and not (boundary[0] < boundary[2] and boundary[1] < boundary[3]):
+        raise SumoError(f"OSM import: boundary {boundary} is not (lon_min, lat_min, lon_max, lat_max)")
     args = [
         "--osm-files",
         str(osm_file),
@@ -187,10 +201,13 @@ def import_osm(osm_file: Path, out_file: Path, *, signals_guess: bool = True) ->
         "true",
         "--osm.turn-lanes",
         "--osm.lane-access",
+        "--osm.bike-access",
         "--no-warnings",
     ]
     if signals_guess:
         args += ["--tls.guess-signals", "--tls.discard-simple", "--tls.join"]
+    if boundary is not None:
+        args += ["--keep-edges.in-geo-boundary", ",".join(str(v) for v in boundary)]
     run_tool("netconvert", args, f"OSM file {osm_file}")
     if not Path(out_file).is_file():
         raise SumoError(f"OSM import: netconvert wrote no network for {osm_file} (no drivable roads in it?)")
