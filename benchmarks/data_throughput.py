@@ -5,14 +5,17 @@ map priors (traffic rules, reachable lanes, SDV route, masks), rasterisation (in
 (features, TensorDict assembly); the hours to preprocess the full AV2 training split (199,908 scenarios)
 on 16 cores are extrapolated from the per-core rate. The simulator, SUMO: scenarios/s per core for the
 simulation alone and end to end (simulation + priors + samples with the same sample builder); BENCHMARKS.md
-records one run beside the retired highway-env source. Every rate is also given as a ratio to 10
-scenarios/s/core. Times are the process's CPU time (``time.process_time``, one thread), so other jobs on a
-shared machine slow them less than wall time would; the load average is printed beside them.
+records one run beside the retired highway-env source; a second SUMO row runs the default config on a real
+city network (the OpenStreetMap extract of central Helsinki the tests ship, through ``import_osm``). Every
+rate is also given as a ratio to 10 scenarios/s/core. Times are the process's CPU time
+(``time.process_time``, one thread), so other jobs on a shared machine slow them less than wall time would;
+the load average is printed beside them.
 Then the data figures of the SUMO issue on the main job's default data and held-out split: turning actors,
 actors approaching a red light, logged futures inside the reachable lanes, violators.
 
     PYTHONPATH=. python benchmarks/data_throughput.py [--repeats 3] [--sumo-simulations 2] [--skip-av2]
         [--sumo-repeats 3] [--sumo-sample-scenarios 24] [--containment-scenarios 40] [--pedestrian-rate 0.02]
+        [--skip-city] [--skip-figures]
     PYTHONPATH=. python benchmarks/data_throughput.py --storage   # cache bytes per sample, decoding rate
 """
 
@@ -20,7 +23,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import shapely
@@ -32,8 +37,10 @@ from rl_prior.data import SampleConfig, build_samples, find_av2_forecasting, loa
 from rl_prior.data.actions import action_labels
 from rl_prior.data.samples import map_input_raster, map_prior_factory
 from rl_prior.data.scenario import VEHICLE_TYPES, ActorType, Scenario
-from rl_prior.data.sumo import SumoConfig, load_network, simulate
+from rl_prior.data.sumo import SumoConfig, import_osm, load_network, simulate
+from rl_prior.data.sumo.demand import motor_lane_km
 from rl_prior.data.sumo.generate import locate
+from rl_prior.data.sumo.netfile import read_network
 from rl_prior.data.sumo.simulation import _libsumo
 from rl_prior.geometry import world_to_actor, wrap_angle
 from rl_prior.maps.priors import ScenarioPriors
@@ -44,6 +51,7 @@ TARGET = 10.0  # scenarios / s / core
 # the retired highway-env source, end to end (simulation + priors + samples), quiet machine
 # (docs/benchmarks-history.md)
 HIGHWAY_ENV_E2E = 0.44
+CITY_OSM = Path(__file__).resolve().parents[1] / "tests" / "data" / "osm" / "helsinki.osm.gz"
 
 
 class Timed:
@@ -129,16 +137,20 @@ def _sim_row(name, n, t_sim, t_samples, n_samples, timer, sim_n=None) -> tuple:
 
 
 def bench_sumo(
-    n_sims: int, n_samples_scenarios: int, config: SampleConfig, repeats: int = 1
+    n_sims: int,
+    n_samples_scenarios: int,
+    config: SampleConfig,
+    repeats: int = 1,
+    cfg: SumoConfig = SumoConfig(),  # noqa: B008 (frozen)
+    label: str = "sumo (default layouts)",
 ) -> tuple[list[tuple], float, float]:
-    """SUMO: simulation alone over ``n_sims`` default simulations (networks built and libsumo imported
-    beforehand, as a process reuses them; each simulation's fastest of ``repeats`` runs, the usual estimate of
-    its cost on a quiet core), then samples of ``n_samples_scenarios`` scenarios spread evenly over them (both
-    layouts; the fastest of ``repeats`` passes). Returns rows, end-to-end scenarios/s and simulation-only
-    scenarios/s."""
-    cfg = SumoConfig()
-    for name in cfg.layouts:
-        load_network(name)
+    """SUMO: simulation alone over ``n_sims`` simulations of ``cfg`` (the default: both layouts; networks built
+    and libsumo imported beforehand, as a process reuses them; each simulation's fastest of ``repeats`` runs,
+    the usual estimate of its cost on a quiet core), then samples of ``n_samples_scenarios`` scenarios spread
+    evenly over them (the fastest of ``repeats`` passes). Returns rows, end-to-end scenarios/s and
+    simulation-only scenarios/s."""
+    for name in cfg.networks:
+        load_network(name, cfg.pedestrian_rate > 0)
     _libsumo()
     t_sim, scenarios = fastest_simulations(cfg, n_sims, repeats)
     picked = scenarios[:: max(len(scenarios) // n_samples_scenarios, 1)][:n_samples_scenarios]
@@ -156,7 +168,7 @@ def bench_sumo(
     t_samples, n_samples, timer = best
     k = len(picked)
     sim_per = t_sim / len(scenarios)
-    row = _sim_row("sumo (default layouts)", k, sim_per * k, t_samples, n_samples, timer)
+    row = _sim_row(label, k, sim_per * k, t_samples, n_samples, timer)
     row = (
         row[0],
         f"{k} ({len(scenarios)} simulated)",
@@ -164,6 +176,29 @@ def bench_sumo(
         *row[3:],
     )
     return [row], k / (sim_per * k + t_samples), len(scenarios) / t_sim
+
+
+def bench_city(n_sims: int, n_samples_scenarios: int, config: SampleConfig, repeats: int) -> tuple[list[tuple], str]:
+    """The default ``SumoConfig`` on a real city network: the OpenStreetMap extract of central Helsinki the
+    tests ship (``tests/data/osm``) through ``import_osm``, as a user's ``network_files``. Returns its row and
+    a line on its demand (vehicles demanded, dropped, not inserted, teleported)."""
+    out = Path(tempfile.mkdtemp(prefix="rl_prior_city_"))
+    net = import_osm(CITY_OSM, out / "helsinki.net.xml")
+    cfg = SumoConfig(network_files=(str(net),))
+    rows, _, _ = bench_sumo(n_sims, n_samples_scenarios, config, repeats, cfg, "sumo (Helsinki OSM, 0.6 km)")
+    counts: dict[str, int] = {}
+    for seed in range(n_sims):
+        for k, v in simulate(seed, cfg).counts.items():
+            counts[k] = counts.get(k, 0) + v
+    facts = read_network(net)
+    line = (
+        f"SUMO city network (tests/data/osm/helsinki.osm.gz): {len(facts.edges)} roads, "
+        f"{sum(t == 'traffic_light' for t in facts.node_types.values())} signalised junctions, "
+        f"{motor_lane_km(facts):.1f} motor-lane km; over {n_sims} simulations {counts['vehicles_demanded']} vehicles "
+        f"demanded, {counts['vehicles_dropped']} dropped, {counts['vehicles_not_inserted_at_end']} waiting to enter at "
+        f"the end, {counts['vehicles_teleported']} teleported"
+    )
+    return rows, line
 
 
 def fastest_simulations(cfg: SumoConfig, n_sims: int, repeats: int) -> tuple[float, list[Scenario]]:
@@ -369,6 +404,8 @@ def main() -> None:
     p.add_argument("--sumo-sample-scenarios", type=int, default=24, help="SUMO scenarios turned into samples")
     p.add_argument("--containment-scenarios", type=int, default=40)
     p.add_argument("--skip-av2", action="store_true")
+    p.add_argument("--skip-city", action="store_true", help="no row for the real city network (OSM, Helsinki)")
+    p.add_argument("--skip-figures", action="store_true", help="no data figures of the default data (the last table)")
     p.add_argument("--storage", action="store_true", help="only the cache-storage section")
     args = p.parse_args()
     torch.set_num_threads(1)  # per-core figures
@@ -386,6 +423,10 @@ def main() -> None:
         args.sumo_simulations, args.sumo_sample_scenarios, config, args.sumo_repeats
     )
     rows += sumo_rows
+    city_line = ""
+    if not args.skip_city:
+        city_rows, city_line = bench_city(args.sumo_simulations, args.sumo_sample_scenarios, config, args.sumo_repeats)
+        rows += city_rows
     head = (
         "source",
         "scenarios",
@@ -404,11 +445,14 @@ def main() -> None:
         f"SUMO end to end: {sumo_e2e:.2f} scenarios/s/core (target >= 10 x highway-env's 0.44 = 4.4; "
         f"{sumo_e2e / HIGHWAY_ENV_E2E:.1f}x)"
     )
+    if city_line:
+        print(city_line)
     if args.pedestrian_rate > 0:
         print(bench_pedestrians(args.pedestrian_rate, args.sumo_simulations, args.sumo_repeats))
     print(f"load average (1, 5, 15 min): {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
-    print()
-    _table(("figure (default data)", "measured", "target"), composition(config, args.containment_scenarios))
+    if not args.skip_figures:
+        print()
+        _table(("figure (default data)", "measured", "target"), composition(config, args.containment_scenarios))
 
 
 def _table(head: tuple, rows: list[tuple]) -> None:
