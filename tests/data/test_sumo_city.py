@@ -13,7 +13,7 @@ import pytest
 
 from rl_prior.data import SampleConfig, build_samples
 from rl_prior.data.sumo import SumoConfig, SumoError, import_osm, load_network
-from rl_prior.data.sumo.demand import KINDS, edge_moves, motor_lane_km, write_routes
+from rl_prior.data.sumo.demand import KINDS, edge_moves, entry_rates, motor_lane_km, write_routes
 from rl_prior.data.sumo.generate import simulate
 from rl_prior.data.sumo.lanegraph import network_lane_graph
 from rl_prior.data.sumo.netfile import SumoNetwork, read_network
@@ -76,13 +76,22 @@ def test_routes_respect_lane_permissions_and_connections(city, tmp_path):
 
 def test_demand_is_per_lane_km_on_a_user_network(city, tmp_path):
     """On a user network the vehicles demanded are ``entry_rate_per_lane_km`` x lane-km x time (Poisson), not a
-    rate per entry road; on the fixed layouts the knob changes nothing."""
+    rate per entry road, shared among entry roads by their car lanes; on the fixed layouts the knob changes
+    nothing."""
     net = read_network(city)
     for rate in (0.1, 0.4):
         cfg = SumoConfig(network_files=(str(city),), entry_rate_per_lane_km=rate)
         n = write_routes(net, cfg, 0, 600.0, tmp_path / "r.rou.xml")
         expected = rate * motor_lane_km(net) * 600.0
         assert abs(n - expected) < 4 * np.sqrt(expected), (rate, n, expected)
+    cfg = SumoConfig(network_files=(str(city),))
+    entries = sorted(e for e in net.edges if edge_moves(net)[e])  # any roads, as entry_rates takes them
+    rates = entry_rates(net, cfg, entries)
+    assert sum(rates.values()) == pytest.approx(cfg.entry_rate_per_lane_km * motor_lane_km(net))
+    lanes = {e: sum(net.lanes[ln].permits("passenger") for ln in net.edges[e][2]) for e in entries}
+    assert len(set(lanes.values())) > 1  # roads of different widths among them
+    for e in entries:
+        assert rates[e] / lanes[e] == pytest.approx(rates[entries[0]] / lanes[entries[0]])
     grid = load_network("grid3x2").network
     texts = []
     for rate in (0.1, 0.4):

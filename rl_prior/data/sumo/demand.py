@@ -10,7 +10,7 @@ a connection joins a lane it may use to a lane it may use (SUMO's lane permissio
 connection netconvert left out, so routes respect both. Each vehicle's kind is drawn from the mix among the
 kinds that may enter at its entry road (a cyclist never starts on a road closed to bicycles). Departures are
 Poisson per entry road, at ``entry_rate`` on the fixed layouts and, on a user network, at
-``entry_rate_per_lane_km`` times its motor-lane kilometres shared among its entry roads (``entry_rate``).
+``entry_rate_per_lane_km`` times its motor-lane kilometres shared among its entry roads (``entry_rates``).
 
 Violators (motor vehicles only): a *red-light runner* type has ``jmDriveAfterRedTime`` far beyond any red
 phase and, in the simulation, a speed mode that disregards red lights (``simulation.RUNNER_SPEED_MODE``), so
@@ -144,14 +144,16 @@ def motor_lane_km(net: SumoNetwork) -> float:
     )
 
 
-def entry_rate(net: SumoNetwork, cfg: SumoConfig, entries: int) -> float:
-    """Vehicles per second per entry road: ``cfg.entry_rate`` on the fixed layouts (or when
-    ``entry_rate_per_lane_km`` is None); on a user network the network's motor-lane kilometres times
-    ``entry_rate_per_lane_km``, shared among its ``entries`` entry roads, so a city with hundreds of entry
-    roads is not flooded."""
+def entry_rates(net: SumoNetwork, cfg: SumoConfig, entries: list[str]) -> dict[str, float]:
+    """Vehicles per second entering at each of the ``entries``: ``cfg.entry_rate`` each on the fixed layouts
+    (or when ``entry_rate_per_lane_km`` is None); on a user network the network's motor-lane kilometres times
+    ``entry_rate_per_lane_km``, shared among its entry roads in proportion to their car lanes (a one-lane
+    side street gets half a two-lane avenue's), so a city with hundreds of entry roads is not flooded."""
     if not cfg.network_files or cfg.entry_rate_per_lane_km is None:
-        return cfg.entry_rate
-    return cfg.entry_rate_per_lane_km * motor_lane_km(net) / entries
+        return dict.fromkeys(entries, cfg.entry_rate)
+    lanes = {e: sum(net.lanes[ln].permits("passenger") for ln in net.edges[e][2]) for e in entries}
+    total = cfg.entry_rate_per_lane_km * motor_lane_km(net)
+    return {e: total * n / sum(lanes.values()) for e, n in lanes.items()}
 
 
 def write_routes(net: SumoNetwork, cfg: SumoConfig, seed: int, end_s: float, path: Path, junctions: int = 0) -> int:
@@ -174,7 +176,7 @@ def write_routes(net: SumoNetwork, cfg: SumoConfig, seed: int, end_s: float, pat
     def enters(vclass: str, edge: str) -> bool:  # may depart on the edge and leave it
         return bool(moves_of[vclass][edge]) and any(net.lanes[ln].permits(vclass) for ln in net.edges[edge][2])
 
-    rate = entry_rate(net, cfg, len(entries))
+    rates = entry_rates(net, cfg, entries)
     rng = np.random.default_rng([seed, 7])
     mix = np.array([cfg.car_share, cfg.truck_share, cfg.bus_share, cfg.bicycle_share])
     vehicles = []
@@ -184,7 +186,7 @@ def write_routes(net: SumoNetwork, cfg: SumoConfig, seed: int, end_s: float, pat
         if not p.sum() > 0:
             continue  # no kind of the mix may enter here (a road only cyclists may leave, cyclists off)
         can_cross = enters(SOLID_LINE_CROSSER_CLASS, edge)
-        t = rng.exponential(1.0 / rate)
+        t = rng.exponential(1.0 / rates[edge])
         while t < end_s:
             kind = allowed[int(rng.choice(len(allowed), p=p / p.sum()))]
             motor = KINDS[kind].motor
@@ -193,7 +195,7 @@ def write_routes(net: SumoNetwork, cfg: SumoConfig, seed: int, end_s: float, pat
             vclass = SOLID_LINE_CROSSER_CLASS if crosser else KINDS[kind].vclass
             route = draw_route(moves_of[vclass], edge, rng, cfg, left=motor)
             vehicles.append((round(t, 1), edge, type_id(kind, runner, crosser), route))
-            t += rng.exponential(1.0 / rate)
+            t += rng.exponential(1.0 / rates[edge])
     if not any(len(v[3]) > 1 for v in vehicles):
         raise SumoError(f"SUMO network {net.path}: no route leaves any entry road")
     vehicles.sort(key=lambda v: (v[0], v[1]))
