@@ -154,3 +154,12 @@ def test_import_osm_crops_to_a_boundary(city, tmp_path):
     assert min(_extent_m(city)) > 600
     with pytest.raises(SumoError, match="boundary"):
         import_osm(OSM, tmp_path / "bad.net.xml", boundary=(1.0, 1.0, 0.0, 0.0))
+
+
+def test_training_runs_on_the_city_network(city, tiny_config):
+    """Two training steps and the evaluation on the city's scenarios, through the config path a user takes
+    (``data.sumo.network_files``), with the default demand."""
+    from rl_prior.training.loop import train
+
+    result = train(tiny_config(f"data.sumo.network_files=[{city}]", "optim.steps=2", "log_every=1"))
+    assert len(result.history) == 2 and all(np.isfinite(row["loss"]) for row in result.history)
