@@ -5,6 +5,8 @@ and counted, and the scenarios become samples."""
 
 from __future__ import annotations
 
+import gzip
+import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -163,3 +165,46 @@ def test_training_runs_on_the_city_network(city, tiny_config):
 
     result = train(tiny_config(f"data.sumo.network_files=[{city}]", "optim.steps=2", "log_every=1"))
     assert len(result.history) == 2 and all(np.isfinite(row["loss"]) for row in result.history)
+
+
+def _osm_way(edge: str) -> str:
+    """The OSM way a netconvert edge starts from (``-`` for the way's reverse direction, ``#n`` for a piece)."""
+    return re.sub(r"#\d+$", "", edge.removeprefix("-"))
+
+
+ONLY = {"only_straight_on": {"s"}, "only_left_turn": {"l", "L"}, "only_right_turn": {"r", "R"}}
+
+
+def test_routes_keep_to_the_osm_turn_restrictions(city, tmp_path):
+    """The extract's ``only_*`` turn restrictions (OSM relations: from way, via node, to way): a route that
+    enters the junction from the restricted road always leaves it by the movement the restriction names
+    (straight on, left), though the junction has other roads out of it (checked where it has)."""
+    root = ET.parse(gzip.open(OSM)).getroot()
+    net = read_network(city)
+    write_routes(net, SumoConfig(network_files=(str(city),)), 0, 600.0, tmp_path / "r.rou.xml")
+    routes = [v.find("route").get("edges").split() for v in ET.parse(tmp_path / "r.rou.xml").getroot().iter("vehicle")]
+    direction: dict[tuple[str, str], set[str]] = {}
+    for c in net.connections:
+        if not c.from_lane.startswith(":"):
+            direction.setdefault((net.lanes[c.from_lane].edge, net.lanes[c.to_lane].edge), set()).add(c.direction)
+    checked = 0
+    for rel in root.iter("relation"):
+        kind = {t.get("k"): t.get("v") for t in rel.iter("tag")}.get("restriction")
+        roles = {m.get("role"): m.get("ref") for m in rel.iter("member")}
+        if kind not in ONLY:
+            continue
+        for edge, (_, junction, _) in net.edges.items():
+            if _osm_way(edge) != roles["from"] or roles["via"] not in junction.split("_"):
+                continue
+            if (
+                len(
+                    {b for (a, b) in direction if a == edge}
+                    | {e for e, (a, _, _) in net.edges.items() if a == junction}
+                )
+                < 2
+            ):
+                continue  # nothing else to take there (the other roads are outside the extract)
+            nexts = {r[i + 1] for r in routes for i in range(len(r) - 1) if r[i] == edge}
+            assert nexts and all(direction[edge, n] <= ONLY[kind] for n in nexts), (edge, kind, nexts)
+            checked += 1
+    assert checked >= 2
