@@ -2,7 +2,8 @@
 
 - ``networks``: the fixed, versioned default layouts (netgenerate + netconvert) and the OpenStreetMap import;
 - ``netfile`` / ``lanegraph``: a ``.net.xml`` read and converted to the library's ``LaneGraph``;
-- ``demand``: vehicle types, violators and routes with a configured turning share;
+- ``demand``: vehicle types, violators and routes with a configured turning share, on the lanes and turns each
+  vehicle class may use;
 - ``simulation``: one long run in process via libsumo, recorded at 10 Hz;
 - ``scenarios``: the recording cut into AV2-like ``Scenario``s with per-track violator labels;
 - ``generate``: seed -> scenarios, per-process reuse, parallel generation; ``config``: ``SumoConfig``.
