@@ -1,9 +1,10 @@
 """Checkpoints (issue rows 17, 20): plain-type RNG states that ``weights_only`` loading accepts, crafted files
-refused without running their code, and a failed write (file size limit, as a full disk) leaving the previous
-checkpoint and no temporary file."""
+refused without running their code, a failed write (file size limit, as a full disk) leaving the previous
+checkpoint and no temporary file, and a file damaged in place refused naming the tensor (issue 20 row 3)."""
 
 from __future__ import annotations
 
+import logging
 import pathlib
 import random
 import subprocess
@@ -14,7 +15,14 @@ import numpy as np
 import pytest
 import torch
 
-from rl_prior.training.checkpoint import CheckpointError, load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from rl_prior.training.checkpoint import (
+    CHECKSUMS,
+    CheckpointError,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
 
 
 def _draws() -> tuple:
@@ -70,3 +78,74 @@ def test_failed_write_keeps_the_previous_checkpoint_and_no_tmp(tmp_path):
     assert "the previous checkpoint is kept" in out.stdout
     assert not list(tmp_path.glob("*.tmp"))
     assert load_checkpoint(path)["step"] == 1
+
+
+def _trained_state() -> dict:
+    """What the training loop saves, on a real (small) model after one Adam step."""
+    torch.manual_seed(0)
+    model = torch.nn.ModuleDict({"policy": torch.nn.Sequential(torch.nn.Linear(64, 64), torch.nn.Linear(64, 8))})
+    optimizer = torch.optim.Adam(model.parameters())
+    model["policy"](torch.randn(4, 64)).square().sum().backward()
+    optimizer.step()
+    history = [{"step": 1, "loss": 0.25}]
+    return {
+        "step": 1,
+        "model": model.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "rng": rng_state(),
+        "history": history,
+    }
+
+
+def _zero_inside(path: pathlib.Path, tensor: torch.Tensor, n: int = 64) -> None:
+    """Zero ``n`` bytes in the middle of ``tensor``'s stored bytes in the file (the zip container keeps
+    storages uncompressed, so they appear verbatim)."""
+    raw = bytearray(path.read_bytes())
+    at = raw.find(tensor.numpy().tobytes())
+    assert at > 0, "the tensor's bytes are not in the file"
+    middle = at + tensor.numel() * tensor.element_size() // 2
+    raw[middle : middle + n] = bytes(n)
+    path.write_bytes(bytes(raw))
+
+
+def test_round_trip_verifies_and_returns_the_state_without_its_checksums(tmp_path):
+    state = _trained_state()
+    save_checkpoint(tmp_path / "c.pt", state)
+    loaded = load_checkpoint(tmp_path / "c.pt")
+    assert CHECKSUMS not in loaded and loaded.keys() == state.keys()
+    for name, value in state["model"].items():
+        assert torch.equal(loaded["model"][name], value), name
+
+
+def test_bytes_zeroed_inside_a_weight_are_refused_naming_the_tensor(tmp_path):
+    """Row 3: 64 zero bytes inside a weight loaded silently (the zip reader checks no CRC of its records)."""
+    state = _trained_state()
+    save_checkpoint(tmp_path / "c.pt", state)
+    weight = state["model"]["policy.0.weight"]
+    _zero_inside(tmp_path / "c.pt", weight)
+    assert not torch.equal(torch.load(tmp_path / "c.pt", weights_only=True)["model"]["policy.0.weight"], weight)
+    with pytest.raises(CheckpointError, match=r"c\.pt: damaged checkpoint: model/policy\.0\.weight no longer match"):
+        load_checkpoint(tmp_path / "c.pt")
+
+
+def test_damaged_optimizer_moments_and_plain_values_are_named(tmp_path):
+    state = _trained_state()
+    save_checkpoint(tmp_path / "c.pt", state)
+    _zero_inside(tmp_path / "c.pt", state["optimizer"]["state"][0]["exp_avg_sq"])
+    with pytest.raises(CheckpointError, match=r"damaged checkpoint: optimizer/state/0/exp_avg_sq no longer"):
+        load_checkpoint(tmp_path / "c.pt")
+    # a checkpoint whose plain values were edited after its checksums were computed
+    save_checkpoint(tmp_path / "d.pt", state)
+    edited = torch.load(tmp_path / "d.pt", weights_only=True)
+    edited["history"][0]["loss"] = 0.5
+    torch.save(edited, tmp_path / "d.pt")
+    with pytest.raises(CheckpointError, match=r"damaged checkpoint: <plain values> no longer match"):
+        load_checkpoint(tmp_path / "d.pt")
+
+
+def test_a_checkpoint_without_checksums_loads_with_a_warning(tmp_path, caplog):
+    """Written by an rl_prior before checksums: still usable, but the log says it was not verified."""
+    torch.save({"step": 3, "w": torch.ones(2)}, tmp_path / "old.pt")
+    with caplog.at_level(logging.WARNING, logger="rl_prior.training.checkpoint"):
+        assert load_checkpoint(tmp_path / "old.pt")["step"] == 3
+    assert "old.pt: written without checksums (an older rl_prior): loaded unverified" in caplog.text
