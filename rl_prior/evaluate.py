@@ -7,6 +7,10 @@ planning columns, the oracle row (``ORACLE_ROW``: every actor's logged future as
 own floor); the table is also written as Markdown and CSV. With ``--scenarios FIRST:COUNT`` a simulator run is
 scored on scenarios it never saw instead (``unseen_scenarios``), its rows and figures kept apart (``metrics_file``,
 ``figure_folder``).
+
+A run is scored on exactly the held-out scenarios its checkpoint records (``recorded_split``): scenarios
+added to the data root since are left out (and the log says so); a held-out scenario missing or changed, or
+a moved data root, is refused naming it.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from rl_prior.training.batching import SceneBatchSampler
 from rl_prior.training.build import build_policy
 from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint
 from rl_prior.training.data import RunData, build_data
+from rl_prior.training.resume import recorded_split
 
 ORACLE_ROW = "oracle_logged_future"
 """The planning table's oracle row (``rl_prior.planning.evaluate.ORACLE``): every actor's logged future as the
@@ -112,6 +117,8 @@ def load_run(
     if scenarios is not None:  # nothing of them was trained on: all held out
         every = torch.arange(len(data.scene_of))
         data = replace(data, train_index=every[:0], val_index=every)
+    else:  # the split the run recorded, not one redrawn over data that may have changed since
+        data = recorded_split(data, state, path)
     if len(data.val_index) == 0:  # say why, rather than fail deep in the policy on an empty batch
         raise ValueError(
             f"{run_dir}: nothing to evaluate on: no held-out samples in {data.cache_path} (logged above why)"

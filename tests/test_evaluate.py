@@ -10,6 +10,7 @@ from pathlib import Path
 
 import torch
 
+from rl_prior import keys
 from rl_prior.evaluate import evaluate_policy, load_run, main
 from rl_prior.metrics import CELLS
 from rl_prior.paths import REPO_ROOT
@@ -109,3 +110,74 @@ def test_unseen_scenarios_are_all_held_out_and_never_the_runs_own(tiny_config, t
     assert "constant_velocity" not in rows  # --no-baselines
     with pytest.raises(SystemExit):
         main([cfg.run_dir, "--scenarios", "2-1", *args])
+
+
+def _scenario_folder(root: Path, scenario: Path, name: str | None = None) -> Path:
+    """``root/<name or id>/`` holding links to the files of a real AV2 scenario (replaceable one by one, the
+    shared data untouched)."""
+    folder = root / (name or scenario.name)
+    folder.mkdir(parents=True)
+    for file in scenario.iterdir():
+        (folder / file.name).symlink_to(file)
+    return folder
+
+
+def test_evaluate_scores_the_recorded_held_out_scenarios_or_names_what_changed(
+    av2_root, tiny_config, tmp_path, monkeypatch, caplog
+) -> None:
+    """Issue 20 row 2: a scenario added to the root redrew the split, so the held-out set held a scenario the
+    run trained on. Now: exactly the recorded held-out scenarios are scored (the added one left out, and
+    logged); a changed held-out file, or a moved root, is refused naming it; resume refuses the added one."""
+    import logging
+    import shutil
+
+    import pytest
+
+    from rl_prior.training.checkpoint import load_checkpoint
+
+    scenarios = sorted((av2_root / "forecasting").iterdir())
+    root = tmp_path / "root"
+    for scenario in scenarios:  # the samples: two of the three scenarios yield samples
+        _scenario_folder(root, scenario)
+    monkeypatch.setenv("RL_PRIOR_DATA_ROOT", str(root))
+    overrides = ("experiment=mtp_only", "data.source=av2_forecasting", f"data.cache_root={tmp_path / 'cache'}")
+    cfg = tiny_config(*overrides, "optim.steps=1")
+    result = train(cfg)
+    recorded = load_checkpoint(Path(cfg.run_dir) / "checkpoint.pt")["data"]
+    assert recorded["root"] == str(root.resolve())
+    assert len(recorded["held_out"]) == 1 and len(recorded["train"]) == 1
+    (held_out,) = recorded["held_out"]
+
+    added = _scenario_folder(root, scenarios[0], "added").name  # a scenario folder the run never saw
+    with caplog.at_level(logging.WARNING, logger="rl_prior.training.resume"):
+        policy, loaded, data = load_run(cfg.run_dir)
+    said = "scoring exactly the 1 held-out scenario(s) recorded in the checkpoint; 1 scenario(s) added"
+    assert f"{said} ({added})" in caplog.text
+    items = data.samples.manifest["items"]
+    scored = {Path(items[s]).name for s in data.samples.get(keys.SCENARIO_INDEX)[data.val_index].tolist()}
+    assert scored == {held_out} and len(items) == len(scenarios) + 1
+    again = evaluate_policy(
+        policy, data.samples, data.val_index, data.scene_of, data.grid, cfg.eval_samples, 16, seed=cfg.seed
+    )
+    assert again == result.metrics  # the run's own held-out score, to the bit
+    with pytest.raises(
+        ValueError, match=f"the data changed since this run started: 1 scenario\\(s\\) added \\({added}\\)"
+    ):
+        train(tiny_config(*overrides, "optim.steps=2"))
+
+    parquet = next((root / held_out).glob("scenario_*.parquet"))
+    target = parquet.resolve()
+    parquet.unlink()
+    shutil.copy(target, parquet)  # the same bytes, a new modification time: the cache sees a changed file
+    with pytest.raises(
+        ValueError, match=f"held-out data changed since training: 1 scenario\\(s\\) changed \\({held_out}\\)"
+    ):
+        load_run(cfg.run_dir)
+    parquet.unlink()
+    parquet.symlink_to(target)
+
+    moved = tmp_path / "moved"
+    root.rename(moved)
+    monkeypatch.setenv("RL_PRIOR_DATA_ROOT", str(moved))
+    with pytest.raises(ValueError, match=f"the data root was {root.resolve()}, now {moved.resolve()}"):
+        load_run(cfg.run_dir)

@@ -37,7 +37,7 @@ from rl_prior.training.build import build_env, build_objective, build_policy
 from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from rl_prior.training.data import RunData, build_data
 from rl_prior.training.distributed import DistInfo, GlobalNoiseSampler, global_sum, init_distributed
-from rl_prior.training.resume import check_resume, truncate_csv_logs, validate_config
+from rl_prior.training.resume import check_resume, data_identity, truncate_csv_logs, validate_config
 from rl_prior.training.run_lock import lock_run_dir
 from rl_prior.training.schedule import learning_rate
 
@@ -254,7 +254,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     step, position = 0, BatchPosition(0, 0)
     state = load_checkpoint(run_dir / CHECKPOINT) if cfg.resume else None
     if state is not None:
-        check_resume(state, to_container(cfg), data.cache_path, run_dir / CHECKPOINT)
+        check_resume(state, to_container(cfg), data.cache_path, run_dir / CHECKPOINT, data)
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         set_rng_state(state["rng"])
@@ -269,6 +269,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     batches = sampler.iterate(position)
     curve_at = curve_index(data.val_index, data.scene_of, cfg.eval_curve_actors) if len(data.val_index) else None
     bar = tqdm(total=cfg.optim.steps, initial=step, desc=cfg.experiment, disable=not show, unit="step")
+    identity = data_identity(data)  # the scenarios trained on and held out, for resume and evaluate
     t0 = time.perf_counter()
     while step < cfg.optim.steps:
         position, local = next(batches)
@@ -340,6 +341,7 @@ def train(cfg: TrainConfig) -> TrainResult:
                     "config": to_container(cfg),
                     "model_config": asdict(policy.module.config),
                     "cache_path": data.cache_path,
+                    "data": identity,
                 },
             )
     bar.close()

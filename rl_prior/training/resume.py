@@ -3,17 +3,31 @@
 
 - ``validate_config``: steps and intervals >= 1, the estimator's sample count S within what it needs.
 - ``check_resume``: the config keys that differ from the checkpoint's, except ``HARMLESS_KEYS`` and more
-  ``optim.steps``; the data: the sample cache's key (the input files' sizes and times, the sample config).
+  ``optim.steps``; the data: its identity (below), then the sample cache's key (the sample config too).
+- The data identity, one concept for resume and evaluate: ``data_identity`` records the scenarios a run
+  trained on and held out (each named by its folder under the data root, or its simulator number, with the
+  cache's fingerprint of its files: names, sizes, modification times) and the data root; ``data_changes``
+  compares a recorded identity with the data now, naming a new root and the scenarios missing, changed or
+  added. Resume refuses any change; ``recorded_split`` (evaluate) scores exactly the recorded held-out
+  scenarios, ignoring added ones (and saying so), and refuses when one of them is missing or changed.
 - ``truncate_csv_logs``: a resumed run re-logs the steps after its checkpoint; the rows past it are dropped.
 """
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import torch
+
+from rl_prior import keys
+from rl_prior.training.data import RunData
 from rl_prior.training.schedule import SCHEDULES
+
+log = logging.getLogger(__name__)
 
 # Keys a resumed run may change: display, evaluation at the end, cache-building processes, where the cache
 # lives (the data itself is checked by its key), and whether to resume.
@@ -81,10 +95,122 @@ def config_diff(saved: Mapping, current: Mapping) -> dict[str, tuple[Any, Any]]:
     return {k: (a.get(k), b.get(k)) for k in sorted(a.keys() | b.keys()) if a.get(k) != b.get(k)}
 
 
-def check_resume(state: Mapping, config: Mapping, cache_path: str, checkpoint: str | Path) -> None:
+def _scenario_names(data: RunData) -> list[str]:
+    """Per cache item, the name a data identity gives it: its folder relative to the data root (the same
+    scenario under a moved root keeps its name), or the simulator's scenario number."""
+    manifest = data.samples.manifest
+    root = manifest["source"].get("root")
+    names = []
+    for item in manifest["items"]:
+        path = Path(item)
+        names.append(str(path.relative_to(root)) if root and path.is_relative_to(root) else str(item))
+    return names
+
+
+def _fingerprints(data: RunData, index: torch.Tensor) -> dict[str, str]:
+    """``{scenario name: fingerprint of its files}`` of the scenarios with samples among ``index`` (the
+    fingerprint is ``""`` for a generated source: its config identifies it)."""
+    manifest = data.samples.manifest
+    names = _scenario_names(data)
+    inputs = manifest.get("inputs") or [""] * len(names)
+    scenarios = torch.unique(data.samples.get(keys.SCENARIO_INDEX)[index]).tolist()
+    return {names[s]: inputs[s] for s in scenarios}
+
+
+def data_identity(data: RunData) -> dict[str, Any]:
+    """What a checkpoint records of its data: the source kind and root, and ``{scenario: fingerprint}`` of
+    the scenarios trained on (``"train"``) and held out (``"held_out"``)."""
+    source = data.samples.manifest["source"]
+    return {
+        "kind": source["kind"],
+        "root": source.get("root"),
+        "train": _fingerprints(data, data.train_index),
+        "held_out": _fingerprints(data, data.val_index),
+    }
+
+
+@dataclass(frozen=True)
+class DataChanges:
+    """How the data now differs from a recorded identity (each list: scenario names, sorted)."""
+
+    root: tuple[str | None, str | None] | None  # (recorded, now) when the data root moved
+    missing: list[str]  # recorded scenarios with no samples now (deleted, renamed, or now failing to load)
+    changed: list[str]  # recorded scenarios whose files changed (size or modification time)
+    added: list[str]  # scenarios with samples now that the run neither trained on nor held out
+
+    def describe(self, include_added: bool = True) -> str:
+        parts = [f"the data root was {self.root[0]}, now {self.root[1]}"] if self.root else []
+        for what, names in (("missing", self.missing), ("changed", self.changed)) + (
+            (("added", self.added),) if include_added else ()
+        ):
+            if names:
+                more = f" and {len(names) - 3} more" if len(names) > 3 else ""
+                parts.append(f"{len(names)} scenario(s) {what} ({', '.join(names[:3])}{more})")
+        return "; ".join(parts)
+
+
+def data_changes(recorded: Mapping[str, str], recorded_root: str | None, data: RunData) -> DataChanges:
+    """Compare the recorded ``{scenario: fingerprint}`` (and root) with the scenarios of ``data`` now."""
+    now = _fingerprints(data, torch.arange(len(data.samples)))
+    root = data.samples.manifest["source"].get("root")
+    return DataChanges(
+        root=(recorded_root, root) if recorded_root != root else None,
+        missing=sorted(recorded.keys() - now.keys()),
+        changed=sorted(k for k in recorded.keys() & now.keys() if recorded[k] != now[k]),
+        added=sorted(now.keys() - recorded.keys()),
+    )
+
+
+def recorded_split(data: RunData, state: Mapping, checkpoint: str | Path) -> RunData:
+    """``data`` split as the checkpoint ``state`` records: exactly its held-out scenarios are held out, and
+    only its training ones train. Scenarios added since are left out (logged); a new data root, or a held-out
+    scenario missing or changed, raises ``ValueError`` naming it. A checkpoint written before identities were
+    recorded is accepted only on the very sample cache it trained on (its split is then redrawn the same)."""
+    recorded = state.get("data")
+    if recorded is None:
+        saved = state.get("cache_path")
+        if saved is not None and Path(saved).name != Path(data.cache_path).name:
+            raise ValueError(
+                f"{checkpoint}: trained on the samples of {saved}, but the data now make {data.cache_path} (input "
+                "files added, removed or changed), and this checkpoint (older than recorded held-out scenarios) "
+                "cannot say which it held out; restore the data it trained on"
+            )
+        return data
+    held_out, train = recorded["held_out"], recorded["train"]
+    changes = data_changes({**train, **held_out}, recorded["root"], data)
+    bad = DataChanges(
+        changes.root, [m for m in changes.missing if m in held_out], [c for c in changes.changed if c in held_out], []
+    )
+    if bad.root or bad.missing or bad.changed:
+        raise ValueError(
+            f"{checkpoint}: the held-out data changed since training: {bad.describe()}; the run can only be "
+            "scored on the scenarios it held out: restore them (or point RL_PRIOR_DATA_ROOT / data.root back)"
+        )
+    if changes.added or changes.missing or changes.changed:
+        log.warning(
+            "%s: scoring exactly the %d held-out scenario(s) recorded in the checkpoint; %s (not scored)",
+            checkpoint,
+            len(held_out),
+            changes.describe(),
+        )
+    names = _scenario_names(data)
+    scenario = data.samples.get(keys.SCENARIO_INDEX)
+
+    def where(wanted: Mapping[str, str]) -> torch.Tensor:
+        chosen = torch.tensor([i for i, name in enumerate(names) if name in wanted], dtype=scenario.dtype)
+        return torch.nonzero(torch.isin(scenario, chosen)).squeeze(-1)
+
+    return replace(data, train_index=where(train), val_index=where(held_out))
+
+
+def check_resume(
+    state: Mapping, config: Mapping, cache_path: str, checkpoint: str | Path, data: RunData | None = None
+) -> None:
     """Raise ``ValueError`` if the run in ``config`` (a plain dict) cannot continue the checkpoint ``state``:
-    a differing key other than ``HARMLESS_KEYS``, ``optim.steps`` below the step reached, or other data (the
-    cache folder's name is ``<source>-<key>``, so the same data under another cache root is accepted)."""
+    a differing key other than ``HARMLESS_KEYS``, ``optim.steps`` below the step reached, or other data: any
+    ``data_changes`` against the recorded identity (when ``data`` is given and the checkpoint has one), or
+    another sample cache (its folder's name is ``<source>-<key>``, so the same data under another cache root
+    is accepted)."""
     diff = config_diff(state["config"], config)
     steps = diff.pop("optim.steps", None)
     if steps is not None and steps[1] is not None and steps[1] < state["step"]:
@@ -93,6 +219,14 @@ def check_resume(state: Mapping, config: Mapping, cache_path: str, checkpoint: s
     if bad:
         named = ", ".join(f"{k}: {old!r} -> {new!r}" for k, (old, new) in bad.items())
         raise ValueError(f"{checkpoint}: written by a different config ({named}); use another run_dir or resume=false")
+    recorded = state.get("data")
+    if data is not None and recorded is not None:
+        changes = data_changes({**recorded["train"], **recorded["held_out"]}, recorded["root"], data)
+        if changes.root or changes.missing or changes.changed or changes.added:
+            raise ValueError(
+                f"{checkpoint}: the data changed since this run started: {changes.describe()}; use another "
+                "run_dir or resume=false"
+            )
     saved = state.get("cache_path")
     if saved is not None and Path(saved).name != Path(cache_path).name:
         raise ValueError(
