@@ -13,6 +13,13 @@ process CPU time of all threads, steadier on a shared machine; the load average 
 - MTP only vs MTP + prior (the library default): the prior's overhead.
 
 Run: ``python benchmarks/train_step.py`` (``--help`` for sizes).
+
+``--load``: the main job's step form (MTP + prior, waypoint, LOO) under a CPU burner (one other process,
+``python -c 'while True: pass'``, unpinned, keeping one core busy) against the same without it, for 1 and 2
+torch threads, each with OpenMP's default wait policy (what ran before) and with ``OMP_WAIT_POLICY=PASSIVE``
+(what ``import rl_prior`` now sets; OpenMP reads it when torch loads it, so each policy runs in its own child
+process). The new default is PASSIVE with ``threads=auto``, the usable cores (``rl_prior.training.threads``).
+Ratios are against the quiet 2-thread default-policy step.
 """
 
 from __future__ import annotations
@@ -20,7 +27,10 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import subprocess
+import sys
 import time
+from collections.abc import Callable
 
 import torch
 from tensordict import TensorDict
@@ -45,6 +55,10 @@ from rl_prior.objectives import (
 )
 from rl_prior.rewards import REACHABLE_LANES_ONLY, PriorReward
 from rl_prior.training.loop import step_losses
+from rl_prior.training.threads import usable_cores
+
+MAIN_STEP = "MTP + prior (waypoint, LOO)"
+"""The step form of the main job (the library default estimator), the one ``--load`` times."""
 
 
 class MixtureHead(torch.nn.Module):
@@ -95,18 +109,8 @@ def timed(fn, repeats: int) -> list[tuple[float, float]]:
     return out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--batch", type=int, default=256)
-    parser.add_argument("--modes", type=int, default=16)
-    parser.add_argument("--waypoints", type=int, default=11)
-    parser.add_argument("--samples", type=int, default=50)
-    parser.add_argument("--hidden", type=int, default=256)
-    parser.add_argument("--in-dim", type=int, default=64)
-    parser.add_argument("--repeats", type=int, default=10)
-    parser.add_argument("--threads", type=int, default=2)
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+def build_steps(args: argparse.Namespace) -> tuple[dict[str, Callable[[], None]], float]:
+    """``({row: one training step}, gradient check)``: the rows of the table, on one seeded batch."""
     torch.manual_seed(0)
     b, k, t, s = args.batch, args.modes, args.waypoints, args.samples
     grid = RasterGrid()
@@ -184,6 +188,106 @@ def main() -> None:
             EstimatorConfig(rb_samples, "waypoint", "leave_one_out", rao_blackwell_modes=True)
         ),
     }
+    return steps, max_rel
+
+
+def load_child(args: argparse.Namespace) -> None:
+    """One wait policy (this process's environment), driven over stdin: each line ``THREADS`` times
+    ``--load-steps`` steps of the main step at that thread count and answers the ms per step."""
+    step = build_steps(args)[0][MAIN_STEP]
+    for n in (1, 2):  # warm-up per count (OpenMP resizes its pool)
+        torch.set_num_threads(n)
+        step()
+    print("ready", flush=True)
+    for line in sys.stdin:
+        torch.set_num_threads(int(line))
+        t0 = time.perf_counter()
+        for _ in range(args.load_steps):
+            step()
+        print((time.perf_counter() - t0) / args.load_steps * 1e3, flush=True)
+
+
+def load_table(args: argparse.Namespace) -> None:
+    """Start one ``load_child`` per wait policy, then time every (policy, threads) quiet and under a burner,
+    interleaved round by round so that the machine's other load drifts over all of them alike."""
+    policies = ("default", "PASSIVE")
+    children = {}
+    for policy in policies:
+        env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+        if policy != "default":
+            env["OMP_WAIT_POLICY"] = policy
+        argv = [sys.executable, __file__, "--load-child", "--load-steps", str(args.load_steps)]
+        argv += ["--batch", str(args.batch), "--samples", str(args.samples)]
+        children[policy] = subprocess.Popen(argv, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    for child in children.values():
+        assert child.stdout.readline().strip() == "ready"
+    ms: dict[tuple[str, str, int], list[float]] = {}
+    loads: dict[str, list[float]] = {"quiet": [], "burner": []}
+    try:
+        for _ in range(args.repeats):
+            for phase in ("quiet", "burner"):
+                burner = None
+                if phase == "burner":
+                    burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+                    time.sleep(1.0)  # running before the timing starts, as a job that was there first
+                try:
+                    for policy, child in children.items():
+                        for n in (1, 2):
+                            child.stdin.write(f"{n}\n")
+                            child.stdin.flush()
+                            ms.setdefault((policy, phase, n), []).append(float(child.stdout.readline()))
+                finally:
+                    if burner is not None:
+                        burner.kill()
+                        burner.wait()
+                loads[phase].append(os.getloadavg()[0])
+    finally:
+        for child in children.values():
+            child.stdin.close()
+            child.wait()
+    med = {key: statistics.median(v) for key, v in ms.items()}
+    default = ("PASSIVE", usable_cores())
+    print(f"B={args.batch} S={args.samples} {MAIN_STEP}, median of {args.repeats} rounds x {args.load_steps} steps")
+    print(f"usable cores {usable_cores()}; burner: one unpinned `while True: pass` process; * the new default")
+    base = med[("default", "quiet", 2)]
+    head = (
+        f"| {'OMP_WAIT_POLICY':15s} | {'threads':7s} | {'quiet ms':>8s} | {'burner ms':>9s} | {'burner / quiet':>14s} |"
+    )
+    print(head + f" {'burner / quiet 2 thr default':>28s} |")
+    print(f"|{'-' * 17}|{'-' * 9}|{'-' * 10}|{'-' * 11}|{'-' * 16}|{'-' * 30}|")
+    for policy in policies:
+        for n in (1, 2):
+            label = f"{n}" + (" *" if (policy, n) == default else "")
+            quiet, loaded = med[(policy, "quiet", n)], med[(policy, "burner", n)]
+            print(
+                f"| {policy:15s} | {label:7s} | {quiet:8.1f} | {loaded:9.1f} | {loaded / quiet:14.2f} |"
+                f" {loaded / base:28.2f} |"
+            )
+    spans = ", ".join(f"{phase} {min(v):.1f}-{max(v):.1f}" for phase, v in loads.items())
+    print(f"1-min load average over the rounds: {spans}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batch", type=int, default=256)
+    parser.add_argument("--modes", type=int, default=16)
+    parser.add_argument("--waypoints", type=int, default=11)
+    parser.add_argument("--samples", type=int, default=50)
+    parser.add_argument("--hidden", type=int, default=256)
+    parser.add_argument("--in-dim", type=int, default=64)
+    parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--load", action="store_true", help="the main step with and without a CPU burner")
+    parser.add_argument("--load-steps", type=int, default=5, help="--load: steps per timed block")
+    parser.add_argument("--load-child", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.load:
+        return load_table(args)
+    if args.load_child:
+        return load_child(args)
+    torch.set_num_threads(args.threads)
+    steps, max_rel = build_steps(args)
+    b, k, t, s = args.batch, args.modes, args.waypoints, args.samples
     times: dict[str, list[tuple[float, float]]] = {name: [] for name in steps}
     for fn in steps.values():  # warm-up
         fn()

@@ -71,7 +71,7 @@ class TrainConfig:
     experiment: str = "reinforce_reach_route"  # the ablation row, names the run directory
     seed: int = 0
     device: str = "cpu"  # cpu | cuda | auto (cuda when present)
-    threads: int = 2  # torch CPU threads per process
+    threads: int = 0  # torch CPU threads per process; 0: auto, the idle usable cores (rl_prior.training.threads)
     run_dir: str = "runs/${experiment}/seed${seed}"  # checkpoints, logs, metrics (parallel seeds apart)
     resume: bool = True  # continue from run_dir/checkpoint.pt when it exists
     checkpoint_every: int = 100  # steps between atomic checkpoints (and at the end)

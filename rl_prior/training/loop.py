@@ -40,6 +40,7 @@ from rl_prior.training.distributed import DistInfo, GlobalNoiseSampler, global_s
 from rl_prior.training.resume import check_resume, data_identity, truncate_csv_logs, validate_config
 from rl_prior.training.run_lock import lock_run_dir
 from rl_prior.training.schedule import learning_rate
+from rl_prior.training.threads import AUTO, resolve_threads
 
 log = logging.getLogger(__name__)
 
@@ -222,7 +223,8 @@ def train(cfg: TrainConfig) -> TrainResult:
     """Run (or resume) the training described by ``cfg``; see the module docstring."""
     validate_config(cfg)
     device = resolve_device(cfg.device)
-    torch.set_num_threads(cfg.threads)
+    threads = resolve_threads(cfg.threads)
+    torch.set_num_threads(threads)
     info = init_distributed(device)
     if info.world_size > 1 and device.type == "cuda":
         device = torch.device("cuda", info.local_rank)
@@ -259,6 +261,10 @@ def train(cfg: TrainConfig) -> TrainResult:
         optimizer.load_state_dict(state["optimizer"])
         set_rng_state(state["rng"])
         step, position = state["step"], BatchPosition(**state["position"])
+        if cfg.threads == AUTO and state.get("threads", threads) != threads:  # its float sums: bit-for-bit
+            threads = state["threads"]
+            log.info("threads=auto: %d thread(s), as the run being resumed", threads)
+            torch.set_num_threads(threads)
         log.info("resumed %s at step %d", run_dir, step)
     history: list[dict] = state["history"] if state is not None else []
     if info.is_main:
@@ -342,6 +348,7 @@ def train(cfg: TrainConfig) -> TrainResult:
                     "model_config": asdict(policy.module.config),
                     "cache_path": data.cache_path,
                     "data": identity,
+                    "threads": threads,
                 },
             )
     bar.close()

@@ -51,6 +51,7 @@ def validate_config(cfg: Any) -> None:
     for name, value in (
         ("optim.warmup_steps", cfg.optim.warmup_steps),
         ("eval_every", cfg.eval_every),
+        ("threads", cfg.threads),
     ):
         if value < 0:
             problems.append(f"{name}={value} must be >= 0")
