@@ -48,6 +48,8 @@ def resolve_threads(requested: int) -> int:
     """``requested`` (>= 1) as is, or ``usable_cores()`` for ``AUTO``; warns when several threads will
     spin-wait (torch was loaded with another wait policy)."""
     threads = usable_cores() if requested == AUTO else requested
+    if requested == AUTO:
+        log.info("threads=auto: %d torch thread(s), the cores this process may use", threads)
     if threads > 1 and not passive_wait():
         log.warning(
             "%d torch threads with OMP_WAIT_POLICY=%s: they spin-wait, and run several times slower while another "
