@@ -23,9 +23,11 @@ def _python(code: str, **env: str) -> str:
     return done.stdout + done.stderr  # the warning (stderr) after what was printed
 
 
-def test_auto_is_the_cores_this_process_may_use() -> None:
+def test_auto_is_the_cores_this_process_may_use(monkeypatch) -> None:
     assert resolve_threads(AUTO) == usable_cores() == min(len(os.sched_getaffinity(0)), os.cpu_count())
     assert resolve_threads(3) == 3
+    monkeypatch.setenv("LOCAL_WORLD_SIZE", "2")  # torchrun, two processes on this machine: the cores shared out
+    assert resolve_threads(AUTO) == max(1, usable_cores() // 2)
     one = "import os; os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})\n"
     one += "from rl_prior.training.threads import usable_cores; print(usable_cores())"
     assert _python(one).splitlines()[0] == "1"

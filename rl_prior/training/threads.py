@@ -5,7 +5,8 @@ Two intra-op threads on a two-core machine where another process keeps one core 
 one thread (issue 20 row 7): at the end of every parallel region OpenMP's threads spin-wait, against the busy
 core. ``import rl_prior`` therefore sets ``OMP_WAIT_POLICY=PASSIVE`` (unless it is set, or torch was imported
 first: OpenMP reads it once, when torch loads it), and the threads sleep instead; the thread count stays the
-usable cores (the CPU affinity mask, capped by a cgroup CPU quota), so a quiet two-core machine runs the
+usable cores (the CPU affinity mask, capped by a cgroup CPU quota; shared out among torchrun's processes on
+the machine), so a quiet two-core machine runs the
 main job with 2 threads, as before, and its digits are unchanged. The count does not follow the load: another
 count gives other float sums, and a run's digits would then depend on what else ran when it started.
 Measured: ``python benchmarks/train_step.py --load`` (BENCHMARKS.md).
@@ -45,11 +46,16 @@ def passive_wait() -> bool:
 
 
 def resolve_threads(requested: int) -> int:
-    """``requested`` (>= 1) as is, or ``usable_cores()`` for ``AUTO``; warns when several threads will
+    """``requested`` (>= 1) as is, or for ``AUTO`` the usable cores shared out among the processes torchrun
+    started on this machine (``LOCAL_WORLD_SIZE``; at least 1 each); warns when several threads will
     spin-wait (torch was loaded with another wait policy)."""
-    threads = usable_cores() if requested == AUTO else requested
+    threads = requested
     if requested == AUTO:
-        log.info("threads=auto: %d torch thread(s), the cores this process may use", threads)
+        processes = int(os.environ.get("LOCAL_WORLD_SIZE", "1"))
+        threads = max(1, usable_cores() // processes)
+        log.info(
+            "threads=auto: %d torch thread(s) of %d usable core(s), %d process(es)", threads, usable_cores(), processes
+        )
     if threads > 1 and not passive_wait():
         log.warning(
             "%d torch threads with OMP_WAIT_POLICY=%s: they spin-wait, and run several times slower while another "
