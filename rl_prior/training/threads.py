@@ -6,8 +6,8 @@ one thread (issue 20 row 7): at the end of every parallel region OpenMP's thread
 core. ``import rl_prior`` therefore sets ``OMP_WAIT_POLICY=PASSIVE`` (unless it is set, or torch was imported
 first: OpenMP reads it once, when torch loads it), and the threads sleep instead; the thread count stays the
 usable cores (the CPU affinity mask, capped by a cgroup CPU quota; shared out among torchrun's processes on
-the machine), so a quiet two-core machine runs the
-main job with 2 threads, as before, and its digits are unchanged. The count does not follow the load: another
+the machine), so a quiet two-core machine runs the main job with 2 threads, as before, and its digits are
+unchanged. The count does not follow the load: another
 count gives other float sums, and a run's digits would then depend on what else ran when it started.
 Measured: ``python benchmarks/train_step.py --load`` (BENCHMARKS.md).
 """
