@@ -151,7 +151,8 @@ def test_evaluate_scores_the_recorded_held_out_scenarios_or_names_what_changed(
     added = _scenario_folder(root, scenarios[0], "added").name  # a scenario folder the run never saw
     with caplog.at_level(logging.WARNING, logger="rl_prior.training.resume"):
         policy, loaded, data = load_run(cfg.run_dir)
-    said = "scoring exactly the 1 held-out scenario(s) recorded in the checkpoint; 1 scenario(s) added"
+    said = "scoring exactly the 1 held-out scenario(s) recorded in the checkpoint, not the data as it is now"
+    said += ": 1 scenario(s) added"
     assert f"{said} ({added})" in caplog.text
     items = data.samples.manifest["items"]
     scored = {Path(items[s]).name for s in data.samples.get(keys.SCENARIO_INDEX)[data.val_index].tolist()}

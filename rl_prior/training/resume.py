@@ -139,11 +139,10 @@ class DataChanges:
     changed: list[str]  # recorded scenarios whose files changed (size or modification time)
     added: list[str]  # scenarios with samples now that the run neither trained on nor held out
 
-    def describe(self, include_added: bool = True) -> str:
+    def describe(self) -> str:
+        """What changed, in words: the root, then up to 3 names per kind of change."""
         parts = [f"the data root was {self.root[0]}, now {self.root[1]}"] if self.root else []
-        for what, names in (("missing", self.missing), ("changed", self.changed)) + (
-            (("added", self.added),) if include_added else ()
-        ):
+        for what, names in (("missing", self.missing), ("changed", self.changed), ("added", self.added)):
             if names:
                 more = f" and {len(names) - 3} more" if len(names) > 3 else ""
                 parts.append(f"{len(names)} scenario(s) {what} ({', '.join(names[:3])}{more})")
@@ -189,7 +188,7 @@ def recorded_split(data: RunData, state: Mapping, checkpoint: str | Path) -> Run
         )
     if changes.added or changes.missing or changes.changed:
         log.warning(
-            "%s: scoring exactly the %d held-out scenario(s) recorded in the checkpoint; %s (not scored)",
+            "%s: scoring exactly the %d held-out scenario(s) recorded in the checkpoint, not the data as it is now: %s",
             checkpoint,
             len(held_out),
             changes.describe(),
