@@ -8,6 +8,7 @@ AV2 forecasting logs no box sizes: ``DEFAULT_BOX_SIZE`` of the track's type is u
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ import pyarrow.parquet as pq
 
 from rl_prior.data.av2_layout import SPLITS, item_folders
 from rl_prior.data.scenario import DEFAULT_BOX_SIZE, ActorType, DataFormatError, Scenario
-from rl_prior.data.validation import check_tracks
+from rl_prior.data.validation import check_decoding_artifacts, check_ids, check_tracks
 from rl_prior.maps.av2_map import load_av2_map
 
 AV2_DT = 0.1
@@ -76,6 +77,7 @@ def _read_tracks(parquet: Path) -> dict[str, np.ndarray]:
     """The needed columns as numpy arrays (straight from Arrow: no DataFrame on the hot path)."""
     try:
         table = pq.read_table(parquet)
+        table.validate(full=True)  # damaged offsets or UTF-8: refused here rather than crash a conversion
     except (pa.ArrowException, OSError) as err:
         raise DataFormatError(f"{parquet}: unreadable or truncated parquet ({err})") from err
     missing = [c for c in REQUIRED_COLUMNS if c not in table.column_names]
@@ -87,24 +89,37 @@ def _read_tracks(parquet: Path) -> dict[str, np.ndarray]:
     return {c: table.column(c).to_numpy() for c in names}
 
 
-def load_av2_forecasting(directory: str | Path, split: str | None = None) -> Scenario:
-    """One AV2 forecasting scenario directory -> ``Scenario`` (source ``"av2_forecasting"``).
+@dataclass(frozen=True)
+class ForecastingTracks:
+    """The tracks of one scenario parquet, checked (``check_tracks``), before the map is attached."""
 
-    Args:
-        directory: the ``<id>/`` folder with ``scenario_<id>.parquet`` and ``log_map_archive_<id>.json``.
-        split: ``train|val|test``; default: the parent folder's name when it is one, else ``"test"`` when no
-            step after the observed 5 s is present, else ``""``.
+    scenario_id: str
+    city: str
+    focal_track_id: str
+    track_ids: list[str]
+    actor_types: np.ndarray  # [A] int8 ActorType
+    positions: np.ndarray  # [A, T, 2]
+    headings: np.ndarray  # [A, T]
+    velocities: np.ndarray  # [A, T, 2]
+    valid: np.ndarray  # [A, T]
+    max_step: int  # the last logged timestep (below AV2_OBSERVED_STEPS: the test split)
+
+
+def read_tracks(parquet: str | Path) -> ForecastingTracks:
+    """The tracks of a ``scenario_<id>.parquet``, laid out ``[track, timestep]`` and checked for plausibility.
 
     Raises:
-        DataFormatError: naming the file, for missing/unreadable files and inconsistent tracks.
-        MapFormatError: naming the map file, for a bad map archive.
+        DataFormatError: naming the file (and the track and step where one is implausible).
     """
-    directory = Path(directory)
-    parquet, archive = scenario_files(directory)
+    parquet = Path(parquet)
     col = _read_tracks(parquet)
     for name in ("scenario_id", "city", "focal_track_id"):
         if len(set(col[name])) != 1:
             raise DataFormatError(f"{parquet}: column {name} is not constant within the scenario")
+        check_ids(str(parquet), name, [str(col[name][0])])
+    scenario_id, focal = str(col["scenario_id"][0]), str(col["focal_track_id"][0])
+    if parquet.stem.startswith("scenario_") and scenario_id != parquet.stem.removeprefix("scenario_"):
+        raise DataFormatError(f"{parquet}: scenario_id {scenario_id!r} is not the file's")
     values = np.stack(
         [col[c].astype(np.float64) for c in ("position_x", "position_y", "heading", "velocity_x", "velocity_y")],
         1,
@@ -121,7 +136,8 @@ def load_av2_forecasting(directory: str | Path, split: str | None = None) -> Sce
         raise DataFormatError(f"{parquet}: a track has two rows for the same timestep")
     if SDV_TRACK_ID not in track_ids:
         raise DataFormatError(f"{parquet}: no SDV track (track_id == {SDV_TRACK_ID!r})")
-    focal = str(col["focal_track_id"][0])
+    if focal not in track_ids:
+        raise DataFormatError(f"{parquet}: the focal track {focal!r} is not among the tracks")
 
     a = len(track_ids)
     positions = np.zeros((a, num_steps, 2))
@@ -138,30 +154,60 @@ def load_av2_forecasting(directory: str | Path, split: str | None = None) -> Sce
     if unknown:
         raise DataFormatError(f"{parquet}: unknown object_type values {unknown}")
     actor_types = np.array([OBJECT_TYPES[n] for n in type_names], dtype=np.int8)
-    box_sizes = np.array([DEFAULT_BOX_SIZE[ActorType(t)] for t in actor_types], dtype=np.float64)
-
-    check_tracks(str(parquet), track_ids.tolist(), positions, headings, valid, AV2_DT, velocities)
-    if split is None:
-        parent = directory.parent.name
-        split = parent if parent in SPLITS else ("test" if max_step < AV2_OBSERVED_STEPS else "")
     track_list = [str(t) for t in track_ids]
-    return Scenario(
-        scenario_id=str(col["scenario_id"][0]),
-        source="av2_forecasting",
+    check_tracks(str(parquet), track_list, positions, headings, valid, AV2_DT, velocities, actor_types=actor_types)
+    check_decoding_artifacts(str(parquet), track_list, positions, headings, velocities, valid)
+    return ForecastingTracks(
+        scenario_id=scenario_id,
         city=str(col["city"][0]),
-        dt=AV2_DT,
+        focal_track_id=focal,
         track_ids=track_list,
         actor_types=actor_types,
         positions=positions,
         headings=headings,
         velocities=velocities,
-        box_sizes=box_sizes,
         valid=valid,
+        max_step=max_step,
+    )
+
+
+def load_av2_forecasting(directory: str | Path, split: str | None = None) -> Scenario:
+    """One AV2 forecasting scenario directory -> ``Scenario`` (source ``"av2_forecasting"``).
+
+    Args:
+        directory: the ``<id>/`` folder with ``scenario_<id>.parquet`` and ``log_map_archive_<id>.json``.
+        split: ``train|val|test``; default: the parent folder's name when it is one, else ``"test"`` when no
+            step after the observed 5 s is present, else ``""``.
+
+    Raises:
+        DataFormatError: naming the file, for missing/unreadable files and inconsistent tracks.
+        MapFormatError: naming the map file, for a bad map archive.
+    """
+    directory = Path(directory)
+    parquet, archive = scenario_files(directory)
+    tracks = read_tracks(parquet)
+    if split is None:
+        parent = directory.parent.name
+        split = parent if parent in SPLITS else ("test" if tracks.max_step < AV2_OBSERVED_STEPS else "")
+    track_list, focal = tracks.track_ids, tracks.focal_track_id
+    box_sizes = np.array([DEFAULT_BOX_SIZE[ActorType(t)] for t in tracks.actor_types], dtype=np.float64)
+    return Scenario(
+        scenario_id=tracks.scenario_id,
+        source="av2_forecasting",
+        city=tracks.city,
+        dt=AV2_DT,
+        track_ids=track_list,
+        actor_types=tracks.actor_types,
+        positions=tracks.positions,
+        headings=tracks.headings,
+        velocities=tracks.velocities,
+        box_sizes=box_sizes,
+        valid=tracks.valid,
         sdv_index=track_list.index(SDV_TRACK_ID),
         lane_graph=load_av2_map(archive),
-        observed_steps=min(AV2_OBSERVED_STEPS, num_steps),
+        observed_steps=min(AV2_OBSERVED_STEPS, tracks.valid.shape[1]),
         split=split,
-        focal_index=track_list.index(focal) if focal in track_list else None,
+        focal_index=track_list.index(focal),
         path=str(directory),
     )
 

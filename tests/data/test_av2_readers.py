@@ -11,7 +11,7 @@ import pytest
 import shapely
 
 from rl_prior.data import DataFormatError, ScenarioSource, load_all, load_av2_forecasting, load_av2_sensor_log
-from rl_prior.data.av2_forecasting import find_av2_forecasting
+from rl_prior.data.av2_forecasting import find_av2_forecasting, read_tracks
 from rl_prior.data.av2_sensor import find_av2_sensor_logs, quaternion_to_rotation, yaw_of
 from rl_prior.data.scenario import VEHICLE_TYPES
 from rl_prior.maps.av2_map import MapFormatError
@@ -167,31 +167,28 @@ def test_sensor_bad_files(av2_root, tmp_path):
 # --- corruption a checksum-less file lets through (issue rows 3, 4, 13) ------------------------------------
 
 
-def test_zeroed_parquet_bytes_raise_or_stay_within_the_stated_tolerances(av2_root, tmp_path):
-    """64 zeroed bytes anywhere in the parquet (every 1999th offset): the reader either raises naming the
-    file, or every position is within ``MAX_STEP_MISMATCH_M`` and every heading within
-    ``MAX_HEADING_STEP_RAD`` of the intact file (logged velocities are not guaranteed: zero is plausible)."""
-    from rl_prior.data.validation import MAX_HEADING_STEP_RAD, MAX_STEP_MISMATCH_M
-
+def test_zeroed_parquet_bytes_raise_or_stay_within_half_a_metre(av2_root, tmp_path):
+    """Issue 20 row 1: 64 zeroed bytes anywhere in the parquet (every 997th offset; the whole file in
+    ``benchmarks/corruption_sweep.py``): the reader raises naming the file, or every position, logged velocity
+    and heading is within 0.5 m, 0.5 m/s and 0.5 rad of the intact file's (on main: 4.55 m, 15.1 m/s, 1.41 rad)."""
     src = _forecasting(av2_root, TRAIN)
-    copy = tmp_path / TRAIN
-    shutil.copytree(src, copy)
-    parquet = copy / f"scenario_{TRAIN}.parquet"
-    intact, ref = parquet.read_bytes(), load_av2_forecasting(src)
+    parquet = tmp_path / f"scenario_{TRAIN}.parquet"
+    intact, ref = (src / parquet.name).read_bytes(), read_tracks(src / parquet.name)
     raised = 0
-    for offset in range(0, len(intact) - 64, 1999):
+    for offset in range(0, len(intact) - 64, 997):
         parquet.write_bytes(intact[:offset] + bytes(64) + intact[offset + 64 :])
         try:
-            s = load_av2_forecasting(copy)
+            got = read_tracks(parquet)
         except DataFormatError as err:
             assert str(parquet) in str(err)
             raised += 1
             continue
-        assert s.valid.shape == ref.valid.shape and (s.valid == ref.valid).all(), offset
-        assert np.abs(s.positions - ref.positions).max() <= MAX_STEP_MISMATCH_M, offset
-        dh = np.abs((s.headings - ref.headings + np.pi) % (2 * np.pi) - np.pi)
-        assert dh.max() <= MAX_HEADING_STEP_RAD, offset
-    assert raised >= 10  # the probe: most corruptions are caught (measured 59 of 98 at stride 997)
+        assert got.track_ids == ref.track_ids and (got.valid == ref.valid).all(), offset
+        m = ref.valid
+        assert np.abs(got.positions - ref.positions)[m].max() <= 0.5, offset
+        assert np.abs(got.velocities - ref.velocities)[m].max() <= 0.5, offset
+        assert np.abs((got.headings - ref.headings + np.pi) % (2 * np.pi) - np.pi)[m].max() <= 0.5, offset
+    assert raised >= 85  # measured 94 of 98 (main: 59)
 
 
 def test_position_off_by_a_kilometre_names_file_track_and_step(av2_root, tmp_path):
@@ -201,7 +198,9 @@ def test_position_off_by_a_kilometre_names_file_track_and_step(av2_root, tmp_pat
     row = df.index[(df.track_id == "AV") & (df.timestep == 30)][0]
     df.loc[row, "position_x"] += 1410.0
     df.to_parquet(tracks)
-    with pytest.raises(DataFormatError, match=rf"{tracks}: track 'AV' step 29: position step disagrees"):
+    with pytest.raises(
+        DataFormatError, match=rf"{tracks}: track 'AV' step 29: logged velocity disagrees with the position step"
+    ):
         load_av2_forecasting(root / VAL)
 
 
