@@ -10,6 +10,7 @@ differences of city positions (the annotations carry none).
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ import pyarrow.feather as feather
 
 from rl_prior.data.av2_layout import SPLITS, item_folders
 from rl_prior.data.scenario import ActorType, DataFormatError, Scenario
-from rl_prior.data.validation import check_tracks, check_unit_quaternions
+from rl_prior.data.validation import check_ids, check_tracks, check_unit_quaternions
 from rl_prior.maps.av2_map import load_av2_map
 
 EGO_TRACK_ID = "ego"
@@ -32,6 +33,23 @@ SENSOR_DT = 0.1
 LAYOUT = "<root>/<log id>/annotations.feather + city_SE3_egovehicle.feather + map/log_map_archive_*.json"
 MAX_BOX_M = 30.0  # a cuboid side above this (the longest AV2 cuboids are ~12 m buses) is corruption
 
+# The AV2 sensor dataset's annotation categories that are not moving actors (its 30-category taxonomy, less
+# those in CATEGORIES); a category in neither is a damaged string, refused.
+STATIC_CATEGORIES = frozenset(
+    {
+        "BOLLARD",
+        "CONSTRUCTION_CONE",
+        "CONSTRUCTION_BARREL",
+        "STOP_SIGN",
+        "SIGN",
+        "MESSAGE_BOARD_TRAILER",
+        "MOBILE_PEDESTRIAN_SIGN",
+        "TRAFFIC_LIGHT_TRAILER",
+        "RAILED_VEHICLE",
+        "ANIMAL",
+    }
+)
+TRACK_UUID = re.compile(r"[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}")  # AV2's track ids
 CATEGORIES: dict[str, ActorType] = {
     "REGULAR_VEHICLE": ActorType.VEHICLE,
     "LARGE_VEHICLE": ActorType.VEHICLE,
@@ -53,7 +71,7 @@ CATEGORIES: dict[str, ActorType] = {
     "OFFICIAL_SIGNALER": ActorType.PEDESTRIAN,
     "DOG": ActorType.PEDESTRIAN,
     "WHEELED_DEVICE": ActorType.PEDESTRIAN,
-}  # everything else (bollards, cones, signs, ...) is STATIC
+}  # STATIC_CATEGORIES (bollards, cones, signs, ...) are STATIC
 
 
 def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
@@ -81,12 +99,18 @@ def _read_feather(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
         raise DataFormatError(f"{path}: file not found")
     try:
         table = feather.read_table(path)
+        # Arrow IPC carries no checksum: damaged string offsets read "fine" and abort the process (a C++
+        # std::length_error) when converted; the full validation refuses them first
+        table.validate(full=True)
     except (pa.ArrowException, OSError) as err:
-        raise DataFormatError(f"{path}: unreadable or truncated feather file ({err})") from err
+        raise DataFormatError(f"{path}: unreadable, truncated or damaged feather file ({err})") from err
     missing = [c for c in columns if c not in table.column_names]
     if missing:
         raise DataFormatError(f"{path}: missing columns {missing}")
-    df = table.select(list(columns)).to_pandas()
+    try:
+        df = table.select(list(columns)).to_pandas()
+    except (pa.ArrowException, ValueError) as err:  # ValueError: damaged pandas metadata (JSON)
+        raise DataFormatError(f"{path}: damaged feather file ({type(err).__name__}: {err})") from err
     if df.empty:
         raise DataFormatError(f"{path}: no rows")
     numeric = [c for c in columns if c not in ("track_uuid", "category")]
@@ -163,6 +187,9 @@ def load_av2_sensor_log(directory: str | Path) -> Scenario:
     yaw_city = yaw_of(r_ego[stamp_row] @ r_obj)
 
     uuids, track_row = np.unique(ann["track_uuid"].to_numpy(str), return_inverse=True)
+    check_ids(str(ann_path), "track", uuids.tolist())
+    if bad := [u for u in uuids if not TRACK_UUID.fullmatch(u)]:
+        raise DataFormatError(f"{ann_path}: track_uuid {bad[0]!r} is not a UUID; {len(bad)} such track(s)")
     if len(np.unique(track_row * num_steps + steps[stamp_row])) != len(ann):
         raise DataFormatError(f"{ann_path}: a track has two cuboids at the same timestamp")
     a = len(uuids) + 1  # the ego is the last row
@@ -176,6 +203,11 @@ def load_av2_sensor_log(directory: str | Path) -> Scenario:
     headings[-1, steps] = yaw_of(r_ego)
     valid[-1, steps] = True
 
+    grouped = ann.groupby(track_row)
+    categories = grouped["category"].first().to_numpy(str)
+    if unknown := sorted(set(ann["category"]) - CATEGORIES.keys() - STATIC_CATEGORIES):
+        raise DataFormatError(f"{ann_path}: unknown categories {unknown} (not in the AV2 taxonomy)")
+    actor_types = np.array([CATEGORIES.get(c, ActorType.STATIC) for c in categories] + [ActorType.VEHICLE], np.int8)
     check_tracks(
         str(ann_path),
         [str(u) for u in uuids] + [EGO_TRACK_ID],
@@ -184,10 +216,8 @@ def load_av2_sensor_log(directory: str | Path) -> Scenario:
         valid,
         SENSOR_DT,
         heading_steps=False,
+        actor_types=actor_types,
     )
-    grouped = ann.groupby(track_row)
-    categories = grouped["category"].first().to_numpy(str)
-    actor_types = np.array([CATEGORIES.get(c, ActorType.STATIC) for c in categories] + [ActorType.VEHICLE], np.int8)
     sizes = grouped[["length_m", "width_m"]].median().to_numpy(np.float64)
     box_sizes = np.concatenate([sizes, [[4.9, 2.0]]])  # the AV2 ego (a Ford Fusion-sized car)
     city = maps[0].stem.split("____")[-1].split("_")[0] if "____" in maps[0].stem else ""

@@ -97,3 +97,55 @@ def test_int8_raster_cache_reads_back_as_float16(tmp_path):
     assert b[keys.RASTER].dtype == torch.float16
     assert (a[keys.RASTER].float() - b[keys.RASTER].float()).abs().max() <= 1 / 254 + 1e-3
     assert torch.equal(a[keys.REACHABLE_MASK], b[keys.REACHABLE_MASK])
+
+
+# --- a reader crash is a skip, not a hang (issue 20 row 4) ------------------------------------------------
+
+
+@pytest.mark.slow  # spawns about ten processes
+def test_crash_safe_map_names_the_dead_workers_and_keeps_the_rest():
+    """Two of eight jobs kill their worker (SIGKILL, as the OOM killer; abort, as pyarrow's C++ error): each is
+    identified alone and yielded as a ``WorkerDeath`` naming the signal; every other result comes back once."""
+    from rl_prior.data.cache import WorkerDeath, crash_safe_map
+
+    from .worker_faults import DIES_BY_ABORT, DIES_BY_SIGKILL, deadline, square_or_die
+
+    with deadline(240):
+        out = list(crash_safe_map(square_or_die, list(range(8)), workers=2))
+    assert sorted(job for job, _ in out) == list(range(8))  # each job once: no loss, no duplicate
+    results = dict(out)
+    assert {j: r for j, r in results.items() if not isinstance(r, WorkerDeath)} == {
+        j: j * j for j in range(8) if j not in (DIES_BY_SIGKILL, DIES_BY_ABORT)
+    }
+    assert results[DIES_BY_SIGKILL] == "worker died: signal 9 (SIGKILL) (the out-of-memory killer sends it)"
+    assert results[DIES_BY_ABORT] == "worker died: signal 6 (SIGABRT)"
+
+
+@pytest.mark.slow
+@pytest.mark.av2
+def test_build_with_a_dying_worker_counts_the_scenario_and_finishes(av2_root, tmp_path):
+    """On main the pool never got the task back and the build hung forever; now the scenario whose worker
+    died is a counted failure in the manifest and the others are built."""
+    from .test_samples import empty_raster
+    from .worker_faults import deadline, priors_or_die
+
+    root = tmp_path / "av2"
+    for sid in ("0a0a2bb7-c4f4-44cd-958a-9ee15cb34aca", "0a1e6f0a-1817-4a98-b02e-db8c9327d151"):
+        (root / sid).parent.mkdir(parents=True, exist_ok=True)
+        (root / sid).symlink_to(av2_root / "forecasting" / sid, target_is_directory=True)
+    source = ScenarioSource("av2_forecasting", root=str(root))
+    with deadline(300):
+        info = build_cache(
+            source,
+            cache_root=tmp_path / "c",
+            workers=2,
+            progress=False,
+            prior_factory=priors_or_die,
+            raster_fn=empty_raster,
+        )
+    train = str(root / "0a0a2bb7-c4f4-44cd-958a-9ee15cb34aca")
+    assert info.built and info.num_samples > 0
+    assert info.manifest["failures"] == [
+        {"item": train, "error": "WorkerDeath: worker died: signal 9 (SIGKILL) (the out-of-memory killer sends it)"}
+    ]
+    assert info.manifest["scenario_ids"] == ["", "0a1e6f0a-1817-4a98-b02e-db8c9327d151"]
