@@ -103,7 +103,7 @@ def _read_feather(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
         # std::length_error) when converted; the full validation refuses them first
         table.validate(full=True)
     except (pa.ArrowException, OSError) as err:
-        raise DataFormatError(f"{path}: unreadable, truncated or damaged feather file ({err})") from err
+        raise DataFormatError(f"{path}: unreadable or truncated feather file ({err})") from err
     missing = [c for c in columns if c not in table.column_names]
     if missing:
         raise DataFormatError(f"{path}: missing columns {missing}")

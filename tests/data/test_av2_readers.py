@@ -253,3 +253,109 @@ def test_unknown_or_absent_splits_are_named(av2_root, tmp_path):
         find_av2_forecasting(tmp_path, ("validation",))
     with pytest.raises(DataFormatError, match=r"none of the splits \['val'\] present \(found \['train'\]\)"):
         find_av2_forecasting(tmp_path, ("val",))
+
+
+# --- issue 20: what the old checks let through ------------------------------------------------------------
+
+
+def _moving_vehicle(df: pd.DataFrame) -> str:
+    """The track id of a vehicle that moves at more than 5 m/s at every step (a clear direction of motion)."""
+    speed = np.hypot(df.velocity_x, df.velocity_y)
+    slowest = speed.groupby(df.track_id).min()
+    vehicles = set(df.track_id[df.object_type == "vehicle"])
+    return next(t for t in slowest.index[slowest > 5.0] if t in vehicles)
+
+
+def test_constant_heading_offset_and_small_velocity_errors_name_track_and_step(av2_root, tmp_path):
+    """Row 1: a track's headings all off by 1.41 rad passed the per-step heading check; a velocity off by
+    4 m/s at one step, or a component of 1-2 m/s zeroed over 8 steps, passed the 5 m position-step check."""
+    root = _copy_scenarios(av2_root, tmp_path)
+    tracks = root / TRAIN / f"scenario_{TRAIN}.parquet"
+    df = pd.read_parquet(tracks)
+    tid = _moving_vehicle(df)
+    rows = df.index[df.track_id == tid]
+    first = int(df.timestep[rows].min())
+
+    bad = df.copy()
+    bad.loc[rows, "heading"] = (bad.heading[rows] + 1.41 + np.pi) % (2 * np.pi) - np.pi
+    bad.to_parquet(tracks)
+    with pytest.raises(DataFormatError, match=rf"{tracks}: track '{tid}' step {first}: heading of a moving vehicle"):
+        load_av2_forecasting(root / TRAIN)
+
+    bad = df.copy()
+    bad.loc[rows[10], "velocity_x"] += 4.0  # 40 m/s^2 in and out of that step: above the vehicles' 30
+    bad.to_parquet(tracks)
+    step = int(df.timestep[rows[10]]) - 1
+    with pytest.raises(DataFormatError, match=rf"track '{tid}' step {step}: logged velocity changes faster than 30"):
+        load_av2_forecasting(root / TRAIN)
+
+    # a pedestrian walking 1-2 m/s along x: its x velocity zeroed (what zeroed bytes of a page decode to) is
+    # within the physical bounds, but a logged velocity is never exactly on an axis
+    vx = df.velocity_x.abs().groupby(df.track_id).median()
+    walker = next(
+        t for t in vx.index[(vx > 1.0) & (vx < 2.0)] if (df.object_type[df.track_id == t] == "pedestrian").all()
+    )
+    rows = df.index[df.track_id == walker][10:18]
+    bad = df.copy()
+    bad.loc[rows, "velocity_x"] = 0.0
+    bad.to_parquet(tracks)
+    step = int(df.timestep[rows[0]])
+    with pytest.raises(DataFormatError, match=rf"track '{walker}' step {step}: .* exactly one component exactly 0"):
+        load_av2_forecasting(root / TRAIN)
+
+
+def test_a_run_of_one_dictionary_value_is_refused(av2_root, tmp_path):
+    """Row 1: zeroed dictionary indices set ~47 rows to the dictionary's first value; on a parked car's
+    position that is within its real noise for the physical checks, but no logged track repeats a position."""
+    root = _copy_scenarios(av2_root, tmp_path)
+    tracks = root / VAL / f"scenario_{VAL}.parquet"
+    df = pd.read_parquet(tracks)
+    tid = df.track_id[df.object_type == "static"].iloc[0]
+    rows = df.index[df.track_id == tid][5:15]
+    df.loc[rows, "position_x"] = df.position_x[rows[0]]
+    df.to_parquet(tracks)
+    step = int(df.timestep[rows[3]])
+    with pytest.raises(DataFormatError, match=rf"track '{tid}' step {step}: position value .* repeated exactly over 4"):
+        load_av2_forecasting(root / VAL)
+
+
+def test_damaged_feather_offsets_are_refused_not_a_process_abort(av2_root, tmp_path):
+    """Row 4: 64 zeroed bytes at offset 6,144 of a sensor log's annotations (one of the 24 of 314 offsets)
+    made pyarrow abort the process in C++ (std::length_error, exit 134, no file named)."""
+    log = find_av2_sensor_logs(av2_root)[1]
+    copy = tmp_path / log.name
+    shutil.copytree(log, copy)
+    ann = copy / "annotations.feather"
+    intact = ann.read_bytes()
+    ann.write_bytes(intact[:6144] + bytes(64) + intact[6144 + 64 :])
+    with pytest.raises(DataFormatError, match=f"{ann}: unreadable or truncated feather file .*non-monotonic"):
+        load_av2_sensor_log(copy)
+
+
+@pytest.mark.parametrize(
+    ("uuid", "error"),
+    [("", "empty or unprintable id ''"), ("\0" * 36, "empty or unprintable id"), ("6e886d52-8b8f", "is not a UUID")],
+)
+def test_damaged_track_uuids_are_refused(av2_root, tmp_path, uuid, error):
+    """Row 5: a corrupted track_uuid column renamed tracks to '' or NUL strings with no error."""
+    log = find_av2_sensor_logs(av2_root)[1]
+    copy = tmp_path / log.name
+    shutil.copytree(log, copy)
+    ann_path = copy / "annotations.feather"
+    ann = pd.read_feather(ann_path)
+    ann.loc[ann.track_uuid == ann.track_uuid.iloc[0], "track_uuid"] = uuid
+    ann.to_feather(ann_path)
+    with pytest.raises(DataFormatError, match=f"{ann_path}: .*{error}"):
+        load_av2_sensor_log(copy)
+
+
+def test_unknown_sensor_category_is_refused_not_made_static(av2_root, tmp_path):
+    log = find_av2_sensor_logs(av2_root)[1]
+    copy = tmp_path / log.name
+    shutil.copytree(log, copy)
+    ann_path = copy / "annotations.feather"
+    ann = pd.read_feather(ann_path)
+    ann.loc[ann.category == "BUS", "category"] = "BUT"
+    ann.to_feather(ann_path)
+    with pytest.raises(DataFormatError, match=rf"{ann_path}: unknown categories \['BUT'\]"):
+        load_av2_sensor_log(copy)
