@@ -1,9 +1,11 @@
 """Which scenarios train and which evaluate: the official AV2 splits of a full download, or a random split.
 
 ``data.splits=[train, val]`` trains on the scenarios of the first official split and evaluates on those of the
-second (the split of a scenario is its folder's parent: ``<root>/<split>/<id>/``); without it, scenarios are
-held out at random (``val_fraction``, split by scenario, not actor). When nothing can be held out the reason
-is returned and logged, so a run without evaluation says why.
+second (the split of a scenario is its folder's parent: ``<root>/<split>/<id>/``). Without it, a full download
+(scenarios with samples from more than one official split) uses the official ``[train, val]`` (logged), and
+refuses, naming ``data.splits``, when it lacks either: a random split would mix the official ones. Otherwise
+scenarios are held out at random (``val_fraction``, split by scenario, not actor). When nothing can be held
+out the reason is returned and logged, so a run without evaluation says why.
 """
 
 from __future__ import annotations
@@ -38,9 +40,20 @@ def split_samples(
     Args:
         scenario_index: ``[N]`` each sample's scenario (an index into ``items``).
         items: the cache's items (``manifest["items"]``), one per scenario.
-        splits: ``(train split, evaluation split)`` of a full AV2 download, or None for a random split.
+        splits: ``(train split, evaluation split)`` of a full AV2 download, or None: the official
+            ``(train, val)`` when the scenarios come from several official splits, else a random split.
     """
     scenarios = torch.unique(scenario_index)
+    if not splits:
+        present = sorted({official_split(items[int(s)]) for s in scenarios} - {""})
+        if len(present) > 1:  # a full download: a random split would mix its official splits
+            if not {"train", "val"} <= set(present):
+                raise ValueError(
+                    f"the scenarios with samples come from the official splits {present}: set data.splits=[train "
+                    f"split, evaluation split] (a random split would mix them)"
+                )
+            splits = ("train", "val")
+            log.info("a full AV2 download: training on its official 'train' split, evaluating on 'val' (data.splits)")
     if splits:
         if len(splits) != 2 or any(s not in SPLITS for s in splits):
             raise ValueError(f"data.splits must be [train split, evaluation split] out of {SPLITS}, got {list(splits)}")
