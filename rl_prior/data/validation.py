@@ -13,7 +13,7 @@ benchmarks/corruption_sweep.py --calibrate`` prints them per file and actor type
 - the acceleration the positions imply (second difference) and the change of the logged velocity per
   second, per actor type (``ACCELERATION_BOUNDS``; real maxima below). A position off by ``d`` at one step
   implies ``d / dt^2`` = 100 d m/s^2, so a vehicle's position is caught from about 0.6 m;
-- the yaw rate, at most ``MAX_YAW_RATE`` = 5 rad/s for every track (real: 1.96, a parked car's heading noise),
+- the yaw rate, at most ``MAX_YAW_RATE`` = 5 rad/s for every track (real: 1.96, a slow vehicle's heading noise),
   ``MAX_YAW_RATE_MOVING`` = 1.5 rad/s for vehicles moving at ``MOVING_MPS`` = 3 m/s or more (real: 0.53);
 - the heading of a vehicle moving at 3 m/s or more against its direction of motion: at most
   ``MAX_HEADING_VS_MOTION_RAD`` = 0.6 rad (real: 0.29; no real vehicle reverses that fast, so no allowance
@@ -30,15 +30,15 @@ turn 4.2 rad/s between frames. Real maxima of the per-type bounds, m/s^2 (positi
 | vehicle, bus, motorcyclist | 31 (sensor logs: 49) | 60 | 16.7 | 30 |
 | cyclist | 11 | 25 | 2.2 | 10 |
 | pedestrian | 8.4 (sensor logs: 10.1) | 20 | 31.2 | 50 |
-| static | 66.5 (parked cars' position noise, 0.66 m) | 100 | 18 | 30 |
+| static | 66.5 (a static object's position noise, 0.66 m) | 100 | 18 | 30 |
 | unknown (or no type given) | 3.9 | 100 | 7.8 | 50 |
 
 Below these a damaged parquet still decodes wrong, to values of a shape no tracker logs: a run of rows set to
 one dictionary entry or to 0.0. ``check_decoding_artifacts`` refuses those (AV2 forecasting only; the real
 files never repeat a non-zero value over more than ``MAX_REPEATED_STEPS``). With both, the sweep of
 ``benchmarks/corruption_sweep.py`` (BENCHMARKS.md) loads no copy wrong by more than 0.5 m, 0.5 m/s or 0.5 rad.
-Not caught: an error smaller than the real noise (a velocity component of 0.3 m/s set to 0). Every error
-names the file, the track and the step.
+Not caught: one value changed by less than the real noise (in the sweep's 8-byte variant: a slow actor's
+heading at one step, by up to 0.2 rad). Every error names the file, the track and the step.
 """
 
 from __future__ import annotations
