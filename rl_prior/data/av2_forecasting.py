@@ -17,7 +17,7 @@ import pyarrow.parquet as pq
 
 from rl_prior.data.av2_layout import SPLITS, item_folders
 from rl_prior.data.scenario import DEFAULT_BOX_SIZE, ActorType, DataFormatError, Scenario
-from rl_prior.data.validation import check_decoding_artifacts, check_ids, check_tracks
+from rl_prior.data.validation import AV2_TOLERANCES, check_decoding_artifacts, check_ids, check_tracks
 from rl_prior.maps.av2_map import load_av2_map
 
 AV2_DT = 0.1
@@ -155,7 +155,17 @@ def read_tracks(parquet: str | Path) -> ForecastingTracks:
         raise DataFormatError(f"{parquet}: unknown object_type values {unknown}")
     actor_types = np.array([OBJECT_TYPES[n] for n in type_names], dtype=np.int8)
     track_list = [str(t) for t in track_ids]
-    check_tracks(str(parquet), track_list, positions, headings, valid, AV2_DT, velocities, actor_types=actor_types)
+    check_tracks(
+        str(parquet),
+        track_list,
+        positions,
+        headings,
+        valid,
+        AV2_DT,
+        velocities,
+        actor_types=actor_types,
+        tolerances=AV2_TOLERANCES,
+    )
     check_decoding_artifacts(str(parquet), track_list, positions, headings, velocities, valid)
     return ForecastingTracks(
         scenario_id=scenario_id,

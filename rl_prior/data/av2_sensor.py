@@ -20,7 +20,7 @@ import pyarrow.feather as feather
 
 from rl_prior.data.av2_layout import SPLITS, item_folders
 from rl_prior.data.scenario import ActorType, DataFormatError, Scenario
-from rl_prior.data.validation import check_ids, check_tracks, check_unit_quaternions
+from rl_prior.data.validation import AV2_TOLERANCES, check_ids, check_tracks, check_unit_quaternions
 from rl_prior.maps.av2_map import load_av2_map
 
 EGO_TRACK_ID = "ego"
@@ -217,6 +217,7 @@ def load_av2_sensor_log(directory: str | Path) -> Scenario:
         SENSOR_DT,
         heading_steps=False,
         actor_types=actor_types,
+        tolerances=AV2_TOLERANCES,
     )
     sizes = grouped[["length_m", "width_m"]].median().to_numpy(np.float64)
     box_sizes = np.concatenate([sizes, [[4.9, 2.0]]])  # the AV2 ego (a Ford Fusion-sized car)

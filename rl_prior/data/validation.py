@@ -2,21 +2,22 @@
 
 A byte flipped or zeroed inside such a file often still decodes (issue 20: 64 zeroed bytes in a real AV2
 parquet loaded wrong in 462 of 1,522 copies, by up to 4.55 m and 15.1 m/s). ``check_tracks`` bounds what
-physics and the AV2 trackers allow; each tolerance is stated beside the largest value the real samples under
-``/work/shared/data/av2`` show (3 forecasting scenarios, 2 sensor logs; ``python
-benchmarks/corruption_sweep.py --calibrate`` prints them per file and actor type):
+physics and a dataset's trackers allow. The AV2 readers pass ``AV2_TOLERANCES``, each stated beside the
+largest value the real samples under ``/work/shared/data/av2`` show (3 forecasting scenarios, 2 sensor logs;
+``python benchmarks/corruption_sweep.py --calibrate`` prints them per file and actor type); a source not
+calibrated here gets ``UNCALIBRATED`` (the bounds before this calibration):
 
 - the logged velocity against the position step, ``|(p[t+1] - p[t]) / dt - (v[t] + v[t+1]) / 2|``, at most
-  ``MAX_VELOCITY_MISMATCH_MPS`` = 12 m/s (real: 8.5 m/s, vehicles at a track's first steps, where the AV2
+  12 m/s (real: 8.5 m/s, vehicles at a track's first steps, where the AV2
   tracker's positions still ramp; 5.8 m/s after them). Steps whose logged velocity is exactly (0, 0) are left
   out: AV2 logs that for some moving tracks (a track's last step, all steps of a 3-step track);
 - the acceleration the positions imply (second difference) and the change of the logged velocity per
-  second, per actor type (``ACCELERATION_BOUNDS``; real maxima below). A position off by ``d`` at one step
+  second, per actor type (real maxima below). A position off by ``d`` at one step
   implies ``d / dt^2`` = 100 d m/s^2, so a vehicle's position is caught from about 0.6 m;
 - the yaw rate, at most ``MAX_YAW_RATE`` = 5 rad/s for every track (real: 1.96, a slow vehicle's heading noise),
-  ``MAX_YAW_RATE_MOVING`` = 1.5 rad/s for vehicles moving at ``MOVING_MPS`` = 3 m/s or more (real: 0.53);
+  1.5 rad/s for vehicles moving at ``MOVING_MPS`` = 3 m/s or more (real: 0.53);
 - the heading of a vehicle moving at 3 m/s or more against its direction of motion: at most
-  ``MAX_HEADING_VS_MOTION_RAD`` = 0.6 rad (real: 0.29; no real vehicle reverses that fast, so no allowance
+  0.6 rad (real: 0.29; no real vehicle reverses that fast, so no allowance
   for pi). This catches a constant heading offset, which the yaw rate cannot see;
 - a speed above ``MAX_SPEED_MPS`` (real: at most 17 m/s), a heading outside ``[-pi, pi]``, a position farther
   than ``MAX_COORDINATE_M`` from the city origin, a subnormal float (zeroed high bytes: no measurement is
@@ -43,7 +44,8 @@ heading at one step, by up to 0.2 rad). Every error names the file, the track an
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -51,21 +53,51 @@ from rl_prior.data.scenario import VEHICLE_TYPES, ActorType, DataFormatError
 
 MAX_SPEED_MPS = 60.0
 MAX_COORDINATE_M = 1.0e5
-MAX_VELOCITY_MISMATCH_MPS = 12.0
-MAX_YAW_RATE = 5.0  # rad/s, every track
-MAX_YAW_RATE_MOVING = 1.5  # rad/s, vehicles moving at MOVING_MPS or more
-MAX_HEADING_VS_MOTION_RAD = 0.6  # vehicles moving at MOVING_MPS or more
+MAX_YAW_RATE = 5.0  # rad/s, every track (heading_steps): 0.5 rad in 0.1 s
 MOVING_MPS = 3.0  # below it a vehicle's heading is not tied to its motion (parking, turning in place)
-# Per actor type: (acceleration the positions imply, change of the logged velocity), m/s^2 (module docstring).
-ACCELERATION_BOUNDS: dict[ActorType, tuple[float, float]] = {
-    ActorType.VEHICLE: (60.0, 30.0),
-    ActorType.BUS: (60.0, 30.0),
-    ActorType.MOTORCYCLIST: (60.0, 30.0),
-    ActorType.CYCLIST: (25.0, 10.0),
-    ActorType.PEDESTRIAN: (20.0, 50.0),
-    ActorType.STATIC: (100.0, 30.0),
-    ActorType.UNKNOWN: (100.0, 50.0),
-}
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """The bounds of ``check_tracks`` that depend on a dataset's trackers, calibrated on its real files.
+
+    Attributes:
+        max_velocity_mismatch_mps: logged velocity against the position step.
+        acceleration: per actor type, (acceleration the positions imply, change of the logged velocity), m/s^2.
+        max_yaw_rate_moving: rad/s, vehicles moving at ``MOVING_MPS`` or more.
+        max_heading_vs_motion_rad: vehicles moving at ``MOVING_MPS`` or more.
+    """
+
+    max_velocity_mismatch_mps: float
+    acceleration: Mapping[ActorType, tuple[float, float]]
+    max_yaw_rate_moving: float
+    max_heading_vs_motion_rad: float
+
+
+# Calibrated on the real AV2 samples (module docstring).
+AV2_TOLERANCES = Tolerances(
+    max_velocity_mismatch_mps=12.0,
+    acceleration={
+        ActorType.VEHICLE: (60.0, 30.0),
+        ActorType.BUS: (60.0, 30.0),
+        ActorType.MOTORCYCLIST: (60.0, 30.0),
+        ActorType.CYCLIST: (25.0, 10.0),
+        ActorType.PEDESTRIAN: (20.0, 50.0),
+        ActorType.STATIC: (100.0, 30.0),
+        ActorType.UNKNOWN: (100.0, 50.0),
+    },
+    max_yaw_rate_moving=1.5,
+    max_heading_vs_motion_rad=0.6,
+)
+# For a source not calibrated here (the default): only a position step 5 m off the logged velocities in 0.1 s.
+# The real WOMD sample would fail AV2's: its velocities disagree with its positions by 15.8 m/s and imply
+# 316 m/s^2 (its tracks are noisier; measured with ``plausibility_measures``).
+UNCALIBRATED = Tolerances(
+    max_velocity_mismatch_mps=50.0,
+    acceleration=dict.fromkeys(ActorType, (np.inf, np.inf)),
+    max_yaw_rate_moving=np.inf,
+    max_heading_vs_motion_rad=np.inf,
+)
 TINY = np.finfo(np.float64).tiny  # the smallest normal float64: a non-zero value below it is damaged
 QUATERNION_NORM_TOLERANCE = 1e-3  # | |q| - 1 | beyond this is corruption, not float32 rounding (~1e-7)
 
@@ -146,6 +178,7 @@ def check_tracks(
     heading_steps: bool = True,
     *,
     actor_types: np.ndarray | None = None,
+    tolerances: Tolerances = UNCALIBRATED,
 ) -> None:
     """Raise ``DataFormatError`` naming ``where``, the track and the step at the first implausible value.
 
@@ -156,8 +189,10 @@ def check_tracks(
             (None when they are derived from the positions, so comparing them would be void).
         heading_steps: check the yaw rates and the heading against the motion; off for annotated cuboids,
             whose yaw legitimately flips (the real sensor logs have pedestrian cuboids turning 4 rad/s).
-        actor_types: ``[A]`` ``ActorType`` codes, for the per-type bounds; None: the loosest (``UNKNOWN``'s),
-            and no vehicle-only check.
+        actor_types: ``[A]`` ``ActorType`` codes, for the per-type bounds; None: ``UNKNOWN``'s for every
+            track, and no vehicle-only check.
+        tolerances: the dataset's (``AV2_TOLERANCES``); the default, ``UNCALIBRATED``, bounds only a position
+            step 5 m off the logged velocities in 0.1 s (50 m/s), as before the calibration.
     """
 
     def fail(bad: np.ndarray, what: str, values: np.ndarray) -> None:
@@ -179,14 +214,14 @@ def check_tracks(
         fail(bad, "heading outside [-pi, pi]", headings)
 
     types = [ActorType.UNKNOWN] * len(valid) if actor_types is None else [ActorType(int(t)) for t in actor_types]
-    per_type = np.array([ACCELERATION_BOUNDS[t] for t in types]).reshape(-1, 2)
+    per_type = np.array([tolerances.acceleration[t] for t in types]).reshape(-1, 2)
     vehicle = np.array([t in VEHICLE_TYPES for t in types], dtype=bool)[:, None]
     bounds: list[tuple[str, np.ndarray | float, str]] = [
         ("speed (m/s)", MAX_SPEED_MPS, "speed above {:g} m/s"),
         (
             "velocity vs positions (m/s)",
-            MAX_VELOCITY_MISMATCH_MPS,
-            "logged velocity disagrees with the position step by more than {:g} m/s",
+            tolerances.max_velocity_mismatch_mps,
+            "position step disagrees with the logged velocities by more than {:g} m/s",
         ),
         ("acceleration from positions (m/s^2)", per_type[:, :1], "positions imply an acceleration above {:g} m/s^2"),
         ("velocity change (m/s^2)", per_type[:, 1:], "logged velocity changes faster than {:g} m/s^2"),
@@ -196,12 +231,12 @@ def check_tracks(
             ("yaw rate (rad/s)", MAX_YAW_RATE, "heading turns faster than {:g} rad/s"),
             (
                 "yaw rate moving (rad/s)",
-                np.where(vehicle, MAX_YAW_RATE_MOVING, np.inf),
+                np.where(vehicle, tolerances.max_yaw_rate_moving, np.inf),
                 "a moving vehicle turns faster than {:g} rad/s",
             ),
             (
                 "heading vs motion (rad)",
-                np.where(vehicle, MAX_HEADING_VS_MOTION_RAD, np.inf),
+                np.where(vehicle, tolerances.max_heading_vs_motion_rad, np.inf),
                 "heading of a moving vehicle off its direction of motion by more than {:g} rad",
             ),
         ]

@@ -198,9 +198,7 @@ def test_position_off_by_a_kilometre_names_file_track_and_step(av2_root, tmp_pat
     row = df.index[(df.track_id == "AV") & (df.timestep == 30)][0]
     df.loc[row, "position_x"] += 1410.0
     df.to_parquet(tracks)
-    with pytest.raises(
-        DataFormatError, match=rf"{tracks}: track 'AV' step 29: logged velocity disagrees with the position step"
-    ):
+    with pytest.raises(DataFormatError, match=rf"{tracks}: track 'AV' step 29: position step disagrees"):
         load_av2_forecasting(root / VAL)
 
 
