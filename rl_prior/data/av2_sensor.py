@@ -33,8 +33,9 @@ SENSOR_DT = 0.1
 LAYOUT = "<root>/<log id>/annotations.feather + city_SE3_egovehicle.feather + map/log_map_archive_*.json"
 MAX_BOX_M = 30.0  # a cuboid side above this (the longest AV2 cuboids are ~12 m buses) is corruption
 
-# The AV2 sensor dataset's annotation categories that are not moving actors (its 30-category taxonomy, less
-# those in CATEGORIES); a category in neither is a damaged string, refused.
+# The AV2 sensor dataset's annotation categories that are not moving actors (its 30-category taxonomy, av2-api
+# ``CompetitionCategories``, less those in CATEGORIES; MOBILE_PEDESTRIAN_SIGN: an older name of the crossing
+# sign); a category in neither is a damaged string, refused.
 STATIC_CATEGORIES = frozenset(
     {
         "BOLLARD",
@@ -43,6 +44,7 @@ STATIC_CATEGORIES = frozenset(
         "STOP_SIGN",
         "SIGN",
         "MESSAGE_BOARD_TRAILER",
+        "MOBILE_PEDESTRIAN_CROSSING_SIGN",
         "MOBILE_PEDESTRIAN_SIGN",
         "TRAFFIC_LIGHT_TRAILER",
         "RAILED_VEHICLE",
