@@ -82,6 +82,21 @@ def locate(n: int, cfg: SumoConfig = DEFAULT_CONFIG) -> tuple[int, int]:
     raise AssertionError("unreachable")
 
 
+def simulation_steps(cfg: SumoConfig) -> int:
+    """Steps of one simulation: the warm-up and every window."""
+    return round((cfg.warmup_s + (cfg.scenarios_per_simulation - 1) * cfg.scenario_stride_s + cfg.scenario_s) / cfg.dt)
+
+
+def simulation_routes(seed: int, cfg: SumoConfig) -> Path:
+    """The demand of simulation ``seed``, written to a route file in the process's work folder (the caller
+    deletes it)."""
+    name = cfg.networks[seed % len(cfg.networks)]
+    routes = _workdir() / f"{Path(name).stem}-{seed}.rou.xml"
+    junctions = len(_facts(name, cfg.pedestrian_rate > 0).junctions)
+    write_routes(network_of(cfg, seed).network, cfg, seed, simulation_steps(cfg) * cfg.dt, routes, junctions)
+    return routes
+
+
 @dataclass
 class SimulationResult:
     scenarios: list[Scenario | str]  # a Scenario, or why it could not be made
@@ -94,10 +109,8 @@ def simulate(seed: int, cfg: SumoConfig = DEFAULT_CONFIG) -> SimulationResult:
     """Simulation ``seed`` cut into its ``per_simulation(cfg, seed)`` scenarios, with the rule-event counts."""
     name = cfg.networks[seed % len(cfg.networks)]
     ng = network_of(cfg, seed)
-    steps = round((cfg.warmup_s + (cfg.scenarios_per_simulation - 1) * cfg.scenario_stride_s + cfg.scenario_s) / cfg.dt)
-    routes = _workdir() / f"{Path(name).stem}-{seed}.rou.xml"
-    junctions = len(_facts(name, cfg.pedestrian_rate > 0).junctions)
-    write_routes(ng.network, cfg, seed, steps * cfg.dt, routes, junctions)
+    steps = simulation_steps(cfg)
+    routes = simulation_routes(seed, cfg)
     try:
         rec = run_simulation(ng, routes, seed, steps, cfg.dt, first_recorded_step(cfg), cfg.action_step_s)
     finally:

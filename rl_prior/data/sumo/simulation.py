@@ -11,7 +11,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from itertools import chain, repeat
 from pathlib import Path
@@ -88,24 +88,8 @@ def _solid_sections(net: NetworkGraph) -> dict[str, tuple[str, list[int]]]:
     return out
 
 
-def run_simulation(
-    net: NetworkGraph,
-    routes: Path,
-    seed: int,
-    steps: int,
-    dt: float,
-    record_from: int = 0,
-    action_step: float | None = None,
-) -> Recording:
-    """Simulate ``steps`` steps of ``dt`` on ``net`` with the demand in ``routes``, recording every vehicle and
-    pedestrian from step ``record_from`` on (the warm-up before it is simulated, not recorded); drivers decide
-    (car following, lane changes) every ``action_step`` seconds (None: every step). SUMO's errors (a network
-    it cannot load, a route it cannot drive) raise ``SumoError`` naming the files.
-
-    Vehicles and pedestrians are read with libsumo's getters, one call per value: cheaper than per-vehicle
-    subscriptions, which SUMO evaluates into result objects every step and Python converts into dicts. The
-    values are the same (SUMO serves both from one function)."""
-    ls = _libsumo()
+def sumo_command(net: NetworkGraph, routes: Path, seed: int, dt: float, action_step: float | None) -> list[str]:
+    """The ``sumo`` command line of a simulation of ``net`` with the demand in ``routes``."""
     cmd = [
         "sumo",
         "-n",
@@ -131,22 +115,99 @@ def run_simulation(
     ]
     if action_step is not None:
         cmd += ["--default.action-step-length", str(action_step)]
-    lane_ids = net.lane_ids
-    links = net.signal_ids
-    by_tls: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # light -> (link indices, signal ids)
-    for (tls, link), sig in links.items():
+    return cmd
+
+
+def lights_by_tls(net: NetworkGraph) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Traffic light id -> (its link indices, the lane graph's signal id of each)."""
+    by_tls: dict[str, tuple[list[int], list[int]]] = {}
+    for (tls, link), sig in net.signal_ids.items():
         by_tls.setdefault(tls, ([], []))
         by_tls[tls][0].append(link)
         by_tls[tls][1].append(sig)
-    by_tls = {tls: (np.array(ln), np.array(sg)) for tls, (ln, sg) in by_tls.items()}
-    code = {c: SIGNAL_CODE[s] for c, s in SIGNAL_CHARS.items()}
-    signal_codes = np.zeros((steps, len(links)), dtype=np.int8)
+    return {tls: (np.array(ln), np.array(sg)) for tls, (ln, sg) in by_tls.items()}
+
+
+class TrafficControl:
+    """What the library adds to SUMO's own drivers, the same in the recording and in a live (closed-loop)
+    simulation: a random point in each light's cycle at the start, the red-light runners' speed mode, and the
+    solid-line crossers steered across the divider of each solid section they enter. Its state (which
+    section each crosser was last sent across, the crossing draws) is plain Python: a copy of it saved beside
+    a SUMO state (``copy.deepcopy``) continues it."""
+
+    def __init__(self, net: NetworkGraph, seed: int, dt: float, action_step: float | None) -> None:
+        self.seed, self.dt, self.action_step = seed, dt, action_step
+        self.solid = _solid_sections(net)
+        self.crossers: dict[str, str] = {}  # solid-line crosser -> the last solid-section edge it was sent across
+        self.rng_cross = np.random.default_rng([seed, 5])
+
+    def start(self, ls: ModuleType, by_tls: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
+        """Each light at a random point of its cycle (before the first step)."""
+        rng = np.random.default_rng([self.seed, 3])
+        for tls in sorted(by_tls):
+            phases = ls.trafficlight.getAllProgramLogics(tls)[0].phases
+            k = int(rng.integers(len(phases)))
+            ls.trafficlight.setPhase(tls, k)
+            ls.trafficlight.setPhaseDuration(tls, float(rng.uniform(0.5, phases[k].duration)))
+
+    def departed(self, ls: ModuleType, vid: str, vtype: str) -> None:
+        """A vehicle that entered the simulation this step: a violator gets its behaviour."""
+        if "runner" in vtype:
+            ls.vehicle.setSpeedMode(vid, RUNNER_SPEED_MODE)
+        if "crosser" in vtype:
+            self.crossers[vid] = ""
+            # steered across the line at the step it enters a solid section, so it decides every step
+            # (SUMO 1.28 also crashes on close after such a lane change under a longer action step)
+            if self.action_step is not None:
+                ls.vehicle.setActionStepLength(vid, self.dt)
+
+    def steer(self, ls: ModuleType, live: Collection[str], lane_of: Callable[[str], str]) -> None:
+        """After a step: every crosser in ``live`` that entered a solid section changes across its divider
+        (SUMO lets this class do it)."""
+        for vid in [c for c in self.crossers if c in live]:
+            lane = lane_of(vid)
+            if lane in self.solid and self.crossers[vid] != self.solid[lane][0]:
+                edge, choices = self.solid[lane]
+                self.crossers[vid] = edge
+                ls.vehicle.changeLane(vid, int(choices[int(self.rng_cross.integers(len(choices)))]), CROSSING_S)
+
+
+def signal_codes_of(ls: ModuleType, tls: str, link: np.ndarray) -> np.ndarray:
+    """The ``SIGNAL_CODES`` codes of light ``tls``'s links ``link`` now (0, unknown, past its state string)."""
+    state = ls.trafficlight.getRedYellowGreenState(tls)
+    codes = np.array([_CODE.get(c, 0) for c in state] + [0], dtype=np.int8)
+    return codes[np.minimum(link, len(state))]
+
+
+_CODE = {c: SIGNAL_CODE[s] for c, s in SIGNAL_CHARS.items()}
+
+
+def run_simulation(
+    net: NetworkGraph,
+    routes: Path,
+    seed: int,
+    steps: int,
+    dt: float,
+    record_from: int = 0,
+    action_step: float | None = None,
+) -> Recording:
+    """Simulate ``steps`` steps of ``dt`` on ``net`` with the demand in ``routes``, recording every vehicle and
+    pedestrian from step ``record_from`` on (the warm-up before it is simulated, not recorded); drivers decide
+    (car following, lane changes) every ``action_step`` seconds (None: every step). SUMO's errors (a network
+    it cannot load, a route it cannot drive) raise ``SumoError`` naming the files.
+
+    Vehicles and pedestrians are read with libsumo's getters, one call per value: cheaper than per-vehicle
+    subscriptions, which SUMO evaluates into result objects every step and Python converts into dicts. The
+    values are the same (SUMO serves both from one function)."""
+    ls = _libsumo()
+    cmd = sumo_command(net, routes, seed, dt, action_step)
+    lane_ids = net.lane_ids
+    by_tls = lights_by_tls(net)
+    signal_codes = np.zeros((steps, len(net.signal_ids)), dtype=np.int8)
     live: dict[str, int] = {}  # vehicles in the simulation -> track number, in order of departure
     meta: list[tuple[str, str, int, float]] = []  # per track: vehicle id, type, first recorded step, length
     columns: dict[str, list] = {k: [] for k in _COLUMNS}  # per recorded vehicle-step, in step order
-    solid = _solid_sections(net)
-    crossers: dict[str, str] = {}  # solid-line crosser -> the last solid-section edge it was sent across
-    rng_cross = np.random.default_rng([seed, 5])
+    control = TrafficControl(net, seed, dt, action_step)
     try:
         ls.start(cmd)
     except Exception as err:  # libsumo raises its own TraCIException / FatalTraCIError
@@ -156,12 +217,7 @@ def run_simulation(
     person_getters = _getters(ls, "person", ("position", "angle", "speed"))
     walking: dict[str, int] = {}  # pedestrians in the simulation -> track number, in order of departure
     try:
-        rng = np.random.default_rng([seed, 3])
-        for tls in sorted(by_tls):  # a random point in each light's cycle
-            phases = ls.trafficlight.getAllProgramLogics(tls)[0].phases
-            k = int(rng.integers(len(phases)))
-            ls.trafficlight.setPhase(tls, k)
-            ls.trafficlight.setPhaseDuration(tls, float(rng.uniform(0.5, phases[k].duration)))
+        control.start(ls, by_tls)
         states = dict.fromkeys(by_tls, "")
         for step in range(steps):
             ls.simulationStep()
@@ -169,14 +225,7 @@ def run_simulation(
                 del live[vid]
             for vid in ls.simulation.getDepartedIDList():
                 vtype = v.getTypeID(vid)
-                if "runner" in vtype:
-                    v.setSpeedMode(vid, RUNNER_SPEED_MODE)
-                if "crosser" in vtype:
-                    crossers[vid] = ""
-                    # steered across the line at the step it enters a solid section, so it decides every step
-                    # (SUMO 1.28 also crashes on close after such a lane change under a longer action step)
-                    if action_step is not None:
-                        v.setActionStepLength(vid, dt)
+                control.departed(ls, vid, vtype)
                 live[vid] = len(meta)
                 meta.append((vid, vtype, max(step, record_from), v.getLength(vid)))
             for pid in ls.simulation.getArrivedPersonIDList():
@@ -196,19 +245,12 @@ def run_simulation(
                         columns[name] += map(get, ids)
                     columns["lane"] += [""] * len(ids)
                     columns["lane_position"] += [0.0] * len(ids)
-            for vid in [c for c in crossers if c in live]:
-                lane = getters["lane"](vid)
-                if lane in solid and crossers[vid] != solid[lane][0]:
-                    # into the solid section: change across its divider (SUMO lets this class do it)
-                    edge, choices = solid[lane]
-                    crossers[vid] = edge
-                    v.changeLane(vid, int(choices[int(rng_cross.integers(len(choices)))]), CROSSING_S)
+            control.steer(ls, live, getters["lane"])
             for tls, (link, sig) in by_tls.items():
                 state = ls.trafficlight.getRedYellowGreenState(tls)
                 if state != states[tls]:  # held until the light changes again
                     states[tls] = state
-                    codes = np.array([code.get(c, 0) for c in state] + [0], dtype=np.int8)
-                    signal_codes[step:, sig] = codes[np.minimum(link, len(state))]
+                    signal_codes[step:, sig] = signal_codes_of(ls, tls, link)
     except Exception as err:
         if isinstance(err, SumoError):
             raise
