@@ -30,6 +30,7 @@ LANE_CHANGE_S = 2.0  # duration of a lane change
 # disregarded (bits 3 and 4 cleared)
 RUNNER_SPEED_MODE = 0b00111
 CROSSING_S = 3.0  # how long a solid-line crosser holds the lane it changed into before the stop line
+LIVE: list = []  # the open ``live.LiveSimulation`` (libsumo holds one simulation per process)
 
 
 @dataclass
@@ -199,6 +200,8 @@ def run_simulation(
     Vehicles and pedestrians are read with libsumo's getters, one call per value: cheaper than per-vehicle
     subscriptions, which SUMO evaluates into result objects every step and Python converts into dicts. The
     values are the same (SUMO serves both from one function)."""
+    if LIVE:
+        raise SumoError("run_simulation: a live SUMO simulation is open in this process (libsumo runs one at a time)")
     ls = _libsumo()
     cmd = sumo_command(net, routes, seed, dt, action_step)
     lane_ids = net.lane_ids

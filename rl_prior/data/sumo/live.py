@@ -1,0 +1,221 @@
+"""A SUMO simulation held open in process and driven step by step: the simulator of the closed-loop episodes
+(``rl_prior.planning.closed_loop``).
+
+It is the recording's simulation (``simulation.run_simulation``): the same command line, demand and traffic
+control (``TrafficControl``), so step ``k`` of a fresh ``LiveSimulation`` is step ``k`` of the recording, bit
+for bit, until something is moved. A scenario's start is reached by simulating from step 0
+(``run_to``); every episode from that scenario starts from that identical state, whatever drives the SDV.
+
+Why not ``simulation.saveState`` / ``loadState``: in libsumo 1.28 two loads of one saved state do not
+continue alike (measured: with ``--save-state.rng``, ``--save-state.precision 17``,
+``--save-state.transportables`` and ``--route-steps 0``, the vehicles' speeds differ at the first step after
+each load, SUMO's random speed deviations not being restored), which would break the episodes' determinism.
+Replaying from step 0 costs well under a second on the default layouts (``benchmarks/closed_loop_step.py``).
+Looking ahead from the present (the privileged forecasts) forks the process instead (``lookahead``): the
+child continues the exact in-memory simulation and the parent's is untouched.
+
+Vehicles are moved with ``vehicle.moveToXY`` (``keepRoute=2``: the exact pose, mapped onto the nearest lane,
+so the other drivers see the vehicle where it is and react to it); libsumo is one simulation per process,
+so one ``LiveSimulation`` may be open at a time, and ``run_simulation`` refuses to start beside it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pickle
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import ModuleType
+
+import numpy as np
+
+from rl_prior.data.scenario import Scenario
+from rl_prior.data.sumo import simulation
+from rl_prior.data.sumo.config import SumoConfig
+from rl_prior.data.sumo.demand import ACTOR_KINDS, PEDESTRIAN, parse_type_id
+from rl_prior.data.sumo.generate import locate, network_of, simulation_routes
+from rl_prior.data.sumo.lanegraph import NetworkGraph
+from rl_prior.data.sumo.scenarios import NetworkFacts, sdvs_per_window
+from rl_prior.data.sumo.simulation import TrafficControl, lights_by_tls, signal_codes_of, sumo_command
+from rl_prior.data.sumo.tools import SumoError
+
+EXACT_POSE = 2  # moveToXY's keepRoute: the pose as given, on whatever lane is nearest
+
+
+@dataclass
+class Snapshot:
+    """Every vehicle and pedestrian after one step: ids, SUMO type ids (``PEDESTRIAN`` for a person), box
+    centres ``xy [n, 2]``, ``heading [n]`` (rad, world frame), ``speed [n]``, SUMO lane ids (``""`` for a
+    person), box sizes ``[n, 2]`` (``demand.ACTOR_KINDS``, as the scenarios hold them), the signal codes of
+    the lane graph's signals ``[num_signals]``, and the vehicles SUMO reports colliding this step."""
+
+    step: int
+    ids: list[str]
+    vtypes: list[str]
+    xy: np.ndarray
+    heading: np.ndarray
+    speed: np.ndarray
+    lane: list[str]
+    size: np.ndarray
+    signal_codes: np.ndarray
+    colliding: frozenset[str]
+
+    def index(self) -> dict[str, int]:
+        return {vid: i for i, vid in enumerate(self.ids)}
+
+
+@dataclass(frozen=True)
+class ScenarioStart:
+    """Where a SUMO scenario lives in its simulation: the seed, and the simulation step of the scenario's
+    first step (``Scenario`` step ``j`` is simulation step ``first_step + j``)."""
+
+    seed: int
+    first_step: int
+
+
+def scenario_start(n: int, cfg: SumoConfig) -> ScenarioStart:
+    """Scenario ``n`` of the source (``generate.locate``) as its simulation and first step."""
+    seed, index = locate(n, cfg)
+    facts = NetworkFacts.of(network_of(cfg, seed))
+    window = index // sdvs_per_window(cfg, facts)
+    first = round(cfg.warmup_s / cfg.dt) + window * round(cfg.scenario_stride_s / cfg.dt)
+    return ScenarioStart(seed, first)
+
+
+class LiveSimulation:
+    """Simulation ``seed`` of ``cfg`` in process (module docstring); use as a context manager (it closes SUMO)."""
+
+    def __init__(self, seed: int, cfg: SumoConfig) -> None:
+        if simulation.LIVE:
+            raise SumoError("a live SUMO simulation is already open in this process (libsumo runs one at a time)")
+        self.cfg, self.seed = cfg, seed
+        self.net: NetworkGraph = network_of(cfg, seed)
+        self.ls: ModuleType = simulation._libsumo()
+        self.by_tls = lights_by_tls(self.net)
+        self.control = TrafficControl(self.net, seed, cfg.dt, cfg.action_step_s)
+        self.step_index = -1  # the recording's step index of the current state (-1: before the first)
+        self.live: dict[str, str] = {}  # vehicle -> type id, in order of departure
+        self.lengths: dict[str, float] = {}
+        self._codes = np.zeros(len(self.net.signal_ids), dtype=np.int8)
+        self.routes = simulation_routes(seed, cfg)  # SUMO reads it in chunks as it goes: deleted on close
+        try:
+            self.ls.start(sumo_command(self.net, self.routes, seed, cfg.dt, cfg.action_step_s))
+        except Exception as err:  # libsumo's TraCIException / FatalTraCIError
+            self.routes.unlink(missing_ok=True)
+            raise SumoError(f"SUMO could not load network {self.net.network.path}: {err}") from err
+        simulation.LIVE.append(self)
+        self.control.start(self.ls, self.by_tls)
+
+    def __enter__(self) -> LiveSimulation:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self in simulation.LIVE:
+            simulation.LIVE.remove(self)
+            self.ls.close()
+            self.routes.unlink(missing_ok=True)
+
+    def step(self, moves: Mapping[str, tuple[np.ndarray, float]] | None = None) -> Snapshot:
+        """One step; each vehicle of ``moves`` (id -> box centre ``[2]`` and heading, world frame) is placed
+        there (``moveToXY``) instead of driving itself. Returns the state after the step."""
+        v = self.ls.vehicle
+        for vid, (centre, heading) in (moves or {}).items():
+            half = self.lengths[vid] / 2
+            front = (centre[0] + half * math.cos(heading), centre[1] + half * math.sin(heading))
+            v.moveToXY(vid, "", -1, front[0], front[1], 90.0 - math.degrees(heading), EXACT_POSE)
+        self._advance()
+        return self.snapshot()
+
+    def run_to(self, step: int) -> Snapshot:
+        """Simulate (SUMO driving everyone) until the state is that of step ``step``; returns it."""
+        if step < self.step_index:
+            raise ValueError(f"LiveSimulation.run_to({step}): already at step {self.step_index}")
+        while self.step_index < step:
+            self._advance()
+        return self.snapshot()
+
+    def _advance(self) -> None:
+        """One SUMO step and the recording's traffic control after it (``run_simulation``'s order)."""
+        v = self.ls.vehicle
+        try:
+            self.ls.simulationStep()
+        except Exception as err:
+            raise SumoError(f"SUMO failed at step {self.step_index + 1} of simulation {self.seed}: {err}") from err
+        self.step_index += 1
+        for vid in self.ls.simulation.getArrivedIDList():
+            self.live.pop(vid, None)
+        for vid in self.ls.simulation.getDepartedIDList():
+            vtype = v.getTypeID(vid)
+            self.control.departed(self.ls, vid, vtype)
+            self.live[vid] = vtype
+            self.lengths[vid] = v.getLength(vid)
+        self.control.steer(self.ls, self.live, v.getLaneID)
+
+    def snapshot(self) -> Snapshot:
+        """The state now (``Snapshot``)."""
+        v, p = self.ls.vehicle, self.ls.person
+        ids = list(self.live)
+        persons = list(p.getIDList())
+        n = len(ids) + len(persons)
+        front = np.array([v.getPosition(i) for i in ids] + [p.getPosition(i) for i in persons]).reshape(n, 2)
+        angle = np.array([v.getAngle(i) for i in ids] + [p.getAngle(i) for i in persons])
+        heading = np.radians(90.0 - angle)
+        length = np.array([self.lengths[i] for i in ids] + [p.getLength(i) for i in persons])
+        xy = front - np.stack([np.cos(heading), np.sin(heading)], -1) * (length[:, None] / 2)  # SUMO: front bumper
+        vtypes = [self.live[i] for i in ids] + [PEDESTRIAN] * len(persons)
+        kinds = [ACTOR_KINDS[parse_type_id(t)[0]] for t in vtypes]
+        for tls, (link, sig) in self.by_tls.items():
+            self._codes[sig] = signal_codes_of(self.ls, tls, link)
+        return Snapshot(
+            step=self.step_index,
+            ids=ids + persons,
+            vtypes=vtypes,
+            xy=xy,
+            heading=(heading + math.pi) % (2 * math.pi) - math.pi,
+            speed=np.array([v.getSpeed(i) for i in ids] + [p.getSpeed(i) for i in persons]),
+            lane=[v.getLaneID(i) for i in ids] + [""] * len(persons),
+            size=np.array([(k.length, k.width) for k in kinds]).reshape(n, 2),
+            signal_codes=self._codes.copy(),
+            colliding=frozenset(self.ls.simulation.getCollidingVehiclesIDList()),
+        )
+
+    def lookahead(self, steps: int, hold: Mapping[str, tuple[np.ndarray, float]] | None = None) -> list[Snapshot]:
+        """The next ``steps`` states of the simulation as it is now, SUMO driving every vehicle (those of
+        ``hold`` placed there at the first step, then released to SUMO's driver), simulated in a forked
+        child: this simulation stays where it is."""
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the child: simulate, send, leave without closing the parent's SUMO
+            code = 0
+            try:
+                os.close(r)
+                out = [self.step(hold if k == 0 else None) for k in range(steps)]
+                with os.fdopen(w, "wb") as f:
+                    pickle.dump(out, f)
+            except BaseException:  # noqa: BLE001 (the parent reports it: nothing arrives)
+                code = 1
+            os._exit(code)
+        os.close(w)
+        with os.fdopen(r, "rb") as f:
+            data = f.read()
+        _, status = os.waitpid(pid, 0)
+        if status != 0 or not data:
+            raise SumoError(f"SUMO lookahead of {steps} steps from step {self.step_index} failed in the child")
+        return pickle.loads(data)
+
+
+def check_start(scenario: Scenario, snap: Snapshot, row: int, step: int) -> None:
+    """Raise ``SumoError`` unless track ``row`` of ``scenario`` at step ``step`` is where the live simulation
+    has it (the live simulation is the recording's: a mismatch means another config or demand)."""
+    vid = scenario.track_ids[row]
+    at = snap.index().get(vid)
+    if at is None or not np.allclose(snap.xy[at], scenario.positions[row, step], atol=1e-6):
+        where = None if at is None else snap.xy[at].tolist()
+        raise SumoError(
+            f"scenario {scenario.scenario_id}: the live simulation has {vid} at {where}, the recording at "
+            f"{scenario.positions[row, step].tolist()} (step {step}): not the scenario's simulation (its config?)"
+        )

@@ -1,0 +1,339 @@
+"""Closed-loop episodes on the SUMO source: the planner drives the SDV in the live simulation while SUMO's
+drivers react to it (nuPlan's closed loop with reactive agents), or while the others replay the recording
+(non-reactive).
+
+An episode starts at a scenario's first prediction time (1 s of history, ``START_STEP``), in the live
+simulation the recording was made from (``rl_prior.data.sumo.live``: bit for bit the recorded traffic, every
+driver of the SDV facing the identical start), with the scenario's SDV on its route. Every ``replan_s``
+(0.5 s) the SDV's ``Driver`` decides its next ``replan_s``; the SDV is placed on that path every 0.1 s step
+(``vehicle.moveToXY``, position and heading: the planner's trajectory is a pose per time, and placing it
+exactly keeps what the box checker scores what the plan did; SUMO maps the SDV onto the lane under it, so
+the other drivers brake for it as for any vehicle). The episode lasts ``duration_s`` (8 s) or until the SDV
+leaves the network at the end of its route.
+
+Drivers (``Driver``):
+
+- ``PlannerDriver(forecaster)``: the live last 1 s of every actor within ``radius_m`` of the SDV becomes a
+  ``Scenario`` (``live_scenario``) and per-actor samples through the cache's own code
+  (``rl_prior.data.samples.build_samples``: priors, rasters, signals), the forecaster (a trained run's policy,
+  a baseline) forecasts them, the planner plans (``plan_scene``) and the SDV drives the chosen proposal's
+  first 0.5 s (evaluated at the 0.1 s steps). Actors the forecaster does not cover (pedestrians, cyclists)
+  are planned against their constant-velocity paths; the route prior reads the SDV's intent (its last plan;
+  the logged future at the first step, as in the cache).
+- ``PlannerDriver(PRIVILEGED)``: the forecasts are the simulation's true next 5 s, simulated ahead from the
+  present in a forked copy of the simulation (SUMO's driver holding the SDV in it), planned against as
+  ``Obstacles.ground_truth``: the floor of what forecasts can do for this planner.
+- ``EXPERT`` (None): SUMO's own driver drives the SDV: the progress reference, never at fault.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from rl_prior import keys
+from rl_prior.data.samples import SampleConfig, build_samples, dequantize_raster
+from rl_prior.data.scenario import Scenario
+from rl_prior.data.sumo.config import SumoConfig
+from rl_prior.data.sumo.demand import ACTOR_KINDS, parse_type_id
+from rl_prior.data.sumo.lanegraph import NetworkGraph
+from rl_prior.data.sumo.live import LiveSimulation, ScenarioStart, Snapshot, check_start
+from rl_prior.geometry import actor_to_world, wrap_angle
+from rl_prior.planning.evaluate import Forecaster, as_samples
+from rl_prior.planning.planner import PlannerConfig, plan_scene
+from rl_prior.planning.proposals import make_proposals
+from rl_prior.planning.scene import Obstacles, scene_from_scenario
+
+HISTORY_STEPS = SampleConfig().history_steps  # 1 s at 0.1 s, the present included
+START_STEP = HISTORY_STEPS - 1
+"""The scenario step an episode starts at: its first prediction time with a full second of history."""
+FORECAST_S = 5.0  # the forecasts' horizon (11 waypoints every 0.5 s)
+
+
+class PrivilegedForecasts:
+    """The privileged forecaster: the simulation's true next ``FORECAST_S`` (module docstring)."""
+
+    def __repr__(self) -> str:
+        return "PRIVILEGED"
+
+
+PRIVILEGED = PrivilegedForecasts()
+EXPERT = None
+"""The expert driver: SUMO's own driver drives the SDV."""
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """``duration_s`` of driving, replanning every ``replan_s``; ``reactive``: SUMO drives the others (else
+    the scenario's actors replay the recording); ``radius_m``: the actors forecast and planned against."""
+
+    duration_s: float = 8.0
+    replan_s: float = 0.5
+    reactive: bool = True
+    radius_m: float = 60.0
+
+
+@dataclass
+class DriverContext:
+    """What a driver sees at a replanning step: the live history (the last ``HISTORY_STEPS`` snapshots, the
+    present last), the SDV's id and route, the simulation (for a look ahead), its step in the episode."""
+
+    history: list[Snapshot]
+    sdv: str
+    route: tuple[int, ...]
+    sim: LiveSimulation
+    replan: int
+    intent: np.ndarray  # [n, 2] the SDV's intended world positions every 0.1 s from now (its last plan)
+    config: EpisodeConfig
+
+
+Driver = Callable[[DriverContext], np.ndarray | None]
+"""A replanning step -> the SDV's world poses ``[k, 3]`` (x, y, heading of the box centre) at the next ``k``
+0.1 s steps (k = ``replan_s / dt``), or None: SUMO's driver drives it."""
+
+
+@dataclass
+class Episode:
+    """One closed-loop episode: every step's ``Snapshot`` (the start first), the SDV's id and route, the
+    plans (per replanning step: the SDV's planned world positions ``[T, 2]`` at the waypoint times), and
+    where it came from."""
+
+    scenario_id: str
+    driver: str
+    reactive: bool
+    sdv: str
+    route: tuple[int, ...]
+    net: NetworkGraph
+    snapshots: list[Snapshot]
+    plans: list[np.ndarray] = field(default_factory=list)
+    forecasts: list[np.ndarray] = field(default_factory=list)  # per replanning step: [S, B, T, 2] world frame
+
+    @property
+    def ended_early(self) -> bool:
+        """The SDV left the network (its route ended) before the episode's duration."""
+        return self.sdv not in self.snapshots[-1].ids
+
+
+def live_scenario(
+    history: Sequence[Snapshot],
+    sdv: str,
+    route: tuple[int, ...],
+    net: NetworkGraph,
+    radius_m: float,
+    future: Sequence[Snapshot] = (),
+    sdv_intent: np.ndarray | None = None,
+    scenario_id: str = "live",
+    horizon_s: float = FORECAST_S,
+) -> Scenario:
+    """The actors within ``radius_m`` of the SDV now (the last of ``history``) as a ``Scenario`` of the
+    history steps then ``horizon_s`` of future, the SDV row 0: the future is ``future``'s snapshots
+    (actors that appear there within the radius included) or, without them, every actor's constant-velocity
+    path; the SDV's future is ``sdv_intent [n, 2]`` (world positions every step) where given."""
+    dt = 0.1
+    horizon = len(future) if future else round(horizon_s / dt)
+    now = history[-1]
+    here = now.xy[now.index()[sdv]]
+    near = [
+        vid
+        for snap in (*history, *future)
+        for vid, xy in zip(snap.ids, snap.xy, strict=True)
+        if np.linalg.norm(xy - here) <= radius_m
+    ]
+    rows = [sdv] + sorted(set(near) - {sdv}, key=near.index)
+    row_of = {vid: r for r, vid in enumerate(rows)}
+    steps = list(history) + list(future)
+    T = len(history) + horizon
+    A = len(rows)
+    pos, head, speed = np.zeros((A, T, 2)), np.zeros((A, T)), np.zeros((A, T))
+    valid = np.zeros((A, T), bool)
+    vtype = {}
+    for t, snap in enumerate(steps):
+        for i, vid in enumerate(snap.ids):
+            r = row_of.get(vid)
+            if r is not None:
+                pos[r, t], head[r, t], speed[r, t], valid[r, t] = snap.xy[i], snap.heading[i], snap.speed[i], True
+                vtype[vid] = snap.vtypes[i]
+    h = len(history)
+    # the SDV under moveToXY: SUMO's speed lags the placements, its displacement is exact
+    sdv_now = pos[0, h - 1] - pos[0, h - 2] if valid[0, h - 2] else None
+    if sdv_now is not None:
+        speed[0, h - 1] = float(np.linalg.norm(sdv_now)) / dt
+    if not future:  # constant velocity along the present heading, from the present
+        t = np.arange(1, horizon + 1) * dt
+        present = valid[:, h - 1]
+        u = np.stack([np.cos(head[:, h - 1]), np.sin(head[:, h - 1])], -1)
+        pos[present, h:] = (
+            pos[present, h - 1, None] + (speed[present, h - 1, None, None] * t[:, None]) * u[present, None]
+        )
+        head[present, h:] = head[present, h - 1, None]
+        speed[present, h:] = speed[present, h - 1, None]
+        valid[present, h:] = True
+    if sdv_intent is not None:
+        n = min(len(sdv_intent), horizon)
+        pos[0, h : h + n] = sdv_intent[:n]
+        valid[0, h : h + n] = True
+        valid[0, h + n :] = False
+        pos[0, h + n :] = 0.0
+    # signals: as simulated, then held from the last known state
+    codes = np.stack([s.signal_codes for s in steps] + [steps[-1].signal_codes] * (T - len(steps)))
+    vel = speed[..., None] * np.stack([np.cos(head), np.sin(head)], -1)
+    kinds = [ACTOR_KINDS[parse_type_id(vtype[v])[0]] for v in rows]
+    pos[~valid], head[~valid], vel[~valid] = 0.0, 0.0, 0.0
+    return Scenario(
+        scenario_id=scenario_id,
+        source="sumo",
+        city="live",
+        dt=dt,
+        track_ids=rows,
+        actor_types=np.array([k.actor_type for k in kinds], np.int8),
+        positions=pos,
+        headings=wrap_angle(head),
+        velocities=vel,
+        box_sizes=np.array([(k.length, k.width) for k in kinds]),
+        valid=valid,
+        sdv_index=0,
+        lane_graph=net.graph,
+        signal_states={sig: codes[:, sig].copy() for sig in net.graph.signals},
+        observed_steps=h,
+        sdv_route=route,
+    )
+
+
+class PlannerDriver:
+    """The SDV driven by ``plan_scene`` on ``forecaster``'s forecasts (or ``PRIVILEGED``): module docstring."""
+
+    def __init__(
+        self,
+        forecaster: Forecaster | PrivilegedForecasts,
+        planner: PlannerConfig | None = None,
+        samples: SampleConfig | None = None,
+        keep_forecasts: bool = False,
+    ) -> None:
+        self.forecaster = forecaster
+        self.planner = planner or PlannerConfig()
+        self.samples = samples or SampleConfig()
+        self.keep_forecasts = keep_forecasts
+        self.last_plan: np.ndarray | None = None
+        self.last_forecast: np.ndarray | None = None
+
+    def __call__(self, ctx: DriverContext) -> np.ndarray:
+        privileged = isinstance(self.forecaster, PrivilegedForecasts)
+        future = ctx.sim.lookahead(round(FORECAST_S / 0.1)) if privileged else ()
+        sc = live_scenario(ctx.history, ctx.sdv, ctx.route, ctx.sim.net, ctx.config.radius_m, future, ctx.intent)
+        t0 = len(ctx.history) - 1
+        scene = scene_from_scenario(sc, t0, self.samples.num_waypoints, self.samples.waypoint_dt)
+        if privileged:
+            obstacles = Obstacles.ground_truth(scene)
+            self.last_forecast = None
+        else:
+            batch, _ = build_samples(sc, self.samples, scenario_index=ctx.replan, mode="inference")
+            if batch is None:  # nothing to forecast: every actor as its constant-velocity path
+                obstacles = Obstacles.ground_truth(scene)
+                self.last_forecast = None
+            else:
+                batch.set(keys.RASTER, dequantize_raster(batch.get(keys.RASTER)))
+                trajectories = as_samples(self.forecaster(batch), batch.batch_size[0])
+                obstacles = Obstacles.from_forecasts(
+                    scene, batch.get(keys.TRACK_INDEX), trajectories, batch.get(keys.WORLD_POSE)
+                )
+                if self.keep_forecasts:
+                    world = actor_to_world(trajectories.double(), batch.get(keys.WORLD_POSE).double()[None, :, None])
+                    self.last_forecast = world.numpy()
+        plan = plan_scene(scene, obstacles, self.planner)
+        pose = torch.as_tensor(scene.sdv_pose, dtype=torch.float64)
+        self.last_plan = actor_to_world(plan.xy.double(), pose).numpy()
+        # the chosen proposal at every simulation step of the next ``replan_s`` (the proposal grid is the same
+        # at any times, so the chosen index names the same proposal)
+        k = round(ctx.config.replan_s / 0.1)
+        fine = torch.arange(k + 1, dtype=torch.float64) * 0.1
+        p = make_proposals(scene.reference, scene.s0, scene.d0, scene.sdv_speed, 0.0, fine, self.planner.proposals)
+        xy = actor_to_world(p.xy[plan.chosen, 1:], pose).numpy()
+        heading = wrap_angle(p.heading[plan.chosen, 1:].numpy() + scene.sdv_pose[2])
+        return np.concatenate([xy, heading[:, None]], -1)
+
+
+def _intent(plan: np.ndarray | None, waypoint_dt: float, elapsed_s: float) -> np.ndarray | None:
+    """The SDV's last plan ``[T, 2]`` (world, every ``waypoint_dt``) from ``elapsed_s`` after it was made on,
+    every 0.1 s."""
+    if plan is None:
+        return None
+    t_plan = np.arange(len(plan)) * waypoint_dt
+    t = np.arange(elapsed_s + 0.1, t_plan[-1] + 1e-9, 0.1)
+    return np.stack([np.interp(t, t_plan, plan[:, 0]), np.interp(t, t_plan, plan[:, 1])], -1)
+
+
+def run_episode(
+    scenario: Scenario,
+    start: ScenarioStart,
+    cfg: SumoConfig,
+    driver: Driver | None,
+    config: EpisodeConfig = EpisodeConfig(),
+    name: str = "",
+) -> Episode:
+    """One closed-loop episode from ``scenario`` (simulated from ``start`` with ``cfg``) with ``driver``
+    driving its SDV (module docstring). Raises ``SumoError`` when the live simulation is not the scenario's."""
+    dt = cfg.dt
+    per_replan = round(config.replan_s / dt)
+    steps = round(config.duration_s / dt)
+    sdv = scenario.track_ids[scenario.sdv_index]
+    route = scenario.sdv_route or ()
+    with LiveSimulation(start.seed, cfg) as sim:
+        history = [sim.run_to(start.first_step)]
+        history += [sim.step() for _ in range(START_STEP)]
+        check_start(scenario, history[-1], scenario.sdv_index, START_STEP)
+        episode = Episode(
+            scenario.scenario_id, name or repr(driver), config.reactive, sdv, route, sim.net, [history[-1]]
+        )
+        replay = None if config.reactive else _replay(scenario, sdv)
+        poses = None
+        logged_intent = scenario.positions[scenario.sdv_index, START_STEP + 1 :][
+            scenario.valid[scenario.sdv_index, START_STEP + 1 :]
+        ]
+        for k in range(steps):
+            if sdv not in history[-1].ids:
+                break  # the route ended
+            if k % per_replan == 0 and driver is not None:
+                last = getattr(driver, "last_plan", None)
+                intent = logged_intent if k == 0 else _intent(last, 0.5, config.replan_s)
+                ctx = DriverContext(history[-HISTORY_STEPS:], sdv, route, sim, k // per_replan, intent, config)
+                poses = driver(ctx)
+                if getattr(driver, "last_plan", None) is not None:
+                    episode.plans.append(driver.last_plan)
+                if getattr(driver, "last_forecast", None) is not None:
+                    episode.forecasts.append(driver.last_forecast)
+            moves = {} if poses is None else {sdv: (poses[k % per_replan, :2], float(poses[k % per_replan, 2]))}
+            if replay is not None:
+                moves.update(replay(START_STEP + k + 1, set(history[-1].ids)))
+            snap = sim.step(moves)
+            history.append(snap)
+            episode.snapshots.append(snap)
+    return episode
+
+
+def _replay(scenario: Scenario, sdv: str) -> Callable[[int, set[str]], dict[str, tuple[np.ndarray, float]]]:
+    """Non-reactive mode: at scenario step ``t``, every other vehicle of the scenario still in the
+    simulation is placed at its logged pose (pedestrians walk as SUMO has them)."""
+    motor = [
+        r
+        for r, vid in enumerate(scenario.track_ids)
+        if vid != sdv and scenario.actor_types[r] != 4  # ActorType.PEDESTRIAN: persons are not vehicles
+    ]
+
+    def moves(t: int, live: set[str]) -> dict[str, tuple[np.ndarray, float]]:
+        if t >= scenario.num_steps:
+            return {}
+        return {
+            scenario.track_ids[r]: (scenario.positions[r, t], float(scenario.headings[r, t]))
+            for r in motor
+            if scenario.valid[r, t] and scenario.track_ids[r] in live
+        }
+
+    return moves
+
+
+def forecaster_driver(forecaster: Forecaster | PrivilegedForecasts | None, **kwargs: object) -> Driver | None:
+    """``None`` (the expert) stays None; anything else drives through the planner."""
+    return None if forecaster is None else PlannerDriver(forecaster, **kwargs)

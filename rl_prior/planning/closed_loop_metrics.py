@@ -1,0 +1,180 @@
+"""Closed-loop metrics of an ``Episode`` (``rl_prior.planning.closed_loop``), on the simulated states.
+
+Per episode, with the SDV's driven path every 0.1 s from the start:
+
+- collision / at-fault collision: the open-loop definitions (``metrics.collision_events``: the project's box
+  checker, classified by ``CollisionKind``) applied to the simulated boxes of every actor over the whole
+  episode, in the SDV's frame at the start; ``sumo_collision``: SUMO's own detection reported the SDV in a
+  collision at some step (a cross-check; SUMO checks vehicles on one lane, not on junctions).
+- red light: the SDV *ran a red light* as the recording's events define it
+  (``rl_prior.data.sumo.scenarios.track_events``: it moved onto a junction path whose signal was red then).
+- progress: metres along the route's reference line from the start to the last state; ``progress_ratio``
+  that over the expert's progress from the same start (1 where the expert moved less than
+  ``MIN_EXPERT_PROGRESS_M``), clipped to [0, 1] in the score.
+- time to collision below 1 s (``ttc_below_1s``): at some step, the SDV and an actor not behind it (its
+  centre not behind the SDV's rear edge), not overlapping then, overlap within ``TTC_S`` when both hold their
+  speed and heading (nuPlan's constant-velocity projection, every 0.1 s).
+- comfort: mean ``|a_lat|`` and mean jerk of the driven path sampled every 0.5 s
+  (``rl_prior.planning.kinematics``, as the open-loop columns); ``comfortable`` when their maxima stay
+  within nuPlan's bounds (``MAX_LATERAL_ACCELERATION``, ``MAX_JERK``).
+- score (nuPlan's closed-loop score, in this metric set): ``at-fault collision ? 0 : 1`` x ``red light ? 0 :
+  1`` x ``(5 progress_ratio + 5 (no TTC < 1 s) + 2 comfortable) / 12``. nuPlan's drivable-area, direction and
+  speed-limit terms are not computed.
+
+``summarize`` gives each metric's mean and standard error over episodes; ``over_seeds`` over the per-seed
+means of several runs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from rl_prior.data.sumo.scenarios import NetworkFacts, track_events
+from rl_prior.data.sumo.simulation import Track
+from rl_prior.geometry import world_to_actor, wrap_angle
+from rl_prior.planning.closed_loop import Episode, live_scenario
+from rl_prior.planning.collision import boxes_overlap
+from rl_prior.planning.kinematics import jerk, lateral_acceleration
+from rl_prior.planning.metrics import AT_FAULT, collision_events
+from rl_prior.planning.reference import project
+from rl_prior.planning.scene import scene_from_scenario
+
+TTC_S = 1.0
+TTC_RADIUS_M = 40.0  # actors farther than this cannot close within TTC_S at urban speeds
+MIN_EXPERT_PROGRESS_M = 5.0
+MAX_LATERAL_ACCELERATION = 4.89  # m/s^2, nuPlan's comfort bound
+MAX_JERK = 8.37  # m/s^3, nuPlan's comfort bound (its jerk magnitude)
+COMFORT_DT = 0.5
+CLOSED_LOOP_METRICS = (
+    "collision",
+    "at_fault_collision",
+    "sumo_collision",
+    "red_light",
+    "progress",
+    "progress_ratio",
+    "ttc_below_1s",
+    "lateral_acceleration",
+    "jerk",
+    "comfortable",
+    "score",
+)
+
+
+def episode_metrics(episode: Episode, expert_progress: float | None = None) -> dict[str, float]:
+    """The metrics of ``episode`` (module docstring); ``progress_ratio`` needs the expert's ``progress`` from
+    the same start (else it is left out, and the score takes the ratio as 1)."""
+    snaps = [s for s in episode.snapshots if episode.sdv in s.ids]  # to the end of its route
+    sc = live_scenario(snaps, episode.sdv, episode.route, episode.net, math.inf, horizon_s=0.0)
+    scene = scene_from_scenario(sc, 0, len(snaps), 0.1)
+    xy = scene.sdv_logged
+    heading = torch.from_numpy(wrap_angle(sc.headings[0] - scene.sdv_pose[2]))
+    kinds = collision_events(scene, xy, heading)[:, 2].tolist()
+    s, _ = project(scene.reference, xy[[0, -1]].to(scene.reference.dtype))
+    progress = float(s[1] - s[0])
+    coarse = xy[:: round(COMFORT_DT / 0.1)]
+    lat = lateral_acceleration(coarse, COMFORT_DT).abs() if len(coarse) >= 3 else torch.zeros(1)
+    jk = jerk(coarse, COMFORT_DT) if len(coarse) >= 4 else torch.zeros(1)
+    comfortable = bool(lat.max() <= MAX_LATERAL_ACCELERATION and jk.max() <= MAX_JERK)
+    at_fault = any(k in AT_FAULT for k in kinds)
+    red = ran_red_light(episode)
+    ttc = ttc_below(sc)
+    out = {
+        "collision": float(bool(kinds)),
+        "at_fault_collision": float(at_fault),
+        "sumo_collision": float(any(episode.sdv in s.colliding for s in snaps)),
+        "red_light": float(red),
+        "progress": progress,
+        "ttc_below_1s": float(ttc),
+        "lateral_acceleration": float(lat.mean()),
+        "jerk": float(jk.mean()),
+        "comfortable": float(comfortable),
+    }
+    ratio = 1.0
+    if expert_progress is not None:
+        ratio = progress / expert_progress if expert_progress >= MIN_EXPERT_PROGRESS_M else 1.0
+        out["progress_ratio"] = ratio
+    weighted = (5 * min(max(ratio, 0.0), 1.0) + 5 * (not ttc) + 2 * comfortable) / 12
+    out["score"] = float(not at_fault and not red) * weighted
+    return out
+
+
+def ran_red_light(episode: Episode) -> bool:
+    """Whether the SDV moved onto a junction path on red in ``episode`` (``track_events``)."""
+    snaps = [s for s in episode.snapshots if episode.sdv in s.ids]
+    at = [s.index()[episode.sdv] for s in snaps]
+    lane_ids = episode.net.lane_ids
+    lanes = np.array([lane_ids.get(s.lane[i], -1) for s, i in zip(snaps, at, strict=True)], np.int64)
+    n = len(snaps)
+    track = Track(
+        episode.sdv, "car", 0, np.zeros((n, 2)), np.zeros(n), np.zeros(n), lanes, np.zeros(n)
+    )  # only the lanes count for a red-light run
+    codes = np.stack([s.signal_codes for s in snaps])
+    events = track_events(track, NetworkFacts.of(episode.net), codes, np.zeros(n, bool), 0.1)
+    return bool(events["ran_red_light"].any())
+
+
+def ttc_below(sc: object, horizon_s: float = TTC_S, dt: float = 0.1) -> bool:
+    """Whether, at some step of the episode scenario ``sc`` (the SDV row 0), the time to collision with an
+    actor not behind the SDV is below ``horizon_s`` (module docstring)."""
+    pos, head, valid, vel = sc.positions, sc.headings, sc.valid, sc.velocities
+    size = torch.from_numpy(sc.box_sizes)
+    t = np.arange(1, round(horizon_s / dt) + 1) * dt
+    # the SDV's velocity from its displacement (placed by moveToXY, SUMO's speed lags)
+    sdv_vel = np.zeros((pos.shape[1], 2))
+    sdv_vel[1:] = np.diff(pos[0], axis=0) / dt
+    sdv_vel[0] = vel[0, 0]
+    for k in range(pos.shape[1]):
+        if not valid[0, k]:
+            continue
+        others = np.flatnonzero(valid[:, k] & (np.linalg.norm(pos[:, k] - pos[0, k], axis=-1) <= TTC_RADIUS_M))
+        others = others[others != 0]
+        if not len(others):
+            continue
+        rel = world_to_actor(pos[others, k], np.array([*pos[0, k], head[0, k]]))
+        ahead = others[rel[:, 0] >= -sc.box_sizes[0, 0] / 2]  # not behind the SDV's rear edge
+        if not len(ahead):
+            continue
+        rows = np.concatenate([[0], ahead])
+        v = np.concatenate([sdv_vel[k][None], vel[ahead, k]])
+        centres = pos[rows, k][:, None] + v[:, None] * np.concatenate([[0.0], t])[None, :, None]  # [R, 1 + n, 2]
+        boxes = torch.cat(
+            [
+                torch.from_numpy(centres),
+                torch.from_numpy(np.broadcast_to(head[rows, k, None], centres.shape[:2]).copy())[..., None],
+                size[rows][:, None].expand(-1, centres.shape[1], 2).double(),
+            ],
+            -1,
+        )
+        overlap = boxes_overlap(boxes[:1], boxes[1:])  # [A, 1 + n]
+        if bool((overlap[:, 1:].any(-1) & ~overlap[:, 0]).any()):
+            return True
+    return False
+
+
+def summarize(per_episode: Sequence[dict[str, float]]) -> dict[str, float | int]:
+    """Each metric's mean over ``per_episode`` as ``"<name>"``, its standard error as ``"se/<name>"`` and
+    the episodes it is defined on as ``"count/<name>"``."""
+    out: dict[str, float | int] = {}
+    for name in CLOSED_LOOP_METRICS:
+        values = np.array([m[name] for m in per_episode if m.get(name) is not None], np.float64)
+        out[f"count/{name}"] = len(values)
+        if len(values):
+            out[name] = float(values.mean())
+            out[f"se/{name}"] = float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else math.nan
+    return out
+
+
+def over_seeds(per_seed: Sequence[dict[str, float | int]]) -> dict[str, float | int]:
+    """The mean over runs (seeds) of each metric's per-run mean (``summarize``), with the standard error
+    over the runs (``"se/<name>"``) and the number of runs (``"seeds"``)."""
+    out: dict[str, float | int] = {"seeds": len(per_seed)}
+    for name in CLOSED_LOOP_METRICS:
+        values = np.array([m[name] for m in per_seed if name in m], np.float64)
+        if len(values):
+            out[name] = float(values.mean())
+            out[f"se/{name}"] = float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else math.nan
+    return out
