@@ -38,6 +38,13 @@ def _evaluate(argv: list[str]) -> int:
     return main(argv)
 
 
+def _drive(argv: list[str]) -> int:
+    """Closed-loop episodes: the planner drives the SDV in SUMO on each run's forecasts, the others react."""
+    from rl_prior.drive import main
+
+    return main(argv)
+
+
 def _build_cache(argv: list[str]) -> int:
     """Build (or reuse) the per-actor sample cache of a scenario source."""
     from rl_prior.data.cli import main
@@ -48,6 +55,7 @@ def _build_cache(argv: list[str]) -> int:
 COMMANDS: dict[str, Callable[[list[str]], int]] = {
     "train": _train,
     "evaluate": _evaluate,
+    "drive": _drive,
     "build-cache": _build_cache,
     "demo": _demo,
 }

@@ -7,7 +7,8 @@ Per episode, with the SDV's driven path every 0.1 s from the start:
   episode, in the SDV's frame at the start; ``sumo_collision``: SUMO's own detection reported the SDV in a
   collision at some step (a cross-check; SUMO checks vehicles on one lane, not on junctions).
 - red light: the SDV *ran a red light* as the recording's events define it
-  (``rl_prior.data.sumo.scenarios.track_events``: it moved onto a junction path whose signal was red then).
+  (``rl_prior.data.sumo.scenarios.track_events``: it moved onto a junction path whose signal was red then),
+  counted where it crossed the stop line (from a road's lane onto the junction).
 - progress: metres along the route's reference line from the start to the last state; ``progress_ratio``
   that over the expert's progress from the same start (1 where the expert moved less than
   ``MIN_EXPERT_PROGRESS_M``), clipped to [0, 1] in the score.
@@ -113,8 +114,12 @@ def ran_red_light(episode: Episode) -> bool:
         episode.sdv, "car", 0, np.zeros((n, 2)), np.zeros(n), np.zeros(n), lanes, np.zeros(n)
     )  # only the lanes count for a red-light run
     codes = np.stack([s.signal_codes for s in snaps])
-    events = track_events(track, NetworkFacts.of(episode.net), codes, np.zeros(n, bool), 0.1)
-    return bool(events["ran_red_light"].any())
+    facts = NetworkFacts.of(episode.net)
+    ran = track_events(track, facts, codes, np.zeros(n, bool), 0.1)["ran_red_light"]
+    # only at the stop line (from a road's lane onto the junction): placed by moveToXY, the SDV is mapped onto
+    # the nearest of the junction's overlapping paths, which need not be its own link's
+    from_road = np.concatenate([[False], ~facts.on_junction[lanes[:-1]]])
+    return bool((ran & from_road).any())
 
 
 def ttc_below(sc: object, horizon_s: float = TTC_S, dt: float = 0.1) -> bool:

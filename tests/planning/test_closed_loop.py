@@ -1,0 +1,165 @@
+"""Closed-loop episodes in the real SUMO simulation on the small layout (``SMALL``, simulation 0: scenarios
+0..17): the live simulation is the recording, the privileged floor drives without collision and bit for bit
+again, a red light the SDV is made to ignore is counted, reactive followers brake for a stopping SDV while
+the replayed log drives into it, and ``rl-prior drive`` runs a trained run and names bad runs."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from sumo_configs import SMALL
+
+from rl_prior.baselines import constant_velocity
+from rl_prior.data.sumo import SumoError, simulate
+from rl_prior.data.sumo.live import LiveSimulation, scenario_start
+from rl_prior.planning.closed_loop import (
+    EXPERT,
+    PRIVILEGED,
+    START_STEP,
+    DriverContext,
+    EpisodeConfig,
+    PlannerDriver,
+    run_episode,
+)
+from rl_prior.planning.closed_loop_metrics import episode_metrics
+from rl_prior.planning.planner import PlannerConfig
+
+RED_LIGHT_SCENARIO = 11  # the SDV reaches a red light within 8 s
+FOLLOWED_SCENARIO = 4  # the SDV is followed closely: braking hard, the logged follower drives into it
+
+
+def scenario(n: int):  # noqa: ANN201
+    return simulate(0, SMALL).scenarios[n], scenario_start(n, SMALL)
+
+
+def cv(batch):  # noqa: ANN001, ANN201
+    return constant_velocity(batch, 11)
+
+
+def braking(ctx: DriverContext) -> np.ndarray:
+    """Brake at 6 m/s^2 along the present heading to a standstill (a driver that ignores everything)."""
+    now, before = ctx.history[-1], ctx.history[-2]
+    i = now.index()[ctx.sdv]
+    speed = float(np.linalg.norm(now.xy[i] - before.xy[before.index()[ctx.sdv]])) / 0.1
+    u = np.array([np.cos(now.heading[i]), np.sin(now.heading[i])])
+    xy, out = now.xy[i].copy(), []
+    for _ in range(5):
+        speed = max(speed - 0.6, 0.0)
+        xy = xy + speed * 0.1 * u
+        out.append([*xy, now.heading[i]])
+    return np.array(out)
+
+
+def positions(episode, ids):  # noqa: ANN001, ANN201
+    return [np.array([s.xy[s.index()[v]] for v in ids if v in s.ids]) for s in episode.snapshots]
+
+
+def test_the_expert_episode_is_the_recording() -> None:
+    """SUMO driving the SDV, nothing moved: the live simulation replays the recorded scenario bit for bit."""
+    sc, start = scenario(1)
+    episode = run_episode(sc, start, SMALL, EXPERT)
+    assert len(episode.snapshots) == 81 and not episode.plans
+    compared = 0
+    for k, snap in enumerate(episode.snapshots):
+        at = snap.index()
+        for r, vid in enumerate(sc.track_ids):
+            if sc.valid[r, START_STEP + k]:
+                np.testing.assert_allclose(snap.xy[at[vid]], sc.positions[r, START_STEP + k], atol=1e-9)
+                compared += 1
+    assert compared > 81 * 2  # the SDV and at least two others over the whole episode
+    m = episode_metrics(episode)
+    assert m["at_fault_collision"] == 0.0 and m["collision"] == 0.0 and m["red_light"] == 0.0
+    assert m["progress"] > 20.0
+
+
+def test_a_lookahead_is_the_true_future_and_leaves_the_simulation() -> None:
+    _, start = scenario(2)
+    with LiveSimulation(start.seed, SMALL) as sim:
+        sim.run_to(start.first_step + START_STEP)
+        ahead = sim.lookahead(30)
+        with pytest.raises(SumoError, match="already open"):
+            LiveSimulation(start.seed, SMALL)
+        live = [sim.step() for _ in range(30)]
+    assert [s.ids for s in ahead] == [s.ids for s in live]
+    for a, b in zip(ahead, live, strict=True):
+        assert np.array_equal(a.xy, b.xy) and np.array_equal(a.speed, b.speed)
+
+
+def test_privileged_forecasts_drive_without_collision_bit_for_bit() -> None:
+    for n in (1, 2):
+        sc, start = scenario(n)
+        expert = episode_metrics(run_episode(sc, start, SMALL, EXPERT))
+        episode = run_episode(sc, start, SMALL, PlannerDriver(PRIVILEGED))
+        m = episode_metrics(episode, expert["progress"])
+        assert len(episode.plans) == 16
+        assert m["collision"] == 0.0 and m["sumo_collision"] == 0.0 and m["red_light"] == 0.0
+        assert m["progress_ratio"] > 0.8
+    again = run_episode(sc, start, SMALL, PlannerDriver(PRIVILEGED))
+    assert [s.ids for s in again.snapshots] == [s.ids for s in episode.snapshots]
+    assert all(np.array_equal(a.xy, b.xy) for a, b in zip(again.snapshots, episode.snapshots, strict=True))
+    other = run_episode(sc, start, SMALL, PlannerDriver(cv))  # another forecaster, the identical start
+    assert np.array_equal(other.snapshots[0].xy, episode.snapshots[0].xy)
+    assert not all(np.array_equal(a.xy, b.xy) for a, b in zip(other.snapshots, episode.snapshots, strict=True))
+
+
+def test_a_red_light_the_sdv_ignores_is_counted() -> None:
+    sc, start = scenario(RED_LIGHT_SCENARIO)
+    weights = replace(PlannerConfig().weights, red_light=0.0, collision=0.0)
+    forced = episode_metrics(run_episode(sc, start, SMALL, PlannerDriver(cv, PlannerConfig(weights=weights))))
+    assert forced["red_light"] == 1.0 and forced["score"] == 0.0
+    planned = episode_metrics(run_episode(sc, start, SMALL, PlannerDriver(cv)))
+    assert planned["red_light"] == 0.0
+    assert episode_metrics(run_episode(sc, start, SMALL, EXPERT))["red_light"] == 0.0
+
+
+def test_reactive_followers_brake_and_the_replayed_log_rear_ends() -> None:
+    sc, start = scenario(FOLLOWED_SCENARIO)
+    reactive = run_episode(sc, start, SMALL, braking)
+    replay = run_episode(sc, start, SMALL, braking, EpisodeConfig(reactive=False))
+    assert np.array_equal(reactive.snapshots[0].xy, replay.snapshots[0].xy)
+    sdv = [s.xy[s.index()[reactive.sdv]] for s in reactive.snapshots]
+    assert np.linalg.norm(sdv[-1] - sdv[-11]) < 1e-9  # stopped for the last second
+    assert episode_metrics(reactive)["collision"] == 0.0
+    m = episode_metrics(replay)
+    assert m["collision"] == 1.0 and m["at_fault_collision"] == 0.0  # hit from behind, not the SDV's fault
+    # non-reactive: the scenario's other vehicles are where the log has them
+    t = START_STEP + 40
+    snap = replay.snapshots[40]
+    moved = [r for r, v in enumerate(sc.track_ids) if r and sc.valid[r, t] and sc.actor_types[r] != 4 and v in snap.ids]
+    for r in moved:
+        np.testing.assert_allclose(snap.xy[snap.index()[sc.track_ids[r]]], sc.positions[r, t], atol=1e-6)
+
+
+def test_drive_runs_a_trained_run_and_names_bad_runs(tiny_config, tmp_path) -> None:
+    from rl_prior.drive import EXPERT_ROW, PRIVILEGED_ROW
+    from rl_prior.drive import main as drive_main
+    from rl_prior.training.loop import train
+
+    torch.set_num_threads(1)
+    cfg = tiny_config("experiment=mtp_only", "optim.steps=2", "evaluate=false")
+    train(cfg)
+    run = cfg.run_dir
+    out = tmp_path / "out"
+    assert drive_main([run, "--scenarios", "2:1", "--samples", "4", "--duration", "1.5", "--out", str(out)]) == 0
+    saved = json.loads((out / "closed_loop.json").read_text())
+    names = [f"mtp_only ({run})", "constant_velocity", "lane_constant_velocity", EXPERT_ROW, PRIVILEGED_ROW]
+    assert sorted(saved["rows"]) == sorted(names) and saved["scenarios"] == [2]
+    for name in names:
+        assert saved["rows"][name]["count/score"] == 1
+        assert 0.0 <= saved["rows"][name]["score"] <= 1.0
+        assert saved["episodes"][name][0]["scenario"] == 2
+    with pytest.raises(FileNotFoundError, match="not a run directory"):
+        drive_main([str(tmp_path / "nothing")])
+    with pytest.raises(ValueError, match="are the run's own"):
+        drive_main([run, "--scenarios", "0:1"])
+    state = torch.load(Path(run) / "checkpoint.pt", weights_only=False)
+    state["config"]["data"]["source"] = "av2_forecasting"
+    (tmp_path / "av2").mkdir()
+    torch.save(state, tmp_path / "av2" / "checkpoint.pt")
+    with pytest.raises(ValueError, match="needs the SUMO source"):
+        drive_main([str(tmp_path / "av2")])
