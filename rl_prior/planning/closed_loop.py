@@ -28,20 +28,23 @@ Drivers (``Driver``):
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections import OrderedDict
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
 from rl_prior import keys
-from rl_prior.data.samples import SampleConfig, build_samples, dequantize_raster
+from rl_prior.data.samples import ActorState, SampleConfig, build_samples, dequantize_raster, map_input_raster
 from rl_prior.data.scenario import Scenario
 from rl_prior.data.sumo.config import SumoConfig
 from rl_prior.data.sumo.demand import ACTOR_KINDS, parse_type_id
 from rl_prior.data.sumo.lanegraph import NetworkGraph
 from rl_prior.data.sumo.live import LiveSimulation, ScenarioStart, Snapshot, check_start
 from rl_prior.geometry import actor_to_world, wrap_angle
+from rl_prior.grid import RasterGrid
+from rl_prior.maps.lane_graph import LaneGraph, SignalState
 from rl_prior.planning.evaluate import Forecaster, as_samples
 from rl_prior.planning.planner import PlannerConfig, plan_scene
 from rl_prior.planning.proposals import make_proposals
@@ -51,6 +54,7 @@ HISTORY_STEPS = SampleConfig().history_steps  # 1 s at 0.1 s, the present includ
 START_STEP = HISTORY_STEPS - 1
 """The scenario step an episode starts at: its first prediction time with a full second of history."""
 FORECAST_S = 5.0  # the forecasts' horizon (11 waypoints every 0.5 s)
+RASTER_CACHE = 256  # input rasters a driver keeps (``PlannerDriver._raster``)
 
 
 class PrivilegedForecasts:
@@ -136,26 +140,25 @@ def live_scenario(
     horizon = len(future) if future else round(horizon_s / dt)
     now = history[-1]
     here = now.xy[now.index()[sdv]]
-    near = [
-        vid
-        for snap in (*history, *future)
-        for vid, xy in zip(snap.ids, snap.xy, strict=True)
-        if np.linalg.norm(xy - here) <= radius_m
-    ]
-    rows = [sdv] + sorted(set(near) - {sdv}, key=near.index)
-    row_of = {vid: r for r, vid in enumerate(rows)}
     steps = list(history) + list(future)
+    near: dict[str, None] = {sdv: None}  # in order of first appearance, the SDV first
+    for snap in steps:
+        inside = np.flatnonzero(np.linalg.norm(snap.xy - here, axis=-1) <= radius_m)
+        near.update(dict.fromkeys(snap.ids[i] for i in inside))
+    rows = list(near)
+    row_of = {vid: r for r, vid in enumerate(rows)}
     T = len(history) + horizon
     A = len(rows)
     pos, head, speed = np.zeros((A, T, 2)), np.zeros((A, T)), np.zeros((A, T))
     valid = np.zeros((A, T), bool)
     vtype = {}
     for t, snap in enumerate(steps):
-        for i, vid in enumerate(snap.ids):
-            r = row_of.get(vid)
-            if r is not None:
-                pos[r, t], head[r, t], speed[r, t], valid[r, t] = snap.xy[i], snap.heading[i], snap.speed[i], True
-                vtype[vid] = snap.vtypes[i]
+        pairs = [(r, i) for i, vid in enumerate(snap.ids) if (r := row_of.get(vid)) is not None]
+        if not pairs:
+            continue
+        r, i = np.array(pairs).T
+        pos[r, t], head[r, t], speed[r, t], valid[r, t] = snap.xy[i], snap.heading[i], snap.speed[i], True
+        vtype.update({snap.ids[k]: snap.vtypes[k] for k in i})
     h = len(history)
     # the SDV under moveToXY: SUMO's speed lags the placements, its displacement is exact
     sdv_now = pos[0, h - 1] - pos[0, h - 2] if valid[0, h - 2] else None
@@ -218,6 +221,21 @@ class PlannerDriver:
         self.keep_forecasts = keep_forecasts
         self.last_plan: np.ndarray | None = None
         self.last_forecast: np.ndarray | None = None
+        self._rasters: OrderedDict[tuple, np.ndarray] = OrderedDict()
+
+    def _raster(
+        self, graph: LaneGraph, signal_states: Mapping[int, SignalState], actor: ActorState, grid: RasterGrid
+    ) -> np.ndarray:
+        """``map_input_raster``, kept per pose and signal states: an actor standing still (queued at a red
+        light) has the same raster at every replanning step."""
+        key = (actor.position.tobytes(), actor.heading, tuple(sorted(signal_states.items())), grid)
+        if key in self._rasters:
+            self._rasters.move_to_end(key)
+            return self._rasters[key]
+        raster = self._rasters[key] = map_input_raster(graph, signal_states, actor, grid)
+        if len(self._rasters) > RASTER_CACHE:
+            self._rasters.popitem(last=False)
+        return raster
 
     def __call__(self, ctx: DriverContext) -> np.ndarray:
         privileged = isinstance(self.forecaster, PrivilegedForecasts)
@@ -229,7 +247,9 @@ class PlannerDriver:
             obstacles = Obstacles.ground_truth(scene)
             self.last_forecast = None
         else:
-            batch, _ = build_samples(sc, self.samples, scenario_index=ctx.replan, mode="inference")
+            batch, _ = build_samples(
+                sc, self.samples, scenario_index=ctx.replan, mode="inference", raster_fn=self._raster
+            )
             if batch is None:  # nothing to forecast: every actor as its constant-velocity path
                 obstacles = Obstacles.ground_truth(scene)
                 self.last_forecast = None
