@@ -38,26 +38,42 @@ def drive_rows(
     cfg: SumoConfig,
     config: EpisodeConfig | None = None,
     sample_config: SampleConfig | None = None,
+    figure_dir: Path | None = None,
 ) -> dict[str, list[dict[str, float]]]:
     """Every scenario driven by the expert, then by the planner on each of ``forecasters`` (name ->
     forecaster) and on the privileged forecasts: row name -> per-episode metrics (``episode_metrics``, the
-    progress ratio against the expert's episode from the same start)."""
+    progress ratio against the expert's episode from the same start). With ``figure_dir``, each row's
+    episode of the first scenario is drawn there (``plot_episode_strip``)."""
+    from rl_prior.planning.closed_loop_figures import plot_episode_strip
+
     config = config or EpisodeConfig()
     rows: dict[str, list[dict[str, float]]] = {EXPERT_ROW: [], **{n: [] for n in forecasters}, PRIVILEGED_ROW: []}
     drivers: dict[str, Callable[[], object]] = {
-        **{n: (lambda f=f: PlannerDriver(f, samples=sample_config)) for n, f in forecasters.items()},
+        **{
+            n: (lambda f=f: PlannerDriver(f, samples=sample_config, keep_forecasts=True))
+            for n, f in forecasters.items()
+        },
         PRIVILEGED_ROW: lambda: PlannerDriver(PRIVILEGED, samples=sample_config),
     }
     for n in scenarios:
         scenario: Scenario = load_scenario(n, cfg)
         start = scenario_start(n, cfg)
-        expert = episode_metrics(run_episode(scenario, start, cfg, None, config, EXPERT_ROW))
-        expert["progress_ratio"] = 1.0
+        draw = figure_dir is not None and n == scenarios[0]
+        episode = run_episode(scenario, start, cfg, None, config, EXPERT_ROW)
+        expert = {**episode_metrics(episode), "progress_ratio": 1.0}
         rows[EXPERT_ROW].append({"scenario": n, **expert})
+        if draw:
+            plot_episode_strip(episode, figure_dir / f"closed_loop_{_slug(EXPERT_ROW)}.png")
         for name, make in drivers.items():
             episode = run_episode(scenario, start, cfg, make(), config, name)
             rows[name].append({"scenario": n, **episode_metrics(episode, expert["progress"])})
+            if draw:
+                plot_episode_strip(episode, figure_dir / f"closed_loop_{_slug(name)}.png")
     return rows
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in name.split(" (")[0]).strip("_")
 
 
 COLUMNS = (
@@ -109,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--samples", type=int, default=50, help="forecast samples per actor")
     parser.add_argument("--duration", type=float, default=8.0, help="seconds per episode")
     parser.add_argument("--out", default=None, help="where to write closed_loop.json (default: the first run)")
+    parser.add_argument("--no-figures", action="store_true", help="skip the episode strips and the frontier")
     args = parser.parse_args(argv)
     config = EpisodeConfig(duration_s=args.duration, reactive=not args.non_reactive)
     torch.set_num_threads(1)
@@ -126,7 +143,9 @@ def main(argv: list[str] | None = None) -> int:
         forecasters[name] = policy_forecaster(policy.eval(), args.samples, seed=run_cfg.seed)
         experiments.setdefault(run_cfg.experiment, []).append(name)
     forecasters.update({n: (lambda b, f=f: f(b, samples.num_waypoints)) for n, f in BASELINES.items()})
-    rows = drive_rows(forecasters, scenarios, cfg, config, samples)
+    out = Path(args.out or args.runs[0])
+    figures = None if args.no_figures else out / "figures-closed-loop"
+    rows = drive_rows(forecasters, scenarios, cfg, config, samples, figures)
     summaries = {name: summarize(episodes) for name, episodes in rows.items()}
     for experiment, names in experiments.items():
         if len(names) > 1:
@@ -134,10 +153,14 @@ def main(argv: list[str] | None = None) -> int:
     mode = "reactive" if config.reactive else "non-reactive"
     print(f"closed loop, {mode}, {len(scenarios)} episodes of {config.duration_s:g} s (scenarios {scenarios[0]}..)")
     print(format_rows(summaries))
-    out = Path(args.out or args.runs[0]) / "closed_loop.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"mode": mode, "scenarios": scenarios, "rows": summaries, "episodes": rows}, indent=1))
-    print(f"wrote {out}")
+    out.mkdir(parents=True, exist_ok=True)
+    saved = out / "closed_loop.json"
+    saved.write_text(json.dumps({"mode": mode, "scenarios": scenarios, "rows": summaries, "episodes": rows}, indent=1))
+    print(f"wrote {saved}")
+    if figures is not None:
+        from rl_prior.planning.closed_loop_figures import plot_closed_loop_frontier
+
+        print(f"wrote {plot_closed_loop_frontier(summaries, figures / 'closed_loop_frontier.png')} and the strips")
     return 0
 
 

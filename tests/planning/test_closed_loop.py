@@ -153,6 +153,9 @@ def test_drive_runs_a_trained_run_and_names_bad_runs(tiny_config, tmp_path) -> N
         assert saved["rows"][name]["count/score"] == 1
         assert 0.0 <= saved["rows"][name]["score"] <= 1.0
         assert saved["episodes"][name][0]["scenario"] == 2
+    strips = sorted(p.name for p in (out / "figures-closed-loop").glob("closed_loop_*.png"))
+    assert len(strips) == len(names) + 1 and "closed_loop_frontier.png" in strips  # a strip per row, the frontier
+    assert all((out / "figures-closed-loop" / p).stat().st_size > 10_000 for p in strips)
     with pytest.raises(FileNotFoundError, match="not a run directory"):
         drive_main([str(tmp_path / "nothing")])
     with pytest.raises(ValueError, match="are the run's own"):

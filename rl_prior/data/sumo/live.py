@@ -100,7 +100,10 @@ class LiveSimulation:
         self._codes = np.zeros(len(self.net.signal_ids), dtype=np.int8)
         self.routes = simulation_routes(seed, cfg)  # SUMO reads it in chunks as it goes: deleted on close
         try:
-            self.ls.start(sumo_command(self.net, self.routes, seed, cfg.dt, cfg.action_step_s))
+            # SUMO counts a gap below the follower's minimum gap (2.5 m) as a collision by default; a
+            # cross-check of the box checker wants overlapping vehicles only (detection: driving is unchanged)
+            overlap_only = ["--collision.mingap-factor", "0"]
+            self.ls.start(sumo_command(self.net, self.routes, seed, cfg.dt, cfg.action_step_s) + overlap_only)
         except Exception as err:  # libsumo's TraCIException / FatalTraCIError
             self.routes.unlink(missing_ok=True)
             raise SumoError(f"SUMO could not load network {self.net.network.path}: {err}") from err
