@@ -13,6 +13,8 @@ planning metrics, the non-compliance recall, and the planning figures.
   paper's "at equal progress").
 - ``evaluate`` / ``report``: every held-out scene of a run, with any forecaster or the ground-truth ``ORACLE``;
   the ``rl-prior evaluate`` columns and figures.
+- ``closed_loop`` / ``closed_loop_metrics`` / ``closed_loop_figures``: the planner driving the SDV in the live
+  SUMO simulation (``rl-prior drive``), its per-episode metrics and figures.
 """
 
 from rl_prior.planning.evaluate import ORACLE, Forecaster, SceneLoader, evaluate_planning, policy_forecaster

@@ -37,7 +37,7 @@ import torch
 
 from rl_prior import keys
 from rl_prior.data.samples import ActorState, SampleConfig, build_samples, dequantize_raster, map_input_raster
-from rl_prior.data.scenario import Scenario
+from rl_prior.data.scenario import ActorType, Scenario
 from rl_prior.data.sumo.config import SumoConfig
 from rl_prior.data.sumo.demand import ACTOR_KINDS, parse_type_id
 from rl_prior.data.sumo.lanegraph import NetworkGraph
@@ -54,6 +54,7 @@ HISTORY_STEPS = SampleConfig().history_steps  # 1 s at 0.1 s, the present includ
 START_STEP = HISTORY_STEPS - 1
 """The scenario step an episode starts at: its first prediction time with a full second of history."""
 FORECAST_S = 5.0  # the forecasts' horizon (11 waypoints every 0.5 s)
+WAYPOINT_DT = SampleConfig().waypoint_dt  # s between a plan's waypoints
 RASTER_CACHE = 256  # input rasters a driver keeps (``PlannerDriver._raster``)
 
 
@@ -305,7 +306,13 @@ def run_episode(
         history += [sim.step() for _ in range(START_STEP)]
         check_start(scenario, history[-1], scenario.sdv_index, START_STEP)
         episode = Episode(
-            scenario.scenario_id, name or repr(driver), config.reactive, sdv, route, sim.net, [history[-1]]
+            scenario.scenario_id,
+            name or ("expert" if driver is None else repr(driver)),
+            config.reactive,
+            sdv,
+            route,
+            sim.net,
+            [history[-1]],
         )
         replay = None if config.reactive else _replay(scenario, sdv)
         poses = None
@@ -317,7 +324,7 @@ def run_episode(
                 break  # the route ended
             if k % per_replan == 0 and driver is not None:
                 last = getattr(driver, "last_plan", None)
-                intent = logged_intent if k == 0 else _intent(last, 0.5, config.replan_s)
+                intent = logged_intent if k == 0 else _intent(last, WAYPOINT_DT, config.replan_s)
                 ctx = DriverContext(history[-HISTORY_STEPS:], sdv, route, sim, k // per_replan, intent, config)
                 poses = driver(ctx)
                 if getattr(driver, "last_plan", None) is not None:
@@ -339,7 +346,7 @@ def _replay(scenario: Scenario, sdv: str) -> Callable[[int, set[str]], dict[str,
     motor = [
         r
         for r, vid in enumerate(scenario.track_ids)
-        if vid != sdv and scenario.actor_types[r] != 4  # ActorType.PEDESTRIAN: persons are not vehicles
+        if vid != sdv and scenario.actor_types[r] != ActorType.PEDESTRIAN  # persons are not vehicles
     ]
 
     def moves(t: int, live: set[str]) -> dict[str, tuple[np.ndarray, float]]:
@@ -352,8 +359,3 @@ def _replay(scenario: Scenario, sdv: str) -> Callable[[int, set[str]], dict[str,
         }
 
     return moves
-
-
-def forecaster_driver(forecaster: Forecaster | PrivilegedForecasts | None, **kwargs: object) -> Driver | None:
-    """``None`` (the expert) stays None; anything else drives through the planner."""
-    return None if forecaster is None else PlannerDriver(forecaster, **kwargs)

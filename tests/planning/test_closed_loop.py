@@ -15,6 +15,7 @@ import torch
 from sumo_configs import SMALL
 
 from rl_prior.baselines import constant_velocity
+from rl_prior.data.scenario import ActorType
 from rl_prior.data.sumo import SumoError, simulate
 from rl_prior.data.sumo.live import LiveSimulation, scenario_start
 from rl_prior.planning.closed_loop import (
@@ -130,7 +131,11 @@ def test_reactive_followers_brake_and_the_replayed_log_rear_ends() -> None:
     # non-reactive: the scenario's other vehicles are where the log has them
     t = START_STEP + 40
     snap = replay.snapshots[40]
-    moved = [r for r, v in enumerate(sc.track_ids) if r and sc.valid[r, t] and sc.actor_types[r] != 4 and v in snap.ids]
+    moved = [
+        r
+        for r, v in enumerate(sc.track_ids)
+        if r and sc.valid[r, t] and sc.actor_types[r] != ActorType.PEDESTRIAN and v in snap.ids
+    ]
     for r in moved:
         np.testing.assert_allclose(snap.xy[snap.index()[sc.track_ids[r]]], sc.positions[r, t], atol=1e-6)
 

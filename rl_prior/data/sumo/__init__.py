@@ -4,6 +4,7 @@
 - ``netfile`` / ``lanegraph``: a ``.net.xml`` read and converted to the library's ``LaneGraph``;
 - ``demand``: vehicle types, violators and routes with a configured turning share;
 - ``simulation``: one long run in process via libsumo, recorded at 10 Hz;
+- ``live``: that run held open and driven step by step (the closed-loop episodes);
 - ``scenarios``: the recording cut into AV2-like ``Scenario``s with per-track violator labels;
 - ``generate``: seed -> scenarios, per-process reuse, parallel generation; ``config``: ``SumoConfig``.
 """
