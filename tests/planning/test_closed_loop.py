@@ -171,3 +171,16 @@ def test_drive_runs_a_trained_run_and_names_bad_runs(tiny_config, tmp_path) -> N
     torch.save(state, tmp_path / "av2" / "checkpoint.pt")
     with pytest.raises(ValueError, match="needs the SUMO source"):
         drive_main([str(tmp_path / "av2")])
+
+
+def test_rows_are_means_with_standard_errors_over_episodes_and_seeds() -> None:
+    from rl_prior.planning.closed_loop_metrics import over_seeds, summarize
+
+    episodes = [{"at_fault_collision": v, "progress": p} for v, p in ((0.0, 10.0), (1.0, 20.0), (0.0, 30.0))]
+    s = summarize(episodes)
+    assert s["at_fault_collision"] == pytest.approx(1 / 3) and s["count/at_fault_collision"] == 3
+    assert s["se/progress"] == pytest.approx(10.0 / np.sqrt(3))  # std (ddof 1) 10 over sqrt(3)
+    assert "score" not in s and s["count/score"] == 0  # undefined where no episode has it
+    seeds = over_seeds([summarize(episodes), summarize([{"at_fault_collision": 0.0, "progress": 40.0}])])
+    assert seeds["seeds"] == 2 and seeds["progress"] == pytest.approx(30.0)
+    assert seeds["se/progress"] == pytest.approx(np.std([20.0, 40.0], ddof=1) / np.sqrt(2))
