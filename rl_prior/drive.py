@@ -6,7 +6,9 @@ first prediction time for 8 s by the planner on each run's forecasts, then by th
 lane-following baselines, the privileged forecasts (the simulation's true next 5 s: the floor) and SUMO's own
 driver (the expert: the progress reference), reactive (SUMO drives the others) or, with ``--non-reactive``,
 the others replaying the recording. Prints one row per forecaster (mean +- standard error over episodes; runs
-of one experiment also as one row over seeds) and writes every episode's metrics to ``closed_loop.json``.
+of one experiment also as one row over seeds), writes every episode's metrics to ``closed_loop.json`` and,
+unless ``--no-figures``, each row's episode of the first scenario as a strip and the rows' at-fault
+collisions against progress to ``figures-closed-loop/`` (``rl_prior.planning.closed_loop_figures``).
 """
 
 from __future__ import annotations
