@@ -21,8 +21,9 @@ Drivers (``Driver``):
   are planned against their constant-velocity paths; the route prior reads the SDV's intent (its last plan;
   the logged future at the first step, as in the cache).
 - ``PlannerDriver(PRIVILEGED)``: the forecasts are the simulation's true next 5 s, simulated ahead from the
-  present in a forked copy of the simulation (SUMO's driver holding the SDV in it), planned against as
-  ``Obstacles.ground_truth``: the floor of what forecasts can do for this planner.
+  present in a forked copy of the simulation (SUMO's driver holding the SDV in it; non-reactive, the others
+  replaying the recording there too), planned against as ``Obstacles.ground_truth``: the floor of what
+  forecasts can do for this planner.
 - ``EXPERT`` (None): SUMO's own driver drives the SDV: the progress reference, never at fault.
 """
 
@@ -93,6 +94,8 @@ class DriverContext:
     replan: int
     intent: np.ndarray  # [n, 2] the SDV's intended world positions every 0.1 s from now (its last plan)
     config: EpisodeConfig
+    # non-reactive: where the others are placed j steps ahead, given the state before (None: SUMO drives them)
+    others: Callable[[int, Snapshot], dict[str, tuple[np.ndarray, float]]] | None = None
 
 
 Driver = Callable[[DriverContext], np.ndarray | None]
@@ -240,7 +243,7 @@ class PlannerDriver:
 
     def __call__(self, ctx: DriverContext) -> np.ndarray:
         privileged = isinstance(self.forecaster, PrivilegedForecasts)
-        future = ctx.sim.lookahead(round(FORECAST_S / 0.1)) if privileged else ()
+        future = ctx.sim.lookahead(round(FORECAST_S / 0.1), ctx.others) if privileged else ()
         sc = live_scenario(ctx.history, ctx.sdv, ctx.route, ctx.sim.net, ctx.config.radius_m, future, ctx.intent)
         t0 = len(ctx.history) - 1
         scene = scene_from_scenario(sc, t0, self.samples.num_waypoints, self.samples.waypoint_dt)
@@ -325,7 +328,10 @@ def run_episode(
             if k % per_replan == 0 and driver is not None:
                 last = getattr(driver, "last_plan", None)
                 intent = logged_intent if k == 0 else _intent(last, WAYPOINT_DT, config.replan_s)
-                ctx = DriverContext(history[-HISTORY_STEPS:], sdv, route, sim, k // per_replan, intent, config)
+                others = None
+                if replay is not None:  # the others ahead as the recording has them (the privileged future)
+                    others = lambda j, snap, k=k: replay(START_STEP + k + 1 + j, set(snap.ids))  # noqa: E731
+                ctx = DriverContext(history[-HISTORY_STEPS:], sdv, route, sim, k // per_replan, intent, config, others)
                 poses = driver(ctx)
                 if getattr(driver, "last_plan", None) is not None:
                     episode.plans.append(driver.last_plan)

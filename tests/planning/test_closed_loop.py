@@ -86,9 +86,25 @@ def test_a_lookahead_is_the_true_future_and_leaves_the_simulation() -> None:
         with pytest.raises(SumoError, match="already open"):
             LiveSimulation(start.seed, SMALL)
         live = [sim.step() for _ in range(30)]
+        # with vehicles placed (the non-reactive look ahead): the same placements, the same states
+        vid = live[-1].ids[0]
+
+        def nudge(j: int, snap):  # noqa: ANN001, ANN202
+            i = snap.index()[vid]
+            return {
+                vid: (snap.xy[i] + 0.3 * np.array([np.cos(snap.heading[i]), np.sin(snap.heading[i])]), snap.heading[i])
+            }
+
+        placed = sim.lookahead(10, nudge)
+        stepped, snap = [], live[-1]
+        for j in range(10):
+            snap = sim.step(nudge(j, snap))
+            stepped.append(snap)
     assert [s.ids for s in ahead] == [s.ids for s in live]
-    for a, b in zip(ahead, live, strict=True):
+    for a, b in zip(ahead + placed, live + stepped, strict=True):
         assert np.array_equal(a.xy, b.xy) and np.array_equal(a.speed, b.speed)
+    moved = [s.xy[s.index()[vid]] for s in stepped]
+    assert np.allclose(np.linalg.norm(np.diff(moved, axis=0), axis=-1), 0.3)  # placed where it was told
 
 
 def test_privileged_forecasts_drive_without_collision_bit_for_bit() -> None:

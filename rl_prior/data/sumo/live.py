@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import os
 import pickle
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import ModuleType
 
@@ -186,17 +186,22 @@ class LiveSimulation:
             colliding=frozenset(self.ls.simulation.getCollidingVehiclesIDList()),
         )
 
-    def lookahead(self, steps: int, hold: Mapping[str, tuple[np.ndarray, float]] | None = None) -> list[Snapshot]:
-        """The next ``steps`` states of the simulation as it is now, SUMO driving every vehicle (those of
-        ``hold`` placed there at the first step, then released to SUMO's driver), simulated in a forked
-        child: this simulation stays where it is."""
+    def lookahead(
+        self, steps: int, moves: Callable[[int, Snapshot], Mapping[str, tuple[np.ndarray, float]]] | None = None
+    ) -> list[Snapshot]:
+        """The next ``steps`` states of the simulation as it is now, simulated in a forked child (this
+        simulation stays where it is): SUMO drives every vehicle but those ``moves(j, state)`` places at the
+        ``j``-th step ahead (``step``'s moves, from the state before it)."""
         r, w = os.pipe()
         pid = os.fork()
         if pid == 0:  # the child: simulate, send, leave without closing the parent's SUMO
             code = 0
             try:
                 os.close(r)
-                out = [self.step(hold if k == 0 else None) for k in range(steps)]
+                out, snap = [], self.snapshot()
+                for j in range(steps):
+                    snap = self.step(None if moves is None else moves(j, snap))
+                    out.append(snap)
                 with os.fdopen(w, "wb") as f:
                     pickle.dump(out, f)
             except BaseException:  # noqa: BLE001 (the parent reports it: nothing arrives)
