@@ -87,11 +87,11 @@ def simulation_steps(cfg: SumoConfig) -> int:
     return round((cfg.warmup_s + (cfg.scenarios_per_simulation - 1) * cfg.scenario_stride_s + cfg.scenario_s) / cfg.dt)
 
 
-def simulation_routes(seed: int, cfg: SumoConfig) -> Path:
-    """The demand of simulation ``seed``, written to a route file in the process's work folder (the caller
-    deletes it)."""
+def simulation_routes(seed: int, cfg: SumoConfig, tag: str = "") -> Path:
+    """The demand of simulation ``seed``, written to a route file in the process's work folder, its name
+    ending in ``tag`` (the caller deletes it)."""
     name = cfg.networks[seed % len(cfg.networks)]
-    routes = _workdir() / f"{Path(name).stem}-{seed}.rou.xml"
+    routes = _workdir() / f"{Path(name).stem}-{seed}{tag}.rou.xml"
     junctions = len(_facts(name, cfg.pedestrian_rate > 0).junctions)
     write_routes(network_of(cfg, seed).network, cfg, seed, simulation_steps(cfg) * cfg.dt, routes, junctions)
     return routes

@@ -98,7 +98,8 @@ class LiveSimulation:
         self.live: dict[str, str] = {}  # vehicle -> type id, in order of departure
         self.lengths: dict[str, float] = {}
         self._codes = np.zeros(len(self.net.signal_ids), dtype=np.int8)
-        self.routes = simulation_routes(seed, cfg)  # SUMO reads it in chunks as it goes: deleted on close
+        # SUMO reads it in chunks as it goes: deleted on close; named apart from the recording's own
+        self.routes = simulation_routes(seed, cfg, "-live")
         try:
             # SUMO counts a gap below the follower's minimum gap (2.5 m) as a collision by default; a
             # cross-check of the box checker wants overlapping vehicles only (detection: driving is unchanged)
@@ -108,7 +109,11 @@ class LiveSimulation:
             self.routes.unlink(missing_ok=True)
             raise SumoError(f"SUMO could not load network {self.net.network.path}: {err}") from err
         simulation.LIVE.append(self)
-        self.control.start(self.ls, self.by_tls)
+        try:
+            self.control.start(self.ls, self.by_tls)
+        except Exception as err:
+            self.close()
+            raise SumoError(f"SUMO could not set the lights of {self.net.network.path}: {err}") from err
 
     def __enter__(self) -> LiveSimulation:
         return self
