@@ -89,6 +89,7 @@ COLUMNS = (
     ("lat. acc.", "lateral_acceleration", 1.0),
     ("jerk", "jerk", 1.0),
     ("score", "score", 1.0),
+    ("s driven", "duration_s", 1.0),
 )
 
 

@@ -22,6 +22,8 @@ Per episode, with the SDV's driven path every 0.1 s from the start:
   1`` x ``(5 progress_ratio + 5 (no TTC < 1 s) + 2 comfortable) / 12``. nuPlan's drivable-area, direction and
   speed-limit terms are not computed.
 
+``duration_s``: how long the SDV was in the simulation (short of the episode where its route ended).
+
 ``summarize`` gives each metric's mean and standard error over episodes; ``over_seeds`` over the per-seed
 means of several runs.
 """
@@ -62,6 +64,7 @@ CLOSED_LOOP_METRICS = (
     "jerk",
     "comfortable",
     "score",
+    "duration_s",
 )
 
 
@@ -93,6 +96,7 @@ def episode_metrics(episode: Episode, expert_progress: float | None = None) -> d
         "lateral_acceleration": float(lat.mean()),
         "jerk": float(jk.mean()),
         "comfortable": float(comfortable),
+        "duration_s": 0.1 * (len(snaps) - 1),  # short of the episode's where the SDV's route ended
     }
     ratio = 1.0
     if expert_progress is not None:

@@ -75,7 +75,7 @@ def test_the_expert_episode_is_the_recording() -> None:
     assert compared > 81 * 2  # the SDV and at least two others over the whole episode
     m = episode_metrics(episode)
     assert m["at_fault_collision"] == 0.0 and m["collision"] == 0.0 and m["red_light"] == 0.0
-    assert m["progress"] > 20.0
+    assert m["progress"] > 20.0 and m["duration_s"] == pytest.approx(8.0)
 
 
 def test_a_lookahead_is_the_true_future_and_leaves_the_simulation() -> None:
