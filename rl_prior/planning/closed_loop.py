@@ -92,7 +92,7 @@ class DriverContext:
     route: tuple[int, ...]
     sim: LiveSimulation
     replan: int
-    intent: np.ndarray  # [n, 2] the SDV's intended world positions every 0.1 s from now (its last plan)
+    intent: np.ndarray | None  # [n, 2] the SDV's intended world positions every 0.1 s from now (its last plan)
     config: EpisodeConfig
     # non-reactive: where the others are placed j steps ahead, given the state before (None: SUMO drives them)
     others: Callable[[int, Snapshot], dict[str, tuple[np.ndarray, float]]] | None = None

@@ -36,6 +36,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from rl_prior.data.scenario import Scenario
 from rl_prior.data.sumo.scenarios import NetworkFacts, track_events
 from rl_prior.data.sumo.simulation import Track
 from rl_prior.geometry import world_to_actor, wrap_angle
@@ -126,7 +127,7 @@ def ran_red_light(episode: Episode) -> bool:
     return bool((ran & from_road).any())
 
 
-def ttc_below(sc: object, horizon_s: float = TTC_S, dt: float = 0.1) -> bool:
+def ttc_below(sc: Scenario, horizon_s: float = TTC_S, dt: float = 0.1) -> bool:
     """Whether, at some step of the episode scenario ``sc`` (the SDV row 0), the time to collision with an
     actor not behind the SDV is below ``horizon_s`` (module docstring)."""
     pos, head, valid, vel = sc.positions, sc.headings, sc.valid, sc.velocities
