@@ -5,6 +5,7 @@
 - ``demand``: vehicle types, violators and routes with a configured turning share, on the lanes and turns each
   vehicle class may use;
 - ``simulation``: one long run in process via libsumo, recorded at 10 Hz;
+- ``live``: that run held open and driven step by step (the closed-loop episodes);
 - ``scenarios``: the recording cut into AV2-like ``Scenario``s with per-track violator labels;
 - ``generate``: seed -> scenarios, per-process reuse, parallel generation; ``config``: ``SumoConfig``.
 """
