@@ -29,6 +29,7 @@ from rl_prior.planning.closed_loop import (
 )
 from rl_prior.planning.closed_loop_metrics import episode_metrics
 from rl_prior.planning.planner import PlannerConfig
+from rl_prior.training.checkpoint import load_checkpoint, save_checkpoint
 
 RED_LIGHT_SCENARIO = 11  # the SDV reaches a red light within 8 s
 FOLLOWED_SCENARIO = 4  # the SDV is followed closely: braking hard, the logged follower drives into it
@@ -181,10 +182,9 @@ def test_drive_runs_a_trained_run_and_names_bad_runs(tiny_config, tmp_path) -> N
         drive_main([str(tmp_path / "nothing")])
     with pytest.raises(ValueError, match="are the run's own"):
         drive_main([run, "--scenarios", "0:1"])
-    state = torch.load(Path(run) / "checkpoint.pt", weights_only=False)
+    state = load_checkpoint(Path(run) / "checkpoint.pt")
     state["config"]["data"]["source"] = "av2_forecasting"
-    (tmp_path / "av2").mkdir()
-    torch.save(state, tmp_path / "av2" / "checkpoint.pt")
+    save_checkpoint(tmp_path / "av2" / "checkpoint.pt", state)  # checksummed anew: a run of another source
     with pytest.raises(ValueError, match="needs the SUMO source"):
         drive_main([str(tmp_path / "av2")])
 
