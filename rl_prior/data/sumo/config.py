@@ -2,9 +2,64 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from rl_prior.data.sumo.networks import DEFAULT_LAYOUTS, NETWORK_VERSION
+
+LAYOUT_MIN_GAP = 2.0  # m, the standstill gap every vehicle type had before ``DriverConfig`` (SUMO's: 2.5)
+CAR_FOLLOW_MODELS: tuple[str, ...] = ("Krauss", "KraussPS", "IDM", "EIDM", "ACC", "W99", "Wiedemann")
+"""SUMO car-following models a ``DriverConfig`` may name (SUMO's ``carFollowModel``; its default is Krauss)."""
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """How the motor vehicles (cars, trucks, buses; not cyclists) drive: SUMO vType attributes.
+
+    None leaves an attribute unwritten, so SUMO's default for the vehicle class applies (a passenger car:
+    speedFactor 1, speedDev 0.1, accel 2.6 m/s^2, decel 4.5 m/s^2, sigma 0.5, tau 1 s, Krauss); the
+    defaults here are the simulations before these fields existed, bit for bit. A value set applies to every
+    motor vehicle kind alike.
+    """
+
+    speed_factor: float | None = None  # mean desired speed over the lane's limit (SUMO ``speedFactor``)
+    speed_dev: float | None = None  # its standard deviation across vehicles (``speedDev``)
+    accel: float | None = None  # m/s^2, maximum acceleration
+    decel: float | None = None  # m/s^2, comfortable deceleration
+    sigma: float | None = None  # driver imperfection in [0, 1] (Krauss-family dawdling)
+    tau: float | None = None  # s, desired time headway
+    min_gap: float = LAYOUT_MIN_GAP  # m, standstill gap to the leader (always written)
+    car_follow_model: str | None = None  # one of ``CAR_FOLLOW_MODELS``; None: SUMO's default (Krauss)
+
+    def __post_init__(self) -> None:
+        for name in ("speed_factor", "accel", "decel", "tau"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise ValueError(f"DriverConfig.{name} must be positive or None, got {value}")
+        if self.speed_dev is not None and not 0 <= self.speed_dev <= 1:
+            raise ValueError(f"DriverConfig.speed_dev must be in [0, 1] or None, got {self.speed_dev}")
+        if self.sigma is not None and not 0 <= self.sigma <= 1:
+            raise ValueError(f"DriverConfig.sigma must be in [0, 1] or None, got {self.sigma}")
+        if not self.min_gap >= 0:
+            raise ValueError(f"DriverConfig.min_gap must be >= 0, got {self.min_gap}")
+        if self.car_follow_model is not None and self.car_follow_model not in CAR_FOLLOW_MODELS:
+            raise ValueError(
+                f"DriverConfig.car_follow_model must be one of {CAR_FOLLOW_MODELS} or None, got "
+                f"{self.car_follow_model!r}"
+            )
+
+    def vtype_attributes(self) -> dict[str, str]:
+        """The SUMO vType attributes of the values set (``min_gap`` always)."""
+        names = {
+            "speed_factor": "speedFactor",
+            "speed_dev": "speedDev",
+            "accel": "accel",
+            "decel": "decel",
+            "sigma": "sigma",
+            "tau": "tau",
+            "min_gap": "minGap",
+            "car_follow_model": "carFollowModel",
+        }
+        return {sumo: str(getattr(self, name)) for name, sumo in names.items() if getattr(self, name) is not None}
 
 
 @dataclass(frozen=True)
@@ -36,6 +91,9 @@ class SumoConfig:
     crop_radius_m: float = 60.0  # actors farther from every SDV are left out
     # demand
     entry_rate: float = 0.2  # vehicles per second per entry road (Poisson)
+    driver: DriverConfig = field(default_factory=DriverConfig)  # how the motor vehicles drive (SUMO vTypes)
+    # every signal's green phases last this many times as long as the layout's (yellow and red clearance kept)
+    green_scale: float = 1.0
     turn_left: float = 0.45  # share of left turns at each junction where one is possible
     turn_right: float = 0.45  # share of right turns
     max_route_edges: int = 14
@@ -63,6 +121,9 @@ class SumoConfig:
         steps = None if self.action_step_s is None else self.action_step_s / self.dt
         if steps is not None and not (round(steps) >= 1 and abs(steps - round(steps)) < 1e-6):
             raise ValueError(f"SumoConfig.action_step_s must be a positive multiple of dt, got {self.action_step_s}")
+        for name in ("entry_rate", "green_scale"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"SumoConfig.{name} must be positive, got {getattr(self, name)}")
         if not self.pedestrian_rate >= 0:
             raise ValueError(f"SumoConfig.pedestrian_rate must be >= 0, got {self.pedestrian_rate}")
         if self.sdvs_per_window is not None and self.sdvs_per_window < 1:

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from rl_prior.data.scenario import ActorType
-from rl_prior.data.sumo.config import SumoConfig
+from rl_prior.data.sumo.config import LAYOUT_MIN_GAP, SumoConfig
 from rl_prior.data.sumo.netfile import SumoNetwork
 from rl_prior.data.sumo.networks import SOLID_LINE_CROSSER_CLASS
 from rl_prior.data.sumo.tools import SumoError
@@ -161,7 +161,8 @@ def write_routes(net: SumoNetwork, cfg: SumoConfig, seed: int, end_s: float, pat
                     "length": str(k.length),
                     "width": str(k.width),
                     "maxSpeed": str(k.max_speed),
-                    "minGap": "2.0",
+                    # cyclists keep the layouts' 2 m standstill gap and SUMO's bicycle driving
+                    **(cfg.driver.vtype_attributes() if k.motor else {"minGap": str(LAYOUT_MIN_GAP)}),
                 }
                 if crosser:
                     attrs.update(lcStrategic="0.3", lcCooperative="0.2")

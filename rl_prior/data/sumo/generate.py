@@ -99,7 +99,9 @@ def simulate(seed: int, cfg: SumoConfig = DEFAULT_CONFIG) -> SimulationResult:
     junctions = len(_facts(name, cfg.pedestrian_rate > 0).junctions)
     write_routes(ng.network, cfg, seed, steps * cfg.dt, routes, junctions)
     try:
-        rec = run_simulation(ng, routes, seed, steps, cfg.dt, first_recorded_step(cfg), cfg.action_step_s)
+        rec = run_simulation(
+            ng, routes, seed, steps, cfg.dt, first_recorded_step(cfg), cfg.action_step_s, cfg.green_scale
+        )
     finally:
         routes.unlink(missing_ok=True)
     scenarios, counts, step_events = cut_scenarios(rec, ng, cfg, seed, Path(name).stem.removesuffix(".net"))

@@ -96,10 +96,12 @@ def run_simulation(
     dt: float,
     record_from: int = 0,
     action_step: float | None = None,
+    green_scale: float = 1.0,
 ) -> Recording:
     """Simulate ``steps`` steps of ``dt`` on ``net`` with the demand in ``routes``, recording every vehicle and
     pedestrian from step ``record_from`` on (the warm-up before it is simulated, not recorded); drivers decide
-    (car following, lane changes) every ``action_step`` seconds (None: every step). SUMO's errors (a network
+    (car following, lane changes) every ``action_step`` seconds (None: every step); every signal's green
+    phases (those without yellow) last ``green_scale`` times the network's. SUMO's errors (a network
     it cannot load, a route it cannot drive) raise ``SumoError`` naming the files.
 
     Vehicles and pedestrians are read with libsumo's getters, one call per value: cheaper than per-vehicle
@@ -158,6 +160,8 @@ def run_simulation(
     try:
         rng = np.random.default_rng([seed, 3])
         for tls in sorted(by_tls):  # a random point in each light's cycle
+            if green_scale != 1.0:  # only then, so the default programs stay SUMO's own, bit for bit
+                _scale_greens(ls, tls, green_scale)
             phases = ls.trafficlight.getAllProgramLogics(tls)[0].phases
             k = int(rng.integers(len(phases)))
             ls.trafficlight.setPhase(tls, k)
@@ -216,6 +220,17 @@ def run_simulation(
     finally:
         ls.close()
     return Recording(_tracks(meta, columns, lane_ids), signal_codes, steps, dt)
+
+
+def _scale_greens(ls: ModuleType, tls: str, scale: float) -> None:
+    """Stretch the green phases of ``tls``'s program by ``scale`` (yellow and all-red clearance kept)."""
+    logic = ls.trafficlight.getAllProgramLogics(tls)[0]
+    for phase in logic.phases:
+        if "y" not in phase.state.lower() and any(c in "Gg" for c in phase.state):
+            phase.duration, phase.minDur, phase.maxDur = (
+                x * scale for x in (phase.duration, phase.minDur, phase.maxDur)
+            )
+    ls.trafficlight.setProgramLogic(tls, logic)
 
 
 def _tracks(meta: list[tuple[str, str, int, float]], columns: dict[str, list], lane_ids: dict[str, int]) -> list[Track]:
