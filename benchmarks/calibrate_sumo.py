@@ -7,9 +7,9 @@ simulation per seed, ``--windows`` windows each), its traffic statistics compute
 ``calibration.objective`` against the real scenes of ``--fit`` (pooled): per calibration feature the ratio
 W1 / the uncalibrated source's W1, their mean and largest averaged. The search: the uncalibrated source
 first (the baseline), ``--init`` Latin-hypercube candidates, then ``--local`` Gaussian steps around the best
-so far (the step shrinking from 0.2 to 0.05 of each range). Every evaluation is appended to ``--log`` (JSON
-lines) and a rerun reads it back, so an interrupted search continues where it stopped and a finished one only
-reports.
+so far (the step shrinking from 0.2 of each range by 10 % a step to 0.05). Every evaluation is appended to
+``--log`` (JSON lines) and a rerun reads it back, so an interrupted search continues where it stopped, a
+longer ``--local`` extends it, and a finished one only reports.
 
 The noise: the uncalibrated source on ``--noise-seeds`` (other simulations) scored against the baseline on
 ``--seeds``; its distance from 1 is what two samples of the same parameters differ by.
@@ -76,7 +76,7 @@ def unit_points(args: argparse.Namespace, log: dict[str, dict]) -> list[tuple[st
         if len(evaluated) < len(points) - 1:  # an earlier candidate is not evaluated yet
             break
         best = min(evaluated, key=lambda e: e[0])[1]
-        step = 0.2 * (0.05 / 0.2) ** (i / max(args.local - 1, 1))
+        step = max(0.05, 0.2 * 0.9**i)  # independent of --local, so a longer rerun extends the same search
         rng = np.random.default_rng([args.seed, i])
         points.append((f"local{i}", np.clip(best + rng.normal(0.0, step, d), 0.0, 1.0)))
     return points
@@ -154,7 +154,7 @@ def main() -> None:
     parser.add_argument("--noise-seeds", type=int, nargs="+", default=[2000, 2001])
     parser.add_argument("--windows", type=int, default=10, help="scenario windows per simulation (default 20)")
     parser.add_argument("--init", type=int, default=40, help="Latin-hypercube candidates")
-    parser.add_argument("--local", type=int, default=24, help="local steps around the best")
+    parser.add_argument("--local", type=int, default=40, help="local steps around the best")
     parser.add_argument("--seed", type=int, default=0, help="seeds the search")
     parser.add_argument("--report-seeds", type=int, nargs="*", default=[0, 1], help="none: no report")
     args = parser.parse_args()

@@ -69,7 +69,7 @@ SEARCH_SPACE: tuple[Parameter, ...] = (
     Parameter("driver.min_gap", 1.0, 4.0),
     Parameter("driver.car_follow_model", choices=("Krauss", "IDM", "EIDM")),
     Parameter("entry_rate", 0.08, 0.3),
-    Parameter("green_scale", 0.6, 1.6),
+    Parameter("green_scale", 0.6, 2.5),
     Parameter("turn_left", 0.05, 0.45),
     Parameter("turn_right", 0.05, 0.45),
 )
