@@ -14,7 +14,10 @@ longer ``--local`` extends it, and a finished one only reports.
 The noise: the uncalibrated source on ``--noise-seeds`` (other simulations) scored against the baseline on
 ``--seeds``; its distance from 1 is what two samples of the same parameters differ by.
 
-The report: the best candidate and the uncalibrated source on ``--report-seeds`` (the default training
+The pick: the ``--top`` best are scored again on ``--noise-seeds`` and the best mean of the two scores is
+the calibrated source (the minimum of one noisy score is biased low).
+
+The report: the picked candidate and the uncalibrated source on ``--report-seeds`` (the default training
 source's simulations, at its full length), per real source and pooled, per feature W1 uncalibrated vs
 calibrated and their ratio, and the mean speed and |speed change over 5 s|.
 """
@@ -156,6 +159,7 @@ def main() -> None:
     parser.add_argument("--init", type=int, default=40, help="Latin-hypercube candidates")
     parser.add_argument("--local", type=int, default=40, help="local steps around the best")
     parser.add_argument("--seed", type=int, default=0, help="seeds the search")
+    parser.add_argument("--top", type=int, default=5, help="best candidates scored again on --noise-seeds")
     parser.add_argument("--report-seeds", type=int, nargs="*", default=[0, 1], help="none: no report")
     args = parser.parse_args()
     fit = list(dict.fromkeys(args.fit or ["av2_sensor"]))
@@ -174,10 +178,12 @@ def main() -> None:
 
     log_path = Path(args.log)
     log: dict[str, dict] = {}
+    rescored: dict[str, dict] = {}  # the best candidates again, on the noise seeds
     if log_path.exists():
         for line in log_path.read_text().splitlines():
             entry = json.loads(line)
-            log[json.dumps(entry["values"], sort_keys=True)] = entry
+            target = rescored if entry.get("rescore") else log
+            target[json.dumps(entry["values"], sort_keys=True)] = entry
         print(f"{log_path}: {len(log)} evaluations read back")
 
     t = time.perf_counter()
@@ -217,11 +223,31 @@ def main() -> None:
             flush=True,
         )
 
-    best = min(log.values(), key=lambda e: e["objective"])
+    # a noisy objective's minimum is biased low (the winner's curse): the best few are scored again on other
+    # simulations and the pick is the best mean of the two scores
+    top = sorted(log.values(), key=lambda e: e["objective"])[: args.top]
+    for entry in top:
+        k = json.dumps(entry["values"], sort_keys=True)
+        if k not in rescored:
+            u = None if entry["unit"] is None else np.array(entry["unit"])
+            cfg = search_base if u is None else with_parameters(search_base, values_of(u))
+            again = score_entry(
+                entry["name"], u, objective(fit_f, sumo_features(cfg, args.noise_seeds, config), baseline), 0
+            )
+            rescored[k] = {**again, "rescore": True}
+            with log_path.open("a") as fh:
+                fh.write(json.dumps(rescored[k]) + "\n")
     print(
-        f"\nbest of {len(log)}: {best['name']}, objective {best['objective']:.3f} "
-        f"(noise {abs(noise.objective - 1):.3f})"
+        f"\nthe best {len(top)} of {len(log)} by the objective, again on seeds {args.noise_seeds} "
+        f"(noise {abs(noise.objective - 1):.3f}):"
     )
+    for entry in top:
+        again = rescored[json.dumps(entry["values"], sort_keys=True)]["objective"]
+        print(
+            f"  {entry['name']}: {entry['objective']:.3f} and {again:.3f}, mean {(entry['objective'] + again) / 2:.3f}"
+        )
+    best = min(top, key=lambda e: e["objective"] + rescored[json.dumps(e["values"], sort_keys=True)]["objective"])
+    print(f"picked {best['name']}:")
     print(json.dumps(best["values"], indent=1))
     print(
         "per feature W1 / the baseline's on the fit seeds: "
