@@ -15,7 +15,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from rl_prior.data.samples import SampleConfig
-from rl_prior.data.sumo.config import SumoConfig
+from rl_prior.data.sumo.config import NAMED_CONFIGS, SumoConfig
 from rl_prior.models.predictor import ModelConfig
 from rl_prior.objectives.estimators import EstimatorConfig
 from rl_prior.rewards import PriorRewardConfig
@@ -112,5 +112,9 @@ def to_container(cfg: TrainConfig) -> dict:
 
 
 def register_configs() -> None:
-    """Register the schema as ``train_schema`` (``configs/train.yaml`` lists it first in its defaults)."""
-    ConfigStore.instance().store(name="train_schema", node=schema())
+    """Register the schema as ``train_schema`` (``configs/train.yaml`` lists it first in its defaults) and the
+    named SUMO sources as the group ``data/sumo`` (``data/sumo=calibrated``; none selected by default)."""
+    store = ConfigStore.instance()
+    store.store(name="train_schema", node=schema())
+    for name, sumo in NAMED_CONFIGS.items():
+        store.store(group="data/sumo", name=name, node=_writable(OmegaConf.structured(sumo)))

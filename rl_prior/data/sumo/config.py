@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from rl_prior.data.sumo.networks import DEFAULT_LAYOUTS, NETWORK_VERSION
 
@@ -136,3 +136,45 @@ class SumoConfig:
     @property
     def networks(self) -> tuple[str, ...]:
         return tuple(self.network_files) or tuple(self.layouts)
+
+    @classmethod
+    def uncalibrated(cls, **overrides: object) -> SumoConfig:
+        """The source before its calibration (issue 18; the default today): SUMO's default drivers (Krauss,
+        sigma 0.5, ...) with the layouts' 2 m gap, the layouts' signal timing, 0.2 vehicles/s per entry road,
+        45 % left and 45 % right turns; ``overrides``: any other field."""
+        driver = DriverConfig(None, None, None, None, None, None, LAYOUT_MIN_GAP, None)
+        base = cls(driver=driver, entry_rate=0.2, green_scale=1.0, turn_left=0.45, turn_right=0.45)
+        return replace(base, **overrides)
+
+    @classmethod
+    def calibrated(cls, **overrides: object) -> SumoConfig:
+        """Drivers, signal timing and demand fitted to the AV2 sensor logs by ``benchmarks/calibrate_sumo.py``
+        (BENCHMARKS.md, issue 18 item 3); ``overrides``: any other field."""
+        return replace(cls(driver=CALIBRATED_DRIVER, **CALIBRATED_DEMAND), **overrides)
+
+
+# the pick of ``benchmarks/calibrate_sumo.py`` at its defaults (fit to the AV2 sensor logs; BENCHMARKS.md, issue
+# 18 item 3): Krauss drivers dawdling less (sigma 0.27) with gentler acceleration and braking and longer headways,
+# greens 1.9x as long, three-quarters of the demand and fewer turns
+CALIBRATED_DRIVER = DriverConfig(
+    speed_factor=0.97,
+    speed_dev=0.148,
+    accel=1.252,
+    decel=3.056,
+    sigma=0.272,
+    tau=2.075,
+    min_gap=1.844,
+    car_follow_model="Krauss",
+)
+CALIBRATED_DEMAND: dict[str, float] = {
+    "entry_rate": 0.155,
+    "green_scale": 1.929,
+    "turn_left": 0.226,
+    "turn_right": 0.051,
+}
+
+NAMED_CONFIGS: dict[str, SumoConfig] = {
+    "uncalibrated": SumoConfig.uncalibrated(),
+    "calibrated": SumoConfig.calibrated(),
+}
+"""The SUMO sources by name (Hydra: ``data/sumo=<name>``)."""
