@@ -1,9 +1,10 @@
 """One long SUMO run in process (libsumo), recorded at every step: vehicle and pedestrian poses, vehicle
 lanes, signal states.
 
-SUMO does the driving: Krauss car following, the LC2013 lane-change model with continuous lane changes
-(``--lanechange.duration``, so a change is a smooth lateral move, not a jump), its junction model for right of
-way and red lights. Signal offsets are drawn per seed so junctions are not in lockstep.
+SUMO does the driving: Krauss car following (or the vTypes' model, ``DriverConfig``), the LC2013 lane-change
+model with continuous lane changes (``--lanechange.duration``, so a change is a smooth lateral move, not a
+jump), its junction model for right of way and red lights. Signal offsets are drawn per seed so junctions are
+not in lockstep; ``green_scale`` stretches the green phases.
 """
 
 from __future__ import annotations
