@@ -2,9 +2,64 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 from rl_prior.data.sumo.networks import DEFAULT_LAYOUTS, NETWORK_VERSION
+
+LAYOUT_MIN_GAP = 2.0  # m, the standstill gap every vehicle type had before ``DriverConfig`` (SUMO's: 2.5)
+CAR_FOLLOW_MODELS: tuple[str, ...] = ("Krauss", "KraussPS", "IDM", "EIDM", "ACC", "W99", "Wiedemann")
+"""SUMO car-following models a ``DriverConfig`` may name (SUMO's ``carFollowModel``; its default is Krauss)."""
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """How the motor vehicles (cars, trucks, buses; not cyclists) drive: SUMO vType attributes.
+
+    None leaves an attribute unwritten, so SUMO's default for the vehicle class applies (a passenger car:
+    speedFactor 1, speedDev 0.1, accel 2.6 m/s^2, decel 4.5 m/s^2, sigma 0.5, tau 1 s, Krauss); the
+    defaults here are the simulations before these fields existed, bit for bit. A value set applies to every
+    motor vehicle kind alike.
+    """
+
+    speed_factor: float | None = None  # mean desired speed over the lane's limit (SUMO ``speedFactor``)
+    speed_dev: float | None = None  # its standard deviation across vehicles (``speedDev``)
+    accel: float | None = None  # m/s^2, maximum acceleration
+    decel: float | None = None  # m/s^2, comfortable deceleration
+    sigma: float | None = None  # driver imperfection in [0, 1] (Krauss-family dawdling)
+    tau: float | None = None  # s, desired time headway
+    min_gap: float = LAYOUT_MIN_GAP  # m, standstill gap to the leader (always written)
+    car_follow_model: str | None = None  # one of ``CAR_FOLLOW_MODELS``; None: SUMO's default (Krauss)
+
+    def __post_init__(self) -> None:
+        for name in ("speed_factor", "accel", "decel", "tau"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise ValueError(f"DriverConfig.{name} must be positive or None, got {value}")
+        if self.speed_dev is not None and not 0 <= self.speed_dev <= 1:
+            raise ValueError(f"DriverConfig.speed_dev must be in [0, 1] or None, got {self.speed_dev}")
+        if self.sigma is not None and not 0 <= self.sigma <= 1:
+            raise ValueError(f"DriverConfig.sigma must be in [0, 1] or None, got {self.sigma}")
+        if not self.min_gap >= 0:
+            raise ValueError(f"DriverConfig.min_gap must be >= 0, got {self.min_gap}")
+        if self.car_follow_model is not None and self.car_follow_model not in CAR_FOLLOW_MODELS:
+            raise ValueError(
+                f"DriverConfig.car_follow_model must be one of {CAR_FOLLOW_MODELS} or None, got "
+                f"{self.car_follow_model!r}"
+            )
+
+    def vtype_attributes(self) -> dict[str, str]:
+        """The SUMO vType attributes of the values set (``min_gap`` always)."""
+        names = {
+            "speed_factor": "speedFactor",
+            "speed_dev": "speedDev",
+            "accel": "accel",
+            "decel": "decel",
+            "sigma": "sigma",
+            "tau": "tau",
+            "min_gap": "minGap",
+            "car_follow_model": "carFollowModel",
+        }
+        return {sumo: str(getattr(self, name)) for name, sumo in names.items() if getattr(self, name) is not None}
 
 
 @dataclass(frozen=True)
@@ -40,6 +95,9 @@ class SumoConfig:
     # roads (a city has hundreds of entry roads: a rate per road would flood it); 0.28 is the layouts' mean
     # (entry_rate over their motor-lane km). None: entry_rate per entry road there too. The layouts keep entry_rate
     entry_rate_per_lane_km: float | None = 0.28
+    driver: DriverConfig = field(default_factory=DriverConfig)  # how the motor vehicles drive (SUMO vTypes)
+    # every signal's green phases last this many times as long as the layout's (yellow and red clearance kept)
+    green_scale: float = 1.0
     turn_left: float = 0.45  # share of left turns at each junction where one is possible
     turn_right: float = 0.45  # share of right turns
     max_route_edges: int = 14
@@ -65,6 +123,9 @@ class SumoConfig:
         steps = None if self.action_step_s is None else self.action_step_s / self.dt
         if steps is not None and not (round(steps) >= 1 and abs(steps - round(steps)) < 1e-6):
             raise ValueError(f"SumoConfig.action_step_s must be a positive multiple of dt, got {self.action_step_s}")
+        for name in ("entry_rate", "green_scale"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"SumoConfig.{name} must be positive, got {getattr(self, name)}")
         if not self.pedestrian_rate >= 0:
             raise ValueError(f"SumoConfig.pedestrian_rate must be >= 0, got {self.pedestrian_rate}")
         if self.entry_rate_per_lane_km is not None and not self.entry_rate_per_lane_km > 0:
@@ -81,3 +142,45 @@ class SumoConfig:
     @property
     def networks(self) -> tuple[str, ...]:
         return tuple(self.network_files) or tuple(self.layouts)
+
+    @classmethod
+    def uncalibrated(cls, **overrides: object) -> SumoConfig:
+        """The source before its calibration (issue 18; the default today): SUMO's default drivers (Krauss,
+        sigma 0.5, ...) with the layouts' 2 m gap, the layouts' signal timing, 0.2 vehicles/s per entry road,
+        45 % left and 45 % right turns; ``overrides``: any other field."""
+        driver = DriverConfig(None, None, None, None, None, None, LAYOUT_MIN_GAP, None)
+        base = cls(driver=driver, entry_rate=0.2, green_scale=1.0, turn_left=0.45, turn_right=0.45)
+        return replace(base, **overrides)
+
+    @classmethod
+    def calibrated(cls, **overrides: object) -> SumoConfig:
+        """Drivers, signal timing and demand fitted to the AV2 sensor logs by ``benchmarks/calibrate_sumo.py``
+        (BENCHMARKS.md, issue 18 item 3); ``overrides``: any other field."""
+        return replace(cls(driver=CALIBRATED_DRIVER, **CALIBRATED_DEMAND), **overrides)
+
+
+# the pick of ``benchmarks/calibrate_sumo.py`` at its defaults (fit to the AV2 sensor logs; BENCHMARKS.md, issue
+# 18 item 3): Krauss drivers dawdling less (sigma 0.27) with gentler acceleration and braking and longer headways,
+# greens 1.9x as long, three-quarters of the demand and fewer turns
+CALIBRATED_DRIVER = DriverConfig(
+    speed_factor=0.97,
+    speed_dev=0.148,
+    accel=1.252,
+    decel=3.056,
+    sigma=0.272,
+    tau=2.075,
+    min_gap=1.844,
+    car_follow_model="Krauss",
+)
+CALIBRATED_DEMAND: dict[str, float] = {
+    "entry_rate": 0.155,
+    "green_scale": 1.929,
+    "turn_left": 0.226,
+    "turn_right": 0.051,
+}
+
+NAMED_CONFIGS: dict[str, SumoConfig] = {
+    "uncalibrated": SumoConfig.uncalibrated(),
+    "calibrated": SumoConfig.calibrated(),
+}
+"""The SUMO sources by name (Hydra: ``data/sumo=<name>``)."""

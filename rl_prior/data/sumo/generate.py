@@ -115,7 +115,9 @@ def simulate(seed: int, cfg: SumoConfig = DEFAULT_CONFIG) -> SimulationResult:
     steps = simulation_steps(cfg)
     routes, vehicles = simulation_routes(seed, cfg)
     try:
-        rec = run_simulation(ng, routes, seed, steps, cfg.dt, first_recorded_step(cfg), cfg.action_step_s)
+        rec = run_simulation(
+            ng, routes, seed, steps, cfg.dt, first_recorded_step(cfg), cfg.action_step_s, cfg.green_scale
+        )
     finally:
         routes.unlink(missing_ok=True)
     scenarios, counts, step_events = cut_scenarios(rec, ng, cfg, seed, Path(name).stem.removesuffix(".net"))

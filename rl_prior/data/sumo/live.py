@@ -93,7 +93,7 @@ class LiveSimulation:
         self.net: NetworkGraph = network_of(cfg, seed)
         self.ls: ModuleType = simulation._libsumo()
         self.by_tls = lights_by_tls(self.net)
-        self.control = TrafficControl(self.net, seed, cfg.dt, cfg.action_step_s)
+        self.control = TrafficControl(self.net, seed, cfg.dt, cfg.action_step_s, cfg.green_scale)
         self.step_index = -1  # the recording's step index of the current state (-1: before the first)
         self.live: dict[str, str] = {}  # vehicle -> type id, in order of departure
         self.lengths: dict[str, float] = {}

@@ -1,9 +1,10 @@
 """One long SUMO run in process (libsumo), recorded at every step: vehicle and pedestrian poses, vehicle
 lanes, signal states.
 
-SUMO does the driving: Krauss car following, the LC2013 lane-change model with continuous lane changes
-(``--lanechange.duration``, so a change is a smooth lateral move, not a jump), its junction model for right of
-way and red lights. Signal offsets are drawn per seed so junctions are not in lockstep.
+SUMO does the driving: Krauss car following (or the vTypes' model, ``DriverConfig``), the LC2013 lane-change
+model with continuous lane changes (``--lanechange.duration``, so a change is a smooth lateral move, not a
+jump), its junction model for right of way and red lights. Signal offsets are drawn per seed so junctions are
+not in lockstep; ``green_scale`` stretches the green phases.
 
 A vehicle SUMO cannot insert (its class may not depart on any lane of its first road, a route it cannot
 drive) is dropped by SUMO (``--ignore-route-errors``) and counted, never a failed simulation: the recording's
@@ -140,21 +141,26 @@ def lights_by_tls(net: NetworkGraph) -> dict[str, tuple[np.ndarray, np.ndarray]]
 
 class TrafficControl:
     """What the library adds to SUMO's own drivers, the same in the recording and in a live (closed-loop)
-    simulation: a random point in each light's cycle at the start, the red-light runners' speed mode, and the
+    simulation: the green phases stretched by ``green_scale`` and a random point in each light's cycle at the
+    start, the red-light runners' speed mode, and the
     solid-line crossers steered across the divider of each solid section they enter. Its state (which
     section each crosser was last sent across, the crossing draws) is plain Python: a copy of it saved beside
     a SUMO state (``copy.deepcopy``) continues it."""
 
-    def __init__(self, net: NetworkGraph, seed: int, dt: float, action_step: float | None) -> None:
-        self.seed, self.dt, self.action_step = seed, dt, action_step
+    def __init__(
+        self, net: NetworkGraph, seed: int, dt: float, action_step: float | None, green_scale: float = 1.0
+    ) -> None:
+        self.seed, self.dt, self.action_step, self.green_scale = seed, dt, action_step, green_scale
         self.solid = _solid_sections(net)
         self.crossers: dict[str, str] = {}  # solid-line crosser -> the last solid-section edge it was sent across
         self.rng_cross = np.random.default_rng([seed, 5])
 
     def start(self, ls: ModuleType, by_tls: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
-        """Each light at a random point of its cycle (before the first step)."""
+        """Each light at a random point of its cycle (before the first step), its greens stretched."""
         rng = np.random.default_rng([self.seed, 3])
         for tls in sorted(by_tls):
+            if self.green_scale != 1.0:  # only then, so the default programs stay SUMO's own, bit for bit
+                _scale_greens(ls, tls, self.green_scale)
             phases = ls.trafficlight.getAllProgramLogics(tls)[0].phases
             k = int(rng.integers(len(phases)))
             ls.trafficlight.setPhase(tls, k)
@@ -200,10 +206,12 @@ def run_simulation(
     dt: float,
     record_from: int = 0,
     action_step: float | None = None,
+    green_scale: float = 1.0,
 ) -> Recording:
     """Simulate ``steps`` steps of ``dt`` on ``net`` with the demand in ``routes``, recording every vehicle and
     pedestrian from step ``record_from`` on (the warm-up before it is simulated, not recorded); drivers decide
-    (car following, lane changes) every ``action_step`` seconds (None: every step). SUMO's errors (a network
+    (car following, lane changes) every ``action_step`` seconds (None: every step); every signal's green
+    phases (those without yellow) last ``green_scale`` times the network's. SUMO's errors (a network
     it cannot load) raise ``SumoError`` naming the files; a vehicle it cannot insert is dropped and counted.
 
     Vehicles and pedestrians are read with libsumo's getters, one call per value: cheaper than per-vehicle
@@ -219,7 +227,7 @@ def run_simulation(
     live: dict[str, int] = {}  # vehicles in the simulation -> track number, in order of departure
     meta: list[tuple[str, str, int, float]] = []  # per track: vehicle id, type, first recorded step, length
     columns: dict[str, list] = {k: [] for k in _COLUMNS}  # per recorded vehicle-step, in step order
-    control = TrafficControl(net, seed, dt, action_step)
+    control = TrafficControl(net, seed, dt, action_step, green_scale)
     try:
         ls.start(cmd)
     except Exception as err:  # libsumo raises its own TraCIException / FatalTraCIError
@@ -294,6 +302,17 @@ def _known(vehicles: ModuleType, vid: str) -> bool:
     except Exception:  # libsumo's TraCIException
         return False
     return True
+
+
+def _scale_greens(ls: ModuleType, tls: str, scale: float) -> None:
+    """Stretch the green phases of ``tls``'s program by ``scale`` (yellow and all-red clearance kept)."""
+    logic = ls.trafficlight.getAllProgramLogics(tls)[0]
+    for phase in logic.phases:
+        if "y" not in phase.state.lower() and any(c in "Gg" for c in phase.state):
+            phase.duration, phase.minDur, phase.maxDur = (
+                x * scale for x in (phase.duration, phase.minDur, phase.maxDur)
+            )
+    ls.trafficlight.setProgramLogic(tls, logic)
 
 
 def _tracks(meta: list[tuple[str, str, int, float]], columns: dict[str, list], lane_ids: dict[str, int]) -> list[Track]:
