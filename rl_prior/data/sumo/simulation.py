@@ -315,8 +315,16 @@ def _scale_greens(ls: ModuleType, tls: str, scale: float) -> None:
     ls.trafficlight.setProgramLogic(tls, logic)
 
 
+# libsumo answers INVALID_DOUBLE_VALUE (-2^30) for a vehicle off the road (teleporting after a jam): beyond
+# these bounds a recorded value is not a state
+_MAX_COORDINATE_M = 1.0e7
+_MAX_SPEED_MPS = 1.0e3
+
+
 def _tracks(meta: list[tuple[str, str, int, float]], columns: dict[str, list], lane_ids: dict[str, int]) -> list[Track]:
-    """The recorded vehicle-steps (in step order) grouped into one ``Track`` per vehicle with any."""
+    """The recorded vehicle-steps (in step order) grouped into one ``Track`` per vehicle with any. A track ends
+    at its first step without a state (a teleport: the vehicle jumps elsewhere, so what follows is not its
+    motion); the steps from there on are left out."""
     if not columns["track"]:
         return []
     n = len(columns["track"])
@@ -329,6 +337,11 @@ def _tracks(meta: list[tuple[str, str, int, float]], columns: dict[str, list], l
     tracks = []
     for k, (vid, vtype, start, length) in enumerate(meta):
         rows = order[bounds[k] : bounds[k + 1]]
+        state = (np.abs(xy[rows]) < _MAX_COORDINATE_M).all(axis=1) & (np.abs(speed[rows]) < _MAX_SPEED_MPS)
+        if not state.all():  # cut at the first step without a state; leading ones move the start
+            first = int(np.argmax(state))
+            last = first + (int(np.argmin(state[first:])) if not state[first:].all() else len(rows) - first)
+            rows, start = rows[first:last], start + first
         if not len(rows):
             continue
         heading = np.radians(90.0 - angle[rows])
