@@ -5,8 +5,10 @@ from the config stored with it (the sample cache is reused), draws 50 smooth sam
 row per run, then the baselines' rows (``rl_prior.baselines``, on the first run's held-out split) and, with the
 planning columns, the oracle row (``ORACLE_ROW``: every actor's logged future as the forecast, the planner's
 own floor); the table is also written as Markdown and CSV. With ``--scenarios FIRST:COUNT`` a simulator run is
-scored on scenarios it never saw instead (``unseen_scenarios``), its rows and figures kept apart (``metrics_file``,
-``figure_folder``).
+scored on scenarios it never saw instead (``unseen_scenarios``); with ``--data KEY=VALUE ...`` any run on other
+data, e.g. a simulator run on real scenes (``data_overrides``, ``with_data``: the run's data section so changed,
+its model and sample config kept, every sample held out); either way its rows and figures are kept apart
+(``evaluation_tag``: ``metrics_file``, ``figure_folder``).
 
 A run is scored on exactly the held-out scenarios its checkpoint records (``recorded_split``): scenarios
 added to the data root since are left out (and the log says so); a held-out scenario missing or changed, or
@@ -16,9 +18,12 @@ a moved data root, is refused naming it.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
-from dataclasses import replace
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, replace
 from pathlib import Path
+from typing import Any
 
 import torch
 from omegaconf import OmegaConf
@@ -29,7 +34,7 @@ from torch import Tensor
 from rl_prior import keys
 from rl_prior.actions import MOVING_ACTIONS
 from rl_prior.baselines import BASELINES, evaluate_baselines, fallback_note
-from rl_prior.config import TrainConfig, schema
+from rl_prior.config import DataConfig, TrainConfig, schema, to_container
 from rl_prior.data import SampleDataset
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.grid import RasterGrid
@@ -100,12 +105,91 @@ def unseen_scenarios(cfg: TrainConfig, first: int, count: int) -> TrainConfig:
     return replace(cfg, data=replace(d, scenario_seed=first, num_scenarios=count))
 
 
+SAMPLE_KEYS = frozenset({"history_steps", "raster_dtype"})
+"""Data keys that define the model's input (with the grid, T and dt, which no data key sets): a run is scored
+on other data only through the inputs it was trained on, so ``--data`` refuses them."""
+
+
+def _data_keys() -> list[str]:
+    """The dotted keys of the data section (``sumo.*`` nested), as ``--data`` accepts them."""
+    from rl_prior.training.resume import flatten
+
+    return sorted(flatten(OmegaConf.to_container(OmegaConf.structured(DataConfig))))
+
+
+def data_overrides(pairs: Sequence[str]) -> dict[str, Any]:
+    """``["KEY=VALUE", ...]`` (keys of the data section, ``data.`` optional, ``sumo.x`` nested; values as Hydra
+    reads them: ``splits=[val]``, ``root=null``) -> ``{key: value}``. A malformed pair, an unknown key (named,
+    with the valid ones listed) or a key of ``SAMPLE_KEYS`` raises ``ValueError``."""
+    valid = _data_keys()
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        key = key.strip().removeprefix("data.")
+        if not sep or not key:
+            raise ValueError(f"--data: want KEY=VALUE, got {pair!r}")
+        if key not in valid:
+            raise ValueError(f"--data: {key!r} is not a key of the data section; valid keys: {', '.join(valid)}")
+        if key in SAMPLE_KEYS:
+            raise ValueError(
+                f"--data {key}: part of the run's sample config (what defines the model's input: "
+                f"{', '.join(sorted(SAMPLE_KEYS))}); a run is scored on the inputs it was trained on"
+            )
+        out[key] = OmegaConf.to_container(OmegaConf.from_dotlist([f"v={value}"]))["v"]
+    return out
+
+
+def with_data(cfg: TrainConfig, overrides: Mapping[str, Any]) -> TrainConfig:
+    """``cfg`` with ``overrides`` (``data_overrides``) merged onto its data section, type-checked by the schema;
+    a new ``source`` without a ``root`` reads that source's default root, not the run's."""
+    overrides = dict(overrides)
+    if overrides.get("source", cfg.data.source) != cfg.data.source and "root" not in overrides:
+        overrides["root"] = None
+    node = OmegaConf.merge(schema(), to_container(cfg))
+    for key, value in overrides.items():
+        try:
+            OmegaConf.update(node, f"data.{key}", value, merge=False)
+        except Exception as err:  # OmegaConf's validation errors: a value of the wrong type
+            raise ValueError(f"--data {key}={value!r}: {str(err).splitlines()[0]}") from err
+    return OmegaConf.to_object(node)
+
+
+def _refuse_trained_on(state: Mapping, cfg: TrainConfig, data: RunData, run_dir: str | Path) -> None:
+    """Raise ``ValueError`` naming the scenarios of ``data`` the run trained on (by name and fingerprint; a
+    simulator scenario by number, under the same simulator config), so that held out means unseen."""
+    from rl_prior.training.resume import _fingerprints
+
+    recorded = state.get("data")
+    if recorded is None or recorded["kind"] != data.samples.manifest["source"]["kind"]:
+        return
+    if cfg.data.source == "sumo" and to_container(cfg)["data"]["sumo"] != state["config"]["data"]["sumo"]:
+        return  # another simulation: the same numbers are other scenarios
+    now = _fingerprints(data, torch.arange(len(data.samples)))
+    seen = sorted(k for k, v in now.items() if recorded["train"].get(k) == v)
+    if seen:
+        more = f" and {len(seen) - 3} more" if len(seen) > 3 else ""
+        raise ValueError(
+            f"{run_dir}: --data holds {len(seen)} scenario(s) the run trained on ({', '.join(seen[:3])}{more}); "
+            "point it at data the run did not train on"
+        )
+
+
 def load_run(
-    run_dir: str | Path, device: torch.device | str = "cpu", scenarios: tuple[int, int] | None = None
+    run_dir: str | Path,
+    device: torch.device | str = "cpu",
+    scenarios: tuple[int, int] | None = None,
+    data: Mapping[str, Any] | None = None,
 ) -> tuple[TensorDictModule, TrainConfig, RunData]:
     """``(policy, config, data)`` of a finished or interrupted run (its critic, if any, is not needed); with
-    ``scenarios = (first, count)``, the data are those unseen simulator scenarios, every one held out
-    (``unseen_scenarios``; the config returned says so)."""
+    ``scenarios = (first, count)``, the data are those unseen simulator scenarios (``unseen_scenarios``), with
+    ``data`` (``data_overrides``) the run's data section so changed (``with_data``): every sample held out
+    (the config returned says so). The run's own model and sample config score them; other data that make
+    other input shapes, or hold scenarios the run trained on, are refused naming them."""
+    from rl_prior.training.build import model_config
+    from rl_prior.training.resume import check_model_config
+
+    if scenarios is not None and data:
+        raise ValueError("--scenarios and --data: pick one (--data source=sumo scenario_seed=... does both)")
     path = Path(run_dir) / CHECKPOINT
     state = load_checkpoint(path)
     if state is None:
@@ -113,37 +197,49 @@ def load_run(
     cfg: TrainConfig = OmegaConf.to_object(OmegaConf.merge(schema(), state["config"]))
     if scenarios is not None:
         cfg = unseen_scenarios(cfg, *scenarios)
-    data = build_data(cfg, progress=False)
-    if scenarios is not None:  # nothing of them was trained on: all held out
-        every = torch.arange(len(data.scene_of))
-        data = replace(data, train_index=every[:0], val_index=every)
-    else:  # the split the run recorded, not one redrawn over data that may have changed since
-        data = recorded_split(data, state, path)
-    if len(data.val_index) == 0:  # say why, rather than fail deep in the policy on an empty batch
+    elif data:
+        cfg = with_data(cfg, data)
+    elsewhere = scenarios is not None or bool(data)
+    run_data = build_data(cfg, progress=False, all_held_out=elsewhere)  # nothing of other data was trained on
+    if data:
+        _refuse_trained_on(state, cfg, run_data, run_dir)
+    elif scenarios is None:  # the split the run recorded, not one redrawn over data that may have changed since
+        run_data = recorded_split(run_data, state, path)
+    if len(run_data.val_index) == 0:  # say why, rather than fail deep in the policy on an empty batch
         raise ValueError(
-            f"{run_dir}: nothing to evaluate on: no held-out samples in {data.cache_path} (logged above why)"
+            f"{run_dir}: nothing to evaluate on: no held-out samples in {run_data.cache_path} (logged above why)"
         )
-    policy = build_policy(cfg, data.samples[data.val_index[:2]])
+    example = run_data.samples[run_data.val_index[:2]]
+    if elsewhere and "model_config" in state:  # other data may make other input shapes: name them
+        check_model_config(state["model_config"], asdict(model_config(cfg, example)), f"{run_dir} on this data")
+    policy = build_policy(cfg, example)
     prefix = "policy."
     policy.load_state_dict({k[len(prefix) :]: v for k, v in state["model"].items() if k.startswith(prefix)})
-    return policy.to(device), cfg, data
+    return policy.to(device), cfg, run_data
 
 
-def _scenarios_tag(scenarios: tuple[int, int] | None) -> str:
-    """``""`` on a run's own split, ``"-scenarios-FIRST-COUNT"`` on unseen scenarios (``--scenarios``)."""
-    return "" if scenarios is None else "-scenarios-{}-{}".format(*scenarios)
+def evaluation_tag(scenarios: tuple[int, int] | None = None, data: Mapping[str, Any] | None = None) -> str:
+    """What keeps an evaluation's files apart: ``""`` on a run's own split, ``"-scenarios-FIRST-COUNT"`` on
+    unseen scenarios (``--scenarios``), ``"-<source>-<hash>"`` on other data (``--data``: its source, or
+    ``data`` when it keeps the run's, and 8 hex digits of the overrides, so two differ by name)."""
+    if scenarios is not None:
+        return "-scenarios-{}-{}".format(*scenarios)
+    if data:
+        digest = hashlib.sha1(json.dumps(dict(data), sort_keys=True, default=str).encode()).hexdigest()[:8]
+        return f"-{data.get('source', 'data')}-{digest}"
+    return ""
 
 
-def metrics_file(scenarios: tuple[int, int] | None) -> str:
-    """Where ``evaluate`` writes a run's rows: ``metrics.json`` (its own held-out split), or
-    ``metrics-scenarios-FIRST-COUNT.json`` on unseen scenarios (``--scenarios``)."""
-    return f"metrics{_scenarios_tag(scenarios)}.json"
+def metrics_file(scenarios: tuple[int, int] | None = None, data: Mapping[str, Any] | None = None) -> str:
+    """Where ``evaluate`` writes a run's rows: ``metrics.json`` (its own held-out split), else
+    ``metrics<evaluation_tag>.json`` (``--scenarios``, ``--data``)."""
+    return f"metrics{evaluation_tag(scenarios, data)}.json"
 
 
-def figure_folder(scenarios: tuple[int, int] | None) -> str:
-    """Where in a run ``evaluate`` draws its figures: ``figures`` (the training run's own), or
-    ``figures-scenarios-FIRST-COUNT`` on unseen scenarios, so those do not replace the run's own."""
-    return f"figures{_scenarios_tag(scenarios)}"
+def figure_folder(scenarios: tuple[int, int] | None = None, data: Mapping[str, Any] | None = None) -> str:
+    """Where in a run ``evaluate`` draws its figures: ``figures`` (the training run's own), else
+    ``figures<evaluation_tag>`` (``--scenarios``, ``--data``), so those do not replace the run's own."""
+    return f"figures{evaluation_tag(scenarios, data)}"
 
 
 def _scenario_range(text: str) -> tuple[int, int]:
@@ -161,14 +257,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--figures", type=int, default=4, help="forecast figures per run (run_dir/figures)")
     parser.add_argument("--no-planning", action="store_true", help="skip the planning columns and figures")
     parser.add_argument("--no-baselines", action="store_true", help="skip the baseline and oracle rows")
-    parser.add_argument(
+    elsewhere = parser.add_mutually_exclusive_group()
+    elsewhere.add_argument(
         "--scenarios",
         metavar="FIRST:COUNT",
         type=_scenario_range,
         help="simulator runs: evaluate on scenarios FIRST .. FIRST+COUNT-1 instead, new simulations none of the "
         "runs saw (all held out); e.g. 200:400 after the default 200",
     )
+    elsewhere.add_argument(
+        "--data",
+        metavar="KEY=VALUE",
+        nargs="+",
+        help="evaluate on other data: these keys of each run's data section changed (data. optional), e.g. "
+        "source=av2_forecasting root=/path/to/av2; every sample held out, the run's own model and sample config",
+    )
     args = parser.parse_args(argv)
+    try:
+        overrides = data_overrides(args.data) if args.data else None
+    except ValueError as err:
+        parser.error(str(err))
+    if overrides:
+        tag = (metrics_file(data=overrides), figure_folder(data=overrides))
+        print(f"--data {json.dumps(overrides)}: rows in <run>/{tag[0]}, figures in <run>/{tag[1]}/")
     rows, sources, baselines = {}, set(), {}
     from rl_prior.metrics import DEFAULT_COLUMNS
     from rl_prior.planning import PlanningReport
@@ -176,11 +287,11 @@ def main(argv: list[str] | None = None) -> int:
 
     planning = None if args.no_planning else PlanningReport(args.samples)
     for run in args.runs:
-        policy, cfg, data = load_run(run, scenarios=args.scenarios)
+        policy, cfg, data = load_run(run, scenarios=args.scenarios, data=overrides)
         sources.add(cfg.data.source)
-        credit = data_credit(cfg.data.source)
+        credit = data_credit(cfg.data.source)  # the source scored (--data: not the one trained on)
         name = f"{cfg.experiment} ({run})"  # one row per run: two seeds of one experiment are two rows
-        figure_dir = Path(run) / figure_folder(args.scenarios)
+        figure_dir = Path(run) / figure_folder(args.scenarios, overrides)
         rows[name] = evaluate_policy(
             policy,
             data.samples,
@@ -196,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         if planning is not None:
             rows[name].update(planning.add_run(run, name, policy, cfg, data, figure_dir=figure_dir))
-        path = Path(run) / metrics_file(args.scenarios)  # updated, not replaced: what else was added stays
+        path = Path(run) / metrics_file(args.scenarios, overrides)  # updated, not replaced: what else was added stays
         saved = json.loads(path.read_text()) if path.exists() else {}
         path.write_text(json.dumps({**saved, **rows[name]}, indent=1, default=str))
         if not baselines and not args.no_baselines:  # on the first run's held-out split, planned like the runs

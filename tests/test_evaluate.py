@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 
 from rl_prior import keys
@@ -182,3 +183,68 @@ def test_evaluate_scores_the_recorded_held_out_scenarios_or_names_what_changed(
     monkeypatch.setenv("RL_PRIOR_DATA_ROOT", str(moved))
     with pytest.raises(ValueError, match=f"the data root was {root.resolve()}, now {moved.resolve()}"):
         load_run(cfg.run_dir)
+
+
+@pytest.mark.av2
+def test_a_simulator_run_is_scored_on_real_av2_scenes_apart_from_its_own(
+    av2_root, tiny_config, tmp_path, capsys
+) -> None:
+    """``--data source=av2_forecasting root=...`` (issue 18 part 1): a SUMO-trained run scored on the shared real
+    scenes, every sample held out, with its own model and sample config and the baselines beside; its rows and
+    figures go to ``metrics-<tag>.json`` / ``figures-<tag>/``, the run's own untouched; the AV2 credit printed."""
+    import json
+
+    from rl_prior.evaluate import data_overrides, figure_folder, metrics_file
+    from rl_prior.metrics.figure import AV2_CREDIT
+
+    cfg = tiny_config("experiment=mtp_only", "optim.steps=1", "eval_figures=1")
+    train(cfg)
+    own = (Path(cfg.run_dir) / "metrics.json").read_text()
+    args = ["--data", "source=av2_forecasting", f"root={av2_root}"]
+    overrides = data_overrides(args[1:])
+    assert overrides == {"source": "av2_forecasting", "root": str(av2_root)}
+    _, loaded, data = load_run(cfg.run_dir, data=overrides)
+    assert loaded.data.source == "av2_forecasting" and loaded.model == cfg.model
+    assert (loaded.data.history_steps, loaded.data.raster_dtype) == (cfg.data.history_steps, cfg.data.raster_dtype)
+    assert len(data.train_index) == 0 and len(data.val_index) == len(data.scene_of) > 0
+    scored = {data.samples.manifest["items"][s] for s in data.samples.get(keys.SCENARIO_INDEX).tolist()}
+    assert len(scored) == 2  # the two shared scenes with a logged future (the test split's has none)
+
+    assert main([cfg.run_dir, *args, "--samples", "8", "--figures", "1", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert metrics_file(data=overrides) in out and AV2_CREDIT in out
+    tag = metrics_file(data=overrides)
+    assert tag.startswith("metrics-av2_forecasting-") and tag != metrics_file((2, 1))
+    written = json.loads((Path(cfg.run_dir) / tag).read_text())
+    assert written["count/mean_ade/all"] > 0
+    figures = Path(cfg.run_dir) / figure_folder(data=overrides)
+    assert len(list(figures.glob("forecast_*.png"))) == 1
+    assert (Path(cfg.run_dir) / "metrics.json").read_text() == own  # the run's own rows stay as they were
+    rows = (tmp_path / "forecasting.md").read_text()
+    assert "constant_velocity" in rows and cfg.experiment in rows
+    # another source's overrides never share its files
+    assert metrics_file(data={"source": "womd"}) != tag and metrics_file(data={**overrides, "splits": ["val"]}) != tag
+
+
+def test_data_overrides_refuse_a_misspelt_key_and_the_sample_config(tiny_config) -> None:
+    from rl_prior.evaluate import data_overrides, with_data
+
+    with pytest.raises(ValueError, match=r"'sourse' is not a key of the data section; valid keys: .*source"):
+        data_overrides(["sourse=av2_forecasting"])
+    with pytest.raises(ValueError, match="history_steps: part of the run's sample config"):
+        data_overrides(["data.history_steps=5"])
+    with pytest.raises(ValueError, match="want KEY=VALUE"):
+        data_overrides(["av2_forecasting"])
+    assert data_overrides(["data.splits=[val]", "root=null", "sumo.entry_rate=0.2"]) == {
+        "splits": ["val"],
+        "root": None,
+        "sumo.entry_rate": 0.2,
+    }
+    cfg = tiny_config("data.root=/somewhere")
+    moved = with_data(cfg, {"source": "womd"})
+    assert moved.data.source == "womd" and moved.data.root is None  # the new source's default root
+    assert with_data(cfg, {"batch_size": 8}).data.root == "/somewhere"
+    with pytest.raises(ValueError, match="batch_size='many': Value 'many' of type 'str' could not be converted"):
+        with_data(cfg, {"batch_size": "many"})
+    with pytest.raises(SystemExit):
+        main(["some_run", "--data", "sourse=womd"])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import torch
 from torch import Tensor
 
 from rl_prior import keys
@@ -47,8 +48,10 @@ def scenario_source(cfg: TrainConfig) -> ScenarioSource:
     )
 
 
-def build_data(cfg: TrainConfig, progress: bool = True) -> RunData:
-    """Build (or reuse) the sample cache of the configured source and split it by scenario.
+def build_data(cfg: TrainConfig, progress: bool = True, all_held_out: bool = False) -> RunData:
+    """Build (or reuse) the sample cache of the configured source and split it by scenario; with
+    ``all_held_out`` every sample is held out (data a run is scored on but never trained on), and the split
+    options (``data.splits`` then only selects the splits read) are not applied.
 
     Batches are read through ``SampleDataset`` (``samples[index]``), which decodes what the cache stores
     compactly (an ``int8`` raster, for one); only the integer provenance is read column-wise, for the split.
@@ -59,7 +62,12 @@ def build_data(cfg: TrainConfig, progress: bool = True) -> RunData:
     info = build_cache(source, config, mode="train", cache_root=d.cache_root, workers=d.workers, progress=progress)
     dataset = SampleDataset(info.path)
     scenario = dataset.get(keys.SCENARIO_INDEX)
-    train_index, val_index, _ = split_samples(scenario, info.manifest["items"], d.splits, d.val_fraction, d.split_seed)
+    if all_held_out:
+        val_index = torch.arange(len(scenario))
+        train_index = val_index[:0]
+    else:
+        items = info.manifest["items"]
+        train_index, val_index, _ = split_samples(scenario, items, d.splits, d.val_fraction, d.split_seed)
     return RunData(
         samples=dataset,
         train_index=train_index,

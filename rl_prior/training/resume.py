@@ -10,6 +10,7 @@
   compares a recorded identity with the data now, naming a new root and the scenarios missing, changed or
   added. Resume refuses any change; ``recorded_split`` (evaluate) scores exactly the recorded held-out
   scenarios, ignoring added ones (and saying so), and refuses when one of them is missing or changed.
+- ``check_model_config``: a model built now against a checkpoint's (evaluate on other data, ``init_from``).
 - ``truncate_csv_logs``: a resumed run re-logs the steps after its checkpoint; the rows past it are dropped.
 """
 
@@ -94,6 +95,16 @@ def config_diff(saved: Mapping, current: Mapping) -> dict[str, tuple[Any, Any]]:
     """Dotted keys whose values differ: ``{key: (saved, current)}`` (a key missing on one side is ``None``)."""
     a, b = flatten(saved), flatten(current)
     return {k: (a.get(k), b.get(k)) for k in sorted(a.keys() | b.keys()) if a.get(k) != b.get(k)}
+
+
+def check_model_config(saved: Mapping, built: Mapping, what: str) -> None:
+    """Raise ``ValueError`` naming every field where the model config ``built`` (``asdict`` of the
+    ``ModelConfig`` a run builds, its input shapes included) differs from ``saved`` (a checkpoint's
+    ``model_config``): the weights of one cannot be loaded into the other. ``what`` says who asks."""
+    diff = config_diff(saved, built)
+    if diff:
+        named = ", ".join(f"{k}: {old!r} -> {new!r}" for k, (old, new) in diff.items())
+        raise ValueError(f"{what}: the model differs from the checkpoint's ({named}); its weights do not fit")
 
 
 def _scenario_names(data: RunData) -> list[str]:
