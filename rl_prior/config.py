@@ -75,6 +75,8 @@ class TrainConfig:
     threads: int = 0  # torch CPU threads per process; 0: auto, the idle usable cores (rl_prior.training.threads)
     run_dir: str = "runs/${experiment}/seed${seed}"  # checkpoints, logs, metrics (parallel seeds apart)
     resume: bool = True  # continue from run_dir/checkpoint.pt when it exists
+    # start a fresh run from this run directory's weights (fine-tuning; same model config; optimiser fresh)
+    init_from: str | None = None
     checkpoint_every: int = 100  # steps between atomic checkpoints (and at the end)
     log_every: int = 10  # steps between logged scalars (and the estimator-variance diagnostic)
     logger: str = "csv"  # csv | tensorboard | none

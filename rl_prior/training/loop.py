@@ -7,7 +7,7 @@ rewards) -> the losses, which read the action, ``("next", "waypoint_reward")`` a
 They are summed over actors and divided by the global counts; backward, clip, Adam. Every
 ``checkpoint_every`` steps (and at the end) the full state (model, critic, optimiser, RNG, batch position) is
 written atomically; ``resume`` continues from it, and a resumed run ends bit-for-bit where an uninterrupted
-one does.
+one does. ``init_from=RUN`` starts a fresh run from RUN's weights (``rl_prior.training.init_from``).
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from rl_prior.training.build import build_env, build_objective, build_policy
 from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from rl_prior.training.data import RunData, build_data
 from rl_prior.training.distributed import DistInfo, GlobalNoiseSampler, global_sum, init_distributed
+from rl_prior.training.init_from import init_from_run
 from rl_prior.training.resume import check_resume, data_identity, truncate_csv_logs, validate_config
 from rl_prior.training.run_lock import lock_run_dir
 from rl_prior.training.schedule import learning_rate
@@ -266,6 +267,9 @@ def train(cfg: TrainConfig) -> TrainResult:
             log.info("threads=auto: %d thread(s), as the run being resumed", threads)
             torch.set_num_threads(threads)
         log.info("resumed %s at step %d", run_dir, step)
+    started_from = state.get("init_from") if state is not None else None
+    if state is None and cfg.init_from:  # only a fresh start: a resumed run continues its own weights
+        started_from = init_from_run(model, cfg.init_from, asdict(policy.module.config))
     history: list[dict] = state["history"] if state is not None else []
     if info.is_main:
         truncate_csv_logs(run_dir, step)  # rows past the checkpoint are logged again
@@ -349,6 +353,7 @@ def train(cfg: TrainConfig) -> TrainResult:
                     "cache_path": data.cache_path,
                     "data": identity,
                     "threads": threads,
+                    "init_from": started_from,
                 },
             )
     bar.close()
