@@ -157,14 +157,14 @@ def with_data(cfg: TrainConfig, overrides: Mapping[str, Any]) -> TrainConfig:
 def _refuse_trained_on(state: Mapping, cfg: TrainConfig, data: RunData, run_dir: str | Path) -> None:
     """Raise ``ValueError`` naming the scenarios of ``data`` the run trained on (by name and fingerprint; a
     simulator scenario by number, under the same simulator config), so that held out means unseen."""
-    from rl_prior.training.resume import _fingerprints
+    from rl_prior.training.resume import scenario_fingerprints
 
     recorded = state.get("data")
     if recorded is None or recorded["kind"] != data.samples.manifest["source"]["kind"]:
         return
     if cfg.data.source == "sumo" and to_container(cfg)["data"]["sumo"] != state["config"]["data"]["sumo"]:
         return  # another simulation: the same numbers are other scenarios
-    now = _fingerprints(data, torch.arange(len(data.samples)))
+    now = scenario_fingerprints(data, torch.arange(len(data.samples)))
     seen = sorted(k for k, v in now.items() if recorded["train"].get(k) == v)
     if seen:
         more = f" and {len(seen) - 3} more" if len(seen) > 3 else ""
@@ -252,7 +252,12 @@ def _scenario_range(text: str) -> tuple[int, int]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="rl-prior evaluate", description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", help="run directories (with checkpoint.pt)")
-    parser.add_argument("--out", default=None, help="where to write forecasting.md/.csv (default: the first run)")
+    parser.add_argument(
+        "--out",
+        default=None,
+        help="where to write forecasting.md/.csv and the figures across runs (default: the first run; with "
+        "--scenarios or --data its figures-<tag> folder, so the run's own stay)",
+    )
     parser.add_argument("--samples", type=int, default=50)
     parser.add_argument("--figures", type=int, default=4, help="forecast figures per run (run_dir/figures)")
     parser.add_argument("--no-planning", action="store_true", help="skip the planning columns and figures")
@@ -277,9 +282,12 @@ def main(argv: list[str] | None = None) -> int:
         overrides = data_overrides(args.data) if args.data else None
     except ValueError as err:
         parser.error(str(err))
+    out = Path(args.out or args.runs[0])
+    if args.out is None and (args.scenarios is not None or overrides):  # the run's own tables stay as they are
+        out = out / figure_folder(args.scenarios, overrides)
     if overrides:
         tag = (metrics_file(data=overrides), figure_folder(data=overrides))
-        print(f"--data {json.dumps(overrides)}: rows in <run>/{tag[0]}, figures in <run>/{tag[1]}/")
+        print(f"--data {json.dumps(overrides)}: rows in <run>/{tag[0]}, figures in <run>/{tag[1]}/, tables in {out}")
     rows, sources, baselines = {}, set(), {}
     from rl_prior.metrics import DEFAULT_COLUMNS
     from rl_prior.planning import PlanningReport
@@ -319,14 +327,13 @@ def main(argv: list[str] | None = None) -> int:
                 baselines.update(evaluate_baselines(*split, (ORACLE_ROW,), forecasters=forecasters))
             for baseline, row in baselines.items():
                 if planning is not None:
-                    folder = Path(args.out or args.runs[0]) / "baselines" / baseline
+                    folder = out / "baselines" / baseline
                     row.update(planning.add_run(folder, baseline, policy, cfg, data, forecaster=forecasters[baseline]))
     rows.update(baselines)
     columns = DEFAULT_COLUMNS + (planning.columns if planning is not None else ())
     print(format_table(rows, columns) + fallback_note(baselines))
     for credit in sorted({data_credit(source) for source in sources} - {None}):
         print(credit)  # the data licences ask derived tables to carry it
-    out = Path(args.out or args.runs[0])
     md, csv = write_table(rows, out / "forecasting", columns)
     print(f"wrote {md} and {csv}")
     if planning is not None:

@@ -186,9 +186,7 @@ def test_evaluate_scores_the_recorded_held_out_scenarios_or_names_what_changed(
 
 
 @pytest.mark.av2
-def test_a_simulator_run_is_scored_on_real_av2_scenes_apart_from_its_own(
-    av2_root, tiny_config, tmp_path, capsys
-) -> None:
+def test_a_simulator_run_is_scored_on_real_av2_scenes_apart_from_its_own(av2_root, tiny_config, capsys) -> None:
     """``--data source=av2_forecasting root=...`` (issue 18 part 1): a SUMO-trained run scored on the shared real
     scenes, every sample held out, with its own model and sample config and the baselines beside; its rows and
     figures go to ``metrics-<tag>.json`` / ``figures-<tag>/``, the run's own untouched; the AV2 credit printed."""
@@ -210,7 +208,7 @@ def test_a_simulator_run_is_scored_on_real_av2_scenes_apart_from_its_own(
     scored = {data.samples.manifest["items"][s] for s in data.samples.get(keys.SCENARIO_INDEX).tolist()}
     assert len(scored) == 2  # the two shared scenes with a logged future (the test split's has none)
 
-    assert main([cfg.run_dir, *args, "--samples", "8", "--figures", "1", "--out", str(tmp_path)]) == 0
+    assert main([cfg.run_dir, *args, "--samples", "8", "--figures", "1"]) == 0
     out = capsys.readouterr().out
     assert metrics_file(data=overrides) in out and AV2_CREDIT in out
     tag = metrics_file(data=overrides)
@@ -218,9 +216,10 @@ def test_a_simulator_run_is_scored_on_real_av2_scenes_apart_from_its_own(
     written = json.loads((Path(cfg.run_dir) / tag).read_text())
     assert written["count/mean_ade/all"] > 0
     figures = Path(cfg.run_dir) / figure_folder(data=overrides)
-    assert len(list(figures.glob("forecast_*.png"))) == 1
+    assert len(list(figures.glob("forecast_*.png"))) == 1 and (figures / "scene_forecasts.png").exists()
     assert (Path(cfg.run_dir) / "metrics.json").read_text() == own  # the run's own rows stay as they were
-    rows = (tmp_path / "forecasting.md").read_text()
+    assert not (Path(cfg.run_dir) / "forecasting.md").exists()  # the table too goes beside, into figures-<tag>
+    rows = (figures / "forecasting.md").read_text()
     assert "constant_velocity" in rows and cfg.experiment in rows
     # another source's overrides never share its files
     assert metrics_file(data={"source": "womd"}) != tag and metrics_file(data={**overrides, "splits": ["val"]}) != tag
@@ -248,3 +247,9 @@ def test_data_overrides_refuse_a_misspelt_key_and_the_sample_config(tiny_config)
         with_data(cfg, {"batch_size": "many"})
     with pytest.raises(SystemExit):
         main(["some_run", "--data", "sourse=womd"])
+    with pytest.raises(SystemExit):
+        main(["some_run", "--data", "source=womd", "--scenarios", "2:1"])
+
+    train(cfg := tiny_config("experiment=mtp_only", "optim.steps=1", "evaluate=false"))
+    with pytest.raises(ValueError, match=r"--data holds 1 scenario\(s\) the run trained on \(\d\); point it at"):
+        load_run(cfg.run_dir, data={"split_seed": 1})  # the run's own data, every sample held out: refused

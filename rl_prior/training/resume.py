@@ -119,7 +119,7 @@ def _scenario_names(data: RunData) -> list[str]:
     return names
 
 
-def _fingerprints(data: RunData, index: torch.Tensor) -> dict[str, str]:
+def scenario_fingerprints(data: RunData, index: torch.Tensor) -> dict[str, str]:
     """``{scenario name: fingerprint of its files}`` of the scenarios with samples among ``index`` (the
     fingerprint is ``""`` for a generated source: its config identifies it)."""
     manifest = data.samples.manifest
@@ -136,8 +136,8 @@ def data_identity(data: RunData) -> dict[str, Any]:
     return {
         "kind": source["kind"],
         "root": source.get("root"),
-        "train": _fingerprints(data, data.train_index),
-        "held_out": _fingerprints(data, data.val_index),
+        "train": scenario_fingerprints(data, data.train_index),
+        "held_out": scenario_fingerprints(data, data.val_index),
     }
 
 
@@ -162,7 +162,7 @@ class DataChanges:
 
 def data_changes(recorded: Mapping[str, str], recorded_root: str | None, data: RunData) -> DataChanges:
     """Compare the recorded ``{scenario: fingerprint}`` (and root) with the scenarios of ``data`` now."""
-    now = _fingerprints(data, torch.arange(len(data.samples)))
+    now = scenario_fingerprints(data, torch.arange(len(data.samples)))
     root = data.samples.manifest["source"].get("root")
     return DataChanges(
         root=(recorded_root, root) if recorded_root != root else None,
