@@ -42,7 +42,7 @@ from rl_prior.metrics import ForecastMetrics, evaluation_samples, format_table, 
 from rl_prior.metrics.figure import data_credit
 from rl_prior.training.batching import SceneBatchSampler
 from rl_prior.training.build import build_policy
-from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint
+from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint, module_weights
 from rl_prior.training.data import RunData, build_data
 from rl_prior.training.resume import recorded_split
 
@@ -213,8 +213,7 @@ def load_run(
     if elsewhere and "model_config" in state:  # other data may make other input shapes: name them
         check_model_config(state["model_config"], asdict(model_config(cfg, example)), f"{run_dir} on this data")
     policy = build_policy(cfg, example)
-    prefix = "policy."
-    policy.load_state_dict({k[len(prefix) :]: v for k, v in state["model"].items() if k.startswith(prefix)})
+    policy.load_state_dict(module_weights(state, "policy"))
     return policy.to(device), cfg, run_data
 
 

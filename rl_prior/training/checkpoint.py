@@ -154,3 +154,10 @@ def load_checkpoint(path: str | Path) -> dict[str, Any] | None:
 
 CHECKPOINT = "checkpoint.pt"
 """The file name of a run directory's checkpoint."""
+
+
+def module_weights(state: dict[str, Any], name: str) -> dict[str, torch.Tensor]:
+    """The state dict of one module of a checkpoint's ``model`` (``"policy"``, ``"critic"``): its keys without
+    the ``"<name>."`` prefix the training loop's ``ModuleDict`` gives them; empty if it has none."""
+    prefix = f"{name}."
+    return {k[len(prefix) :]: v for k, v in state["model"].items() if k.startswith(prefix)}

@@ -16,7 +16,7 @@ from typing import Any
 
 import torch
 
-from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint
+from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint, module_weights
 from rl_prior.training.resume import check_model_config
 
 log = logging.getLogger(__name__)
@@ -33,13 +33,10 @@ def init_from_run(model: torch.nn.ModuleDict, run_dir: str | Path, built: Mappin
     if "model_config" not in state:
         raise ValueError(f"init_from={run_dir}: {path} records no model config, so its weights cannot be checked")
     check_model_config(state["model_config"], built, f"init_from={run_dir}")
-    weights = state["model"]
-    prefix = "policy."
-    model["policy"].load_state_dict({k[len(prefix) :]: v for k, v in weights.items() if k.startswith(prefix)})
+    model["policy"].load_state_dict(module_weights(state, "policy"))
     loaded = ["policy"]
     if "critic" in model:
-        own = model["critic"].state_dict()
-        theirs = {k[len("critic.") :]: v for k, v in weights.items() if k.startswith("critic.")}
+        own, theirs = model["critic"].state_dict(), module_weights(state, "critic")
         if theirs.keys() == own.keys() and all(theirs[k].shape == own[k].shape for k in own):
             model["critic"].load_state_dict(theirs)
             loaded.append("critic")
