@@ -296,6 +296,15 @@ def main(argv: list[str] | None = None) -> int:
     for run in args.runs:
         policy, cfg, data = load_run(run, scenarios=args.scenarios, data=overrides)
         sources.add(cfg.data.source)
+        if overrides:  # what of the other data is scored, and what its cache left out
+            manifest = data.samples.manifest
+            c = manifest.get("counts", {})
+            print(
+                f"{run}: {len(data.val_index)} samples of {c.get('scenarios', '?')} {cfg.data.source} scenario(s), all "
+                f"held out; left out: {c.get('skipped_no_future', 0)} without a logged future, "
+                f"{c.get('scenarios_without_samples', 0)} without an eligible actor, "
+                f"{len(manifest.get('failures', []))} failing the readers' checks (listed in {data.cache_path})"
+            )
         credit = data_credit(cfg.data.source)  # the source scored (--data: not the one trained on)
         name = f"{cfg.experiment} ({run})"  # one row per run: two seeds of one experiment are two rows
         figure_dir = Path(run) / figure_folder(args.scenarios, overrides)
