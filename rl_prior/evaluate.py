@@ -300,8 +300,8 @@ def main(argv: list[str] | None = None) -> int:
             manifest = data.samples.manifest
             c = manifest.get("counts", {})
             print(
-                f"{run}: {len(data.val_index)} samples of {c.get('scenarios', '?')} {cfg.data.source} scenario(s), all "
-                f"held out; left out: {c.get('skipped_no_future', 0)} without a logged future, "
+                f"{run}: {c.get('scenarios', '?')} {cfg.data.source} scenario(s) read, {len(data.val_index)} samples, "
+                f"all held out; left out: {c.get('skipped_no_future', 0)} without a logged future, "
                 f"{c.get('scenarios_without_samples', 0)} without an eligible actor, "
                 f"{len(manifest.get('failures', []))} failing the readers' checks (listed in {data.cache_path})"
             )

@@ -211,7 +211,7 @@ def test_a_simulator_run_is_scored_on_real_av2_scenes_apart_from_its_own(av2_roo
     assert main([cfg.run_dir, *args, "--samples", "8", "--figures", "1"]) == 0
     out = capsys.readouterr().out
     assert metrics_file(data=overrides) in out and AV2_CREDIT in out
-    assert f"{len(data.val_index)} samples of 3 av2_forecasting scenario(s), all held out" in out
+    assert f"3 av2_forecasting scenario(s) read, {len(data.val_index)} samples, all held out" in out
     assert "left out: 1 without a logged future" in out  # the test split's scene, said
     tag = metrics_file(data=overrides)
     assert tag.startswith("metrics-av2_forecasting-") and tag != metrics_file((2, 1))
