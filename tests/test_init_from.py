@@ -3,12 +3,16 @@ model that differs from RUN's is refused naming the fields; a run so started res
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 
 import pytest
 import torch
 
+from rl_prior.training.build import build_policy
 from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint
+from rl_prior.training.data import build_data
+from rl_prior.training.init_from import init_from_run
 from rl_prior.training.loop import train
 
 COMMON = ("experiment=estimator_waypoint_critic", "evaluate=false", "checkpoint_every=1")
@@ -19,6 +23,14 @@ def test_a_run_starts_from_the_weights_of_another(tiny_config, tmp_path) -> None
     train(source)
     theirs = load_checkpoint(Path(source.run_dir) / CHECKPOINT)
     fine = tmp_path / "fine"
+    # before any step: the model a run builds, started from RUN, is RUN's policy to the bit (no critic here)
+    cfg = tiny_config("experiment=mtp_only", f"init_from={source.run_dir}", f"run_dir={fine}")
+    data = build_data(cfg, progress=False)
+    policy = build_policy(cfg, data.samples[data.train_index[:2]])
+    record = init_from_run(torch.nn.ModuleDict({"policy": policy}), source.run_dir, asdict(policy.module.config))
+    assert record["loaded"] == ["policy"]
+    for name, value in policy.state_dict().items():
+        assert torch.equal(value, theirs["model"][f"policy.{name}"]), name
     # lr 0: Adam's first step moves nothing, so the saved weights are the ones the run started from
     cfg = tiny_config(*COMMON, f"init_from={source.run_dir}", f"run_dir={fine}", "optim.steps=1", "optim.lr=0")
     train(cfg)
