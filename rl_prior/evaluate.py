@@ -141,10 +141,11 @@ def data_overrides(pairs: Sequence[str]) -> dict[str, Any]:
 
 def with_data(cfg: TrainConfig, overrides: Mapping[str, Any]) -> TrainConfig:
     """``cfg`` with ``overrides`` (``data_overrides``) merged onto its data section, type-checked by the schema;
-    a new ``source`` without a ``root`` reads that source's default root, not the run's."""
+    a new ``source`` reads that source's default root and all its splits unless ``root`` / ``splits`` are given
+    (the run's are another source's layout)."""
     overrides = dict(overrides)
-    if overrides.get("source", cfg.data.source) != cfg.data.source and "root" not in overrides:
-        overrides["root"] = None
+    if overrides.get("source", cfg.data.source) != cfg.data.source:
+        overrides = {"root": None, "splits": None, **overrides}
     node = OmegaConf.merge(schema(), to_container(cfg))
     for key, value in overrides.items():
         try:

@@ -241,9 +241,10 @@ def test_data_overrides_refuse_a_misspelt_key_and_the_sample_config(tiny_config)
         "root": None,
         "sumo.entry_rate": 0.2,
     }
-    cfg = tiny_config("data.root=/somewhere")
+    cfg = tiny_config("data.root=/somewhere", "data.splits=[train,val]")
     moved = with_data(cfg, {"source": "womd"})
-    assert moved.data.source == "womd" and moved.data.root is None  # the new source's default root
+    assert moved.data.source == "womd" and moved.data.root is None and moved.data.splits is None  # its own layout
+    assert with_data(cfg, {"source": "womd", "splits": ["validation"]}).data.splits == ["validation"]
     assert with_data(cfg, {"batch_size": 8}).data.root == "/somewhere"
     with pytest.raises(ValueError, match="batch_size='many': Value 'many' of type 'str' could not be converted"):
         with_data(cfg, {"batch_size": "many"})
