@@ -8,7 +8,9 @@ own floor); the table is also written as Markdown and CSV. With ``--scenarios FI
 scored on scenarios it never saw instead (``unseen_scenarios``); with ``--data KEY=VALUE ...`` any run on other
 data, e.g. a simulator run on real scenes (``data_overrides``, ``with_data``: the run's data section so changed,
 its model and sample config kept, every sample held out); either way its rows and figures are kept apart
-(``evaluation_tag``: ``metrics_file``, ``figure_folder``).
+(``evaluation_tag``: ``metrics_file``, ``figure_folder``). On real data the planning columns plan every scene
+whose SDV (AV2's ``AV`` track, the sensor logs' ego, WOMD's SDV) is logged at the prediction time (others are
+skipped and counted); the violator recalls stay empty, real logs carry no violation labels.
 
 A run is scored on exactly the held-out scenarios its checkpoint records (``recorded_split``): scenarios
 added to the data root since are left out (and the log says so); a held-out scenario missing or changed, or
