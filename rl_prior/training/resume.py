@@ -10,6 +10,7 @@
   compares a recorded identity with the data now, naming a new root and the scenarios missing, changed or
   added. Resume refuses any change; ``recorded_split`` (evaluate) scores exactly the recorded held-out
   scenarios, ignoring added ones (and saying so), and refuses when one of them is missing or changed.
+- ``check_model_config``: a model built now against a checkpoint's (evaluate on other data, ``init_from``).
 - ``truncate_csv_logs``: a resumed run re-logs the steps after its checkpoint; the rows past it are dropped.
 """
 
@@ -96,6 +97,16 @@ def config_diff(saved: Mapping, current: Mapping) -> dict[str, tuple[Any, Any]]:
     return {k: (a.get(k), b.get(k)) for k in sorted(a.keys() | b.keys()) if a.get(k) != b.get(k)}
 
 
+def check_model_config(saved: Mapping, built: Mapping, what: str) -> None:
+    """Raise ``ValueError`` naming every field where the model config ``built`` (``asdict`` of the
+    ``ModelConfig`` a run builds, its input shapes included) differs from ``saved`` (a checkpoint's
+    ``model_config``): the weights of one cannot be loaded into the other. ``what`` says who asks."""
+    diff = config_diff(saved, built)
+    if diff:
+        named = ", ".join(f"{k}: {old!r} -> {new!r}" for k, (old, new) in diff.items())
+        raise ValueError(f"{what}: the model differs from the checkpoint's ({named}); its weights do not fit")
+
+
 def _scenario_names(data: RunData) -> list[str]:
     """Per cache item, the name a data identity gives it: its folder relative to the data root (the same
     scenario under a moved root keeps its name), or the simulator's scenario number."""
@@ -108,7 +119,7 @@ def _scenario_names(data: RunData) -> list[str]:
     return names
 
 
-def _fingerprints(data: RunData, index: torch.Tensor) -> dict[str, str]:
+def scenario_fingerprints(data: RunData, index: torch.Tensor) -> dict[str, str]:
     """``{scenario name: fingerprint of its files}`` of the scenarios with samples among ``index`` (the
     fingerprint is ``""`` for a generated source: its config identifies it)."""
     manifest = data.samples.manifest
@@ -125,8 +136,8 @@ def data_identity(data: RunData) -> dict[str, Any]:
     return {
         "kind": source["kind"],
         "root": source.get("root"),
-        "train": _fingerprints(data, data.train_index),
-        "held_out": _fingerprints(data, data.val_index),
+        "train": scenario_fingerprints(data, data.train_index),
+        "held_out": scenario_fingerprints(data, data.val_index),
     }
 
 
@@ -151,7 +162,7 @@ class DataChanges:
 
 def data_changes(recorded: Mapping[str, str], recorded_root: str | None, data: RunData) -> DataChanges:
     """Compare the recorded ``{scenario: fingerprint}`` (and root) with the scenarios of ``data`` now."""
-    now = _fingerprints(data, torch.arange(len(data.samples)))
+    now = scenario_fingerprints(data, torch.arange(len(data.samples)))
     root = data.samples.manifest["source"].get("root")
     return DataChanges(
         root=(recorded_root, root) if recorded_root != root else None,
