@@ -32,7 +32,8 @@ from rl_prior.objectives import (
     stratified_modes,
     total_loss,
 )
-from rl_prior.training.loop import step_losses
+from rl_prior.training.distributed import DistInfo
+from rl_prior.training.loop import normalised_terms, step_losses
 
 S, R = 48, 4000
 TOYS = {name: IndicatorToy(reward=name, num_modes=2, num_waypoints=3, seed=0) for name in ("halfplane", "box")}
@@ -301,6 +302,82 @@ def test_combined_objective_terms_and_critic():
         PriorPolicyGradientLoss(EstimatorConfig(baseline="critic"))
     with pytest.raises(ValueError, match="needs the stepped"):
         objective(policy(env.reset(td)))
+
+
+def critic_and_objective(reduction: str) -> PriorForecastObjective:
+    critic = ValueOperator(torch.nn.Linear(6, 5), in_keys=[keys.HISTORY])
+    prior = PriorPolicyGradientLoss(
+        EstimatorConfig(num_samples=16, baseline="critic"), gamma=0.1, critic=critic, reduction=reduction
+    )
+    return PriorForecastObjective(mtp=MTPLoss(beta=0.1, reduction=reduction), prior=prior)
+
+
+def test_normalised_terms_are_the_mean_losses_whatever_the_reduction():
+    """Summed terms divided by the denominators the losses return equal the mean-reduced losses (the MTP term
+    over its supervised actors only); mean-reduced terms come with denominator 1 and pass through."""
+    policy, td, env = policy_and_batch(b=8)
+    td.get(keys.FUTURE_VALID)[:3] = False  # 5 supervised actors of 8: the MTP and prior denominators differ
+    summed = critic_and_objective("sum")
+    averaged = critic_and_objective("mean")
+    averaged.load_state_dict(summed.state_dict())  # the same critic
+    torch.manual_seed(0)
+    out_sum, _, _ = step_losses(td, env, policy, summed, mixture_samples(16))
+    torch.manual_seed(0)
+    out_mean, _, _ = step_losses(td, env, policy, averaged, mixture_samples(16))
+    assert out_sum["denominator_symmetric"] == 5 and out_sum["denominator_prior"] == 8
+    assert out_sum["denominator_value"] == 1 and out_mean["denominator_prior"] == 1
+    for out in (out_sum, out_mean):
+        terms = normalised_terms(out, DistInfo())
+        assert set(terms) == {"loss_symmetric", "loss_prior", "loss_value"}
+        for name, value in terms.items():
+            torch.testing.assert_close(value, out_mean[name])
+
+
+def test_normalised_terms_of_an_objective_without_mtp():
+    policy, td, env = policy_and_batch(b=8)
+    objective = PriorForecastObjective(prior=PriorPolicyGradientLoss(EstimatorConfig(num_samples=16), reduction="sum"))
+    out, _, _ = step_losses(td, env, policy, objective, mixture_samples(16))
+    assert set(normalised_terms(out, DistInfo())) == {"loss_prior"}
+    torch.testing.assert_close(normalised_terms(out, DistInfo())["loss_prior"], out["loss_prior"] / 8)
+
+
+def test_normalised_terms_reject_a_term_without_its_denominator():
+    losses = TensorDict({"loss_prior": torch.tensor(1.0), "loss_other": torch.tensor(2.0)}, [])
+    losses.set("denominator_prior", torch.tensor(1.0))
+    with pytest.raises(KeyError, match="loss_other has no denominator_other"):
+        normalised_terms(losses, DistInfo())
+
+
+@pytest.mark.parametrize("rao_blackwell", [False, True])
+def test_the_prior_loss_diagnoses_its_estimator_variance(rao_blackwell):
+    """``diagnose=True`` adds the split-half variance of the step's own samples (the unweighted estimator, with
+    the critic's baseline); without it the loss computes no diagnostic."""
+    policy, td, env = policy_and_batch(b=8)
+    config = EstimatorConfig(num_samples=8, baseline="critic", rao_blackwell_modes=rao_blackwell)
+    critic = ValueOperator(torch.nn.Linear(6, 5), in_keys=[keys.HISTORY])
+    prior = PriorPolicyGradientLoss(config, critic=critic, logit_weight=0.5)
+    objective = PriorForecastObjective(prior=prior)
+
+    def stratified(dist: TrajectoryMixture) -> tuple[torch.Tensor, torch.Tensor]:
+        return dist.sample_stratified(8 // dist.num_modes), stratified_modes(8, dist.num_modes)[:, None].expand(8, 8)
+
+    draw = stratified if rao_blackwell else mixture_samples(8)
+    out, actors, stepped = step_losses(td, env, policy, objective, draw)
+    assert "estimator_variance" not in out.keys()
+    out = objective(actors, stepped, diagnose=True)
+    dist = TrajectoryMixture(*(actors.get(k) for k in keys.MIXTURE_PARAMS))
+    with torch.no_grad():
+        value = critic(actors.copy()).get("state_value")
+    expected = split_half_variance(
+        dist,
+        stepped.get(keys.ACTION),
+        stepped.get(("next", keys.WAYPOINT_REWARD)),
+        config,
+        baseline_value=value,
+        sample_modes=stepped.get(keys.SAMPLE_MODE),
+    )
+    assert torch.isfinite(expected) and expected > 0
+    torch.testing.assert_close(out["estimator_variance"], expected, rtol=0, atol=0)
 
 
 def test_one_policy_forward_whatever_s():

@@ -30,8 +30,9 @@ class PriorForecastObjective(torch.nn.Module):
     samples (``action``, ``("next", "waypoint_reward")``), needed only when there is a ``prior`` loss (which
     reads the mixture parameters from ``actors``: see ``PriorPolicyGradientLoss.distribution``).
     ``mtp`` and ``prior`` may each be None (the MTP-only baseline, or a prior-only study); ``extra`` holds
-    further per-actor losses (relaxed priors, reconstruction). Returns the union of their terms;
-    ``total_loss`` sums the ``loss_*`` ones.
+    further per-actor losses (relaxed priors, reconstruction). Returns the union of their terms and their
+    ``denominator_*``; ``total_loss`` sums the ``loss_*`` ones. ``diagnose`` asks the prior loss for its
+    costlier diagnostics (``estimator_variance``).
     """
 
     def __init__(
@@ -51,12 +52,14 @@ class PriorForecastObjective(torch.nn.Module):
         """True when ``forward`` needs the stepped samples (a REINFORCE prior term)."""
         return self.prior is not None
 
-    def forward(self, actors: TensorDictBase, stepped: TensorDictBase | None = None) -> TensorDict:
+    def forward(
+        self, actors: TensorDictBase, stepped: TensorDictBase | None = None, *, diagnose: bool = False
+    ) -> TensorDict:
         out = TensorDict({}, batch_size=[])
         for loss in self.per_actor:
             out.update(loss(actors))
         if self.prior is not None:
             if stepped is None:
                 raise ValueError("the prior loss needs the stepped [S, B] samples: forward(actors, stepped)")
-            out.update(self.prior(stepped, actors))  # the mixture parameters read per actor, [B]
+            out.update(self.prior(stepped, actors, diagnose=diagnose))  # the mixture parameters read per actor, [B]
         return out

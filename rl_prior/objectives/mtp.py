@@ -12,6 +12,7 @@ from torchrl.objectives import LossModule
 
 from rl_prior import keys
 from rl_prior.distributions import TrajectoryMixture
+from rl_prior.objectives.reduction import denominator
 
 
 def closest_mode(loc: Tensor, future: Tensor, future_valid: Tensor) -> Tensor:
@@ -44,8 +45,9 @@ class MTPLoss(LossModule):
     """``beta * L_symmetric``, averaged over the actors that have at least one valid ground-truth waypoint.
 
     Reads the mixture parameters the policy wrote (``keys.LOGITS``, ``keys.LOC``, ``keys.SCALE_TRIL``) and the
-    ground truth; the policy is not re-run. Returns ``loss_symmetric`` (weighted, the term to optimise) and the
-    unweighted, detached diagnostics ``symmetric_nll``, ``symmetric_mode_ce`` and ``num_supervised``.
+    ground truth; the policy is not re-run. Returns ``loss_symmetric`` (weighted, the term to optimise), its
+    ``denominator_symmetric`` (the supervised actors with ``reduction="sum"``) and the unweighted, detached
+    diagnostics ``symmetric_nll``, ``symmetric_mode_ce`` and ``num_supervised``.
 
     Examples:
         >>> import torch
@@ -84,7 +86,7 @@ class MTPLoss(LossModule):
 
     @property
     def out_keys(self) -> list[NestedKey]:
-        return ["loss_symmetric", "symmetric_nll", "symmetric_mode_ce", "num_supervised"]
+        return ["loss_symmetric", "denominator_symmetric", "symmetric_nll", "symmetric_mode_ce", "num_supervised"]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         k = self.tensor_keys
@@ -105,6 +107,7 @@ class MTPLoss(LossModule):
         return TensorDict(
             {
                 "loss_symmetric": self.beta * (total / denom if self.reduction == "mean" else total),
+                "denominator_symmetric": denominator(n, self.reduction, loss),
                 "symmetric_nll": ((nll * supervised).sum() / denom).detach(),
                 "symmetric_mode_ce": ((ce * supervised).sum() / denom).detach(),
                 "num_supervised": n.detach(),

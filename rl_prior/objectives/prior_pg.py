@@ -22,7 +22,8 @@ from torchrl.objectives import LossModule
 from rl_prior import keys
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.objectives.estimators import EstimatorConfig, policy_gradient_surrogate
-from rl_prior.objectives.reduction import Reduction
+from rl_prior.objectives.reduction import Reduction, denominator
+from rl_prior.objectives.variance import split_half_variance
 
 
 def shared_over_samples(value: Tensor, name: str) -> Tensor:
@@ -44,9 +45,13 @@ class PriorPolicyGradientLoss(LossModule):
     """``gamma * L_prior`` by REINFORCE on a stepped ``[S, B]`` tensordict (see the module docstring).
 
     Returns ``loss_prior`` (its gradient is the estimate) and the detached diagnostics ``reward_mean`` (mean
-    trajectory reward) and ``reward_std`` (its std over the samples, averaged over actors). With
-    ``baseline="critic"`` a TorchRL ``ValueOperator`` writing ``[B, T]`` expected waypoint rewards is fitted by
-    ``loss_value`` (MSE to the mean sampled waypoint rewards) and used, detached, as the baseline. With
+    trajectory reward) and ``reward_std`` (its std over the samples, averaged over actors); with
+    ``diagnose=True`` also ``estimator_variance``, the split-half estimate of the estimator's variance on these
+    samples (``split_half_variance``; two extra gradients, so only on logged steps). With a ``critic`` (a TorchRL
+    ``ValueOperator`` writing ``[B, T]`` expected waypoint rewards) ``loss_value`` fits it (MSE to the mean
+    sampled waypoint rewards) and it is used, detached, as the baseline of ``baseline="critic"``. Each term
+    comes with its ``denominator_*`` (``rl_prior.objectives.reduction``): the actors with ``reduction="sum"``,
+    1 for the critic's loss (a mean over this batch's actors). With
     ``rao_blackwell_modes`` the samples must be stratified, and ``sample_mode [S, B]`` says so.
 
     Examples:
@@ -109,8 +114,8 @@ class PriorPolicyGradientLoss(LossModule):
 
     @property
     def out_keys(self) -> list[NestedKey]:
-        out = ["loss_prior", "reward_mean", "reward_std"]
-        return out + (["loss_value"] if self.critic is not None else [])
+        out = ["loss_prior", "denominator_prior", "reward_mean", "reward_std", "estimator_variance"]
+        return out + (["loss_value", "denominator_value"] if self.critic is not None else [])
 
     def distribution(self, tensordict: TensorDictBase, per_actor: TensorDictBase | None = None) -> TrajectoryMixture:
         """The policy's ``TrajectoryMixture`` ``[B]``: from ``per_actor [B]`` when given, else from the stepped
@@ -127,9 +132,12 @@ class PriorPolicyGradientLoss(LossModule):
             return TrajectoryMixture(*(per_actor.get(key) for key in names))
         return TrajectoryMixture(*(shared_over_samples(tensordict.get(key), str(key)) for key in names))
 
-    def forward(self, tensordict: TensorDictBase, per_actor: TensorDictBase | None = None) -> TensorDict:
+    def forward(
+        self, tensordict: TensorDictBase, per_actor: TensorDictBase | None = None, *, diagnose: bool = False
+    ) -> TensorDict:
         """The loss terms of a stepped ``[S, B]`` tensordict; ``per_actor [B]``, optional, is the tensordict it
-        was broadcast from: the mixture parameters are then read there (see ``distribution``)."""
+        was broadcast from: the mixture parameters are then read there (see ``distribution``). ``diagnose``
+        adds ``estimator_variance``."""
         k, cfg = self.tensor_keys, self.config
         if tensordict.batch_dims != 2:
             raise ValueError(
@@ -141,7 +149,7 @@ class PriorPolicyGradientLoss(LossModule):
                 f"per_actor must be the [B] tensordict the stepped one was broadcast from: batch "
                 f"{list(tensordict.batch_size[1:])}, got {list(per_actor.batch_size)}"
             )
-        dist = self.distribution(tensordict, per_actor)
+        dist = raw = self.distribution(tensordict, per_actor)
         if self.logit_weight != 1.0 or self.scale_tril_weight != 1.0:
             # less through the logits: the prior shapes the modes more than it re-weights them; less through the
             # covariances: it moves the modes more than it narrows them (issue 11: the trade-offs with minADE)
@@ -162,12 +170,19 @@ class PriorPolicyGradientLoss(LossModule):
                     f"critic must write {k.value} of shape [B, T]={tuple(target.shape)}, got {tuple(value.shape)}"
                 )
             out["loss_value"] = self.value_coef * torch.nn.functional.mse_loss(value, target)
+            out["denominator_value"] = denominator(target.shape[0], "mean", value)  # mse_loss: already a mean
             baseline_value = value.detach()
         surrogate = policy_gradient_surrogate(
             dist, samples, rewards, cfg, baseline_value=baseline_value, sample_modes=modes, reduction=self.reduction
         )
         returns = rewards.sum(-1)
         out["loss_prior"] = self.gamma * surrogate
+        out["denominator_prior"] = denominator(dist.batch_shape.numel(), self.reduction, rewards)
         out["reward_mean"] = returns.mean()
         out["reward_std"] = returns.std(0).mean() if returns.shape[0] > 1 else torch.zeros((), device=returns.device)
+        if diagnose:  # the unweighted estimator's variance w.r.t. the mixture parameters (raw: before scaling)
+            all_modes = tensordict.get(k.sample_mode, None)
+            out["estimator_variance"] = split_half_variance(
+                raw, samples, rewards, cfg, baseline_value=baseline_value, sample_modes=all_modes
+            )
         return TensorDict(out, batch_size=[])

@@ -25,7 +25,7 @@ from torchrl.objectives import LossModule
 from rl_prior import keys
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.grid import RasterGrid
-from rl_prior.objectives.reduction import Reduction, reduce_actors
+from rl_prior.objectives.reduction import Reduction, denominator, reduce_actors
 from rl_prior.rewards import ground_truth_inside
 
 FieldLoss = Callable[[Tensor, TensorDictBase], Tensor]
@@ -119,7 +119,14 @@ class RelaxedPriorObjective(LossModule):
         else:
             per_actor = self.field_loss(dist.rsample((self.num_samples,)), tensordict).sum(-1).mean(0)
         loss = self.gamma * reduce_actors(per_actor, self.reduction)
-        return TensorDict({"loss_relaxed": loss, "relaxed_distance": per_actor.mean().detach()}, batch_size=[])
+        return TensorDict(
+            {
+                "loss_relaxed": loss,
+                "denominator_relaxed": denominator(per_actor.numel(), self.reduction, loss),
+                "relaxed_distance": per_actor.mean().detach(),
+            },
+            batch_size=[],
+        )
 
 
 class ReconstructionLoss(LossModule):
@@ -136,4 +143,5 @@ class ReconstructionLoss(LossModule):
         target = F.adaptive_max_pool2d(mask, logits.shape[-2:])[:, 0]
         per_actor = F.binary_cross_entropy_with_logits(logits, target, reduction="none").mean((-2, -1))
         loss = self.weight * reduce_actors(per_actor, self.reduction)
-        return TensorDict({"loss_reconstruction": loss}, batch_size=[])
+        count = denominator(per_actor.numel(), self.reduction, loss)
+        return TensorDict({"loss_reconstruction": loss, "denominator_reconstruction": count}, batch_size=[])

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torchrl.modules import ValueOperator
@@ -21,7 +22,16 @@ from rl_prior.objectives.relaxed import RELAXED_FIELDS, ReconstructionLoss, Rela
 from rl_prior.rewards import PriorReward
 from rl_prior.training.data import RunData, build_data, sample_config
 
-__all__ = ["PRIORS", "RunData", "build_data", "build_env", "build_objective", "build_policy", "model_config"]
+__all__ = [
+    "PRIORS",
+    "RunData",
+    "build_critic",
+    "build_data",
+    "build_env",
+    "build_objective",
+    "build_policy",
+    "model_config",
+]
 
 PRIORS = ("none", "reinforce", "relaxed", "reconstruction")
 
@@ -62,17 +72,29 @@ def build_env(cfg: TrainConfig, example: TensorDictBase, grid: RasterGrid) -> Pr
     return PriorForecastEnv(example, T=cfg.model.num_waypoints, grid=grid, reward=reward)
 
 
-def build_objective(cfg: TrainConfig, example: TensorDictBase, grid: RasterGrid) -> PriorForecastObjective:
+def build_critic(cfg: TrainConfig, example: TensorDictBase) -> ValueOperator | None:
+    """The learned baseline ``V(x)`` of a REINFORCE prior with ``baseline=critic``, else None."""
+    o = cfg.objective
+    if o.prior != "reinforce" or o.estimator.baseline != "critic":
+        return None
+    return make_critic(model_config(cfg, example))
+
+
+def build_objective(
+    cfg: TrainConfig, example: TensorDictBase, grid: RasterGrid, critic: torch.nn.Module | None = None
+) -> PriorForecastObjective:
     """The losses of the run, with ``reduction="sum"``: the trainer normalises them over the global batch.
-    The critic of ``baseline=critic`` is ``objective.prior.critic``."""
+
+    ``critic`` is the baseline the prior loss fits and reads (``build_critic``'s, or its data-parallel wrapper:
+    the trainer wraps modules before it builds the losses); built here when the run needs one and none is given.
+    """
     o = cfg.objective
     _check_prior(cfg)
     mtp = MTPLoss(beta=o.beta, reduction="sum")
     prior, extra = None, []
     if o.prior == "reinforce":
-        critic: ValueOperator | None = None
-        if o.estimator.baseline == "critic":
-            critic = make_critic(model_config(cfg, example))
+        if critic is None:
+            critic = build_critic(cfg, example)
         prior = PriorPolicyGradientLoss(
             o.estimator,
             gamma=o.gamma,

@@ -31,9 +31,10 @@ from rl_prior.config import TrainConfig, to_container
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.evaluate import evaluate_policy
 from rl_prior.metrics.figure import data_credit
-from rl_prior.objectives import PriorForecastObjective, PriorPolicyGradientLoss, split_half_variance
+from rl_prior.objectives import PriorForecastObjective
+from rl_prior.objectives.reduction import LOSS_PREFIX, denominator_key
 from rl_prior.training.batching import BatchPosition, SceneBatchSampler, shard_by_scene
-from rl_prior.training.build import build_env, build_objective, build_policy
+from rl_prior.training.build import build_critic, build_env, build_objective, build_policy
 from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from rl_prior.training.data import RunData, build_data
 from rl_prior.training.distributed import DistInfo, GlobalNoiseSampler, global_sum, init_distributed
@@ -104,21 +105,17 @@ def check_losses_finite(losses: TensorDictBase, batch: TensorDictBase, step: int
             raise NonFiniteError(f"step {step}: {name} is {value.item()}; offending samples: {where}")
 
 
-def normalised_terms(losses: TensorDictBase, batch: TensorDictBase, info: DistInfo) -> dict[str, torch.Tensor]:
-    """Each ``loss_*`` term as its global-batch mean: sums over actors divided by the global counts (the MTP
-    term by the actors with a logged future); the critic's own mean loss is averaged over processes."""
-    n_actors = global_sum(torch.tensor(float(batch.batch_size[0]), device=batch.device), info)
-    n_supervised = global_sum(losses.get("num_supervised").to(batch.device), info).clamp_min(1.0)
+def normalised_terms(losses: TensorDictBase, info: DistInfo) -> dict[str, torch.Tensor]:
+    """Each ``loss_*`` term as its global-batch mean: summed over processes and divided by the global sum of
+    the denominator the loss returned with it (``rl_prior.objectives.reduction.denominator_key``)."""
     terms = {}
     for name, value in losses.items():
-        if not name.startswith("loss_"):
+        if not name.startswith(LOSS_PREFIX):
             continue
-        if name == "loss_symmetric":
-            terms[name] = value / n_supervised
-        elif name == "loss_value":
-            terms[name] = value / info.world_size
-        else:
-            terms[name] = value / n_actors
+        key = denominator_key(name)
+        if key not in losses.keys():
+            raise KeyError(f"{name} has no {key}: a loss returns each term's denominator (1 for a mean)")
+        terms[name] = value / global_sum(losses.get(key).to(value.device), info).clamp_min(1.0)
     return terms
 
 
@@ -128,12 +125,14 @@ def step_losses(
     policy: torch.nn.Module,
     objective: PriorForecastObjective,
     draw: Sampler,
+    *,
+    diagnose: bool = False,
 ) -> tuple[TensorDict, TensorDictBase, TensorDictBase | None]:
     """The losses of one step on ``batch [B]``: ``(losses, actors [B], stepped [S, B] or None)``.
 
     ``draw(dist)`` gives the S samples per actor and their modes; ``actors`` is the reset tensordict with the
     policy's output; ``stepped`` the environment's step of the samples (None when no loss needs them, e.g.
-    MTP only).
+    MTP only). ``diagnose`` asks the losses for their costlier diagnostics (a logged step).
     """
     actors = policy(env.reset(batch))  # observation + state in; one forward writes the mixture parameters
     stepped = None
@@ -142,27 +141,7 @@ def step_losses(
         action, modes = draw(dist)  # [S, B, T, 2] and the mode each sample was drawn from
         stepped = broadcast_to_samples(actors, action).set(keys.SAMPLE_MODE, modes)  # stride-0 [S, B] view
         stepped = env.step(stepped)  # ("next", "waypoint_reward") [S, B, T]
-    return objective(actors, stepped), actors, stepped
-
-
-def estimator_variance(
-    prior: PriorPolicyGradientLoss, stepped: TensorDictBase, actors: TensorDictBase | None = None
-) -> Tensor:
-    """The split-half estimate of the prior estimator's variance on one step's samples (a diagnostic);
-    ``actors`` is the ``[B]`` tensordict ``stepped`` was broadcast from (the mixture is read there)."""
-    k = prior.tensor_keys
-    baseline_value = None
-    if prior.critic is not None:
-        with torch.no_grad():
-            baseline_value = prior.critic(stepped[0].copy()).get(k.value)
-    return split_half_variance(
-        prior.distribution(stepped, actors),
-        stepped.get(k.action),
-        stepped.get(k.waypoint_reward),
-        prior.config,
-        baseline_value=baseline_value,
-        sample_modes=stepped.get(k.sample_mode, None),
-    )
+    return objective(actors, stepped, diagnose=diagnose), actors, stepped
 
 
 CURVE_METRICS = {
@@ -239,16 +218,15 @@ def train(cfg: TrainConfig) -> TrainResult:
     example = data.samples[data.train_index[:2]].to(device)
     env = build_env(cfg, example, data.grid)
     policy = build_policy(cfg, example).to(device)
-    objective = build_objective(cfg, example, data.grid).to(device)
-    prior = objective.prior
-    critic = prior.critic if prior is not None else None
+    critic = build_critic(cfg, example)
+    critic = critic.to(device) if critic is not None else None
     model = torch.nn.ModuleDict({"policy": policy, **({"critic": critic} if critic is not None else {})})
     params = list(model.parameters())
-    forward = policy
+    forward, fit = policy, critic
     if info.world_size > 1:  # DDP averages the gradients of policy and critic across processes in backward
         forward = torch.nn.parallel.DistributedDataParallel(policy)
-        if critic is not None:
-            prior.critic = torch.nn.parallel.DistributedDataParallel(critic)
+        fit = torch.nn.parallel.DistributedDataParallel(critic) if critic is not None else None
+    objective = build_objective(cfg, example, data.grid, critic=fit).to(device)  # the losses get the wrappers
     optimizer = torch.optim.Adam(params, lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     noise = GlobalNoiseSampler(cfg.seed)
     estimator = cfg.objective.estimator
@@ -287,20 +265,18 @@ def train(cfg: TrainConfig) -> TrainResult:
         def draw(dist: TrajectoryMixture, mine: Tensor = mine) -> tuple[Tensor, Tensor]:
             return noise.draw(dist, mine, estimator.num_samples, estimator.rao_blackwell_modes)
 
+        last = step + 1 == cfg.optim.steps
+        curve = curve_at is not None and cfg.eval_every > 0 and (step + 1) % cfg.eval_every == 0
+        logged = (step + 1) % cfg.log_every == 0 or last or curve
         try:
-            losses, actors, stepped = step_losses(batch, env, forward, objective, draw)
+            losses, actors, _ = step_losses(batch, env, forward, objective, draw, diagnose=logged)
         except ValueError as err:  # e.g. the mixture rejecting non-finite parameters: name the inputs at fault
             rows = non_finite_rows(batch.select(keys.CONTEXT, keys.GROUND_TRUTH, strict=False))
             if not len(rows):
                 raise
             raise NonFiniteError(f"step {step}: {err}; non-finite inputs in samples {sample_ids(batch, rows)}") from err
         check_losses_finite(losses, actors, step)
-        last = step + 1 == cfg.optim.steps
-        curve = curve_at is not None and cfg.eval_every > 0 and (step + 1) % cfg.eval_every == 0
-        logged = (step + 1) % cfg.log_every == 0 or last or curve
-        if logged and stepped is not None:
-            losses.set("estimator_variance", estimator_variance(prior, stepped, actors))
-        terms = normalised_terms(losses, batch, info)
+        terms = normalised_terms(losses, info)
         loss = torch.stack(list(terms.values())).sum()
         optimizer.zero_grad(set_to_none=True)
         (loss * info.world_size).backward()  # DDP averages gradients over processes: undo its 1/world
