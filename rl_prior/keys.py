@@ -56,6 +56,7 @@ OBSERVED_META = (WORLD_POSE, SCENARIO_INDEX, TIME_INDEX)  # observed with ``cont
 LOGITS = (POLICY, "logits")  # [B, K]
 LOC = (POLICY, "loc")  # [B, K, T, 2]
 SCALE_TRIL = (POLICY, "scale_tril")  # [B, K, T, 2, 2]
+RECONSTRUCTION_LOGITS = (POLICY, "reachable_logits")  # [B, X/4, Y/4] the auxiliary reconstruction head's output
 MIXTURE_PARAMS = (LOGITS, LOC, SCALE_TRIL)
 
 # environment

@@ -102,6 +102,13 @@ def _point_mixture(loc: torch.Tensor, sigma: float = 1e-4) -> TrajectoryMixture:
     return TrajectoryMixture(torch.zeros(b, 1, dtype=loc.dtype), loc[:, None], tril)
 
 
+def _loop_samples(dist: TrajectoryMixture, s: int, seed: int = 0) -> TensorDict:
+    """What the training loop hands the losses: ``s`` reparameterised samples of ``dist`` as an ``[S, B]``
+    tensordict (``action``), drawn from noise as ``GlobalNoiseSampler`` draws them."""
+    u, eps = dist.draw_noise((s,), generator=torch.Generator().manual_seed(seed))
+    return TensorDict({keys.ACTION: dist.sample_from_noise(u, eps)}, batch_size=[s, *dist.batch_shape])
+
+
 @pytest.mark.parametrize("on", ["mean", "reparam"])
 def test_relaxed_objective_is_gamma_times_the_summed_field(on: str) -> None:
     sample = _y_field_sample()
@@ -110,17 +117,45 @@ def test_relaxed_objective_is_gamma_times_the_summed_field(on: str) -> None:
     loc.requires_grad_(True)
     dist = _point_mixture(loc)
     td = sample.update(dict(zip(keys.MIXTURE_PARAMS, (dist.logits, dist.loc, dist.scale_tril), strict=True)))
-    loss = RelaxedPriorObjective(RelaxedPriorLoss(keys.REACHABLE_DISTANCE, GRID), on=on, num_samples=4, gamma=0.5)
-    out = loss(td)
+    loss = RelaxedPriorObjective(RelaxedPriorLoss(keys.REACHABLE_DISTANCE, GRID), on=on, gamma=0.5)
+    assert loss.needs_samples == (on == "reparam")
+    samples = _loop_samples(dist, 4) if on == "reparam" else None
+    out = loss(td, samples)
     torch.testing.assert_close(out["relaxed_distance"], torch.tensor(6.75, dtype=torch.float64), atol=1e-3, rtol=0)
     torch.testing.assert_close(out["loss_relaxed"], torch.tensor(0.5 * 6.75, dtype=torch.float64), atol=1e-3, rtol=0)
+    assert out["denominator_relaxed"] == 1  # a mean over the actors
     (grad,) = torch.autograd.grad(out["loss_relaxed"], loc)
     # d|y|/dy = 1 per waypoint, times gamma, averaged over the 2 actors ("mean" reduction)
     torch.testing.assert_close(grad[..., 1], torch.full((2, 3), 0.25, dtype=torch.float64), atol=1e-3, rtol=0)
-    summed = RelaxedPriorObjective(
-        RelaxedPriorLoss(keys.REACHABLE_DISTANCE, GRID), on=on, num_samples=4, gamma=0.5, reduction="sum"
-    )(td)
+    summed = RelaxedPriorObjective(RelaxedPriorLoss(keys.REACHABLE_DISTANCE, GRID), on=on, gamma=0.5, reduction="sum")
+    summed = summed(td, samples)
     torch.testing.assert_close(summed["loss_relaxed"], 2 * out["loss_relaxed"], atol=1e-3, rtol=0)
+    assert summed["denominator_relaxed"] == 2
+
+
+def test_reparam_relaxation_reads_the_loops_samples_and_draws_none() -> None:
+    """On samples the loss is the field at the samples it is given: the same noise gives the value the former
+    in-loss ``rsample`` gave bit for bit; the global RNG is left untouched; samples without a gradient, or
+    none, are rejected."""
+    sample = _y_field_sample()
+    loc = torch.tensor([[[0.25, 1.25], [0.25, 2.25], [0.25, 3.25]]], dtype=torch.float64).expand(2, 3, 2).clone()
+    dist = _point_mixture(loc.requires_grad_(True), sigma=0.5)  # a real spread: the samples matter
+    td = sample.update(dict(zip(keys.MIXTURE_PARAMS, (dist.logits, dist.loc, dist.scale_tril), strict=True)))
+    field_loss = RelaxedPriorLoss(keys.REACHABLE_DISTANCE, GRID)
+    loss = RelaxedPriorObjective(field_loss, on="reparam", gamma=0.5)
+    torch.manual_seed(3)
+    former = 0.5 * field_loss(dist.rsample((8,)), td).sum(-1).mean(0).mean()  # what forward drew before
+    torch.manual_seed(3)
+    samples = TensorDict({keys.ACTION: dist.sample_from_noise(*dist.draw_noise((8,)))}, batch_size=[8, 2])
+    state = torch.get_rng_state()
+    out = loss(td, samples)
+    assert torch.equal(torch.get_rng_state(), state)
+    assert torch.equal(out["loss_relaxed"], former)
+    assert not torch.equal(loss(td, _loop_samples(dist, 8, seed=1))["loss_relaxed"], former)  # it reads them
+    with pytest.raises(ValueError, match="reads the loop's samples"):
+        loss(td)
+    with pytest.raises(ValueError, match="needs reparameterised samples"):
+        loss(td, samples.apply(torch.Tensor.detach))
 
 
 def test_relaxed_loss_applies_only_where_the_ground_truth_is_inside() -> None:
@@ -144,10 +179,23 @@ def test_reconstruction_loss_is_the_pixel_cross_entropy_of_the_pooled_mask() -> 
     mask = torch.zeros(b, *GRID.shape, dtype=torch.bool)
     mask[0, :4, :4] = True  # one pooled cell of actor 0 holds a reachable pixel
     logits = torch.zeros(b, h, w, requires_grad=True)
-    td = TensorDict({keys.REACHABLE_MASK: mask, ("policy", "reachable_logits"): logits}, batch_size=[b])
-    out = ReconstructionLoss(("policy", "reachable_logits"), weight=2.0)(td)
+    td = TensorDict({keys.REACHABLE_MASK: mask, keys.RECONSTRUCTION_LOGITS: logits}, batch_size=[b])
+    out = ReconstructionLoss(weight=2.0)(td)
     # logits 0: BCE is log 2 per pixel whatever the target
     torch.testing.assert_close(out["loss_reconstruction"], torch.tensor(2.0 * np.log(2.0), dtype=torch.float32))
     (grad,) = torch.autograd.grad(out["loss_reconstruction"], logits)
     # d BCE / d logit = sigmoid(0) - target: negative only at the pooled reachable cell of actor 0
     assert grad[0, 0, 0] < 0 and (grad[0].flatten()[1:] > 0).all() and (grad[1] > 0).all()
+
+
+def test_reconstruction_loss_reads_through_its_accepted_keys() -> None:
+    b, h, w = 2, GRID.shape[0] // 4, GRID.shape[1] // 4
+    mask = torch.rand(b, *GRID.shape, generator=torch.Generator().manual_seed(0)) > 0.5
+    logits = torch.randn(b, h, w, generator=torch.Generator().manual_seed(1))
+    default = ReconstructionLoss()(TensorDict({keys.REACHABLE_MASK: mask, keys.RECONSTRUCTION_LOGITS: logits}, [b]))
+    renamed = ReconstructionLoss()
+    renamed.set_keys(logits="head", reachable_mask="target")
+    assert renamed.in_keys == ["head", "target"]
+    decoys = {keys.REACHABLE_MASK: ~mask, keys.RECONSTRUCTION_LOGITS: torch.zeros_like(logits)}  # not read
+    out = renamed(TensorDict({"target": mask, "head": logits, **decoys}, [b]))
+    assert torch.equal(out["loss_reconstruction"], default["loss_reconstruction"])

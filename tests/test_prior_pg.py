@@ -380,6 +380,34 @@ def test_the_prior_loss_diagnoses_its_estimator_variance(rao_blackwell):
     torch.testing.assert_close(out["estimator_variance"], expected, rtol=0, atol=0)
 
 
+def test_the_loops_one_sampler_draws_every_losss_samples():
+    """REINFORCE's samples are drawn as constants and stepped; the relaxation's are drawn with autograd on and
+    not stepped (no reward read); each loss reads the draw it was given (here the loop's noise sampler)."""
+    from rl_prior.objectives.relaxed import RelaxedPriorObjective
+    from rl_prior.training.distributed import GlobalNoiseSampler
+
+    policy, td, env = policy_and_batch(b=8)
+    noise = GlobalNoiseSampler(seed=0)
+    noise.set_batch(0, 8)
+    seen = []
+
+    def draw(dist: TrajectoryMixture) -> tuple[torch.Tensor, torch.Tensor]:
+        seen.append(torch.is_grad_enabled())
+        return noise.draw(dist, torch.arange(8), 4, stratified=False)
+
+    relaxed = RelaxedPriorObjective(lambda y, _: y[..., 1].abs(), on="reparam", gamma=1.0)
+    out, actors, stepped = step_losses(td, env, policy, PriorForecastObjective(extra=[relaxed]), draw)
+    assert seen == [True] and ("next", keys.WAYPOINT_REWARD) not in stepped.keys(True)
+    again, _ = noise.draw(TrajectoryMixture(*(actors.get(k) for k in keys.MIXTURE_PARAMS)), torch.arange(8), 4, False)
+    torch.testing.assert_close(out["loss_relaxed"], again[..., 1].abs().sum(-1).mean(), rtol=0, atol=0)
+    (grad,) = torch.autograd.grad(out["loss_relaxed"], actors.get(keys.LOC))
+    assert grad.abs().sum() > 0  # through the samples to the means
+    prior = PriorForecastObjective(prior=PriorPolicyGradientLoss(EstimatorConfig(num_samples=4)))
+    _, _, stepped = step_losses(td, env, policy, prior, draw)
+    assert seen == [True, False] and not stepped.get(keys.ACTION).requires_grad
+    assert ("next", keys.WAYPOINT_REWARD) in stepped.keys(True)
+
+
 def test_one_policy_forward_whatever_s():
     policy, td, env = policy_and_batch()
     calls = []
@@ -454,6 +482,11 @@ def test_objectives_know_no_environment_and_no_sampler():
         text = path.read_text()
         for word in ("EnvBase", "import envs", "from envs", "sampler", "Sampler", "GlobalNoise"):
             assert word not in text, (path.name, word)
+        if path.name == "variance.py":  # the gradient study draws its own replicates: a study, not a loss
+            continue
+        code = [line for line in text.splitlines() if not line.strip().startswith((">>>", "..."))]  # not doctests
+        for call in ("rsample(", ".sample(", "sample_stratified(", "sample_from_noise(", "rand(", "randn("):
+            assert not any(call in line for line in code), (path.name, call)
 
 
 @pytest.mark.parametrize(

@@ -33,7 +33,7 @@ ANCHORS = ("lane", "constant_velocity", "none")
 start on the lane-following forecast (``baselines.lane_constant_velocity_path``) and the rest on constant
 velocity; ``constant_velocity``, every mode on constant velocity; ``none``, the present position."""
 
-RECONSTRUCTION_LOGITS = (keys.POLICY, "reachable_logits")  # [B, X/4, Y/4] auxiliary head output
+RECONSTRUCTION_LOGITS = keys.RECONSTRUCTION_LOGITS
 
 
 @dataclass(frozen=True)

@@ -22,17 +22,23 @@ def total_loss(losses: TensorDictBase) -> Tensor:
     return torch.stack(terms).sum()
 
 
+def _reads_samples(loss: torch.nn.Module) -> bool:
+    """Whether a per-actor loss also reads the step's samples (``loss.needs_samples``, e.g. the relaxation)."""
+    return bool(getattr(loss, "needs_samples", False))
+
+
 class PriorForecastObjective(torch.nn.Module):
     """Every loss of one training step, on what the policy and the environment wrote.
 
     ``forward(actors, stepped)``: ``actors [B]`` is the reset tensordict after the policy's one forward (the
-    mixture parameters, the ground truth, the prior masks); ``stepped [S, B]`` is the environment's step of its ``S``
-    samples (``action``, ``("next", "waypoint_reward")``), needed only when there is a ``prior`` loss (which
-    reads the mixture parameters from ``actors``: see ``PriorPolicyGradientLoss.distribution``).
+    mixture parameters, the ground truth, the prior masks); ``stepped [S, B]`` holds the loop's ``S`` samples
+    (``action``), stepped in the environment (``("next", "waypoint_reward")``) when there is a ``prior`` loss
+    (which reads the mixture parameters from ``actors``: see ``PriorPolicyGradientLoss.distribution``).
     ``mtp`` and ``prior`` may each be None (the MTP-only baseline, or a prior-only study); ``extra`` holds
-    further per-actor losses (relaxed priors, reconstruction). Returns the union of their terms and their
-    ``denominator_*``; ``total_loss`` sums the ``loss_*`` ones. ``diagnose`` asks the prior loss for its
-    costlier diagnostics (``estimator_variance``).
+    further per-actor losses (relaxed priors, reconstruction); one whose ``needs_samples`` is true reads the
+    step's reparameterised samples too, ``loss(actors, stepped)`` (the relaxation on samples). Returns the
+    union of their terms and their ``denominator_*``; ``total_loss`` sums the ``loss_*`` ones. ``diagnose``
+    asks the prior loss for its costlier diagnostics (``estimator_variance``).
     """
 
     def __init__(
@@ -49,17 +55,29 @@ class PriorForecastObjective(torch.nn.Module):
 
     @property
     def needs_samples(self) -> bool:
-        """True when ``forward`` needs the stepped samples (a REINFORCE prior term)."""
+        """True when ``forward`` reads the step's samples: a REINFORCE prior term, or a loss on samples."""
+        return self.needs_rewards or self.reparameterised
+
+    @property
+    def needs_rewards(self) -> bool:
+        """True when the samples must be stepped in the environment (REINFORCE reads their rewards)."""
         return self.prior is not None
+
+    @property
+    def reparameterised(self) -> bool:
+        """True when a loss takes gradients through the samples (drawn with autograd on, not as constants)."""
+        return any(_reads_samples(loss) for loss in self.per_actor)
 
     def forward(
         self, actors: TensorDictBase, stepped: TensorDictBase | None = None, *, diagnose: bool = False
     ) -> TensorDict:
         out = TensorDict({}, batch_size=[])
+        if stepped is None and self.needs_samples:
+            raise ValueError(
+                "this objective needs the stepped [S, B] samples (a loss reads them): forward(actors, stepped)"
+            )
         for loss in self.per_actor:
-            out.update(loss(actors))
+            out.update(loss(actors, stepped) if _reads_samples(loss) else loss(actors))
         if self.prior is not None:
-            if stepped is None:
-                raise ValueError("the prior loss needs the stepped [S, B] samples: forward(actors, stepped)")
             out.update(self.prior(stepped, actors, diagnose=diagnose))  # the mixture parameters read per actor, [B]
         return out

@@ -5,7 +5,8 @@ reachable-lanes prior and the reconstruction head.
   reachable centerline, or to the reachable surface when outside it) sampled bilinearly at waypoints,
   differentiable in the waypoints.
 - ``RelaxedPriorObjective``: that per-waypoint loss minimised either on the distribution's mean ("Mean") or
-  on reparameterised samples ("Reparam"), gradients through the samples.
+  on reparameterised samples ("Reparam"), gradients through the samples; the samples are the training loop's
+  (the same draw as REINFORCE's), read from the ``[S, B]`` tensordict: the loss draws none.
 - ``ReconstructionLoss``: a per-pixel cross-entropy of an auxiliary head reconstructing the reachable-lanes
   mask ("Reconstruction"), which only shapes the features.
 """
@@ -84,7 +85,13 @@ class RelaxedPriorLoss:
 
 
 class RelaxedPriorObjective(LossModule):
-    """``gamma * E[sum_t d(y_t)]`` for a distance field ``d``, on the mean or on ``num_samples`` rsamples."""
+    """``gamma * E[sum_t d(y_t)]`` for a distance field ``d``, on the mean or on reparameterised samples.
+
+    ``forward(tensordict [B], samples [S, B] or None)``: the mixture parameters and the fields are read from the
+    per-actor tensordict; with ``on="reparam"`` the samples ``action [S, B, T, 2]`` from ``samples`` (the loop's
+    draw, differentiable in the mixture's means and covariances: ``TrajectoryMixture.sample_from_noise``).
+    Returns ``loss_relaxed``, its ``denominator_relaxed`` and the detached ``relaxed_distance``.
+    """
 
     @dataclass
     class _AcceptedKeys:
@@ -93,6 +100,7 @@ class RelaxedPriorObjective(LossModule):
         logits: NestedKey = keys.LOGITS
         loc: NestedKey = keys.LOC
         scale_tril: NestedKey = keys.SCALE_TRIL
+        action: NestedKey = keys.ACTION
 
     default_keys = _AcceptedKeys
 
@@ -101,23 +109,48 @@ class RelaxedPriorObjective(LossModule):
         field_loss: FieldLoss,
         *,
         on: str = "reparam",
-        num_samples: int = 16,
         gamma: float = 0.1,
         reduction: Reduction = "mean",
     ) -> None:
         super().__init__()
         if on not in ("mean", "reparam"):
             raise ValueError(f"RelaxedPriorObjective: on must be 'mean' or 'reparam', got {on!r}")
-        self.field_loss, self.on, self.num_samples, self.gamma = field_loss, on, num_samples, float(gamma)
+        self.field_loss, self.on, self.gamma = field_loss, on, float(gamma)
         self.reduction = reduction
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+    @property
+    def in_keys(self) -> list[NestedKey]:
         k = self.tensor_keys
-        dist = TrajectoryMixture(tensordict.get(k.logits), tensordict.get(k.loc), tensordict.get(k.scale_tril))
+        return [k.logits, k.loc, k.scale_tril] + ([k.action] if self.needs_samples else [])
+
+    @property
+    def out_keys(self) -> list[NestedKey]:
+        return ["loss_relaxed", "denominator_relaxed", "relaxed_distance"]
+
+    @property
+    def needs_samples(self) -> bool:
+        """True when ``forward`` reads the step's reparameterised samples (``on="reparam"``)."""
+        return self.on == "reparam"
+
+    def forward(self, tensordict: TensorDictBase, samples: TensorDictBase | None = None) -> TensorDict:
+        k = self.tensor_keys
         if self.on == "mean":
+            dist = TrajectoryMixture(tensordict.get(k.logits), tensordict.get(k.loc), tensordict.get(k.scale_tril))
             per_actor = self.field_loss(dist.mean, tensordict).sum(-1)
         else:
-            per_actor = self.field_loss(dist.rsample((self.num_samples,)), tensordict).sum(-1).mean(0)
+            if samples is None or samples.batch_dims != 2 or samples.batch_size[1:] != tensordict.batch_size:
+                got = None if samples is None else list(samples.batch_size)
+                raise ValueError(
+                    f"RelaxedPriorObjective(on='reparam') reads the loop's samples: an [S, B] tensordict for the "
+                    f"[B]={list(tensordict.batch_size)} actors, got {got}"
+                )
+            action = samples.get(k.action)
+            if not action.requires_grad and tensordict.get(k.loc).requires_grad:
+                raise ValueError(
+                    "RelaxedPriorObjective(on='reparam') needs reparameterised samples (a gradient to the means and "
+                    "covariances, e.g. TrajectoryMixture.sample_from_noise); these carry none"
+                )
+            per_actor = self.field_loss(action, tensordict).sum(-1).mean(0)
         loss = self.gamma * reduce_actors(per_actor, self.reduction)
         return TensorDict(
             {
@@ -130,16 +163,38 @@ class RelaxedPriorObjective(LossModule):
 
 
 class ReconstructionLoss(LossModule):
-    """``weight * BCE(head logits, reachable mask max-pooled to the head's resolution)`` per pixel."""
+    """``weight * BCE(head logits, reachable mask max-pooled to the head's resolution)`` per pixel.
 
-    def __init__(self, logits_key: NestedKey, weight: float = 1.0, reduction: Reduction = "mean") -> None:
+    Returns ``loss_reconstruction`` and its ``denominator_reconstruction``.
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys read by the loss; change them with ``set_keys(name=key)``."""
+
+        logits: NestedKey = keys.RECONSTRUCTION_LOGITS
+        reachable_mask: NestedKey = keys.REACHABLE_MASK
+
+    default_keys = _AcceptedKeys
+
+    def __init__(self, weight: float = 1.0, reduction: Reduction = "mean") -> None:
         super().__init__()
-        self.logits_key, self.weight = logits_key, float(weight)
+        self.weight = float(weight)
         self.reduction = reduction
 
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        k = self.tensor_keys
+        return [k.logits, k.reachable_mask]
+
+    @property
+    def out_keys(self) -> list[NestedKey]:
+        return ["loss_reconstruction", "denominator_reconstruction"]
+
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        logits = tensordict.get(self.logits_key)  # [B, X', Y']
-        mask = tensordict.get(keys.REACHABLE_MASK).float()[:, None]
+        k = self.tensor_keys
+        logits = tensordict.get(k.logits)  # [B, X', Y']
+        mask = tensordict.get(k.reachable_mask).float()[:, None]
         target = F.adaptive_max_pool2d(mask, logits.shape[-2:])[:, 0]
         per_actor = F.binary_cross_entropy_with_logits(logits, target, reduction="none").mean((-2, -1))
         loss = self.weight * reduce_actors(per_actor, self.reduction)

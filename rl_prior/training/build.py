@@ -16,7 +16,7 @@ from envs import PriorForecastEnv
 from rl_prior import keys
 from rl_prior.config import TrainConfig
 from rl_prior.grid import RasterGrid
-from rl_prior.models import RECONSTRUCTION_LOGITS, ModelConfig, make_critic, make_policy
+from rl_prior.models import ModelConfig, make_critic, make_policy
 from rl_prior.objectives import MTPLoss, PriorForecastObjective, PriorPolicyGradientLoss
 from rl_prior.objectives.relaxed import RELAXED_FIELDS, ReconstructionLoss, RelaxedPriorLoss, RelaxedPriorObjective
 from rl_prior.rewards import PriorReward
@@ -108,11 +108,7 @@ def build_objective(
         if field_key is None:
             raise ValueError(f"objective.relaxed_field must be one of {tuple(RELAXED_FIELDS)}, got {o.relaxed_field!r}")
         field_loss = RelaxedPriorLoss(field_key=field_key, grid=grid)
-        extra.append(
-            RelaxedPriorObjective(
-                field_loss, on=o.relaxed_on, num_samples=o.estimator.num_samples, gamma=o.gamma, reduction="sum"
-            )
-        )
+        extra.append(RelaxedPriorObjective(field_loss, on=o.relaxed_on, gamma=o.gamma, reduction="sum"))
     elif o.prior == "reconstruction":
-        extra.append(ReconstructionLoss(RECONSTRUCTION_LOGITS, weight=o.reconstruction_weight, reduction="sum"))
+        extra.append(ReconstructionLoss(weight=o.reconstruction_weight, reduction="sum"))
     return PriorForecastObjective(mtp=mtp, prior=prior, extra=extra)

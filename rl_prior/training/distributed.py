@@ -68,7 +68,9 @@ class GlobalNoiseSampler:
         self, dist_: TrajectoryMixture, positions: Tensor, num_samples: int, stratified: bool
     ) -> tuple[Tensor, Tensor]:
         """``(samples [S, B, T, 2], modes [S, B])``; ``stratified``: ``S / K`` samples from every mode
-        (``TrajectoryMixture.sample_stratified``), else ``S`` samples of the mixture."""
+        (``TrajectoryMixture.sample_stratified``, no gradient), else ``S`` samples of the mixture, reparameterised
+        (differentiable in the means and covariances, not in the mode: the relaxation's; the loop draws
+        REINFORCE's under ``no_grad``)."""
         g = torch.Generator(device=dist_.loc.device).manual_seed(self.seed * 1_000_003 + self.step)
         pos = positions.to(dist_.loc.device)
         k, t = dist_.num_modes, dist_.num_waypoints
@@ -80,5 +82,4 @@ class GlobalNoiseSampler:
             return dist_.sample_stratified(n, eps=eps), modes
         u = torch.rand((num_samples, self.global_batch), **kw)[:, pos]
         eps = torch.randn((num_samples, self.global_batch, t, 2), **kw)[:, pos]
-        with torch.no_grad():
-            return dist_.sample_from_noise(u, eps), dist_.modes_from_uniform(u)
+        return dist_.sample_from_noise(u, eps), dist_.modes_from_uniform(u)

@@ -16,6 +16,7 @@ import json
 import logging
 import time
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -130,17 +131,20 @@ def step_losses(
 ) -> tuple[TensorDict, TensorDictBase, TensorDictBase | None]:
     """The losses of one step on ``batch [B]``: ``(losses, actors [B], stepped [S, B] or None)``.
 
-    ``draw(dist)`` gives the S samples per actor and their modes; ``actors`` is the reset tensordict with the
-    policy's output; ``stepped`` the environment's step of the samples (None when no loss needs them, e.g.
-    MTP only). ``diagnose`` asks the losses for their costlier diagnostics (a logged step).
+    ``draw(dist)`` gives the S samples per actor and their modes, every loss's (REINFORCE's, drawn without
+    gradient, and the relaxation's, reparameterised); ``actors`` is the reset tensordict with the policy's
+    output; ``stepped`` the samples, stepped in the environment when a loss reads their rewards (None when no
+    loss needs samples, e.g. MTP only). ``diagnose`` asks the losses for their costlier diagnostics (a logged step).
     """
     actors = policy(env.reset(batch))  # observation + state in; one forward writes the mixture parameters
     stepped = None
     if objective.needs_samples:
         dist = TrajectoryMixture(*(actors.get(k) for k in keys.MIXTURE_PARAMS))
-        action, modes = draw(dist)  # [S, B, T, 2] and the mode each sample was drawn from
+        with nullcontext() if objective.reparameterised else torch.no_grad():  # REINFORCE's samples: constants
+            action, modes = draw(dist)  # [S, B, T, 2] and the mode each sample was drawn from
         stepped = broadcast_to_samples(actors, action).set(keys.SAMPLE_MODE, modes)  # stride-0 [S, B] view
-        stepped = env.step(stepped)  # ("next", "waypoint_reward") [S, B, T]
+        if objective.needs_rewards:
+            stepped = env.step(stepped)  # ("next", "waypoint_reward") [S, B, T]
     return objective(actors, stepped, diagnose=diagnose), actors, stepped
 
 
