@@ -119,10 +119,24 @@ def test_resume_after_kill_is_bit_for_bit(tmp_path, cache_root):
     assert untimed == [{k: v for k, v in row.items() if k != "actors_per_s"} for row in uninterrupted.history]
 
 
+CRITIC_MEAN = pytest.mark.xfail(
+    strict=True,
+    reason="loss_value is each process's mean over its actors, averaged over processes (denominator 1): with "
+    "unequal shards that is not the global mean (as before issue 21; a per-actor sum would change the row's numbers)",
+)
+
+
 @pytest.mark.slow
-def test_two_processes_match_one_on_the_same_global_batch(tmp_path, cache_root):
+@pytest.mark.parametrize(
+    "experiment",
+    ["reinforce_reach_route", "centerline_reparam", pytest.param("estimator_waypoint_critic", marks=CRITIC_MEAN)],
+)
+def test_two_processes_match_one_on_the_same_global_batch(tmp_path, cache_root, experiment):
+    """The default row; the reparameterised relaxation (its samples from the loop's per-actor noise); the
+    critic's (DDP-wrapped before the losses are built), which runs but weighs the shards' critic losses equally."""
     # batches of several scenes (a simulated scene holds ~40 vehicles), so each process gets whole scenes
     steps = ["optim.steps=4", "checkpoint_every=4", "evaluate=false", "threads=1", "data.batch_size=160"]
+    steps.append(f"experiment={experiment}")
     train(config(tmp_path / "one", cache_root, *steps))  # also builds the cache the two processes will share
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     cmd = [

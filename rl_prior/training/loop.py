@@ -100,7 +100,7 @@ def non_finite_rows(td: TensorDictBase) -> torch.Tensor:
 def check_losses_finite(losses: TensorDictBase, batch: TensorDictBase, step: int) -> None:
     """Raise ``NonFiniteError`` naming the samples at fault when a ``loss_*`` term is NaN or inf."""
     for name, value in losses.items():
-        if name.startswith("loss_") and not torch.isfinite(value).all():
+        if name.startswith(LOSS_PREFIX) and not torch.isfinite(value).all():
             rows = non_finite_rows(batch.select(keys.CONTEXT, keys.GROUND_TRUTH, keys.POLICY, strict=False))
             where = sample_ids(batch, rows) if len(rows) else "no non-finite input or output per sample"
             raise NonFiniteError(f"step {step}: {name} is {value.item()}; offending samples: {where}")
