@@ -21,7 +21,8 @@ from pathlib import Path
 
 from rl_prior.actions import MOVING_ACTIONS
 from rl_prior.baselines import evaluate_baselines, fallback_note
-from rl_prior.evaluate import evaluate_policy, load_run
+from rl_prior.evaluate import load_run
+from rl_prior.metrics.evaluation import evaluate_policy
 from rl_prior.training.loop import CHECKPOINT
 
 METRICS = (

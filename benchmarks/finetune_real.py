@@ -28,7 +28,8 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 
 from rl_prior.baselines import evaluate_baselines
-from rl_prior.evaluate import evaluate_policy, load_run
+from rl_prior.evaluate import load_run
+from rl_prior.metrics.evaluation import evaluate_policy
 from rl_prior.metrics.figure import AV2_CREDIT
 from rl_prior.paths import av2_root
 from rl_prior.train import CONFIG_DIR, to_train_config

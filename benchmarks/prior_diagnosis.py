@@ -24,10 +24,10 @@ import torch
 from rl_prior import keys
 from rl_prior.actions import MOVING_ACTIONS
 from rl_prior.config import TrainConfig
+from rl_prior.data.batching import SceneBatchSampler
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.evaluate import load_run
 from rl_prior.objectives.mtp import closest_mode
-from rl_prior.training.batching import SceneBatchSampler
 from rl_prior.training.build import build_objective
 
 

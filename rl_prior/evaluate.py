@@ -29,20 +29,13 @@ from typing import Any
 
 import torch
 from omegaconf import OmegaConf
-from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
-from torch import Tensor
 
-from rl_prior import keys
-from rl_prior.actions import MOVING_ACTIONS
 from rl_prior.baselines import BASELINES, evaluate_baselines, fallback_note
 from rl_prior.config import DataConfig, TrainConfig, schema, to_container
-from rl_prior.data import SampleDataset
-from rl_prior.distributions import TrajectoryMixture
-from rl_prior.grid import RasterGrid
-from rl_prior.metrics import ForecastMetrics, evaluation_samples, format_table, plot_batch_actor, write_table
+from rl_prior.metrics import format_table, write_table
+from rl_prior.metrics.evaluation import evaluate_policy
 from rl_prior.metrics.figure import data_credit
-from rl_prior.training.batching import SceneBatchSampler
 from rl_prior.training.build import build_policy
 from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint, module_weights
 from rl_prior.training.data import RunData, build_data
@@ -51,41 +44,6 @@ from rl_prior.training.resume import recorded_split
 ORACLE_ROW = "oracle_logged_future"
 """The planning table's oracle row (``rl_prior.planning.evaluate.ORACLE``): every actor's logged future as the
 forecast; its forecasting columns are the ground truth's own (ADE 0, the FLE of the logged paths)."""
-
-
-@torch.no_grad()
-def evaluate_policy(
-    policy: torch.nn.Module,
-    samples: TensorDictBase | SampleDataset,
-    index: Tensor,
-    scene_of: Tensor,
-    grid: RasterGrid,
-    num_samples: int = 50,
-    batch_size: int = 64,
-    device: torch.device | str = "cpu",
-    seed: int = 0,
-    figures: int = 0,
-    figure_dir: str | Path | None = None,
-    credit: str | None = None,
-) -> dict[str, float | int]:
-    """Metrics of ``policy`` on ``samples[index]``, batched by whole scenes, with a fixed sampling seed; with
-    ``figures > 0`` also that many forecast figures (moving actors of the first batch) in ``figure_dir``."""
-    was_training = policy.training
-    policy.eval()
-    metrics = ForecastMetrics(grid)
-    generator = torch.Generator(device=device).manual_seed(seed)
-    for local in SceneBatchSampler(scene_of[index], batch_size, seed).epoch_batches(0):
-        batch = policy(samples[index[local]].to(device))
-        dist = TrajectoryMixture(*(batch.get(k) for k in keys.MIXTURE_PARAMS))
-        samples_ = evaluation_samples(dist, num_samples, generator=generator)
-        metrics.update(samples_, dist, batch)
-        if figures > 0 and figure_dir is not None:
-            moving = torch.isin(batch.get(keys.ACTION_LABEL), torch.tensor([int(a) for a in MOVING_ACTIONS]))
-            for i in torch.nonzero(moving).squeeze(-1)[:figures].tolist():
-                plot_batch_actor(batch, samples_, i, grid, Path(figure_dir) / f"forecast_{i:03d}.png", credit=credit)
-            figures = 0
-    policy.train(was_training)
-    return metrics.compute()
 
 
 def unseen_scenarios(cfg: TrainConfig, first: int, count: int) -> TrainConfig:

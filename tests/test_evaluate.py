@@ -12,8 +12,9 @@ import pytest
 import torch
 
 from rl_prior import keys
-from rl_prior.evaluate import evaluate_policy, load_run, main
+from rl_prior.evaluate import load_run, main
 from rl_prior.metrics import CELLS
+from rl_prior.metrics.evaluation import evaluate_policy
 from rl_prior.paths import REPO_ROOT
 from rl_prior.training.build import build_policy
 from rl_prior.training.data import build_data

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
+from rl_prior.data.batching import BatchPosition, SceneBatchSampler, shard_by_scene
 from rl_prior.distributions import TrajectoryMixture
-from rl_prior.training.batching import BatchPosition, SceneBatchSampler, shard_by_scene
 from rl_prior.training.checkpoint import load_checkpoint, save_checkpoint
 from rl_prior.training.distributed import GlobalNoiseSampler
 

@@ -1,7 +1,7 @@
 """Data-parallel training (``torchrun``): process group setup, global counts, and per-actor noise.
 
-Each process takes whole scenes of every global batch (``batching.shard_by_scene``); losses are summed over
-its actors and divided by the global count, so after DDP averages the gradients they equal the gradient of
+Each process takes whole scenes of every global batch (``rl_prior.data.batching.shard_by_scene``); losses are
+summed over its actors and divided by the global count, so after DDP averages the gradients they equal the gradient of
 the global-batch mean. The samples of the prior estimator use noise drawn for the whole global batch from a
 generator seeded by ``(seed, step)`` and picked by each actor's position in it, so every actor gets the same
 samples whatever the number of processes: a 2-process run reproduces a 1-process run.

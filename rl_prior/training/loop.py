@@ -28,11 +28,11 @@ from envs import PriorForecastEnv, broadcast_to_samples
 from rl_prior import keys
 from rl_prior.baselines import evaluate_baselines
 from rl_prior.config import TrainConfig, to_container
+from rl_prior.data.batching import BatchPosition, SceneBatchSampler, shard_by_scene
 from rl_prior.distributions import TrajectoryMixture
-from rl_prior.evaluate import evaluate_policy
+from rl_prior.metrics.evaluation import evaluate_policy
 from rl_prior.metrics.figure import data_credit
 from rl_prior.objectives import PriorForecastObjective, PriorPolicyGradientLoss, split_half_variance
-from rl_prior.training.batching import BatchPosition, SceneBatchSampler, shard_by_scene
 from rl_prior.training.build import build_env, build_objective, build_policy
 from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from rl_prior.training.data import RunData, build_data
