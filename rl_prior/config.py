@@ -15,6 +15,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from rl_prior.data.samples import SampleConfig
+from rl_prior.data.sources import ScenarioSource
 from rl_prior.data.sumo.config import NAMED_CONFIGS, SumoConfig
 from rl_prior.models.predictor import ModelConfig
 from rl_prior.objectives.estimators import EstimatorConfig
@@ -28,7 +29,7 @@ class DataConfig:
     root: str | None = None
     # simulator: scenarios, numbers seed .. seed + n - 1 (SUMO default: simulation 0 on grid3x2 holds 120, 1 on
     # grid2x2 80)
-    num_scenarios: int = 200
+    num_scenarios: int = ScenarioSource.num_scenarios
     scenario_seed: int = 0  # simulator: first scenario number
     sumo: SumoConfig = field(default_factory=SumoConfig)  # the SUMO source: network, demand, violators
     val_fraction: float = 0.5  # share of scenarios held out for evaluation (split by scenario, not actor)

@@ -1,7 +1,8 @@
 """``python -m rl_prior.data build-cache ...``: build (or find) the sample cache of a scenario source.
 
-Its defaults are training's (``rl_prior.config.DataConfig``, ``SampleConfig``), and both go through
-``build_cache`` and so ``cache_key``: a cache built here is the one ``rl-prior train`` reuses.
+Its defaults are training's (those of ``ScenarioSource`` and ``SampleConfig``, which ``rl_prior.config.DataConfig``
+takes its own from), and both go through ``build_cache`` and so ``cache_key``: a cache built here is the one
+``rl-prior train`` reuses.
 
 Examples::
 
@@ -19,7 +20,6 @@ import logging
 import os
 from collections.abc import Sequence
 
-from rl_prior.config import DataConfig
 from rl_prior.data.cache import build_cache, default_cache_root
 from rl_prior.data.samples import SampleConfig
 from rl_prior.data.sources import SOURCES, ScenarioSource
@@ -40,7 +40,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--num-scenarios",
         type=int,
-        default=DataConfig.num_scenarios,
+        default=ScenarioSource.num_scenarios,
         help="simulator: scenarios (SUMO: 120 + 80 per two)",
     )
     b.add_argument("--seed", type=int, default=0, help="simulator: first scenario number")

@@ -43,7 +43,7 @@ class ScenarioSource:
     kind: str = "sumo"
     root: str | None = None
     splits: tuple[str, ...] = SPLITS
-    num_scenarios: int = 100
+    num_scenarios: int = 200  # training's default too (``DataConfig.num_scenarios`` takes it from here)
     seed: int = 0
     sumo: SumoConfig = field(default_factory=SumoConfig)
 
