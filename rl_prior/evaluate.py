@@ -38,6 +38,7 @@ from rl_prior.metrics.evaluation import evaluate_policy
 from rl_prior.metrics.figure import data_credit
 from rl_prior.training.build import build_policy
 from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint, module_weights
+from rl_prior.training.curves import plot_training_curves
 from rl_prior.training.data import RunData, build_data
 from rl_prior.training.resume import recorded_split
 
@@ -284,6 +285,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         if planning is not None:
             rows[name].update(planning.add_run(run, name, policy, cfg, data, figure_dir=figure_dir))
+            plot_training_curves(run, figure_dir / "training_curves.png")
         path = Path(run) / metrics_file(args.scenarios, overrides)  # updated, not replaced: what else was added stays
         saved = json.loads(path.read_text()) if path.exists() else {}
         path.write_text(json.dumps({**saved, **rows[name]}, indent=1, default=str))

@@ -9,6 +9,7 @@ pyplot state).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -18,6 +19,10 @@ from torch import Tensor
 from rl_prior import keys
 from rl_prior.actions import Action
 from rl_prior.grid import RasterGrid
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 AV2_CREDIT = "Data: Argoverse 2, (c) 2022 Argo AI, LLC, CC BY-NC-SA 4.0"
 """Footer for figures made from the Argoverse 2 samples (their licence asks for attribution)."""
@@ -191,3 +196,21 @@ def plot_batch_actor(
         credit=credit,
         red_mask=red,
     )
+
+
+def panel_figure(ncols: int) -> tuple[Figure, list[Axes]]:
+    """A figure of ``ncols`` panels side by side on matplotlib's Agg canvas (no display, no pyplot state)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5.6 * ncols, 6.4), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig, [fig.add_subplot(1, ncols, i + 1) for i in range(ncols)]
+
+
+def save_figure(fig: Figure, path: str | Path) -> Path:
+    """``fig`` as PNG at ``path`` (its folder made); the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, format="png")
+    return path

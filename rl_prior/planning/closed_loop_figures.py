@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from rl_prior.metrics.figure import panel_figure, save_figure
 from rl_prior.planning.closed_loop import FORECAST_S, Episode
 from rl_prior.planning.collision import box_corners
-from rl_prior.planning.figures import _figure, _save
 
 HALF_WIDTH_M = 45.0  # each frame's half extent around the SDV
 
@@ -38,7 +38,7 @@ def plot_episode_strip(episode: Episode, path: str | Path, every_s: float = 2.0,
 
     dt, replan = 0.1, 0.5
     frames = list(range(0, len(episode.snapshots), round(every_s / dt)))
-    fig, axes = _figure(len(frames))
+    fig, axes = panel_figure(len(frames))
     sdv_path = np.array([s.xy[s.index()[episode.sdv]] for s in episode.snapshots if episode.sdv in s.ids])
     lanes = [seg.polygon for seg in episode.net.graph.segments.values() if len(seg.polygon) >= 3]
     cmap = colormaps["rainbow"]
@@ -73,13 +73,13 @@ def plot_episode_strip(episode: Episode, path: str | Path, every_s: float = 2.0,
     axes[0].set_ylabel("y (m)")
     mode = "reactive" if episode.reactive else "non-reactive"
     fig.suptitle(title or f"{episode.scenario_id}: {episode.driver} ({mode})", fontsize=10)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_closed_loop_frontier(summaries: Mapping[str, Mapping[str, float]], path: str | Path) -> Path:
     """At-fault collision % against progress per row (``closed_loop_metrics.summarize``), with standard
     errors (module docstring)."""
-    fig, (ax,) = _figure(1)
+    fig, (ax,) = panel_figure(1)
     for name, s in summaries.items():
         if "progress" not in s or "at_fault_collision" not in s:
             continue
@@ -90,4 +90,4 @@ def plot_closed_loop_frontier(summaries: Mapping[str, Mapping[str, float]], path
     ax.set_xlabel("progress over the episode (m)")
     ax.set_ylabel("at-fault collision (% of episodes)")
     ax.set_title("closed loop: at-fault collisions against progress (mean +- s.e. over episodes)", fontsize=9)
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -29,7 +29,7 @@ from rl_prior.planning.planner import Plan, PlannerConfig, plan_scene
 from rl_prior.planning.scene import Obstacles, PlanningScene, scene_from_scenario
 
 if TYPE_CHECKING:
-    from rl_prior.config import TrainConfig
+    from rl_prior.data.sources import ScenarioSource
 
 Forecaster = Callable[[TensorDictBase], Tensor]
 SCENE_KEY = 1_000_000
@@ -80,15 +80,14 @@ def as_samples(trajectories: Tensor, batch_size: int) -> Tensor:
 
 
 class SceneLoader:
-    """Scenario index (``keys.SCENARIO_INDEX``) -> ``Scenario``, loaded from the run's source by the item the
-    cache manifest lists for it (the simulator regenerates it from its seed); the last few are kept."""
+    """Scenario index (``keys.SCENARIO_INDEX``) -> ``Scenario``, loaded from the run's source (a loaded run's
+    ``RunData.source``) by the item the cache manifest lists for it (the simulator regenerates it from its
+    seed); the last few are kept."""
 
-    def __init__(self, cfg: TrainConfig, cache_path: str | Path) -> None:
+    def __init__(self, source: ScenarioSource, cache_path: str | Path) -> None:
         import json
 
-        from rl_prior.training.data import scenario_source
-
-        self.source = scenario_source(cfg)
+        self.source = source
         self.items = json.loads((Path(cache_path) / "manifest.json").read_text())["items"]
         self.load = lru_cache(maxsize=4)(self._load)
 

@@ -1,14 +1,11 @@
-"""The planning figures, PNG with matplotlib's Agg canvas, in the SDV frame (forward up, left to the left):
+"""The planning figures, PNG with matplotlib's Agg canvas, in the SDV frame (forward up, left to the left)
+(a run's training curves: ``rl_prior.training.curves``):
 
 - ``plot_scene_forecasts``: the paper's Fig. 5 view: the map (vehicle lanes grey, lanes under a red light
   pink) with every actor's forecast samples coloured by time, the ground truth in black, the SDV's box;
 - ``plot_plan_comparison``: the paper's Fig. 6: two forecasters side by side on one scene, each with its
   samples, the chosen plan (thick blue), the SDV's logged path (dashed green) and a red cross where the plan
   collides with an actor's ground truth, labelled with its ``CollisionKind``;
-- ``plot_training_curves``: the training curves of a run against the step, one panel per ``TRAINING_PANELS``
-  entry it logged: the reward, the periodic held-out evaluation (FLE; meanADE, minADE and point ADE), the
-  loss; from the run's CSV logs (``<run>/logs/scalars/<name>.csv``), else its checkpoint's history. A run
-  without the held-out scalars gets a note in their place;
 - ``plot_progress_frontier``: every row's progress frontier (``rl_prior.planning.frontier``): collision,
   at-fault collision and L2 at 5 s against progress at 5 s, one point per swept progress weight, the
   planner's own weight starred, the compared progress dashed.
@@ -23,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
+from rl_prior.metrics.figure import panel_figure, save_figure
 from rl_prior.planning.collision import box_corners
 from rl_prior.planning.evaluate import SceneRecord
 from rl_prior.planning.frontier import PROGRESS_KEY, WEIGHT_KEY, FrontierPoint
@@ -32,28 +30,6 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.colors import Colormap, Normalize
     from matplotlib.figure import Figure
-
-TRAINING_PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("reward (reward_mean)", ("reward_mean",)),
-    ("held-out FLE, all moving actors (%)", ("eval_fle",)),
-    ("held-out ADE, all moving actors (m)", ("eval_mean_ade", "eval_min_ade", "eval_point_ade")),
-    ("loss", ("loss",)),
-)
-"""``(title, scalars)`` of each panel of ``plot_training_curves``, in order; a panel is drawn when the run
-logged any of its scalars (one line each)."""
-HELD_OUT_SCALARS = ("eval_fle", "eval_mean_ade", "eval_min_ade", "eval_point_ade")
-"""The periodic held-out evaluation the training loop logs; without them the figure says so."""
-TrainingSeries = dict[str, np.ndarray]
-"""Scalar name -> ``[N, 2]`` rows of (step, value), in step order."""
-
-
-def _figure(ncols: int) -> tuple[Figure, list[Axes]]:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(5.6 * ncols, 6.4), dpi=110, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig, [fig.add_subplot(1, ncols, i + 1) for i in range(ncols)]
 
 
 def _draw_map(ax: Axes, record: SceneRecord) -> None:
@@ -110,7 +86,7 @@ def plot_scene_forecasts(record: SceneRecord, path: str | Path, title: str = "")
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
 
-    fig, (ax,) = _figure(1)
+    fig, (ax,) = panel_figure(1)
     T = record.obstacles.boxes.shape[2]
     norm, cmap = Normalize(0.0, (T - 1) * record.scene.dt), colormaps["rainbow"]
     _draw_map(ax, record)
@@ -118,7 +94,7 @@ def plot_scene_forecasts(record: SceneRecord, path: str | Path, title: str = "")
     _draw_box(ax, record.plan.proposals.boxes(*record.scene.sdv_size)[0, 0], color="tab:blue", lw=1.5)
     _finish(ax, record, title or f"{record.scene.scenario_id} @ step {record.scene.time_index}")
     fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, label="time into the future (s)", shrink=0.7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_plan_comparison(records: Sequence[SceneRecord], names: Sequence[str], path: str | Path) -> Path:
@@ -126,7 +102,7 @@ def plot_plan_comparison(records: Sequence[SceneRecord], names: Sequence[str], p
     from matplotlib import colormaps
     from matplotlib.colors import Normalize
 
-    fig, axes = _figure(len(records))
+    fig, axes = panel_figure(len(records))
     for ax, record, name in zip(axes, records, names, strict=True):
         T = record.obstacles.boxes.shape[2]
         norm, cmap = Normalize(0.0, (T - 1) * record.scene.dt), colormaps["rainbow"]
@@ -154,72 +130,7 @@ def plot_plan_comparison(records: Sequence[SceneRecord], names: Sequence[str], p
         title = f"{name}: collision {m['collision']:.0f} (at fault {m['at_fault_collision']:.0f})"
         _finish(ax, record, f"{title}, progress {m['progress_5s']:.1f} m")
         ax.legend(loc="lower left", fontsize=7)
-    return _save(fig, path)
-
-
-def training_series(history: Mapping[str, Any] | Sequence[Mapping[str, float]]) -> TrainingSeries:
-    """A run's logged scalars as ``TrainingSeries``: from ``name -> [(step, value), ...]``, or from the
-    checkpoint's history (one dict per logged step, with its ``"step"``; a scalar absent from a row was not
-    logged at that step)."""
-    if isinstance(history, Mapping):
-        out = {name: np.asarray(rows, dtype=np.float64).reshape(-1, 2) for name, rows in history.items()}
-    else:
-        out = {}
-        for row in history:
-            if "step" not in row:
-                raise ValueError(f"training history: a row without its step: {sorted(row)}")
-            for name, value in row.items():
-                if name != "step":
-                    out.setdefault(name, []).append((float(row["step"]), float(value)))
-        out = {name: np.asarray(rows, dtype=np.float64) for name, rows in out.items()}
-    return {name: rows[np.argsort(rows[:, 0], kind="stable")] for name, rows in out.items() if len(rows)}
-
-
-def read_training_series(run_dir: str | Path) -> TrainingSeries:
-    """The scalars a run logged: its CSV logs (``<run>/logs/scalars/<name>.csv``, rows ``step,value``), else the
-    history of its checkpoint (a run with ``logger=none``); empty when it has neither."""
-    from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint
-
-    folder = Path(run_dir) / "logs" / "scalars"
-    files = sorted(folder.glob("*.csv")) if folder.is_dir() else []
-    if files:
-        return training_series({f.stem: np.loadtxt(f, delimiter=",", ndmin=2) for f in files})
-    state = load_checkpoint(Path(run_dir) / CHECKPOINT)
-    return training_series(state["history"]) if state is not None else {}
-
-
-def training_figure(series: TrainingSeries, title: str = "") -> Figure | None:
-    """One panel per ``TRAINING_PANELS`` entry with a logged scalar; a note panel in place of the held-out
-    ones when none of ``HELD_OUT_SCALARS`` was logged; None when no panel has data."""
-    panels = [(t, [n for n in names if n in series]) for t, names in TRAINING_PANELS]
-    panels = [(t, names) for t, names in panels if names]
-    if not panels:
-        return None
-    held_out = any(n in series for n in HELD_OUT_SCALARS)
-    fig, axes = _figure(len(panels) + (not held_out))
-    for ax, (panel, names) in zip(axes, panels, strict=False):
-        for name in names:
-            ax.plot(series[name][:, 0], series[name][:, 1], "-o", ms=2, label=name)
-        ax.set_xlabel("step")
-        ax.set_title(panel, fontsize=9)
-        ax.set_box_aspect(1)
-        if len(names) > 1:
-            ax.legend(fontsize=7)
-    if not held_out:
-        note = axes[-1]
-        note.set_axis_off()
-        note.set_title("held-out evaluation", fontsize=9)
-        text = "not logged by this run:\n" + "\n".join(HELD_OUT_SCALARS)
-        note.text(0.5, 0.5, text, ha="center", va="center", fontsize=9, transform=note.transAxes)
-    fig.suptitle(title, fontsize=10)
-    return fig
-
-
-def plot_training_curves(run_dir: str | Path, path: str | Path) -> Path | None:
-    """``training_figure`` of the scalars a run logged (``read_training_series``) to ``path``; None when it
-    logged none of ``TRAINING_PANELS``."""
-    fig = training_figure(read_training_series(run_dir), "/".join(Path(run_dir).parts[-2:]))
-    return None if fig is None else _save(fig, path)
+    return save_figure(fig, path)
 
 
 FRONTIER_PANELS = (
@@ -238,7 +149,7 @@ def frontier_figure(
 ) -> Figure:
     """``FRONTIER_PANELS``, one line per row (its points in weight order; ``colors`` by row name, else the
     colour cycle), the point at ``default_weight`` starred and ``reference`` (the compared progress) dashed."""
-    fig, axes = _figure(len(FRONTIER_PANELS))
+    fig, axes = panel_figure(len(FRONTIER_PANELS))
     for ax, (title, key, scale) in zip(axes, FRONTIER_PANELS, strict=True):
         for name, points in frontiers.items():
             rows = [(p[PROGRESS_KEY], p[key] * scale, p[WEIGHT_KEY]) for p in points if PROGRESS_KEY in p and key in p]
@@ -266,11 +177,4 @@ def plot_progress_frontier(
     colors: Mapping[str, str] | None = None,
 ) -> Path:
     """``frontier_figure`` to ``path``."""
-    return _save(frontier_figure(frontiers, default_weight, reference, colors), path)
-
-
-def _save(fig: Figure, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, format="png")
-    return path
+    return save_figure(frontier_figure(frontiers, default_weight, reference, colors), path)

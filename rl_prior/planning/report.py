@@ -1,5 +1,6 @@
 """The planning part of ``rl-prior evaluate``: per run, the planning columns (the paper's Tables 2 and 4)
-beside the forecasting ones, the Fig. 5 view and the training curves in ``<run>/figures``; across runs, the
+beside the forecasting ones, the Fig. 5 view in ``<run>/figures``
+(``evaluate.py`` adds the training curves, ``rl_prior.training.curves``); across runs, the
 Fig. 6 comparison of the first two trained runs on one scene, and the progress frontier of every row
 (``rl_prior.planning.frontier``): its collision, at-fault collision, L2 and comfort at the first run's
 progress (``EQUAL_PROGRESS_COLUMNS``: the paper's "at equal progress"), and ``progress_frontier.png``.
@@ -30,7 +31,6 @@ from rl_prior.planning.figures import (
     plot_plan_comparison,
     plot_progress_frontier,
     plot_scene_forecasts,
-    plot_training_curves,
 )
 from rl_prior.planning.frontier import PROGRESS_KEY, PROGRESS_WEIGHTS, equal_progress
 from rl_prior.planning.planner import PlannerConfig
@@ -100,11 +100,11 @@ class PlanningReport:
         figure_dir: str | Path | None = None,
     ) -> dict:
         """Plan the held-out scenes of a run with its policy's samples (or ``forecaster``: a baseline); writes
-        ``scene_forecasts.png`` and ``training_curves.png`` to ``figure_dir`` (default ``run_dir/figures``);
+        ``scene_forecasts.png`` to ``figure_dir`` (default ``run_dir/figures``);
         returns the table keys, the frontier's points under ``planning_frontier``."""
         trained = forecaster is None
         forecaster = forecaster or policy_forecaster(policy, self.num_samples, seed=cfg.seed)
-        loader = SceneLoader(cfg, data.cache_path)
+        loader = SceneLoader(data.source, data.cache_path)
         result = evaluate_planning(
             forecaster,
             data.samples,
@@ -123,7 +123,6 @@ class PlanningReport:
             key = _busiest_scene(run)
             record = self._record(run, key)
             plot_scene_forecasts(record, figures / "scene_forecasts.png", f"{name}: {record.scene.scenario_id}")
-        plot_training_curves(run_dir, figures / "training_curves.png")
         at_reference = equal_progress(result.frontier, self.reference_progress) if result.frontier else {}
         skipped = {f"count/planning_skipped_{k}": v for k, v in result.skipped.items()}
         return {**result.metrics, **at_reference, **skipped, "planning_frontier": result.frontier}

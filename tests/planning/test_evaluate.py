@@ -13,15 +13,9 @@ from rl_prior.data.samples import SampleConfig, build_samples
 from rl_prior.data.sumo import simulate
 from rl_prior.planning import evaluate_planning
 from rl_prior.planning.evaluate import SCENE_KEY
-from rl_prior.planning.figures import (
-    HELD_OUT_SCALARS,
-    plot_plan_comparison,
-    plot_scene_forecasts,
-    plot_training_curves,
-    training_figure,
-    training_series,
-)
+from rl_prior.planning.figures import plot_plan_comparison, plot_scene_forecasts
 from rl_prior.planning.metrics import RECALL_MIN_ADE_M, RECALL_MIN_FDE_M
+from rl_prior.training.curves import HELD_OUT_SCALARS, plot_training_curves, training_figure, training_series
 
 SEED, SCENARIO = 1, 13  # a SUMO scenario (21 actors, 2 pedestrians) with a red-light run and a solid-line crossing
 
