@@ -105,7 +105,7 @@ def main() -> None:
         jobs.append((cfg, data, forecasters))
     table, colliding = {}, {}
     for cfg, data, forecasters in jobs:
-        loader = SceneLoader(cfg, data.cache_path)
+        loader = SceneLoader(data.source, data.cache_path)
         load = functools.lru_cache(maxsize=None)(loader.load)  # every forecaster plans the same scenarios
         all_keys = scene_keys(data)
         for name, forecaster in forecasters.items():

@@ -25,6 +25,7 @@ class RunData:
     scene_of: Tensor  # [N] scene id per sample
     cache_path: str
     grid: RasterGrid
+    source: ScenarioSource  # the scenarios the samples come from (planning reloads whole scenes from it)
 
 
 def sample_config(cfg: TrainConfig) -> SampleConfig:
@@ -75,4 +76,5 @@ def build_data(cfg: TrainConfig, progress: bool = True, all_held_out: bool = Fal
         scene_of=scene_ids(scenario, dataset.get(keys.TIME_INDEX)),
         cache_path=str(info.path),
         grid=config.grid,
+        source=source,
     )
