@@ -1,6 +1,6 @@
 """Gradient variance and bias of every REINFORCE option against the closed-form gradient.
 
-The toy of ``rl_prior.estimator_study`` at the paper's sizes (K = 16 modes, T = 11 waypoints, an indicator
+The toy of ``rl_prior.studies.estimator_toy`` at the paper's sizes (K = 16 modes, T = 11 waypoints, an indicator
 reward per waypoint) with S = 50 samples per actor (48 for Rao-Blackwell, which needs a multiple of K).
 Variance is the trace of the covariance of one estimate over independent replicates; the ratio is against
 plain trajectory-level REINFORCE with no baseline, measured in the same run. Bias is the z-score of the mean
@@ -15,7 +15,7 @@ import argparse
 
 import torch
 
-from rl_prior.estimator_study import variance_study
+from rl_prior.studies.estimator_toy import variance_study
 
 
 def main() -> None:

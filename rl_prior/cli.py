@@ -14,7 +14,7 @@ def _demo(argv: list[str]) -> int:
     """The estimator study on the closed-form toy: variance and bias of every REINFORCE option."""
     import argparse
 
-    from rl_prior.estimator_study import variance_study
+    from rl_prior.studies.estimator_toy import variance_study
 
     parser = argparse.ArgumentParser(prog="rl-prior demo", description=_demo.__doc__)
     parser.add_argument("--replicates", type=int, default=1000)

@@ -46,7 +46,7 @@ LAYERS: dict[str, int] = {
     "rl_prior.evaluate": 6,
     "rl_prior.drive": 6,
     "rl_prior.cli": 6,
-    "rl_prior.estimator_study": 6,
+    "rl_prior.studies": 6,
 }
 """Module (or package) -> layer; a module takes the layer of its longest listed prefix."""
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 import pytest
 import torch
 
-from rl_prior.estimator_study import IndicatorToy
 from rl_prior.objectives import EstimatorConfig
 from rl_prior.objectives.variance import (
     ReferenceGradient,
@@ -23,6 +22,7 @@ from rl_prior.objectives.variance import (
     reference_gradient,
     supports,
 )
+from rl_prior.studies.estimator_toy import IndicatorToy
 
 TOY = IndicatorToy(reward="halfplane", num_modes=4, num_waypoints=5, seed=0)
 SIZES = [4, 16, 64]

@@ -21,7 +21,6 @@ from torchrl.modules import ValueOperator
 from envs import PriorForecastEnv, broadcast_to_samples
 from rl_prior import keys
 from rl_prior.distributions import TrajectoryMixture
-from rl_prior.estimator_study import IndicatorToy, all_options, estimator_stats
 from rl_prior.objectives import (
     EstimatorConfig,
     MTPLoss,
@@ -32,6 +31,7 @@ from rl_prior.objectives import (
     stratified_modes,
     total_loss,
 )
+from rl_prior.studies.estimator_toy import IndicatorToy, all_options, estimator_stats
 from rl_prior.training.loop import step_losses
 
 S, R = 48, 4000

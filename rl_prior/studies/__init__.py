@@ -1,0 +1,5 @@
+"""Offline studies of the prior estimators, run by the demo, the benchmarks and the notebooks, never by training.
+
+- ``estimator_toy``: a policy with a closed-form prior gradient (the indicator toy), every estimator option
+  (``all_options``), their variance and bias on it (``estimator_stats``, ``variance_study``; ``rl-prior demo``).
+"""
