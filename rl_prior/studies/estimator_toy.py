@@ -115,7 +115,7 @@ class IndicatorToy:
 
     def exact_mixture_gradient(self) -> Tensor:
         """``grad E[-sum_t r_t]`` w.r.t. the mixture parameters ``logits, loc, scale_tril``, flattened (what
-        ``rl_prior.objectives.variance.gradient_study`` estimates); the half-plane toy only, whose closed form
+        ``rl_prior.studies.gradient.gradient_study`` estimates); the half-plane toy only, whose closed form
         reads the full ``scale_tril`` (the box's reads its diagonal alone)."""
         if self.reward != "halfplane":
             raise ValueError(f"exact_mixture_gradient: the halfplane toy only, got reward={self.reward!r}")

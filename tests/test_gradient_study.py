@@ -15,14 +15,14 @@ import pytest
 import torch
 
 from rl_prior.objectives import EstimatorConfig
-from rl_prior.objectives.variance import (
+from rl_prior.studies.estimator_toy import IndicatorToy
+from rl_prior.studies.gradient import (
     ReferenceGradient,
     expected_waypoint_rewards,
     gradient_study,
     reference_gradient,
     supports,
 )
-from rl_prior.studies.estimator_toy import IndicatorToy
 
 TOY = IndicatorToy(reward="halfplane", num_modes=4, num_waypoints=5, seed=0)
 SIZES = [4, 16, 64]
