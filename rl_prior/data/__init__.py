@@ -7,6 +7,7 @@ samples and their memory-mapped cache.
 - ``ScenarioSource`` / ``load_all``: a set of scenarios; a bad one is reported and skipped.
 - ``build_samples``: scenario -> per-actor TensorDict samples; ``build_cache`` / ``SampleDataset`` /
   ``sample_loader``: the on-disk cache and a DataLoader over it; ``python -m rl_prior.data build-cache``.
+- ``batching``: seeded, resumable batches of whole scenes (``SceneBatchSampler``), split across processes.
 """
 
 from rl_prior.data.actions import action_labels

@@ -3,6 +3,8 @@
 - ``forecasting``: exact metric definitions and the streaming accumulator ``ForecastMetrics``.
 - ``table``: rows of results as Markdown and CSV in the layout of the paper's Table 1.
 - ``figure``: one actor's reachable lanes, ground truth and samples coloured by time (the paper's Fig. 4).
+- ``evaluation``: ``evaluate_policy``, a policy's metrics on held-out samples by whole scenes (training's periodic
+  evaluation and ``rl-prior evaluate``).
 """
 
 from rl_prior.metrics.figure import plot_actor_forecast, plot_batch_actor
