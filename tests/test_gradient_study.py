@@ -14,9 +14,9 @@ from __future__ import annotations
 import pytest
 import torch
 
-from rl_prior.estimator_study import IndicatorToy
 from rl_prior.objectives import EstimatorConfig
-from rl_prior.objectives.variance import (
+from rl_prior.studies.estimator_toy import IndicatorToy
+from rl_prior.studies.gradient import (
     ReferenceGradient,
     expected_waypoint_rewards,
     gradient_study,
