@@ -41,7 +41,7 @@ def diagnose(run: str, max_batches: int, seed: int = 0) -> dict[str, str]:
     policy.eval()
     default = TrainConfig()  # the default objective (reinforce, reach + route, gamma = beta = 0.1)
     default.data, default.model = cfg.data, cfg.model
-    objective, _ = build_objective(default, data.samples[data.val_index[:2]], data.grid)
+    objective = build_objective(default, data.samples[data.val_index[:2]], data.grid)
     mtp, prior = objective.mtp, objective.prior
     torch.manual_seed(seed)
     stats: dict[str, list[torch.Tensor]] = {k: [] for k in ("logits", "loc", "scale", "w_closest", "w_slow", "off")}
