@@ -30,6 +30,7 @@ import argparse
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -89,18 +90,21 @@ class Timed:
         return out
 
 
-def bench_av2(repeats: int, config: SampleConfig, times: str) -> list[tuple]:
-    dirs = find_av2_forecasting(av2_root())
+def bench_real(
+    name: str, items: list, load: Callable[[object], Scenario], repeats: int, config: SampleConfig, train_split: int
+) -> tuple[tuple, float]:
+    """One row of the per-core table for a recorded source: ``load`` each item ``repeats`` times and build its
+    samples (train mode where the scenario has a future); returns the row and the parse-only rate."""
     timer = Timed()
     parse = total = 0.0
     n_scen = n_samples = 0
     for _ in range(repeats):
-        for d in dirs:
+        for item in items:
             t0 = time.process_time()
-            s = load_av2_forecasting(d)
+            s = load(item)
             t1 = time.process_time()
             mode = "train" if s.has_future else "inference"
-            td, counts = build_samples(
+            _, counts = build_samples(
                 s, config, mode=mode, prior_factory=timer.prior_factory, raster_fn=timer.raster_fn
             )
             t2 = time.process_time()
@@ -110,45 +114,8 @@ def bench_av2(repeats: int, config: SampleConfig, times: str) -> list[tuple]:
             n_samples += counts.samples
     rate = n_scen / total
     rest = total - parse - timer.priors - timer.raster
-    hours = AV2_TRAIN_SCENARIOS / (rate * 16) / 3600
-    return [
-        (
-            f"av2_forecasting, {times}",
-            f"{len(dirs)} x {repeats}",
-            f"{rate:.2f}",
-            f"{n_samples / total:.1f}",
-            f"{rate / TARGET:.2f}",
-            f"{parse / total:.0%}",
-            f"{timer.priors / total:.0%}",
-            f"{timer.raster / total:.0%}",
-            f"{rest / total:.0%}",
-            f"{hours:.1f}",
-        ),
-    ]
-
-
-def bench_womd(repeats: int, config: SampleConfig, items: list[str]) -> tuple[list[tuple], float]:
-    """The AV2 row's columns for WOMD records (train mode: every 1 s from the last observed step); returns the
-    rows and the parse-only rate (scenarios/s/core)."""
-    timer = Timed()
-    parse = total = 0.0
-    n_scen = n_samples = 0
-    for _ in range(repeats):
-        for item in items:
-            t0 = time.process_time()
-            s = load_womd(item)
-            t1 = time.process_time()
-            _, counts = build_samples(s, config, prior_factory=timer.prior_factory, raster_fn=timer.raster_fn)
-            t2 = time.process_time()
-            parse += t1 - t0
-            total += t2 - t0
-            n_scen += 1
-            n_samples += counts.samples
-    rate = n_scen / total
-    rest = total - parse - timer.priors - timer.raster
-    hours = WOMD_TRAIN_SCENARIOS / (rate * 16) / 3600
     row = (
-        "womd, every 1 s",
+        name,
         f"{len(items)} x {repeats}",
         f"{rate:.2f}",
         f"{n_samples / total:.1f}",
@@ -157,9 +124,23 @@ def bench_womd(repeats: int, config: SampleConfig, items: list[str]) -> tuple[li
         f"{timer.priors / total:.0%}",
         f"{timer.raster / total:.0%}",
         f"{rest / total:.0%}",
-        f"{hours:.1f} (WOMD)",
+        f"{train_split / (rate * 16) / 3600:.1f}",
     )
-    return [row], n_scen / parse
+    return row, n_scen / parse
+
+
+def bench_av2(repeats: int, config: SampleConfig, times: str) -> list[tuple]:
+    dirs = find_av2_forecasting(av2_root())
+    return [
+        bench_real(f"av2_forecasting, {times}", dirs, load_av2_forecasting, repeats, config, AV2_TRAIN_SCENARIOS)[0]
+    ]
+
+
+def bench_womd(repeats: int, config: SampleConfig, items: list[str]) -> tuple[list[tuple], float]:
+    """The AV2 row's columns for WOMD records (train mode: every 1 s from the last observed step); returns the
+    rows and the parse-only rate (scenarios/s/core)."""
+    row, parse_rate = bench_real("womd, every 1 s", items, load_womd, repeats, config, WOMD_TRAIN_SCENARIOS)
+    return [(*row[:-1], f"{row[-1]} (WOMD)")], parse_rate
 
 
 def womd_containment(items: list[str], config: SampleConfig) -> list[tuple]:
