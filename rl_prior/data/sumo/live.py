@@ -37,7 +37,7 @@ from rl_prior.data.sumo.demand import ACTOR_KINDS, PEDESTRIAN, parse_type_id
 from rl_prior.data.sumo.generate import locate, network_of, simulation_routes
 from rl_prior.data.sumo.lanegraph import NetworkGraph
 from rl_prior.data.sumo.scenarios import NetworkFacts, sdvs_per_window
-from rl_prior.data.sumo.simulation import TrafficControl, lights_by_tls, signal_codes_of, sumo_command
+from rl_prior.data.sumo.simulation import TrafficControl, box_pose, lights_by_tls, signal_codes_of, sumo_command
 from rl_prior.data.sumo.tools import SumoError
 
 EXACT_POSE = 2  # moveToXY's keepRoute: the pose as given, on whatever lane is nearest
@@ -171,9 +171,8 @@ class LiveSimulation:
         n = len(ids) + len(persons)
         front = np.array([v.getPosition(i) for i in ids] + [p.getPosition(i) for i in persons]).reshape(n, 2)
         angle = np.array([v.getAngle(i) for i in ids] + [p.getAngle(i) for i in persons])
-        heading = np.radians(90.0 - angle)
         length = np.array([self.lengths[i] for i in ids] + [p.getLength(i) for i in persons])
-        xy = front - np.stack([np.cos(heading), np.sin(heading)], -1) * (length[:, None] / 2)  # SUMO: front bumper
+        xy, heading = box_pose(front, angle, length)
         vtypes = [self.live[i] for i in ids] + [PEDESTRIAN] * len(persons)
         kinds = [ACTOR_KINDS[parse_type_id(t)[0]] for t in vtypes]
         for tls, (link, sig) in self.by_tls.items():
@@ -183,7 +182,7 @@ class LiveSimulation:
             ids=ids + persons,
             vtypes=vtypes,
             xy=xy,
-            heading=(heading + math.pi) % (2 * math.pi) - math.pi,
+            heading=heading,
             speed=np.array([v.getSpeed(i) for i in ids] + [p.getSpeed(i) for i in persons]),
             lane=[v.getLaneID(i) for i in ids] + [""] * len(persons),
             size=np.array([(k.length, k.width) for k in kinds]).reshape(n, 2),

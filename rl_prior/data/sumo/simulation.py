@@ -315,6 +315,15 @@ def _scale_greens(ls: ModuleType, tls: str, scale: float) -> None:
     ls.trafficlight.setProgramLogic(tls, logic)
 
 
+def box_pose(front: np.ndarray, angle_deg: np.ndarray, length: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Box centres ``[n, 2]`` and headings ``[n]`` (rad, x-axis based, in ``[-pi, pi)``) from SUMO's poses:
+    its position is the front bumper, its angle in degrees clockwise from north; ``length`` per row or one."""
+    heading = np.radians(90.0 - angle_deg)
+    direction = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    centre = front - direction * (np.asarray(length, dtype=np.float64)[..., None] / 2)
+    return centre, (heading + math.pi) % (2 * math.pi) - math.pi
+
+
 # libsumo answers INVALID_DOUBLE_VALUE (-2^30) for a vehicle off the road (teleporting after a jam): beyond
 # these bounds a recorded value is not a state
 _MAX_COORDINATE_M = 1.0e7
@@ -344,10 +353,7 @@ def _tracks(meta: list[tuple[str, str, int, float]], columns: dict[str, list], l
             rows, start = rows[first:last], start + first
         if not len(rows):
             continue
-        heading = np.radians(90.0 - angle[rows])
-        direction = np.stack([np.cos(heading), np.sin(heading)], axis=1)
-        centre = xy[rows] - direction * (length / 2)  # SUMO's position is the front bumper
-        heading = (heading + math.pi) % (2 * math.pi) - math.pi
+        centre, heading = box_pose(xy[rows], angle[rows], length)
         tracks.append(Track(vid, vtype, start, centre, heading, speed[rows], lane[rows], lane_pos[rows]))
     return tracks
 
