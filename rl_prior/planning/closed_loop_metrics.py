@@ -172,9 +172,7 @@ def summarize(per_episode: Sequence[dict[str, float]]) -> dict[str, float | int]
     for name in CLOSED_LOOP_METRICS:
         values = np.array([m[name] for m in per_episode if m.get(name) is not None], np.float64)
         out[f"count/{name}"] = len(values)
-        if len(values):
-            out[name] = float(values.mean())
-            out[f"se/{name}"] = float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else math.nan
+        out.update(_mean_and_se(name, values))
     return out
 
 
@@ -183,8 +181,13 @@ def over_seeds(per_seed: Sequence[dict[str, float | int]]) -> dict[str, float | 
     over the runs (``"se/<name>"``) and the number of runs (``"seeds"``)."""
     out: dict[str, float | int] = {"seeds": len(per_seed)}
     for name in CLOSED_LOOP_METRICS:
-        values = np.array([m[name] for m in per_seed if name in m], np.float64)
-        if len(values):
-            out[name] = float(values.mean())
-            out[f"se/{name}"] = float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else math.nan
+        out.update(_mean_and_se(name, np.array([m[name] for m in per_seed if name in m], np.float64)))
     return out
+
+
+def _mean_and_se(name: str, values: np.ndarray) -> dict[str, float]:
+    """``{name: mean, "se/<name>": standard error}`` of ``values`` (NaN error for one value; empty for none)."""
+    if not len(values):
+        return {}
+    se = float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else math.nan
+    return {name: float(values.mean()), f"se/{name}": se}
