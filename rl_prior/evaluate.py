@@ -36,11 +36,11 @@ from rl_prior.config import DataConfig, TrainConfig, schema, to_container
 from rl_prior.metrics import format_table, write_table
 from rl_prior.metrics.evaluation import evaluate_policy
 from rl_prior.metrics.figure import data_credit
-from rl_prior.training.build import build_policy
+from rl_prior.training.build import build_policy, model_config
 from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint, module_weights
 from rl_prior.training.curves import plot_training_curves
 from rl_prior.training.data import RunData, build_data
-from rl_prior.training.resume import recorded_split
+from rl_prior.training.resume import check_model_config, flatten, recorded_split, scenario_fingerprints
 
 ORACLE_ROW = "oracle_logged_future"
 """The planning table's oracle row (``rl_prior.planning.evaluate.ORACLE``): every actor's logged future as the
@@ -73,8 +73,6 @@ on other data only through the inputs it was trained on, so ``--data`` refuses t
 
 def _data_keys() -> list[str]:
     """The dotted keys of the data section (``sumo.*`` nested), as ``--data`` accepts them."""
-    from rl_prior.training.resume import flatten
-
     return sorted(flatten(OmegaConf.to_container(OmegaConf.structured(DataConfig))))
 
 
@@ -119,8 +117,6 @@ def with_data(cfg: TrainConfig, overrides: Mapping[str, Any]) -> TrainConfig:
 def _refuse_trained_on(state: Mapping, cfg: TrainConfig, data: RunData, run_dir: str | Path) -> None:
     """Raise ``ValueError`` naming the scenarios of ``data`` the run trained on (by name and fingerprint; a
     simulator scenario by number, under the same simulator config), so that held out means unseen."""
-    from rl_prior.training.resume import scenario_fingerprints
-
     recorded = state.get("data")
     if recorded is None or recorded["kind"] != data.samples.manifest["source"]["kind"]:
         return
@@ -147,9 +143,6 @@ def load_run(
     ``data`` (``data_overrides``) the run's data section so changed (``with_data``): every sample held out
     (the config returned says so). The run's own model and sample config score them; other data that make
     other input shapes, or hold scenarios the run trained on, are refused naming them."""
-    from rl_prior.training.build import model_config
-    from rl_prior.training.resume import check_model_config
-
     if scenarios is not None and data:
         raise ValueError("--scenarios and --data: pick one (--data source=sumo scenario_seed=... does both)")
     path = Path(run_dir) / CHECKPOINT
