@@ -110,20 +110,13 @@ def format_rows(summaries: dict[str, dict[str, float | int]]) -> str:
     return "\n".join(lines)
 
 
-def _scenario_range(text: str) -> tuple[int, int]:
-    first, sep, count = text.partition(":")
-    if not sep or not first.isdigit() or not count.isdigit() or int(count) < 1:
-        raise argparse.ArgumentTypeError(f"want FIRST:COUNT (two integers, COUNT >= 1), got {text!r}")
-    return int(first), int(count)
-
-
 def main(argv: list[str] | None = None) -> int:
-    from rl_prior.evaluate import load_run
+    from rl_prior.evaluate import load_run, scenario_range
     from rl_prior.training.data import sample_config
 
     parser = argparse.ArgumentParser(prog="rl-prior drive", description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", help="run directories (with checkpoint.pt) of simulator runs")
-    parser.add_argument("--scenarios", metavar="FIRST:COUNT", type=_scenario_range, default=None)
+    parser.add_argument("--scenarios", metavar="FIRST:COUNT", type=scenario_range, default=None)
     parser.add_argument("--non-reactive", action="store_true", help="the others replay the recording")
     parser.add_argument("--samples", type=int, default=50, help="forecast samples per actor")
     parser.add_argument("--duration", type=float, default=8.0, help="seconds per episode")

@@ -196,10 +196,11 @@ def figure_folder(scenarios: tuple[int, int] | None = None, data: Mapping[str, A
     return f"figures{evaluation_tag(scenarios, data)}"
 
 
-def _scenario_range(text: str) -> tuple[int, int]:
+def scenario_range(text: str) -> tuple[int, int]:
+    """``--scenarios FIRST:COUNT`` (``evaluate``, ``drive``) as ``(first, count)``."""
     first, sep, count = text.partition(":")
-    if not sep or not first.isdigit() or not count.isdigit():
-        raise argparse.ArgumentTypeError(f"want FIRST:COUNT (two integers), got {text!r}")
+    if not sep or not first.isdigit() or not count.isdigit() or int(count) < 1:
+        raise argparse.ArgumentTypeError(f"want FIRST:COUNT (two integers, COUNT >= 1), got {text!r}")
     return int(first), int(count)
 
 
@@ -220,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     elsewhere.add_argument(
         "--scenarios",
         metavar="FIRST:COUNT",
-        type=_scenario_range,
+        type=scenario_range,
         help="simulator runs: evaluate on scenarios FIRST .. FIRST+COUNT-1 instead, new simulations none of the "
         "runs saw (all held out); e.g. 200:400 after the default 200",
     )
