@@ -20,6 +20,16 @@ Drivers (``Driver``):
   first 0.5 s (evaluated at the 0.1 s steps). Actors the forecaster does not cover (pedestrians, cyclists)
   are planned against their constant-velocity paths; the route prior reads the SDV's intent (its last plan;
   the logged future at the first step, as in the cache).
+- Collisions are checked every ``collision_dt`` (0.1 s, the simulation's step), not only at the plan's
+  0.5 s waypoints: the open-loop planner tests its boxes at the waypoints, and a crossing actor can pass
+  through the SDV's path between two of them (at 7-9 m/s each car moves about its own length in 0.5 s).
+  Found on the privileged floor, non-reactive, scenario 218 of the default data: the SDV turned left across
+  an oncoming car that the true future showed, on a proposal free at every 0.5 s waypoint and overlapping it
+  from 1.6 to 1.9 s (``tests/planning/test_closed_loop.py``). The collision term of ``plan_scene``'s costs
+  is recomputed on the proposals at the fine times (the same grid, so the same proposals) against the
+  obstacles at those times: the true boxes every 0.1 s for the privileged forecasts, the forecast samples
+  interpolated linearly between their waypoints otherwise (``fine_obstacles``); the other terms stay the
+  planner's.
 - ``PlannerDriver(PRIVILEGED)``: the forecasts are the simulation's true next 5 s, simulated ahead from the
   present in a forked copy of the simulation (SUMO's driver holding the SDV in it; non-reactive, the others
   replaying the recording there too), planned against as ``Obstacles.ground_truth``: the floor of what
@@ -43,13 +53,15 @@ from rl_prior.data.sumo.config import SumoConfig
 from rl_prior.data.sumo.demand import ACTOR_KINDS, parse_type_id
 from rl_prior.data.sumo.lanegraph import NetworkGraph
 from rl_prior.data.sumo.live import LiveSimulation, ScenarioStart, Snapshot, check_start
-from rl_prior.geometry import actor_to_world, wrap_angle
+from rl_prior.geometry import actor_to_world, world_to_actor, wrap_angle
 from rl_prior.grid import RasterGrid
 from rl_prior.maps.lane_graph import LaneGraph, SignalState
+from rl_prior.planning.collision import collision_hits
+from rl_prior.planning.costs import COST_TERMS, collision_cost
 from rl_prior.planning.evaluate import Forecaster, as_samples
-from rl_prior.planning.planner import PlannerConfig, plan_scene
+from rl_prior.planning.planner import Plan, PlannerConfig, choose, plan_scene
 from rl_prior.planning.proposals import make_proposals
-from rl_prior.planning.scene import Obstacles, scene_from_scenario
+from rl_prior.planning.scene import Obstacles, PlanningScene, scene_from_scenario
 
 HISTORY_STEPS = SampleConfig().history_steps  # 1 s at 0.1 s, the present included
 START_STEP = HISTORY_STEPS - 1
@@ -57,6 +69,8 @@ START_STEP = HISTORY_STEPS - 1
 FORECAST_S = 5.0  # the forecasts' horizon (11 waypoints every 0.5 s)
 WAYPOINT_DT = SampleConfig().waypoint_dt  # s between a plan's waypoints
 RASTER_CACHE = 256  # input rasters a driver keeps (``PlannerDriver._raster``)
+COLLISION_DT = 0.1  # s between the closed-loop planner's collision checks (module docstring)
+COLLISION_MARGIN_M = 0.3  # m the SDV's box grows on every side in those checks (module docstring)
 
 
 class PrivilegedForecasts:
@@ -218,11 +232,15 @@ class PlannerDriver:
         planner: PlannerConfig | None = None,
         samples: SampleConfig | None = None,
         keep_forecasts: bool = False,
+        collision_dt: float | None = COLLISION_DT,
+        collision_margin_m: float = COLLISION_MARGIN_M,
     ) -> None:
         self.forecaster = forecaster
         self.planner = planner or PlannerConfig()
         self.samples = samples or SampleConfig()
         self.keep_forecasts = keep_forecasts
+        self.collision_dt = collision_dt  # None: at the plan's waypoints only, as the open-loop planner
+        self.collision_margin_m = collision_margin_m
         self.last_plan: np.ndarray | None = None
         self.last_forecast: np.ndarray | None = None
         self._rasters: OrderedDict[tuple, np.ndarray] = OrderedDict()
@@ -267,6 +285,10 @@ class PlannerDriver:
                     world = actor_to_world(trajectories.double(), batch.get(keys.WORLD_POSE).double()[None, :, None])
                     self.last_forecast = world.numpy()
         plan = plan_scene(scene, obstacles, self.planner)
+        if self.collision_dt is not None and self.collision_dt < scene.dt:
+            r = round(scene.dt / self.collision_dt)
+            fine_obs = true_fine_obstacles(sc, scene, t0, r) if privileged else fine_obstacles(obstacles, r)
+            plan = recheck_collisions(plan, scene, fine_obs, self.collision_dt, self.planner, self.collision_margin_m)
         pose = torch.as_tensor(scene.sdv_pose, dtype=torch.float64)
         self.last_plan = actor_to_world(plan.xy.double(), pose).numpy()
         # the chosen proposal at every simulation step of the next ``replan_s`` (the proposal grid is the same
@@ -277,6 +299,62 @@ class PlannerDriver:
         xy = actor_to_world(p.xy[plan.chosen, 1:], pose).numpy()
         heading = wrap_angle(p.heading[plan.chosen, 1:].numpy() + scene.sdv_pose[2])
         return np.concatenate([xy, heading[:, None]], -1)
+
+
+def fine_obstacles(obstacles: Obstacles, r: int) -> Obstacles:
+    """``obstacles`` at ``r`` times per waypoint interval: box centres and headings linearly between
+    consecutive waypoints (the heading along the shorter turn), the size held; valid where both ends are."""
+    boxes, valid = obstacles.boxes, obstacles.valid  # [S, A, T, 5], [S, A, T]
+    T = boxes.shape[2]
+    f = torch.arange(r, dtype=boxes.dtype) / r  # [r]
+    a, b = boxes[:, :, :-1, None], boxes[:, :, 1:, None]  # [S, A, T-1, 1, 5]
+    step = b - a
+    step[..., 2] = torch.atan2(torch.sin(step[..., 2]), torch.cos(step[..., 2]))
+    step[..., 3:] = 0.0
+    mid = (a + f[:, None] * step).flatten(2, 3)  # [S, A, (T-1) r, 5]
+    both = (valid[:, :, :-1] & valid[:, :, 1:])[..., None].expand(-1, -1, -1, r).clone()
+    both[..., 0] = valid[:, :, :-1]  # at a waypoint: its own validity
+    fine_valid = torch.cat([both.flatten(2, 3), valid[:, :, T - 1 :]], -1)
+    fine_boxes = torch.cat([mid, boxes[:, :, T - 1 :]], 2)
+    fine_boxes[~fine_valid] = 0.0
+    return Obstacles(fine_boxes, fine_valid, obstacles.actor, obstacles.forecast)
+
+
+def true_fine_obstacles(sc: Scenario, scene: PlanningScene, t0: int, r: int) -> Obstacles:
+    """The true boxes of ``scene``'s actors (``Obstacles.ground_truth``) at ``r`` steps of ``sc`` per
+    waypoint interval of ``scene`` (made from ``sc`` at step ``t0``), valid where ``sc`` has them."""
+    stride = round(scene.dt / sc.dt) // r
+    steps = t0 + stride * np.arange((scene.num_steps - 1) * r + 1)
+    inside = steps < sc.num_steps
+    st = np.clip(steps, 0, sc.num_steps - 1)
+    rows = scene.actor_track.numpy()
+    valid = sc.valid[rows][:, st] & inside
+    xy = world_to_actor(sc.positions[rows][:, st], scene.sdv_pose)
+    heading = wrap_angle(sc.headings[rows][:, st] - scene.sdv_pose[2])
+    size = np.broadcast_to(sc.box_sizes[rows, None], (*heading.shape, 2))
+    boxes = np.concatenate([xy, heading[..., None], size], -1)
+    boxes[~valid] = 0.0
+    A = len(rows)
+    return Obstacles(
+        torch.from_numpy(boxes)[None], torch.from_numpy(valid)[None], torch.arange(A), torch.zeros(A, dtype=torch.bool)
+    )
+
+
+def recheck_collisions(
+    plan: Plan, scene: PlanningScene, fine: Obstacles, dt: float, planner: PlannerConfig, margin_m: float = 0.0
+) -> Plan:
+    """``plan`` with its collision term counted every ``dt`` against ``fine`` (obstacles at those times,
+    5 s over ``dt`` + 1 of them) on the same proposals at those times, the SDV's box grown by ``margin_m``
+    on every side, and the proposal chosen again."""
+    times = torch.arange(fine.boxes.shape[2], dtype=torch.float64) * dt
+    p = make_proposals(scene.reference, scene.s0, scene.d0, scene.sdv_speed, 0.0, times, planner.proposals)
+    length, width = scene.sdv_size
+    ego = p.boxes(length + 2 * margin_m, width + 2 * margin_m).to(torch.float32)
+    hits = collision_hits(ego, fine.boxes.to(torch.float32), fine.valid)
+    terms = plan.terms.clone()
+    terms[:, COST_TERMS.index("collision")] = collision_cost(hits, ego.shape[0], fine.boxes.shape[0], ~fine.follower)
+    total, chosen = choose(terms, planner.weights)
+    return Plan(plan.proposals, terms, total, chosen, plan.hits)
 
 
 def _intent(plan: np.ndarray | None, waypoint_dt: float, elapsed_s: float) -> np.ndarray | None:

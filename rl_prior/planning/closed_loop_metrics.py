@@ -23,6 +23,12 @@ Per episode, with the SDV's driven path every 0.1 s from the start:
   speed-limit terms are not computed.
 
 ``duration_s``: how long the SDV was in the simulation (short of the episode where its route ended).
+With a collision, the earliest is named: ``collision_with`` (the other's id), ``collision_t_s``,
+``collision_kind`` (``CollisionKind``: ``FRONT`` / ``SIDE`` are at fault, ``REAR`` / ``ALREADY`` not). In
+non-reactive mode a replayed vehicle does not react to the SDV, so ``REAR`` there is mostly the log's
+follower driving into an SDV slower than the logged one (``tests/planning/test_closed_loop.py``); an at-fault
+kind is the SDV's doing in either mode (the one such event of the first round's 20 non-reactive privileged
+episodes was the planner's check between waypoints, since fixed: ``closed_loop`` module docstring).
 
 ``summarize`` gives each metric's mean and standard error over episodes; ``over_seeds`` over the per-seed
 means of several runs.
@@ -43,9 +49,9 @@ from rl_prior.geometry import world_to_actor, wrap_angle
 from rl_prior.planning.closed_loop import Episode, live_scenario
 from rl_prior.planning.collision import boxes_overlap
 from rl_prior.planning.kinematics import jerk, lateral_acceleration
-from rl_prior.planning.metrics import AT_FAULT, collision_events
+from rl_prior.planning.metrics import AT_FAULT, CollisionKind, collision_events
 from rl_prior.planning.reference import project
-from rl_prior.planning.scene import scene_from_scenario
+from rl_prior.planning.scene import PlanningScene, scene_from_scenario
 
 TTC_S = 1.0
 TTC_RADIUS_M = 40.0  # actors farther than this cannot close within TTC_S at urban speeds
@@ -77,7 +83,8 @@ def episode_metrics(episode: Episode, expert_progress: float | None = None) -> d
     scene = scene_from_scenario(sc, 0, len(snaps), 0.1)
     xy = scene.sdv_logged
     heading = torch.from_numpy(wrap_angle(sc.headings[0] - scene.sdv_pose[2]))
-    kinds = collision_events(scene, xy, heading)[:, 2].tolist()
+    events = collision_events(scene, xy, heading)
+    kinds = events[:, 2].tolist()
     s, _ = project(scene.reference, xy[[0, -1]].to(scene.reference.dtype))
     progress = float(s[1] - s[0])
     coarse = xy[:: round(COMFORT_DT / 0.1)]
@@ -85,6 +92,7 @@ def episode_metrics(episode: Episode, expert_progress: float | None = None) -> d
     jk = jerk(coarse, COMFORT_DT) if len(coarse) >= 4 else torch.zeros(1)
     comfortable = bool(lat.max() <= MAX_LATERAL_ACCELERATION and jk.max() <= MAX_JERK)
     at_fault = any(k in AT_FAULT for k in kinds)
+    first = _first_collision(events, sc, scene)
     red = ran_red_light(episode)
     ttc = ttc_below(sc)
     out = {
@@ -98,6 +106,7 @@ def episode_metrics(episode: Episode, expert_progress: float | None = None) -> d
         "jerk": float(jk.mean()),
         "comfortable": float(comfortable),
         "duration_s": 0.1 * (len(snaps) - 1),  # short of the episode's where the SDV's route ended
+        **first,
     }
     ratio = 1.0
     if expert_progress is not None:
@@ -106,6 +115,21 @@ def episode_metrics(episode: Episode, expert_progress: float | None = None) -> d
     weighted = (5 * min(max(ratio, 0.0), 1.0) + 5 * (not ttc) + 2 * comfortable) / 12
     out["score"] = float(not at_fault and not red) * weighted
     return out
+
+
+def _first_collision(events: torch.Tensor, sc: Scenario, scene: PlanningScene) -> dict[str, str | float]:
+    """The earliest collision event (at fault first where two start together) as ``collision_with`` (the
+    actor's id), ``collision_t_s`` (s from the episode's start) and ``collision_kind`` (``CollisionKind``'s
+    name); empty without one."""
+    if not len(events):
+        return {}
+    order = sorted(events.tolist(), key=lambda e: (e[1], e[2] not in AT_FAULT))
+    actor, t, kind = order[0]
+    return {
+        "collision_with": sc.track_ids[int(scene.actor_track[actor])],
+        "collision_t_s": round(0.1 * t, 1),
+        "collision_kind": CollisionKind(kind).name,
+    }
 
 
 def ran_red_light(episode: Episode) -> bool:

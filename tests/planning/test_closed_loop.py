@@ -145,6 +145,7 @@ def test_reactive_followers_brake_and_the_replayed_log_rear_ends() -> None:
     assert episode_metrics(reactive)["collision"] == 0.0
     m = episode_metrics(replay)
     assert m["collision"] == 1.0 and m["at_fault_collision"] == 0.0  # hit from behind, not the SDV's fault
+    assert m["collision_kind"] == "REAR" and m["collision_with"] in sc.track_ids  # a replayed follower
     # non-reactive: the scenario's other vehicles are where the log has them
     t = START_STEP + 40
     snap = replay.snapshots[40]

@@ -1,0 +1,95 @@
+"""The closed-loop planner's collision check between the plan's waypoints (``closed_loop.recheck_collisions``):
+a car crossing the SDV's path between two 0.5 s waypoints is missed by the open-loop planner's check and
+caught every 0.1 s, on true boxes and on forecast waypoints interpolated."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from hand_maps import LANE_WIDTH, two_lane_road
+
+from rl_prior.planning import Obstacles, plan_scene, scene_from_scenario
+from rl_prior.planning.closed_loop import fine_obstacles, recheck_collisions, true_fine_obstacles
+from rl_prior.planning.costs import COST_TERMS
+from rl_prior.planning.planner import PlannerConfig
+from rl_prior.planning.proposals import make_proposals
+
+from .scenes import constant_velocity_scenario
+
+T0 = 20
+CROSS_SPEED = 16.0  # m/s: 4 m per quarter second, past the 3.25 m the boxes need to overlap across
+SDV = ((10.0 - 10.0 * T0 * 0.1, -LANE_WIDTH / 2), 0.0, 10.0)  # lane 2 at 10 m/s, at x = 10 at T0
+
+
+def crossing_scene(at: tuple[float, float] | None, t_cross: float):  # noqa: ANN201
+    """The two-lane road, the SDV in lane 2 and, with ``at`` (world), a car crossing it along +y whose
+    centre is at ``at`` ``t_cross`` s after the prediction time."""
+    tracks = [SDV]
+    if at is not None:
+        t = T0 * 0.1 + t_cross
+        tracks.append(((at[0], at[1] - CROSS_SPEED * t), np.pi / 2, CROSS_SPEED))
+    sc = constant_velocity_scenario(two_lane_road("DASHED_WHITE", "DASHED_WHITE", length=200.0), tracks, route=(2,))
+    return sc, scene_from_scenario(sc, T0)
+
+
+def test_a_car_crossing_between_two_waypoints_is_caught_every_tenth_of_a_second() -> None:
+    config = PlannerConfig()
+    _, free = crossing_scene(None, 0.0)
+    chosen = plan_scene(free, Obstacles.ground_truth(free), config).chosen
+    times = torch.tensor([0.0, 1.25], dtype=torch.float64)
+    p = make_proposals(free.reference, free.s0, free.d0, free.sdv_speed, 0.0, times, config.proposals)
+    where = p.xy[chosen, 1].numpy() + free.sdv_pose[:2]  # the chosen plan at 1.25 s, world (heading along +x)
+    sc, scene = crossing_scene((float(where[0]), float(where[1])), 1.25)  # 4 m off it at 1.0 and 1.5 s
+    coarse = plan_scene(scene, Obstacles.ground_truth(scene), config)
+    col = COST_TERMS.index("collision")
+    assert coarse.chosen == chosen and coarse.terms[chosen, col] == 0.0  # missed at every waypoint
+    for fine in (true_fine_obstacles(sc, scene, T0, 5), fine_obstacles(Obstacles.ground_truth(scene), 5)):
+        assert fine.boxes.shape[2] == 51
+        checked = recheck_collisions(coarse, scene, fine, 0.1, config)
+        assert checked.terms[chosen, col] == 1.0  # caught
+        assert checked.chosen != chosen and checked.terms[checked.chosen, col] == 0.0
+        others = [i for i in range(len(COST_TERMS)) if i != col]
+        assert torch.equal(checked.terms[:, others], coarse.terms[:, others])  # the other terms are the planner's
+    # the interpolated forecast of a car driven straight at constant speed is its true path
+    true, interpolated = true_fine_obstacles(sc, scene, T0, 5), fine_obstacles(Obstacles.ground_truth(scene), 5)
+    assert torch.allclose(true.boxes.double(), interpolated.boxes.double(), atol=1e-6)
+    assert torch.equal(true.valid, interpolated.valid)
+
+
+def test_the_margin_keeps_the_sdv_off_a_car_it_would_pass_close() -> None:
+    """A car parked 0.2 m beside the SDV's lane-keeping path is no collision with exact boxes and one with
+    the 0.3 m margin."""
+    config = PlannerConfig()
+    _, free = crossing_scene(None, 0.0)
+    chosen = plan_scene(free, Obstacles.ground_truth(free), config).chosen
+    assert float(free.d0) == 0.0 and float(free.reference[:, 1].abs().max()) < 1e-9  # along the lane's axis
+    assert float(plan_scene(free, Obstacles.ground_truth(free), config).proposals.d[chosen].abs().max()) < 1e-9
+    parked = ((40.0, -LANE_WIDTH / 2 + 2.0 + 0.2), 0.0, 0.0)  # both 2 m wide: 0.2 m between the boxes
+    sc = constant_velocity_scenario(
+        two_lane_road("DASHED_WHITE", "DASHED_WHITE", length=200.0), [SDV, parked], route=(2,)
+    )
+    scene = scene_from_scenario(sc, T0)
+    coarse = plan_scene(scene, Obstacles.ground_truth(scene), config)
+    fine = true_fine_obstacles(sc, scene, T0, 5)
+    col = COST_TERMS.index("collision")
+    assert recheck_collisions(coarse, scene, fine, 0.1, config).terms[chosen, col] == 0.0
+    assert recheck_collisions(coarse, scene, fine, 0.1, config, margin_m=0.3).terms[chosen, col] == 1.0
+
+
+def test_the_privileged_floor_no_longer_turns_across_an_oncoming_car() -> None:
+    """Scenario 218 of the default data, non-reactive (the closing note of issue 22's first round: its one
+    at-fault collision of the privileged floor): on the planner's 0.5 s checks the SDV turns left across an
+    oncoming car the true future shows (free at every waypoint, overlapping it from 1.6 to 1.9 s); checked
+    every 0.1 s with the margin it waits."""
+    from rl_prior.data.sumo import SumoConfig, load_scenario
+    from rl_prior.data.sumo.live import scenario_start
+    from rl_prior.planning.closed_loop import PRIVILEGED, EpisodeConfig, PlannerDriver, run_episode
+    from rl_prior.planning.closed_loop_metrics import episode_metrics
+
+    cfg, n, config = SumoConfig(), 218, EpisodeConfig(reactive=False, duration_s=3.0)
+    sc, start = load_scenario(n, cfg), scenario_start(n, cfg)
+    old = run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED, collision_dt=None, collision_margin_m=0.0), config)
+    m = episode_metrics(old)
+    assert m["at_fault_collision"] == 1.0
+    assert (m["collision_with"], m["collision_kind"], m["collision_t_s"]) == ("v109", "FRONT", 1.6)
+    assert episode_metrics(run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED), config))["at_fault_collision"] == 0.0
