@@ -9,13 +9,21 @@ the others replaying the recording. Prints one row per forecaster (mean +- stand
 of one experiment also as one row over seeds), writes every episode's metrics to ``closed_loop.json`` and,
 unless ``--no-figures``, each row's episode of the first scenario as a strip and the rows' at-fault
 collisions against progress to ``figures-closed-loop/`` (``rl_prior.planning.closed_loop_figures``).
+
+``--progress-weights W ...`` sweeps the planner's progress weight (``CostWeights.progress``; the default
+0.2 is driven too and is the rows' table): every planner row drives every episode under each weight, so it
+is a collision / progress curve (printed, drawn, in ``closed_loop.json`` under ``frontier``), and every row's
+at-fault and any collision are read on its curve at the mean progress of the first run at the default
+weight (``closed_loop_metrics.at_equal_progress``): the comparison the paper makes, since a forecaster that
+makes the planner bolder collides more for that alone. It costs one episode per weight and row.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -25,13 +33,93 @@ from rl_prior.data.samples import SampleConfig
 from rl_prior.data.scenario import Scenario
 from rl_prior.data.sumo import SumoConfig, load_scenario
 from rl_prior.data.sumo.live import scenario_start
-from rl_prior.planning.closed_loop import PRIVILEGED, EpisodeConfig, PlannerDriver, run_episode
-from rl_prior.planning.closed_loop_metrics import CLOSED_LOOP_METRICS, episode_metrics, over_seeds, summarize
+from rl_prior.planning.closed_loop import PRIVILEGED, Driver, EpisodeConfig, PlannerDriver, run_episode
+from rl_prior.planning.closed_loop_metrics import (
+    CLOSED_LOOP_METRICS,
+    FrontierCurve,
+    at_equal_progress,
+    episode_metrics,
+    frontier_points,
+    over_seeds,
+    summarize,
+)
+from rl_prior.planning.costs import CostWeights
 from rl_prior.planning.evaluate import Forecaster, policy_forecaster
+from rl_prior.planning.planner import PlannerConfig
 
 EXPERT_ROW = "expert (SUMO driver)"
 PRIVILEGED_ROW = "privileged (true next 5 s)"
 DEFAULT_EPISODES = 10
+DEFAULT_PROGRESS_WEIGHT = CostWeights().progress
+RowKey = tuple[str, float | None]
+"""A row and the planner's progress weight it drove with (None: the expert, no planner)."""
+
+
+def sweep_weights(progress_weights: Sequence[float] | None) -> list[float]:
+    """The progress weights each planner row drives with: ``progress_weights`` sorted, the planner's default
+    (``DEFAULT_PROGRESS_WEIGHT``, the rows' table) added; only the default without a sweep."""
+    weights = sorted({float(w) for w in progress_weights or ()} | {DEFAULT_PROGRESS_WEIGHT})
+    if weights[0] < 0:
+        raise ValueError(f"rl-prior drive: a negative progress weight rewards standing still: {weights}")
+    return weights
+
+
+def row_drivers(
+    forecasters: dict[str, Forecaster],
+    sample_config: SampleConfig | None = None,
+    progress_weights: Sequence[float] | None = None,
+) -> dict[RowKey, Callable[[], Driver]]:
+    """(row, progress weight) -> a new driver, for the planner on each of ``forecasters`` (name ->
+    forecaster) and on the privileged forecasts, under each weight of ``sweep_weights``; the drivers at the
+    default weight keep their forecasts (for the strips)."""
+    out: dict[RowKey, Callable[[], Driver]] = {}
+    for name, f in [*forecasters.items(), (PRIVILEGED_ROW, PRIVILEGED)]:
+        for w in sweep_weights(progress_weights):
+            planner = PlannerConfig(weights=replace(CostWeights(), progress=w))
+            keep = f is not PRIVILEGED and w == DEFAULT_PROGRESS_WEIGHT
+            out[(name, w)] = lambda f=f, p=planner, k=keep: PlannerDriver(f, p, samples=sample_config, keep_forecasts=k)
+    return out
+
+
+def drive_scenario(
+    n: int,
+    cfg: SumoConfig,
+    drivers: Mapping[RowKey, Callable[[], Driver]],
+    config: EpisodeConfig | None = None,
+    figure_dir: Path | None = None,
+    done: Mapping[RowKey, dict] | None = None,
+    on_row: Callable[[RowKey, dict], None] | None = None,
+) -> dict[RowKey, dict]:
+    """Scenario ``n`` driven by the expert (``(EXPERT_ROW, None)``), then by each of ``drivers``: row key ->
+    its episode's metrics (``episode_metrics``, the progress ratio against the expert's episode from the same
+    start, ``"scenario"`` and ``"progress_weight"`` beside). Rows in ``done`` (their metrics) are not driven
+    again; ``on_row`` is called with each row as it ends. With ``figure_dir``, each row's episode at the
+    default weight is drawn there (``plot_episode_strip``)."""
+    from rl_prior.planning.closed_loop_figures import plot_episode_strip
+
+    config = config or EpisodeConfig()
+    out = dict(done or {})
+    todo = [(EXPERT_ROW, None), *drivers]
+    if all(k in out for k in todo):
+        return out
+    scenario: Scenario = load_scenario(n, cfg)
+    start = scenario_start(n, cfg)
+    for key in todo:
+        name, w = key
+        if key in out:
+            continue
+        episode = run_episode(scenario, start, cfg, None if w is None else drivers[key](), config, name)
+        if w is None:
+            metrics = {"scenario": n, **episode_metrics(episode), "progress_ratio": 1.0}
+        else:
+            expert = out[(EXPERT_ROW, None)]["progress"]
+            metrics = {"scenario": n, "progress_weight": w, **episode_metrics(episode, expert)}
+        out[key] = metrics
+        if on_row is not None:
+            on_row(key, metrics)
+        if figure_dir is not None and w in (None, DEFAULT_PROGRESS_WEIGHT):
+            plot_episode_strip(episode, figure_dir / f"closed_loop_{_slug(name)}.png")
+    return out
 
 
 def drive_rows(
@@ -41,37 +129,44 @@ def drive_rows(
     config: EpisodeConfig | None = None,
     sample_config: SampleConfig | None = None,
     figure_dir: Path | None = None,
-) -> dict[str, list[dict[str, float]]]:
+    progress_weights: Sequence[float] | None = None,
+) -> tuple[dict[str, list[dict]], dict[str, FrontierCurve]]:
     """Every scenario driven by the expert, then by the planner on each of ``forecasters`` (name ->
-    forecaster) and on the privileged forecasts: row name -> per-episode metrics (``episode_metrics``, the
-    progress ratio against the expert's episode from the same start). With ``figure_dir``, each row's
-    episode of the first scenario is drawn there (``plot_episode_strip``)."""
-    from rl_prior.planning.closed_loop_figures import plot_episode_strip
-
-    config = config or EpisodeConfig()
-    rows: dict[str, list[dict[str, float]]] = {EXPERT_ROW: [], **{n: [] for n in forecasters}, PRIVILEGED_ROW: []}
-    drivers: dict[str, Callable[[], object]] = {
-        **{
-            n: (lambda f=f: PlannerDriver(f, samples=sample_config, keep_forecasts=True))
-            for n, f in forecasters.items()
-        },
-        PRIVILEGED_ROW: lambda: PlannerDriver(PRIVILEGED, samples=sample_config),
-    }
+    forecaster) and on the privileged forecasts (``drive_scenario``), under each progress weight of
+    ``sweep_weights(progress_weights)``: (row name -> per-episode metrics at the default weight, row name ->
+    its frontier: ``(weight, per-episode metrics)`` per weight; empty without ``progress_weights``). With
+    ``figure_dir``, each row's episode of the first scenario is drawn there."""
+    drivers = row_drivers(forecasters, sample_config, progress_weights)
+    per: dict[RowKey, list[dict]] = {key: [] for key in [(EXPERT_ROW, None), *drivers]}
     for n in scenarios:
-        scenario: Scenario = load_scenario(n, cfg)
-        start = scenario_start(n, cfg)
-        draw = figure_dir is not None and n == scenarios[0]
-        episode = run_episode(scenario, start, cfg, None, config, EXPERT_ROW)
-        expert = {**episode_metrics(episode), "progress_ratio": 1.0}
-        rows[EXPERT_ROW].append({"scenario": n, **expert})
-        if draw:
-            plot_episode_strip(episode, figure_dir / f"closed_loop_{_slug(EXPERT_ROW)}.png")
-        for name, make in drivers.items():
-            episode = run_episode(scenario, start, cfg, make(), config, name)
-            rows[name].append({"scenario": n, **episode_metrics(episode, expert["progress"])})
-            if draw:
-                plot_episode_strip(episode, figure_dir / f"closed_loop_{_slug(name)}.png")
-    return rows
+        draw = figure_dir if n == scenarios[0] else None
+        for key, metrics in drive_scenario(n, cfg, drivers, config, draw).items():
+            per[key].append(metrics)
+    names = [*forecasters, PRIVILEGED_ROW]
+    rows = {EXPERT_ROW: per[(EXPERT_ROW, None)], **{n: per[(n, DEFAULT_PROGRESS_WEIGHT)] for n in names}}
+    weights = sweep_weights(progress_weights)
+    frontiers = {n: [(w, per[(n, w)]) for w in weights] for n in names} if progress_weights else {}
+    return rows, frontiers
+
+
+def row_summaries(
+    rows: Mapping[str, list[dict]],
+    frontiers: Mapping[str, FrontierCurve],
+    reference: str,
+    experiments: Mapping[str, list[str]] | None = None,
+) -> tuple[dict[str, dict], float | None]:
+    """(row name -> ``summarize`` of its episodes, with the values of ``at_equal_progress`` on its frontier
+    at ``reference``'s mean progress; experiments of several runs (name -> their rows) also as one row
+    ``"<experiment> (over N seeds)"`` (``over_seeds``), the reference progress (None without frontiers))."""
+    summaries = {name: summarize(episodes) for name, episodes in rows.items()}
+    progress = summaries[reference].get("progress") if frontiers else None
+    if progress is not None:
+        for name, curve in frontiers.items():
+            summaries[name].update(at_equal_progress(curve, progress))
+    for experiment, names in (experiments or {}).items():
+        if len(names) > 1:
+            summaries[f"{experiment} (over {len(names)} seeds)"] = over_seeds([summaries[n] for n in names])
+    return summaries, progress
 
 
 def _slug(name: str) -> str:
@@ -91,22 +186,47 @@ COLUMNS = (
     ("score", "score", 1.0),
     ("s driven", "duration_s", 1.0),
 )
+EQUAL_PROGRESS_COLUMNS = (
+    ("at-fault @ eq. progress %", "at_fault_collision_equal_progress", 100.0),
+    ("coll. @ eq. progress %", "collision_equal_progress", 100.0),
+    ("weight there", "progress_weight_equal_progress", 1.0),
+)
 
 
 def format_rows(summaries: dict[str, dict[str, float | int]]) -> str:
-    """A Markdown table: one row per summary, each column ``mean +- standard error``."""
-    head = "| row | n | " + " | ".join(c[0] for c in COLUMNS) + " |"
-    lines = [head, "|" + " --- |" * (len(COLUMNS) + 2)]
+    """A Markdown table: one row per summary, each column ``mean +- standard error`` (the columns at equal
+    progress where some row has them)."""
+    swept = any(EQUAL_PROGRESS_COLUMNS[0][1] in s for s in summaries.values())
+    columns = COLUMNS + (EQUAL_PROGRESS_COLUMNS if swept else ())
+    head = "| row | n | " + " | ".join(c[0] for c in columns) + " |"
+    lines = [head, "|" + " --- |" * (len(columns) + 2)]
     for name, s in summaries.items():
         n = s.get("count/score", s.get("seeds", 0))
         cells = []
-        for _, key, scale in COLUMNS:
+        for _, key, scale in columns:
             if key not in s:
                 cells.append("-")
                 continue
             se = s.get(f"se/{key}")
             cells.append(f"{scale * s[key]:.2f}" + ("" if se is None or se != se else f" +- {scale * se:.2f}"))
         lines.append(f"| {name} | {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def format_frontiers(frontiers: Mapping[str, FrontierCurve]) -> str:
+    """A Markdown table: per row, at each progress weight, ``progress m / at-fault %`` (means over episodes)."""
+    weights = sorted({w for curve in frontiers.values() for w, _ in curve})
+    lines = ["| row: progress m / at-fault % | " + " | ".join(f"w = {w:g}" for w in weights) + " |"]
+    lines.append("|" + " --- |" * (len(weights) + 1))
+    for name, curve in frontiers.items():
+        at = {p["progress_weight"]: p for p in frontier_points(curve)}
+        cells = [
+            f"{at[w]['progress']:.1f} / {100 * at[w]['at_fault_collision']:.1f}"
+            if w in at and "progress" in at[w]
+            else "-"
+            for w in weights
+        ]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -122,6 +242,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=8.0, help="seconds per episode")
     parser.add_argument("--out", default=None, help="where to write closed_loop.json (default: the first run)")
     parser.add_argument("--no-figures", action="store_true", help="skip the episode strips and the frontier")
+    parser.add_argument(
+        "--progress-weights",
+        nargs="+",
+        type=float,
+        default=None,
+        metavar="W",
+        help=f"sweep the planner's progress weight (default {DEFAULT_PROGRESS_WEIGHT:g}, always driven too): "
+        "every planner row drives every episode once per weight, a collision / progress curve per row, and the "
+        "rows compared at the first run's progress",
+    )
     args = parser.parse_args(argv)
     config = EpisodeConfig(duration_s=args.duration, reactive=not args.non_reactive)
     torch.set_num_threads(1)
@@ -141,22 +271,36 @@ def main(argv: list[str] | None = None) -> int:
     forecasters.update({n: (lambda b, f=f: f(b, samples.num_waypoints)) for n, f in BASELINES.items()})
     out = Path(args.out or args.runs[0])
     figures = None if args.no_figures else out / "figures-closed-loop"
-    rows = drive_rows(forecasters, scenarios, cfg, config, samples, figures)
-    summaries = {name: summarize(episodes) for name, episodes in rows.items()}
-    for experiment, names in experiments.items():
-        if len(names) > 1:
-            summaries[f"{experiment} (over {len(names)} seeds)"] = over_seeds([summaries[n] for n in names])
+    rows, frontiers = drive_rows(forecasters, scenarios, cfg, config, samples, figures, args.progress_weights)
+    reference = next(iter(forecasters))  # the first run
+    summaries, progress = row_summaries(rows, frontiers, reference, experiments)
     mode = "reactive" if config.reactive else "non-reactive"
     print(f"closed loop, {mode}, {len(scenarios)} episodes of {config.duration_s:g} s (scenarios {scenarios[0]}..)")
+    if progress is not None:
+        weights = sweep_weights(args.progress_weights)
+        print(f"at equal progress: {progress:.2f} m, the mean progress of {reference} at weight "
+              f"{DEFAULT_PROGRESS_WEIGHT:g}; each row read on its frontier (weights {weights})")  # fmt: skip
     print(format_rows(summaries))
+    if frontiers:
+        print()
+        print(format_frontiers(frontiers))
     out.mkdir(parents=True, exist_ok=True)
     saved = out / "closed_loop.json"
-    saved.write_text(json.dumps({"mode": mode, "scenarios": scenarios, "rows": summaries, "episodes": rows}, indent=1))
+    record = {"mode": mode, "scenarios": scenarios, "rows": summaries, "episodes": rows}
+    if frontiers:
+        record |= {
+            "reference": reference,
+            "reference_progress": progress,
+            "frontier": {name: frontier_points(curve) for name, curve in frontiers.items()},
+            "frontier_episodes": {name: {str(w): eps for w, eps in curve} for name, curve in frontiers.items()},
+        }
+    saved.write_text(json.dumps(record, indent=1))
     print(f"wrote {saved}")
     if figures is not None:
         from rl_prior.planning.closed_loop_figures import plot_closed_loop_frontier
 
-        print(f"wrote {plot_closed_loop_frontier(summaries, figures / 'closed_loop_frontier.png')} and the strips")
+        path = plot_closed_loop_frontier(summaries, figures / "closed_loop_frontier.png", frontiers, progress)
+        print(f"wrote {path} and the strips")
     return 0
 
 
@@ -182,4 +326,14 @@ def _load(
     return policy, cfg, (first, count)
 
 
-__all__ = ["CLOSED_LOOP_METRICS", "drive_rows", "format_rows", "main"]
+__all__ = [
+    "CLOSED_LOOP_METRICS",
+    "drive_rows",
+    "drive_scenario",
+    "format_frontiers",
+    "format_rows",
+    "main",
+    "row_drivers",
+    "row_summaries",
+    "sweep_weights",
+]

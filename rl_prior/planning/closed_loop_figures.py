@@ -6,8 +6,9 @@ replanning step (thin, coloured by time, when the driver kept them) and the path
 drove over the next ``FORECAST_S`` (black), and the SDV's own driven path (dashed blue).
 
 ``plot_closed_loop_frontier``: per row, at-fault collision % against progress (m), mean +- standard error
-over episodes: the closed-loop counterpart of the open-loop progress frontier (one point per row: the
-planner's own weights).
+over episodes: the closed-loop counterpart of the open-loop progress frontier. A row driven under several
+progress weights (``rl-prior drive --progress-weights``) is a curve, one point per weight, with its value at
+the reference progress marked; a row without a sweep is one point (the planner's own weights).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import torch
 
 from rl_prior.metrics.figure import panel_figure, save_figure
 from rl_prior.planning.closed_loop import FORECAST_S, Episode
+from rl_prior.planning.closed_loop_metrics import FrontierCurve, frontier_points
 from rl_prior.planning.collision import box_corners
 
 HALF_WIDTH_M = 45.0  # each frame's half extent around the SDV
@@ -76,18 +78,43 @@ def plot_episode_strip(episode: Episode, path: str | Path, every_s: float = 2.0,
     return save_figure(fig, path)
 
 
-def plot_closed_loop_frontier(summaries: Mapping[str, Mapping[str, float]], path: str | Path) -> Path:
+def plot_closed_loop_frontier(
+    summaries: Mapping[str, Mapping[str, float]],
+    path: str | Path,
+    frontiers: Mapping[str, FrontierCurve] | None = None,
+    reference_progress: float | None = None,
+) -> Path:
     """At-fault collision % against progress per row (``closed_loop_metrics.summarize``), with standard
-    errors (module docstring)."""
+    errors; a row with a frontier (``frontiers``: its episodes per progress weight) as its curve through
+    one point per weight (the weights written beside), the reference progress (``reference_progress``) as a
+    dashed line and each row's value there as a cross (module docstring)."""
     fig, (ax,) = panel_figure(1)
-    for name, s in summaries.items():
+    frontiers = frontiers or {}
+    for i, (name, s) in enumerate(summaries.items()):
         if "progress" not in s or "at_fault_collision" not in s:
             continue
+        color = f"C{i % 10}"
+        if name in frontiers:
+            points = [p for p in frontier_points(frontiers[name]) if "progress" in p]
+            x = [p["progress"] for p in points]
+            y = [100.0 * p["at_fault_collision"] for p in points]
+            xerr = [p.get("se/progress", np.nan) for p in points]
+            yerr = [100.0 * p.get("se/at_fault_collision", np.nan) for p in points]
+            ax.errorbar(x, y, xerr=xerr, yerr=yerr, fmt="o-", ms=3, lw=1, capsize=2, color=color, label=name)
+            for p, xi, yi in zip(points, x, y, strict=True):
+                ax.annotate(f"{p['progress_weight']:g}", (xi, yi), fontsize=5, xytext=(2, -6),
+                            textcoords="offset points", color=color)  # fmt: skip
+            if reference_progress is not None and "at_fault_collision_equal_progress" in s:
+                ax.plot([reference_progress], [100.0 * s["at_fault_collision_equal_progress"]], "x", ms=7, color=color)
+            continue
         xerr, yerr = s.get("se/progress", np.nan), 100.0 * s.get("se/at_fault_collision", np.nan)
-        ax.errorbar(s["progress"], 100.0 * s["at_fault_collision"], xerr=xerr, yerr=yerr, fmt="o", capsize=3)
-        ax.annotate(name, (s["progress"], 100.0 * s["at_fault_collision"]), fontsize=6, xytext=(3, 3),
-                    textcoords="offset points")  # fmt: skip
+        ax.errorbar(s["progress"], 100.0 * s["at_fault_collision"], xerr=xerr, yerr=yerr, fmt="o", capsize=3,
+                    color=color, label=name)  # fmt: skip
+    if reference_progress is not None:
+        ax.axvline(reference_progress, color="0.5", ls="--", lw=0.8, label="equal progress")
+    ax.legend(fontsize=5, loc="best")
     ax.set_xlabel("progress over the episode (m)")
     ax.set_ylabel("at-fault collision (% of episodes)")
-    ax.set_title("closed loop: at-fault collisions against progress (mean +- s.e. over episodes)", fontsize=9)
+    what = "per progress weight" if frontiers else "one point per row"
+    ax.set_title(f"closed loop: at-fault collisions against progress ({what}; mean +- s.e. over episodes)", fontsize=8)
     return save_figure(fig, path)

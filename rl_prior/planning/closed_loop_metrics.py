@@ -32,6 +32,15 @@ episodes was the planner's check between waypoints, since fixed: ``closed_loop``
 
 ``summarize`` gives each metric's mean and standard error over episodes; ``over_seeds`` over the per-seed
 means of several runs.
+
+The closed-loop frontier (``at_equal_progress``): a row driven on the same episodes under several planner
+progress weights (``CostWeights.progress``) is a curve of (mean progress, mean metric) points, one per
+weight, in weight order; its metric *at equal progress* ``x`` is read on the first segment between two
+consecutive weights whose mean progresses hold ``x``, at ``lam = (x - x_a) / (x_b - x_a)``, as
+``(1 - lam) m_a + lam m_b`` per episode (the two weights drove the same episodes), so its mean is the
+interpolated mean and its standard error the one over episodes of those combinations. The open-loop
+frontier (``rl_prior.planning.frontier``) reads its points the same way; here every weight is a drive of its
+own (a plan changes what follows), not a re-choice of the same proposals.
 """
 
 from __future__ import annotations
@@ -56,6 +65,10 @@ from rl_prior.planning.scene import PlanningScene, scene_from_scenario
 TTC_S = 1.0
 TTC_RADIUS_M = 40.0  # actors farther than this cannot close within TTC_S at urban speeds
 MIN_EXPERT_PROGRESS_M = 5.0
+EQUAL_PROGRESS_METRICS = ("at_fault_collision", "collision", "score")
+"""The metrics ``at_equal_progress`` reads off a row's frontier (``"<name>_equal_progress"``), with the
+progress weight there (``"progress_weight_equal_progress"``)."""
+EQUAL_PROGRESS_KEYS = (*(f"{m}_equal_progress" for m in EQUAL_PROGRESS_METRICS), "progress_weight_equal_progress")
 MAX_LATERAL_ACCELERATION = 4.89  # m/s^2, nuPlan's comfort bound
 MAX_JERK = 8.37  # m/s^3, nuPlan's comfort bound (its jerk magnitude)
 COMFORT_DT = 0.5
@@ -201,10 +214,11 @@ def summarize(per_episode: Sequence[dict[str, float]]) -> dict[str, float | int]
 
 
 def over_seeds(per_seed: Sequence[dict[str, float | int]]) -> dict[str, float | int]:
-    """The mean over runs (seeds) of each metric's per-run mean (``summarize``), with the standard error
-    over the runs (``"se/<name>"``) and the number of runs (``"seeds"``)."""
+    """The mean over runs (seeds) of each metric's per-run mean (``summarize``; and of the values at equal
+    progress, ``at_equal_progress``, where the runs have them), with the standard error over the runs
+    (``"se/<name>"``) and the number of runs (``"seeds"``)."""
     out: dict[str, float | int] = {"seeds": len(per_seed)}
-    for name in CLOSED_LOOP_METRICS:
+    for name in (*CLOSED_LOOP_METRICS, *EQUAL_PROGRESS_KEYS):
         out.update(_mean_and_se(name, np.array([m[name] for m in per_seed if name in m], np.float64)))
     return out
 
@@ -215,3 +229,37 @@ def _mean_and_se(name: str, values: np.ndarray) -> dict[str, float]:
         return {}
     se = float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else math.nan
     return {name: float(values.mean()), f"se/{name}": se}
+
+
+FrontierCurve = list[tuple[float, list[dict[str, float]]]]
+"""A row's closed-loop frontier: ``(progress weight, per-episode metrics)`` in increasing weight order."""
+
+
+def frontier_points(curve: FrontierCurve) -> list[dict[str, float | int]]:
+    """One ``summarize`` per weight of ``curve``, with ``"progress_weight"``."""
+    return [{"progress_weight": w, **summarize(episodes)} for w, episodes in curve]
+
+
+def at_equal_progress(curve: FrontierCurve, progress: float) -> dict[str, float | int]:
+    """``EQUAL_PROGRESS_KEYS`` of ``curve`` at mean progress ``progress`` (m; module docstring), each with
+    ``"se/<key>"`` and ``"count/<key>"`` (the episodes both weights drove); empty where no segment of the
+    curve holds ``progress``."""
+    means = [float(np.mean([e["progress"] for e in eps])) if eps else math.nan for _, eps in curve]
+    segments = list(zip(range(len(curve)), range(1, len(curve)), strict=False)) or [(0, 0)]
+    for i, j in segments:
+        xa, xb = means[i], means[j]
+        if not min(xa, xb) <= progress <= max(xa, xb):
+            continue
+        lam = 0.0 if xa == xb else (progress - xa) / (xb - xa)
+        a = {e["scenario"]: e for e in curve[i][1]}
+        b = {e["scenario"]: e for e in curve[j][1]}
+        both = [n for n in a if n in b]
+        out: dict[str, float | int] = {}
+        for m in EQUAL_PROGRESS_METRICS:
+            values = np.array([(1 - lam) * a[n][m] + lam * b[n][m] for n in both if m in a[n] and m in b[n]])
+            out[f"count/{m}_equal_progress"] = len(values)
+            out.update(_mean_and_se(f"{m}_equal_progress", values))
+        out["progress_weight_equal_progress"] = (1 - lam) * curve[i][0] + lam * curve[j][0]
+        out["count/progress_weight_equal_progress"] = len(both)
+        return out
+    return {}

@@ -168,9 +168,12 @@ def test_drive_runs_a_trained_run_and_names_bad_runs(tiny_config, tmp_path) -> N
     train(cfg)
     run = cfg.run_dir
     out = tmp_path / "out"
-    assert drive_main([run, "--scenarios", "2:1", "--samples", "4", "--duration", "1.5", "--out", str(out)]) == 0
+    argv = [run, "--scenarios", "2:1", "--samples", "4", "--duration", "1.5", "--out", str(out)]
+    assert drive_main([*argv, "--progress-weights", "0.2"]) == 0  # a sweep of the default alone: no extra episode
     saved = json.loads((out / "closed_loop.json").read_text())
     names = [f"mtp_only ({run})", "constant_velocity", "lane_constant_velocity", EXPERT_ROW, PRIVILEGED_ROW]
+    assert saved["reference"] == names[0] and sorted(saved["frontier"]) == sorted(set(names) - {EXPERT_ROW})
+    assert saved["rows"][names[0]]["at_fault_collision_equal_progress"] == saved["rows"][names[0]]["at_fault_collision"]
     assert sorted(saved["rows"]) == sorted(names) and saved["scenarios"] == [2]
     for name in names:
         assert saved["rows"][name]["count/score"] == 1
@@ -201,3 +204,49 @@ def test_rows_are_means_with_standard_errors_over_episodes_and_seeds() -> None:
     seeds = over_seeds([summarize(episodes), summarize([{"at_fault_collision": 0.0, "progress": 40.0}])])
     assert seeds["seeds"] == 2 and seeds["progress"] == pytest.approx(30.0)
     assert seeds["se/progress"] == pytest.approx(np.std([20.0, 40.0], ddof=1) / np.sqrt(2))
+
+
+def test_a_frontier_is_read_at_equal_progress_episode_by_episode() -> None:
+    from rl_prior.planning.closed_loop_metrics import at_equal_progress, over_seeds, summarize
+
+    def eps(progress, at_fault):  # noqa: ANN001, ANN202
+        return [
+            {"scenario": n, "progress": p, "at_fault_collision": a, "collision": a, "score": 1.0 - a}
+            for n, (p, a) in enumerate(zip(progress, at_fault, strict=True))
+        ]
+
+    curve = [
+        (0.1, eps([10.0, 20.0], [0.0, 0.0])),
+        (0.4, eps([30.0, 40.0], [1.0, 0.0])),
+        (1.0, eps([60.0, 60.0], [1.0, 1.0])),
+    ]
+    at = at_equal_progress(curve, 20.0)  # a quarter of the way from weight 0.1 (15 m) to 0.4 (35 m)
+    assert at["at_fault_collision_equal_progress"] == pytest.approx(0.125)  # (0.25, 0) per episode
+    assert at["se/at_fault_collision_equal_progress"] == pytest.approx(np.std([0.25, 0.0], ddof=1) / np.sqrt(2))
+    assert at["progress_weight_equal_progress"] == pytest.approx(0.175) and at["count/collision_equal_progress"] == 2
+    assert at_equal_progress(curve, 47.5)["at_fault_collision_equal_progress"] == pytest.approx(0.75)
+    assert at_equal_progress(curve, 70.0) == {} and at_equal_progress(curve, 5.0) == {}  # off the frontier
+    seeds = over_seeds([{**summarize(curve[0][1]), **at}, {**summarize(curve[1][1]), **at_equal_progress(curve, 35.0)}])
+    assert seeds["seeds"] == 2
+    assert seeds["at_fault_collision_equal_progress"] == pytest.approx((0.125 + 0.5) / 2)
+
+
+def test_drive_sweeps_the_progress_weight_into_a_frontier_per_row(tmp_path) -> None:
+    from rl_prior.drive import PRIVILEGED_ROW, drive_rows, format_frontiers, format_rows, row_summaries
+    from rl_prior.planning.closed_loop_figures import plot_closed_loop_frontier
+
+    config = EpisodeConfig(duration_s=1.5)
+    rows, frontiers = drive_rows({"cv": cv}, [2], SMALL, config, progress_weights=[1.0, 0.02])
+    assert sorted(frontiers) == sorted(["cv", PRIVILEGED_ROW])
+    for name, curve in frontiers.items():  # the default weight (0.2) among the swept, in weight order
+        assert [w for w, _ in curve] == [0.02, 0.2, 1.0]
+        assert curve[1][1] == rows[name] and all(e["progress_weight"] == w for w, eps in curve for e in eps)
+        assert curve[0][1][0]["progress"] < curve[2][1][0]["progress"]  # a bolder planner goes farther
+    summaries, progress = row_summaries(rows, frontiers, "cv")
+    assert progress == pytest.approx(summaries["cv"]["progress"])
+    cv_row = summaries["cv"]  # read at its own progress: its own value
+    assert cv_row["at_fault_collision_equal_progress"] == pytest.approx(cv_row["at_fault_collision"])
+    assert cv_row["progress_weight_equal_progress"] == pytest.approx(0.2)
+    assert "at-fault @ eq. progress %" in format_rows(summaries) and "w = 0.02" in format_frontiers(frontiers)
+    path = plot_closed_loop_frontier(summaries, tmp_path / "frontier.png", frontiers, progress)
+    assert path.stat().st_size > 10_000
