@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -92,7 +93,8 @@ def drive_scenario(
 ) -> dict[RowKey, dict]:
     """Scenario ``n`` driven by the expert (``(EXPERT_ROW, None)``), then by each of ``drivers``: row key ->
     its episode's metrics (``episode_metrics``, the progress ratio against the expert's episode from the same
-    start, ``"scenario"`` and ``"progress_weight"`` beside). Rows in ``done`` (their metrics) are not driven
+    start, ``"scenario"``, ``"progress_weight"`` and the seconds the episode took, ``"wall_s"``, beside; the
+    expert's also ``"load_s"``, the scenario's loading). Rows in ``done`` (their metrics) are not driven
     again; ``on_row`` is called with each row as it ends. With ``figure_dir``, each row's episode at the
     default weight is drawn there (``plot_episode_strip``)."""
     from rl_prior.planning.closed_loop_figures import plot_episode_strip
@@ -102,18 +104,22 @@ def drive_scenario(
     todo = [(EXPERT_ROW, None), *drivers]
     if all(k in out for k in todo):
         return out
+    t = time.perf_counter()
     scenario: Scenario = load_scenario(n, cfg)
     start = scenario_start(n, cfg)
+    load_s = time.perf_counter() - t
     for key in todo:
         name, w = key
         if key in out:
             continue
+        t = time.perf_counter()
         episode = run_episode(scenario, start, cfg, None if w is None else drivers[key](), config, name)
         if w is None:
-            metrics = {"scenario": n, **episode_metrics(episode), "progress_ratio": 1.0}
+            metrics = {"scenario": n, **episode_metrics(episode), "progress_ratio": 1.0, "load_s": load_s}
         else:
             expert = out[(EXPERT_ROW, None)]["progress"]
             metrics = {"scenario": n, "progress_weight": w, **episode_metrics(episode, expert)}
+        metrics["wall_s"] = time.perf_counter() - t  # the episode and its metrics
         out[key] = metrics
         if on_row is not None:
             on_row(key, metrics)

@@ -1,0 +1,290 @@
+"""Closed-loop evidence (issue 22): trained rows over seeds, the baselines and both references, reactive and
+non-reactive, on many unseen simulations, with each planner row's frontier over the progress weight.
+
+Every scenario of ``--scenarios FIRST:COUNT`` (default: ``--episodes`` after the first run's own scenarios) is
+driven, in each mode of ``--modes``, by the expert (SUMO's driver), then by the planner on every run of
+``--runs`` (``LABEL=DIR``, or ``DIR``: the label is the run's experiment; several runs of one label are its
+seeds), on the constant-velocity and lane-following baselines and on the privileged forecasts, each under every
+weight of ``--progress-weights`` (the default weight 0.2 always among them): ``rl_prior.drive.drive_scenario``,
+as ``rl-prior drive`` drives them.
+
+Resumable and crash-safe: every finished episode-row (mode, scenario, row, weight, its metrics and seconds) is
+appended to ``OUT/episodes.jsonl`` and flushed to disk at once; a restart reads it back and drives only what is
+missing, so an interrupted run loses at most the episode in flight (a torn last line is dropped). A scenario
+SUMO cannot start is logged as skipped with the error, not retried. ``OUT/config.json`` holds what the log was
+made with; a restart with other runs, scenarios, modes, weights or episode settings is refused.
+
+Printed per mode, on the scenarios every row has finished (the same episodes for every row): each row's metrics
+(mean +- standard error over episodes; a label of several runs also as one row over its seeds, mean +- standard
+error over seeds), each row's frontier (progress / at-fault per weight), the at-fault collision rate of every
+row at equal progress (read on each run's curve at the mean progress of the ``--reference`` label's runs at the
+default weight: ``closed_loop_metrics.at_equal_progress``), the change of ``--prior`` against ``--baseline``
+there (the paper's claim: lower by >= 17 %), and the measured cost: seconds per episode per row (median and
+mean, this machine, this load), and what ``--episodes`` would take.
+
+    python benchmarks/closed_loop_evidence.py --runs runs/ablation/reinforce_reach_route/seed{0,1,2} \\
+        runs/ablation/mtp_only/seed{0,1,2} --episodes 1000 --out runs/closed-loop-evidence
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+from collections import defaultdict
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from rl_prior.baselines import BASELINES
+from rl_prior.data.sumo import SumoError
+from rl_prior.drive import (
+    DEFAULT_PROGRESS_WEIGHT,
+    EXPERT_ROW,
+    _load,
+    drive_scenario,
+    format_frontiers,
+    format_rows,
+    row_drivers,
+    sweep_weights,
+)
+from rl_prior.planning.closed_loop import EpisodeConfig
+from rl_prior.planning.closed_loop_metrics import at_equal_progress, over_seeds, summarize
+from rl_prior.planning.evaluate import policy_forecaster
+
+MODES = ("reactive", "non-reactive")
+DEFAULT_WEIGHTS = (0.05, 0.2, 0.6)  # below and above the default: rows of lower and higher progress both reach
+PAPER_CHANGE = -17.0  # % the paper's open-loop collision change at equal progress
+
+
+class EpisodeLog:
+    """The append-only log ``path`` (jsonl): ``done[(mode, scenario)][(row, weight)]`` -> metrics, and
+    ``skipped[(mode, scenario)]`` -> the error, read back from it."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.done: dict[tuple[str, int], dict[tuple[str, float | None], dict]] = defaultdict(dict)
+        self.skipped: dict[tuple[str, int], str] = {}
+        if path.exists():
+            *lines, tail = path.read_bytes().split(b"\n")  # ``tail``: after the last newline, b"" or torn
+            good = 0
+            for line in lines:
+                try:
+                    record = json.loads(line)
+                except ValueError:
+                    break  # a torn line (killed mid-write): dropped with what follows, cut from the file below
+                self._add(record)
+                good += len(line) + 1
+            if good < path.stat().st_size:
+                with path.open("r+b") as f:
+                    f.truncate(good)
+        self._file = path.open("a")
+
+    def _add(self, record: dict) -> None:
+        key = (record["mode"], record["scenario"])
+        if "skipped" in record:
+            self.skipped[key] = record["skipped"]
+        else:
+            self.done[key][(record["row"], record["progress_weight"])] = record["metrics"]
+
+    def append(self, record: dict) -> None:
+        self._file.write(json.dumps(record) + "\n")
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        self._add(record)
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def parse_run(text: str) -> tuple[str | None, str]:
+    label, _, path = text.rpartition("=")
+    return (label or None), path
+
+
+def mean_se(values: Sequence[float]) -> str:
+    if not values:
+        return "-"
+    if len(values) == 1:
+        return f"{values[0]:.2f}"
+    return f"{statistics.mean(values):.2f} +- {statistics.stdev(values) / math.sqrt(len(values)):.2f}"
+
+
+def report(
+    log: EpisodeLog,
+    mode: str,
+    scenarios: Sequence[int],
+    keys: Sequence[tuple[str, float | None]],
+    labels: Mapping[str, list[str]],
+    args: argparse.Namespace,
+) -> dict:
+    """Print the tables of ``mode`` (module docstring) on the scenarios every row finished; returns them."""
+    complete = [n for n in scenarios if all(k in log.done.get((mode, n), {}) for k in keys)]
+    skipped = [n for n in scenarios if (mode, n) in log.skipped]
+    print(f"\n## {mode}: {len(complete)} episodes every row finished ({len(skipped)} scenarios SUMO could not start)")
+    if not complete:
+        return {}
+    per = {k: [log.done[(mode, n)][k] for n in complete] for k in keys}
+    weights = sorted({w for _, w in keys if w is not None})
+    names = list(dict.fromkeys(name for name, _ in keys))
+    planner = [n for n in names if n != EXPERT_ROW]
+    rows = {n: per[(n, None if n == EXPERT_ROW else DEFAULT_PROGRESS_WEIGHT)] for n in names}
+    curves = {n: [(w, per[(n, w)]) for w in weights] for n in planner}
+    summaries = {n: summarize(eps) for n, eps in rows.items()}
+    reference = labels.get(args.reference, [])
+    if reference:
+        progress = statistics.mean(summaries[n]["progress"] for n in reference)
+        why = f"the mean progress of {args.reference} at weight {DEFAULT_PROGRESS_WEIGHT:g}"
+    else:  # no such label: the first planner row
+        progress, why = summaries[planner[0]]["progress"], f"the mean progress of {planner[0]}"
+    for n in planner:
+        summaries[n].update(at_equal_progress(curves[n], progress))
+    for label, runs in labels.items():
+        if len(runs) > 1:
+            summaries[f"{label} (over {len(runs)} seeds)"] = over_seeds([summaries[n] for n in runs])
+    print(format_rows(summaries))
+    print()
+    print(format_frontiers(curves))
+    print(f"\nAt equal progress: {progress:.2f} m ({why}; each run's frontier, weights {weights})\n")
+    print("| row | at-fault % at equal progress (over seeds; +- s.e. over episodes for one run) | weight there |")
+    print("| --- | --- | --- |")
+    at = {}
+    for label, runs in {**labels, **{n: [n] for n in planner if not any(n in r for r in labels.values())}}.items():
+        values = [100 * summaries[r]["at_fault_collision_equal_progress"] for r in runs
+                  if "at_fault_collision_equal_progress" in summaries[r]]  # fmt: skip
+        weight = [summaries[r]["progress_weight_equal_progress"] for r in runs
+                  if "progress_weight_equal_progress" in summaries[r]]  # fmt: skip
+        at[label] = values
+        cell = mean_se(values)
+        if len(runs) == 1 and values:
+            cell += f" +- {100 * summaries[runs[0]].get('se/at_fault_collision_equal_progress', math.nan):.2f}"
+        print(f"| {label} ({len(values)}/{len(runs)} runs reach it) | {cell} | {mean_se(weight)} |")
+    prior, base = at.get(args.prior), at.get(args.baseline)
+    change = None
+    if prior and base and statistics.mean(base) > 0:
+        change = 100 * (statistics.mean(prior) / statistics.mean(base) - 1)
+        verdict = "meets" if change <= PAPER_CHANGE else "misses"
+        print(f"\n{args.prior} against {args.baseline} at equal progress: {change:+.1f} % at-fault collisions "
+              f"({verdict} the paper's {PAPER_CHANGE:.0f} %)")  # fmt: skip
+    elif prior and base:
+        print(f"\n{args.prior} against {args.baseline} at equal progress: {args.baseline} has no at-fault collision")
+    cost = {n: [e["wall_s"] for w in ([None] if n == EXPERT_ROW else weights) for e in per[(n, w)]] for n in names}
+    print("\nCost, seconds per episode per row (episode and metrics; this machine, this load):\n")
+    print("| row | median s | mean s | episodes |")
+    print("| --- | ---: | ---: | ---: |")
+    for n, secs in cost.items():
+        print(f"| {n} | {statistics.median(secs):.2f} | {statistics.mean(secs):.2f} | {len(secs)} |")
+    loads = [e.get("load_s", 0.0) for e in per[(EXPERT_ROW, None)]]
+    per_episode = sum(statistics.mean(s) for s in cost.values()) + statistics.mean(loads)
+    per_row_episode = statistics.mean([x for s in cost.values() for x in s])
+    print(f"\nOne episode, every row x weight ({len(keys)} episode-rows) and the scenario's loading "
+          f"({statistics.mean(loads):.2f} s): {per_episode:.1f} s; {args.episodes} episodes in this mode: "
+          f"{args.episodes * per_episode / 3600:.1f} h on one core")  # fmt: skip
+    return {
+        "episodes": len(complete),
+        "skipped": skipped,
+        "reference_progress": progress,
+        "rows": summaries,
+        "at_fault_equal_progress": at,
+        "prior_change_pct": change,
+        "seconds_per_episode_row": per_row_episode,
+        "seconds_per_episode": per_episode,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    from rl_prior.evaluate import load_run, scenario_range
+    from rl_prior.training.data import sample_config
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", nargs="+", required=True, help="LABEL=DIR or DIR (the label: its experiment)")
+    parser.add_argument("--episodes", type=int, default=1000, help="unseen scenarios after the first run's own")
+    parser.add_argument("--scenarios", metavar="FIRST:COUNT", type=scenario_range, default=None)
+    parser.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES))
+    parser.add_argument("--progress-weights", nargs="+", type=float, default=list(DEFAULT_WEIGHTS), metavar="W")
+    parser.add_argument("--samples", type=int, default=50, help="forecast samples per actor")
+    parser.add_argument("--duration", type=float, default=8.0, help="seconds per episode")
+    parser.add_argument("--prior", default="reinforce_reach_route", help="the prior row's label")
+    parser.add_argument("--baseline", default="mtp_only", help="the row the prior is compared against")
+    parser.add_argument("--reference", default=None, help="the label whose progress is 'equal' (default --prior)")
+    parser.add_argument("--out", default="runs/closed-loop-evidence")
+    parser.add_argument("--report", action="store_true", help="only print the tables of the log under --out")
+    args = parser.parse_args(argv)
+    args.reference = args.reference or args.prior
+    torch.set_num_threads(1)
+    forecasters, labels = {}, defaultdict(list)
+    cfg = samples = scenarios = None
+    for text in args.runs:
+        label, run = parse_run(text)
+        wanted = args.scenarios or (None if scenarios is None else (scenarios[0], len(scenarios)))
+        policy, run_cfg, (first, count) = _load(run, wanted, load_run)
+        if cfg is None:
+            cfg, samples = run_cfg.data.sumo, sample_config(run_cfg)
+            if args.scenarios is None:
+                count = args.episodes
+            scenarios = list(range(first, first + count))
+        elif run_cfg.data.sumo != cfg:
+            raise SystemExit(f"closed_loop_evidence: {run} simulates another SumoConfig than the first run")
+        label = label or run_cfg.experiment
+        name = f"{label} ({run})"
+        if name in forecasters:
+            raise SystemExit(f"closed_loop_evidence: {name} given twice")
+        forecasters[name] = policy_forecaster(policy.eval(), args.samples, seed=run_cfg.seed)
+        labels[label].append(name)
+    forecasters.update({n: (lambda b, f=f: f(b, samples.num_waypoints)) for n, f in BASELINES.items()})
+    weights = sweep_weights(args.progress_weights)
+    drivers = row_drivers(forecasters, samples, weights)
+    keys = [(EXPERT_ROW, None), *drivers]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    settings = {"runs": args.runs, "scenarios": [scenarios[0], len(scenarios)], "modes": args.modes,
+                "progress_weights": weights, "samples": args.samples, "duration": args.duration}  # fmt: skip
+    saved = out / "config.json"
+    if saved.exists() and json.loads(saved.read_text()) != settings:
+        raise SystemExit(f"closed_loop_evidence: {out} holds a log made with {saved.read_text()}; not {settings}")
+    saved.write_text(json.dumps(settings, indent=1))
+    log = EpisodeLog(out / "episodes.jsonl")
+    total = len(args.modes) * len(scenarios) * len(keys)
+    finished = sum(
+        len([k for k in keys if k in log.done.get((m, n), {})]) if (m, n) not in log.skipped else len(keys)
+        for m in args.modes
+        for n in scenarios
+    )
+    print(f"closed-loop evidence: {len(forecasters) - len(BASELINES)} runs, {len(keys)} episode-rows per scenario "
+          f"and mode ({len(weights)} weights: {weights}), {len(scenarios)} scenarios from {scenarios[0]}, "
+          f"modes {args.modes}; {finished}/{total} already in {log.path}")  # fmt: skip
+    if not args.report:
+        bar = tqdm(total=total, initial=finished, unit="episode-row", smoothing=0.05)
+        for mode in args.modes:
+            config = EpisodeConfig(duration_s=args.duration, reactive=mode == "reactive")
+            for n in scenarios:
+                if (mode, n) in log.skipped:
+                    continue
+                bar.set_description(f"{mode} {n}")
+
+                def on_row(key: tuple[str, float | None], metrics: dict, mode: str = mode, n: int = n) -> None:
+                    log.append(
+                        {"mode": mode, "scenario": n, "row": key[0], "progress_weight": key[1], "metrics": metrics}
+                    )
+                    bar.update(1)
+
+                try:
+                    drive_scenario(n, cfg, drivers, config, None, log.done.get((mode, n), {}), on_row)
+                except SumoError as err:
+                    left = len([k for k in keys if k not in log.done.get((mode, n), {})])
+                    log.append({"mode": mode, "scenario": n, "skipped": str(err)})
+                    bar.update(left)
+        bar.close()
+    results = {mode: report(log, mode, scenarios, keys, labels, args) for mode in args.modes}
+    log.close()
+    (out / "summary.json").write_text(json.dumps(results, indent=1, default=float))
+    print(f"\nwrote {out / 'summary.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
