@@ -19,8 +19,9 @@ Printed per mode, on the scenarios every row has finished (the same episodes for
 error over seeds), each row's frontier (progress / at-fault per weight), the at-fault collision rate of every
 row at equal progress (read on each run's curve at the mean progress of the ``--reference`` label's runs at the
 default weight: ``closed_loop_metrics.at_equal_progress``), the change of ``--prior`` against ``--baseline``
-there (the paper's claim: lower by >= 17 %), and the measured cost: seconds per episode per row (median and
-mean, this machine, this load), and what ``--episodes`` would take.
+there (the paper's claim: lower by >= 17 %), the frontier figure ``OUT/closed_loop_frontier_<mode>.png``, and
+the measured cost: seconds per episode per row (median and mean, this machine, this load), and what
+``--episodes`` would take. ``--report`` prints the tables of the log as it is, driving nothing.
 
     python benchmarks/closed_loop_evidence.py --runs runs/ablation/reinforce_reach_route/seed{0,1,2} \\
         runs/ablation/mtp_only/seed{0,1,2} --episodes 1000 --out runs/closed-loop-evidence
@@ -53,6 +54,7 @@ from rl_prior.drive import (
     sweep_weights,
 )
 from rl_prior.planning.closed_loop import EpisodeConfig
+from rl_prior.planning.closed_loop_figures import plot_closed_loop_frontier
 from rl_prior.planning.closed_loop_metrics import at_equal_progress, over_seeds, summarize
 from rl_prior.planning.evaluate import policy_forecaster
 
@@ -149,6 +151,10 @@ def report(
     print(format_rows(summaries))
     print()
     print(format_frontiers(curves))
+    figure = plot_closed_loop_frontier(
+        {n: summaries[n] for n in rows}, Path(args.out) / f"closed_loop_frontier_{mode}.png", curves, progress
+    )
+    print(f"\nwrote {figure} (every row's curve, its value at equal progress marked)")
     print(f"\nAt equal progress: {progress:.2f} m ({why}; each run's frontier, weights {weights})\n")
     print("| row | at-fault % at equal progress (over seeds; +- s.e. over episodes for one run) | weight there |")
     print("| --- | --- | --- |")
@@ -181,9 +187,10 @@ def report(
     loads = [e.get("load_s", 0.0) for e in per[(EXPERT_ROW, None)]]
     per_episode = sum(statistics.mean(s) for s in cost.values()) + statistics.mean(loads)
     per_row_episode = statistics.mean([x for s in cost.values() for x in s])
+    hours = per_episode / 3600
     print(f"\nOne episode, every row x weight ({len(keys)} episode-rows) and the scenario's loading "
-          f"({statistics.mean(loads):.2f} s): {per_episode:.1f} s; {args.episodes} episodes in this mode: "
-          f"{args.episodes * per_episode / 3600:.1f} h on one core")  # fmt: skip
+          f"({statistics.mean(loads):.2f} s): {per_episode:.1f} s on one core; {args.episodes} episodes in this "
+          f"mode: {args.episodes * hours:.1f} h, 1,000: {1000 * hours:.1f} h (halve for two processes)")  # fmt: skip
     return {
         "episodes": len(complete),
         "skipped": skipped,

@@ -20,16 +20,23 @@ Drivers (``Driver``):
   first 0.5 s (evaluated at the 0.1 s steps). Actors the forecaster does not cover (pedestrians, cyclists)
   are planned against their constant-velocity paths; the route prior reads the SDV's intent (its last plan;
   the logged future at the first step, as in the cache).
-- Collisions are checked every ``collision_dt`` (0.1 s, the simulation's step), not only at the plan's
-  0.5 s waypoints: the open-loop planner tests its boxes at the waypoints, and a crossing actor can pass
-  through the SDV's path between two of them (at 7-9 m/s each car moves about its own length in 0.5 s).
-  Found on the privileged floor, non-reactive, scenario 218 of the default data: the SDV turned left across
-  an oncoming car that the true future showed, on a proposal free at every 0.5 s waypoint and overlapping it
-  from 1.6 to 1.9 s (``tests/planning/test_closed_loop.py``). The collision term of ``plan_scene``'s costs
-  is recomputed on the proposals at the fine times (the same grid, so the same proposals) against the
-  obstacles at those times: the true boxes every 0.1 s for the privileged forecasts, the forecast samples
-  interpolated linearly between their waypoints otherwise (``fine_obstacles``); the other terms stay the
-  planner's.
+- Collisions are checked between the plan's 0.5 s waypoints too, with the SDV's box grown by
+  ``COLLISION_MARGIN_M`` (0.3 m) on every side: the open-loop planner tests exact boxes at the waypoints
+  only. Found on the privileged floor, non-reactive, scenario 218 of the default data (the one at-fault
+  episode of issue 22's first 20): the SDV turned left across an oncoming car the true future showed, on a
+  proposal free at every waypoint and overlapping the car from 1.6 to 1.9 s (at 7-9 m/s a car moves about
+  its own length in 0.5 s); checked every 0.1 s it stopped instead, but with centimetres to spare, and the
+  next replanning step, 5 cm further along, found every proposal colliding and drove on (at fault again,
+  at 2.4 s); with the margin it waits, as the expert did (``tests/planning/test_closed_loop_checks.py``).
+  Not the controller (``moveToXY`` places the planned poses exactly), not the at-fault rule (the SDV's front
+  met the car: ``FRONT``), not the replay (the car had right of way and, logged, did not react to the SDV).
+  The collision term of ``plan_scene``'s costs is recomputed on the same proposals at the fine times
+  (``recheck_collisions``), every ``PRIVILEGED_COLLISION_DT`` (0.1 s, the simulation's step) against the
+  true boxes for the privileged forecasts, every ``FORECAST_COLLISION_DT`` (0.25 s) against the forecast
+  samples interpolated linearly between their waypoints (``fine_obstacles``) otherwise: at 0.25 s a car
+  crossing the SDV's path (its width and margin plus the car's length, >= 6.9 m) is sampled on it unless
+  the two close at over 27 m/s, and 50 samples at 0.1 s cost 3x as much (0.26 against 0.08 s in a dense
+  scene). The other terms stay the planner's.
 - ``PlannerDriver(PRIVILEGED)``: the forecasts are the simulation's true next 5 s, simulated ahead from the
   present in a forked copy of the simulation (SUMO's driver holding the SDV in it; non-reactive, the others
   replaying the recording there too), planned against as ``Obstacles.ground_truth``: the floor of what
@@ -69,7 +76,8 @@ START_STEP = HISTORY_STEPS - 1
 FORECAST_S = 5.0  # the forecasts' horizon (11 waypoints every 0.5 s)
 WAYPOINT_DT = SampleConfig().waypoint_dt  # s between a plan's waypoints
 RASTER_CACHE = 256  # input rasters a driver keeps (``PlannerDriver._raster``)
-COLLISION_DT = 0.1  # s between the closed-loop planner's collision checks (module docstring)
+PRIVILEGED_COLLISION_DT = 0.1  # s between the closed-loop planner's collision checks on the true future
+FORECAST_COLLISION_DT = 0.25  # s between them on forecast samples (module docstring)
 COLLISION_MARGIN_M = 0.3  # m the SDV's box grows on every side in those checks (module docstring)
 
 
@@ -232,14 +240,19 @@ class PlannerDriver:
         planner: PlannerConfig | None = None,
         samples: SampleConfig | None = None,
         keep_forecasts: bool = False,
-        collision_dt: float | None = COLLISION_DT,
+        fine_collisions: bool = True,
+        collision_dt: float | None = None,
         collision_margin_m: float = COLLISION_MARGIN_M,
     ) -> None:
         self.forecaster = forecaster
         self.planner = planner or PlannerConfig()
         self.samples = samples or SampleConfig()
         self.keep_forecasts = keep_forecasts
-        self.collision_dt = collision_dt  # None: at the plan's waypoints only, as the open-loop planner
+        # collisions between the waypoints (module docstring); False: at the waypoints only, as open loop
+        self.fine_collisions = fine_collisions
+        privileged = isinstance(forecaster, PrivilegedForecasts)
+        default_dt = PRIVILEGED_COLLISION_DT if privileged else FORECAST_COLLISION_DT
+        self.collision_dt = default_dt if collision_dt is None else collision_dt
         self.collision_margin_m = collision_margin_m
         self.last_plan: np.ndarray | None = None
         self.last_forecast: np.ndarray | None = None
@@ -285,7 +298,7 @@ class PlannerDriver:
                     world = actor_to_world(trajectories.double(), batch.get(keys.WORLD_POSE).double()[None, :, None])
                     self.last_forecast = world.numpy()
         plan = plan_scene(scene, obstacles, self.planner)
-        if self.collision_dt is not None and self.collision_dt < scene.dt:
+        if self.fine_collisions and self.collision_dt < scene.dt:
             r = round(scene.dt / self.collision_dt)
             fine_obs = true_fine_obstacles(sc, scene, t0, r) if privileged else fine_obstacles(obstacles, r)
             plan = recheck_collisions(plan, scene, fine_obs, self.collision_dt, self.planner, self.collision_margin_m)

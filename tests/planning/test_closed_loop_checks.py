@@ -88,7 +88,7 @@ def test_the_privileged_floor_no_longer_turns_across_an_oncoming_car() -> None:
 
     cfg, n, config = SumoConfig(), 218, EpisodeConfig(reactive=False, duration_s=3.0)
     sc, start = load_scenario(n, cfg), scenario_start(n, cfg)
-    old = run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED, collision_dt=None, collision_margin_m=0.0), config)
+    old = run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED, fine_collisions=False, collision_margin_m=0.0), config)
     m = episode_metrics(old)
     assert m["at_fault_collision"] == 1.0
     assert (m["collision_with"], m["collision_kind"], m["collision_t_s"]) == ("v109", "FRONT", 1.6)

@@ -41,6 +41,7 @@ def test_the_evidence_script_drives_every_row_and_resumes_from_its_log(tiny_conf
     first = json.loads((out / "summary.json").read_text())
     assert first["reactive"]["episodes"] == 1 and first["reactive"]["seconds_per_episode"] > 0
     assert "seconds per episode per row" in capsys.readouterr().out
+    assert all((out / f"closed_loop_frontier_{m}.png").stat().st_size > 10_000 for m in ("reactive", "non-reactive"))
     # killed while writing the last row: two whole rows lost and a torn line
     log.write_text("\n".join(lines[:-2]) + "\n" + lines[-2][:20])
     assert evidence.main(argv) == 0
@@ -51,5 +52,6 @@ def test_the_evidence_script_drives_every_row_and_resumes_from_its_log(tiny_conf
         ma.pop("wall_s"), mb.pop("wall_s")
         assert ma == mb
     assert json.loads((out / "summary.json").read_text())["reactive"]["rows"] == first["reactive"]["rows"]
+    assert evidence.main([*argv, "--report"]) == 0 and log.read_text().splitlines() == again  # drives nothing
     with pytest.raises(SystemExit, match="holds a log made with"):
         evidence.main([*argv[:-2], "--duration", "2.0", "--out", str(out)])
