@@ -185,7 +185,7 @@ def report(
     for n, secs in cost.items():
         print(f"| {n} | {statistics.median(secs):.2f} | {statistics.mean(secs):.2f} | {len(secs)} |")
     loads = [e.get("load_s", 0.0) for e in per[(EXPERT_ROW, None)]]
-    per_episode = sum(statistics.mean(s) for s in cost.values()) + statistics.mean(loads)
+    per_episode = sum(statistics.mean(e["wall_s"] for e in per[k]) for k in keys) + statistics.mean(loads)
     per_row_episode = statistics.mean([x for s in cost.values() for x in s])
     hours = per_episode / 3600
     print(f"\nOne episode, every row x weight ({len(keys)} episode-rows) and the scenario's loading "

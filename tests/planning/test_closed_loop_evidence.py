@@ -55,3 +55,36 @@ def test_the_evidence_script_drives_every_row_and_resumes_from_its_log(tiny_conf
     assert evidence.main([*argv, "--report"]) == 0 and log.read_text().splitlines() == again  # drives nothing
     with pytest.raises(SystemExit, match="holds a log made with"):
         evidence.main([*argv[:-2], "--duration", "2.0", "--out", str(out)])
+
+
+def test_the_report_compares_the_prior_over_seeds_at_equal_progress(tmp_path, capsys) -> None:
+    """Two seeds per row, two weights, two episodes, written as the log would hold them: the prior's at-fault
+    rate at the reference progress (its own, weight 0.2) is the mean over its seeds, against mtp_only's."""
+    import argparse
+
+    from rl_prior.drive import EXPERT_ROW
+
+    evidence = evidence_module()
+    at_fault = {"prior (a)": [0, 1], "prior (b)": [0, 0], "mtp_only (c)": [1, 1], "mtp_only (d)": [0, 1]}
+    log = evidence.EpisodeLog(tmp_path / "episodes.jsonl")
+    for n in (0, 1):
+        expert = {"scenario": n, "progress": 20.0, "at_fault_collision": 0.0, "wall_s": 1.0}
+        log.append({"mode": "reactive", "scenario": n, "row": EXPERT_ROW, "progress_weight": None, "metrics": expert})
+        for row, values in at_fault.items():
+            for w, progress in ((0.05, 10.0), (0.2, 20.0)):
+                metrics = {"scenario": n, "progress": progress, "at_fault_collision": float(values[n] * (w == 0.2)),
+                           "collision": 0.0, "score": 1.0, "wall_s": 2.0}  # fmt: skip
+                log.append({"mode": "reactive", "scenario": n, "row": row, "progress_weight": w, "metrics": metrics})
+    log.close()
+    log = evidence.EpisodeLog(tmp_path / "episodes.jsonl")  # read back
+    keys = [(EXPERT_ROW, None), *((row, w) for row in at_fault for w in (0.05, 0.2))]
+    labels = {"prior": ["prior (a)", "prior (b)"], "mtp_only": ["mtp_only (c)", "mtp_only (d)"]}
+    args = argparse.Namespace(reference="prior", prior="prior", baseline="mtp_only", episodes=1000, out=str(tmp_path))
+    result = evidence.report(log, "reactive", [0, 1], keys, labels, args)
+    log.close()
+    assert result["episodes"] == 2 and result["reference_progress"] == 20.0
+    assert result["at_fault_equal_progress"]["prior"] == [50.0, 0.0]
+    assert result["prior_change_pct"] == pytest.approx(100 * (0.25 / 0.75 - 1))
+    assert result["rows"]["prior (over 2 seeds)"]["at_fault_collision_equal_progress"] == pytest.approx(0.25)
+    assert result["seconds_per_episode"] == pytest.approx(1.0 + 4 * 2 * 2.0)  # the expert, 4 runs x 2 weights
+    assert "-66.7 % at-fault collisions (meets the paper's -17 %)" in capsys.readouterr().out
