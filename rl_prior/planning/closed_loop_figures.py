@@ -115,6 +115,6 @@ def plot_closed_loop_frontier(
     ax.legend(fontsize=5, loc="best")
     ax.set_xlabel("progress over the episode (m)")
     ax.set_ylabel("at-fault collision (% of episodes)")
-    what = "per progress weight" if frontiers else "one point per row"
-    ax.set_title(f"closed loop: at-fault collisions against progress ({what}; mean +- s.e. over episodes)", fontsize=8)
+    what = "a point per progress weight" if frontiers else "a point per row"
+    ax.set_title(f"closed loop: at-fault collisions against progress\n({what}; mean +- s.e. over episodes)", fontsize=8)
     return save_figure(fig, path)
