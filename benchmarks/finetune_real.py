@@ -65,7 +65,14 @@ def score(run: Path, root: Path, baselines: bool) -> dict[str, dict]:
     """``run`` on every sample of the scenes under ``root``, with its own seed; constant velocity beside."""
     policy, cfg, data = load_run(run, data={"source": "av2_forecasting", "root": str(root)})
     metrics = evaluate_policy(
-        policy, data.samples, data.val_index, data.scene_of, data.grid, 50, cfg.data.batch_size, seed=cfg.seed
+        policy,
+        data.samples,
+        data.val_index,
+        data.scene_of,
+        data.grid,
+        cfg.eval_samples,
+        cfg.data.batch_size,
+        seed=cfg.seed,
     )
     rows = {"run": metrics}
     if baselines:

@@ -40,6 +40,7 @@ from torchrl.objectives import ReinforceLoss
 
 from envs import PriorForecastEnv
 from rl_prior import keys
+from rl_prior.constants import PAPER_BETA, PAPER_GAMMA
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.grid import RasterGrid
 from rl_prior.models import make_actor
@@ -142,8 +143,8 @@ def build_steps(args: argparse.Namespace) -> tuple[dict[str, Callable[[], None]]
     env = PriorForecastEnv(batch, T=t, grid=grid, reward=reward)
 
     def ours(config: EstimatorConfig | None, mtp: bool = True):
-        prior = None if config is None else PriorPolicyGradientLoss(config, gamma=0.1)
-        objective = PriorForecastObjective(MTPLoss(0.1) if mtp else None, prior)
+        prior = None if config is None else PriorPolicyGradientLoss(config, gamma=PAPER_GAMMA)
+        objective = PriorForecastObjective(MTPLoss(PAPER_BETA) if mtp else None, prior)
 
         def sample(dist: TrajectoryMixture) -> tuple[torch.Tensor, torch.Tensor]:
             if config.rao_blackwell_modes:

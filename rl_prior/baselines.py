@@ -27,10 +27,10 @@ from tensordict import TensorDictBase
 from torch import Tensor
 
 from rl_prior import keys
+from rl_prior.constants import WAYPOINT_DT
 from rl_prior.grid import RasterGrid
 from rl_prior.metrics import ForecastMetrics
 
-WAYPOINT_DT = 0.5  # s between waypoints, as rl_prior.data.SampleConfig.waypoint_dt
 _VX = 4  # index of vx in rl_prior.data.HISTORY_FEATURES ("x", "y", "cos", "sin", "vx", "vy", ...)
 
 Forecaster = Callable[..., Tensor]
@@ -115,7 +115,7 @@ BASELINES: dict[str, Forecaster] = {
     "constant_velocity": constant_velocity,
     "lane_constant_velocity": lane_constant_velocity,
 }
-"""Row name -> forecaster ``(batch, num_waypoints=None, waypoint_dt=0.5) -> [B, T, 2]``."""
+"""Row name -> forecaster ``(batch, num_waypoints=None, waypoint_dt=WAYPOINT_DT) -> [B, T, 2]``."""
 
 
 @torch.no_grad()

@@ -14,9 +14,11 @@ from dataclasses import dataclass, field
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
+from rl_prior.constants import PAPER_BETA, PAPER_GAMMA
 from rl_prior.data.samples import SampleConfig
 from rl_prior.data.sources import ScenarioSource
 from rl_prior.data.sumo.config import NAMED_CONFIGS, SumoConfig
+from rl_prior.metrics.forecasting import NUM_EVAL_SAMPLES
 from rl_prior.models.predictor import ModelConfig
 from rl_prior.objectives.estimators import EstimatorConfig
 from rl_prior.rewards import PriorRewardConfig
@@ -45,8 +47,8 @@ class DataConfig:
 
 @dataclass
 class ObjectiveSection:
-    beta: float = 0.1  # weight of L_symmetric (paper 0.1)
-    gamma: float = 0.1  # weight of the prior term (paper 0.1)
+    beta: float = PAPER_BETA  # weight of L_symmetric (the paper's 0.1)
+    gamma: float = PAPER_GAMMA  # weight of the prior term (the paper's 0.1; the default row sets 1)
     prior_logit_weight: float = 1.0  # REINFORCE: share of its gradient through the mode logits (paper: 1)
     prior_scale_tril_weight: float = 1.0  # REINFORCE: share of its gradient through the covariances (paper: 1)
     prior: str = "reinforce"  # none | reinforce | relaxed | reconstruction (the last adds the model's head)
@@ -83,7 +85,7 @@ class TrainConfig:
     logger: str = "csv"  # csv | tensorboard | none
     progress: bool = True  # progress bar
     evaluate: bool = True  # evaluate on the held-out scenarios at the end
-    eval_samples: int = 50  # smooth samples per actor for the metrics
+    eval_samples: int = NUM_EVAL_SAMPLES  # smooth samples per actor for the metrics
     eval_figures: int = 4  # forecast figures of held-out actors written to run_dir/figures
     eval_every: int = 100  # steps between held-out evaluations logged as eval_* curves (0: none)
     eval_curve_actors: int = 1024  # held-out actors (whole scenes, fixed) of each logged evaluation

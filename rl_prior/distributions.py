@@ -21,6 +21,9 @@ from rl_prior.finite import all_finite
 SIGMA_MIN = 0.1
 """Metres: the floor of every waypoint standard deviation (the one default; ``ModelConfig.sigma_min``)."""
 
+RHO_MAX = 0.95
+"""The bound of every waypoint correlation coefficient, ``|rho| <= RHO_MAX`` (``ModelConfig.rho_max``)."""
+
 _LOG_2PI = math.log(2.0 * math.pi)
 
 
@@ -233,7 +236,7 @@ class TrajectoryMixture(Distribution):
         mode_scores: Tensor,
         waypoint_params: Tensor,
         sigma_min: float = SIGMA_MIN,
-        rho_max: float = 0.95,
+        rho_max: float = RHO_MAX,
         validate_args: bool | None = None,
     ) -> TrajectoryMixture:
         """Build from raw head outputs: ``mode_scores [..., K]`` and ``waypoint_params [..., K, T, 5]`` holding
@@ -251,7 +254,7 @@ class TrajectoryMixture(Distribution):
 
     @staticmethod
     def raw_to_params(
-        waypoint_params: Tensor, sigma_min: float = SIGMA_MIN, rho_max: float = 0.95
+        waypoint_params: Tensor, sigma_min: float = SIGMA_MIN, rho_max: float = RHO_MAX
     ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``(loc [..., 2], sigma_x, sigma_y, rho)`` from raw ``[..., 5]`` head outputs (see ``from_raw``)."""
         if not 0.0 < rho_max < 1.0:

@@ -25,6 +25,7 @@ from rl_prior.data.samples import SampleConfig
 from rl_prior.data.scenario import Scenario
 from rl_prior.data.sumo import SumoConfig, load_scenario
 from rl_prior.data.sumo.live import scenario_start
+from rl_prior.metrics.forecasting import NUM_EVAL_SAMPLES
 from rl_prior.planning.closed_loop import PRIVILEGED, EpisodeConfig, PlannerDriver, run_episode
 from rl_prior.planning.closed_loop_metrics import CLOSED_LOOP_METRICS, episode_metrics, over_seeds, summarize
 from rl_prior.planning.evaluate import Forecaster, policy_forecaster
@@ -118,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("runs", nargs="+", help="run directories (with checkpoint.pt) of simulator runs")
     parser.add_argument("--scenarios", metavar="FIRST:COUNT", type=scenario_range, default=None)
     parser.add_argument("--non-reactive", action="store_true", help="the others replay the recording")
-    parser.add_argument("--samples", type=int, default=50, help="forecast samples per actor")
+    parser.add_argument("--samples", type=int, default=NUM_EVAL_SAMPLES, help="forecast samples per actor")
     parser.add_argument("--duration", type=float, default=8.0, help="seconds per episode")
     parser.add_argument("--out", default=None, help="where to write closed_loop.json (default: the first run)")
     parser.add_argument("--no-figures", action="store_true", help="skip the episode strips and the frontier")

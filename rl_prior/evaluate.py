@@ -33,7 +33,7 @@ from tensordict.nn import TensorDictModule
 
 from rl_prior.baselines import BASELINES, evaluate_baselines, fallback_note
 from rl_prior.config import DataConfig, TrainConfig, schema, to_container
-from rl_prior.metrics import format_table, write_table
+from rl_prior.metrics import NUM_EVAL_SAMPLES, format_table, write_table
 from rl_prior.metrics.evaluation import evaluate_policy
 from rl_prior.metrics.figure import data_credit
 from rl_prior.training.build import build_policy, model_config
@@ -213,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         help="where to write forecasting.md/.csv and the figures across runs (default: the first run; with "
         "--scenarios or --data its figures-<tag> folder, so the run's own stay)",
     )
-    parser.add_argument("--samples", type=int, default=50)
+    parser.add_argument("--samples", type=int, default=NUM_EVAL_SAMPLES)
     parser.add_argument("--figures", type=int, default=4, help="forecast figures per run (run_dir/figures)")
     parser.add_argument("--no-planning", action="store_true", help="skip the planning columns and figures")
     parser.add_argument("--no-baselines", action="store_true", help="skip the baseline and oracle rows")

@@ -33,46 +33,6 @@ WaypointReward = Callable[[Tensor, TensorDictBase], Tensor]
 """The reward slot: ``(waypoints [..., B, T, 2] actor frame, sample [B]) -> waypoint rewards [..., B, T]``."""
 
 
-def reachable_lanes_reward(waypoint_inside: Tensor, ground_truth_inside: Tensor, r_d: float = 1.0) -> Tensor:
-    """Paper Eq. 1, per waypoint.
-
-    ``r_reach(y_t, x) = +r_d`` if ``y_t in reach(x)`` and ``y_t^gt in reach(x)``;
-    ``-r_d`` if ``y_t not in reach(x)`` and ``y_t^gt in reach(x)``; ``0`` otherwise.
-
-    Args:
-        waypoint_inside: ``[..., B, T]`` bool, predicted waypoint inside the reachable lanes (False outside
-            the raster extent).
-        ground_truth_inside: ``[B, T]`` (or broadcastable) bool, ground-truth waypoint inside them.
-    """
-    sign = waypoint_inside.to(torch.get_default_dtype()) * 2.0 - 1.0
-    return sign * ground_truth_inside.to(sign.dtype) * r_d
-
-
-def sdv_route_reward(
-    waypoint_in_route: Tensor,
-    ground_truth_in_route: Tensor,
-    r_tp: float = 1.0,
-    r_fp: float = -1.0,
-    r_tn: float = 0.1,
-    r_fn: float = -1.0,
-) -> Tensor:
-    """Paper Eq. 2, per waypoint.
-
-    ``r_route(y_t, x) = r_tp`` if ``y_t in route`` and ``y_t^gt in route``; ``r_fp`` if ``y_t in route`` and
-    ``y_t^gt not in route``; ``r_tn`` if neither; ``r_fn`` if ``y_t not in route`` and ``y_t^gt in route``.
-    Values are signed (see ``PriorRewardConfig``).
-
-    Args:
-        waypoint_in_route: ``[..., B, T]`` bool.
-        ground_truth_in_route: ``[B, T]`` (or broadcastable) bool.
-    """
-    dtype = torch.get_default_dtype()
-    w, g = waypoint_in_route, ground_truth_in_route
-    hit = torch.where(g, torch.tensor(r_tp, dtype=dtype), torch.tensor(r_fp, dtype=dtype))
-    miss = torch.where(g, torch.tensor(r_fn, dtype=dtype), torch.tensor(r_tn, dtype=dtype))
-    return torch.where(w, hit, miss)
-
-
 @dataclass(frozen=True)
 class PriorRewardConfig:
     """Weights of ``r = reach_weight * r_reach + route_weight * r_route`` (paper appendix defaults).
@@ -99,6 +59,48 @@ class PriorRewardConfig:
                 raise ValueError(
                     f"PriorRewardConfig.{name} is a penalty: give it negative (paper: -1), got {getattr(self, name)}"
                 )
+
+
+def reachable_lanes_reward(
+    waypoint_inside: Tensor, ground_truth_inside: Tensor, r_d: float = PriorRewardConfig.r_d
+) -> Tensor:
+    """Paper Eq. 1, per waypoint.
+
+    ``r_reach(y_t, x) = +r_d`` if ``y_t in reach(x)`` and ``y_t^gt in reach(x)``;
+    ``-r_d`` if ``y_t not in reach(x)`` and ``y_t^gt in reach(x)``; ``0`` otherwise.
+
+    Args:
+        waypoint_inside: ``[..., B, T]`` bool, predicted waypoint inside the reachable lanes (False outside
+            the raster extent).
+        ground_truth_inside: ``[B, T]`` (or broadcastable) bool, ground-truth waypoint inside them.
+    """
+    sign = waypoint_inside.to(torch.get_default_dtype()) * 2.0 - 1.0
+    return sign * ground_truth_inside.to(sign.dtype) * r_d
+
+
+def sdv_route_reward(
+    waypoint_in_route: Tensor,
+    ground_truth_in_route: Tensor,
+    r_tp: float = PriorRewardConfig.r_tp,
+    r_fp: float = PriorRewardConfig.r_fp,
+    r_tn: float = PriorRewardConfig.r_tn,
+    r_fn: float = PriorRewardConfig.r_fn,
+) -> Tensor:
+    """Paper Eq. 2, per waypoint.
+
+    ``r_route(y_t, x) = r_tp`` if ``y_t in route`` and ``y_t^gt in route``; ``r_fp`` if ``y_t in route`` and
+    ``y_t^gt not in route``; ``r_tn`` if neither; ``r_fn`` if ``y_t not in route`` and ``y_t^gt in route``.
+    Values are signed (see ``PriorRewardConfig``).
+
+    Args:
+        waypoint_in_route: ``[..., B, T]`` bool.
+        ground_truth_in_route: ``[B, T]`` (or broadcastable) bool.
+    """
+    dtype = torch.get_default_dtype()
+    w, g = waypoint_in_route, ground_truth_in_route
+    hit = torch.where(g, torch.tensor(r_tp, dtype=dtype), torch.tensor(r_fp, dtype=dtype))
+    miss = torch.where(g, torch.tensor(r_fn, dtype=dtype), torch.tensor(r_tn, dtype=dtype))
+    return torch.where(w, hit, miss)
 
 
 REACHABLE_LANES_ONLY = PriorRewardConfig(route_weight=0.0)

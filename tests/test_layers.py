@@ -23,6 +23,7 @@ LAYERS: dict[str, int] = {
     "rl_prior.grid": 0,
     "rl_prior.paths": 0,
     "rl_prior.locks": 0,
+    "rl_prior.constants": 0,
     # 1: the lane graph and the map layers (the data readers build them)
     "rl_prior.maps": 1,
     # 2: scenarios, samples, their cache and their scene batches (``python -m rl_prior.data`` included)

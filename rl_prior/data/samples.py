@@ -23,6 +23,7 @@ import torch
 from tensordict import TensorDict
 
 from rl_prior import keys
+from rl_prior.constants import HISTORY_DT, HISTORY_STEPS, NUM_WAYPOINTS, WAYPOINT_DT
 from rl_prior.data.actions import action_labels
 from rl_prior.data.scenario import VEHICLE_TYPES, ActorType, Scenario
 from rl_prior.geometry import world_to_actor, wrap_angle
@@ -160,11 +161,11 @@ def map_input_raster(
 class SampleConfig:
     """What a sample holds; part of the cache key."""
 
-    history_steps: int = 11  # past states including the current one
-    history_dt: float = 0.1  # s between history steps
+    history_steps: int = HISTORY_STEPS  # past states including the current one
+    history_dt: float = HISTORY_DT  # s between history steps
     min_history_steps: int = 5  # logged history steps an actor needs to be sampled
-    num_waypoints: int = 11  # T: ground-truth waypoints, the first at the prediction time (0..5 s)
-    waypoint_dt: float = 0.5  # s between waypoints
+    num_waypoints: int = NUM_WAYPOINTS  # T: ground-truth waypoints, the first at the prediction time (0..5 s)
+    waypoint_dt: float = WAYPOINT_DT  # s between waypoints
     prediction_stride_s: float = 1.0  # s between the prediction times taken from one scenario
     max_neighbours: int = 16  # N nearest actors (any type but static) kept for interaction
     neighbour_radius_m: float = 50.0

@@ -20,7 +20,7 @@ from rl_prior.data.batching import SceneBatchSampler
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.grid import RasterGrid
 from rl_prior.metrics.figure import plot_batch_actor
-from rl_prior.metrics.forecasting import ForecastMetrics, evaluation_samples
+from rl_prior.metrics.forecasting import NUM_EVAL_SAMPLES, ForecastMetrics, evaluation_samples
 
 
 @torch.no_grad()
@@ -30,7 +30,7 @@ def evaluate_policy(
     index: Tensor,
     scene_of: Tensor,
     grid: RasterGrid,
-    num_samples: int = 50,
+    num_samples: int = NUM_EVAL_SAMPLES,
     batch_size: int = 64,
     device: torch.device | str = "cpu",
     seed: int = 0,

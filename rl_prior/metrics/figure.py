@@ -18,6 +18,7 @@ from torch import Tensor
 
 from rl_prior import keys
 from rl_prior.actions import Action
+from rl_prior.constants import WAYPOINT_DT
 from rl_prior.grid import RasterGrid
 
 if TYPE_CHECKING:
@@ -54,7 +55,7 @@ def plot_actor_forecast(
     grid: RasterGrid,
     path: str | Path,
     route_mask: Tensor | np.ndarray | None = None,
-    waypoint_dt: float = 0.5,
+    waypoint_dt: float = WAYPOINT_DT,
     title: str | None = None,
     credit: str | None = None,
     zoom: bool = True,
@@ -165,7 +166,7 @@ def plot_batch_actor(
     index: int,
     grid: RasterGrid,
     path: str | Path,
-    waypoint_dt: float = 0.5,
+    waypoint_dt: float = WAYPOINT_DT,
     credit: str | None = None,
 ) -> Path:
     """``plot_actor_forecast`` for actor ``index`` of a per-actor batch ``[B]`` and its samples ``[S, B, T, 2]``;

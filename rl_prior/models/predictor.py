@@ -18,7 +18,8 @@ from torchrl.modules import ProbabilisticActor
 
 from rl_prior import keys
 from rl_prior.baselines import constant_velocity_path, lane_constant_velocity_path, last_velocity
-from rl_prior.distributions import SIGMA_MIN, TrajectoryMixture
+from rl_prior.constants import HISTORY_STEPS, NUM_WAYPOINTS, WAYPOINT_DT
+from rl_prior.distributions import RHO_MAX, SIGMA_MIN, TrajectoryMixture
 from rl_prior.models.encoders import (
     LANE_PATH_SCALE,
     HistoryEncoder,
@@ -46,22 +47,22 @@ class ModelConfig:
     """
 
     num_modes: int = 16  # K
-    num_waypoints: int = 11  # T (0..5 s every 0.5 s)
+    num_waypoints: int = NUM_WAYPOINTS  # T (0..5 s every 0.5 s)
     num_features: int = 8  # F of the history (rl_prior.data.HISTORY_FEATURES); training: from the samples
-    history_steps: int = 11  # H of the history; training: from the samples
+    history_steps: int = HISTORY_STEPS  # H of the history; training: from the samples
     raster_channels: int = 8  # C of the input raster (rl_prior.maps.raster.INPUT_CHANNELS); training: samples
     width: int = 64  # feature width everywhere
     raster_depth: int = 4  # stride-2 conv layers of the raster CNN
     interaction_rounds: int = 2  # graph-propagation rounds over the actors of a scene (0: no interaction)
     reconstruction: bool = False  # the auxiliary reachable-lanes reconstruction head (ablation); training: set
     sigma_min: float = SIGMA_MIN  # metres, floor of the waypoint standard deviations
-    rho_max: float = 0.95  # bound of the waypoint correlation coefficients
+    rho_max: float = RHO_MAX  # bound of the waypoint correlation coefficients
     step_scale: float = 2.0  # metres per unit of the head's per-waypoint displacement output
     anchor: str = "lane"  # means = anchor + learned offsets: lane | constant_velocity | none (ANCHORS)
     lane_path_input: bool = True  # encode the lane path (keys.LANE_PATH) as a context feature
     lane_path_points: int = 32  # N of the lane path (rl_prior.maps.lane_path); training: from the samples
     score_trajectories: bool = True  # each mode's logit also reads its own mean trajectory (ModeScorer)
-    waypoint_dt: float = 0.5  # s between waypoints (the anchor's clock); training: from the samples
+    waypoint_dt: float = WAYPOINT_DT  # s between waypoints (the anchor's clock); training: from the samples
     normalize_inputs: bool = True  # divide history features by encoders.HISTORY_SCALE
 
 

@@ -11,6 +11,7 @@ from torch import Tensor
 from torchrl.objectives import LossModule
 
 from rl_prior import keys
+from rl_prior.constants import PAPER_BETA
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.objectives.reduction import denominator
 
@@ -72,7 +73,7 @@ class MTPLoss(LossModule):
 
     default_keys = _AcceptedKeys
 
-    def __init__(self, beta: float = 0.1, reduction: str = "mean") -> None:
+    def __init__(self, beta: float = PAPER_BETA, reduction: str = "mean") -> None:
         super().__init__()
         if reduction not in ("mean", "sum"):
             raise ValueError(f"MTPLoss: reduction must be 'mean' or 'sum', got {reduction!r}")

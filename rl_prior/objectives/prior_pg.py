@@ -20,6 +20,7 @@ from torch import Tensor
 from torchrl.objectives import LossModule
 
 from rl_prior import keys
+from rl_prior.constants import PAPER_GAMMA
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.objectives.estimators import EstimatorConfig, policy_gradient_surrogate
 from rl_prior.objectives.reduction import Reduction, denominator
@@ -84,7 +85,7 @@ class PriorPolicyGradientLoss(LossModule):
         self,
         config: EstimatorConfig | None = None,
         *,
-        gamma: float = 0.1,
+        gamma: float = PAPER_GAMMA,
         critic: torch.nn.Module | None = None,
         value_coef: float = 1.0,
         logit_weight: float = 1.0,

@@ -24,6 +24,7 @@ from torch import Tensor
 from torchrl.objectives import LossModule
 
 from rl_prior import keys
+from rl_prior.constants import PAPER_GAMMA
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.grid import RasterGrid
 from rl_prior.objectives.reduction import Reduction, denominator, reduce_actors
@@ -109,7 +110,7 @@ class RelaxedPriorObjective(LossModule):
         field_loss: FieldLoss,
         *,
         on: str = "reparam",
-        gamma: float = 0.1,
+        gamma: float = PAPER_GAMMA,
         reduction: Reduction = "mean",
     ) -> None:
         super().__init__()

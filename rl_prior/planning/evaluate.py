@@ -21,8 +21,10 @@ from tensordict import TensorDictBase
 from torch import Tensor
 
 from rl_prior import keys
+from rl_prior.constants import WAYPOINT_DT
 from rl_prior.data.scenario import Scenario
 from rl_prior.grid import RasterGrid
+from rl_prior.metrics.forecasting import NUM_EVAL_SAMPLES
 from rl_prior.planning.frontier import FrontierPoint, ProgressFrontier
 from rl_prior.planning.metrics import PlanningTotals, covered, plan_metrics
 from rl_prior.planning.planner import Plan, PlannerConfig, plan_scene
@@ -36,7 +38,7 @@ SCENE_KEY = 1_000_000
 """A scene's key: ``scenario_index * SCENE_KEY + time_index``."""
 
 
-def policy_forecaster(policy: torch.nn.Module, num_samples: int = 50, seed: int = 0) -> Forecaster:
+def policy_forecaster(policy: torch.nn.Module, num_samples: int = NUM_EVAL_SAMPLES, seed: int = 0) -> Forecaster:
     """``num_samples`` smooth samples (``TrajectoryMixture.sample_smooth``) of ``policy``, seeded per scene."""
     from rl_prior.distributions import TrajectoryMixture
 
@@ -128,7 +130,7 @@ def evaluate_planning(
     config: PlannerConfig | None = None,
     scenes: Collection[int] | None = None,
     records: Collection[int] = (),
-    waypoint_dt: float = 0.5,
+    waypoint_dt: float = WAYPOINT_DT,
     progress_weights: Sequence[float] = (),
 ) -> PlanningResult:
     """Plan every scene of ``samples[index]`` with ``forecaster`` and score it (module docstring).

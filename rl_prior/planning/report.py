@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 import torch
 
+from rl_prior.metrics.forecasting import NUM_EVAL_SAMPLES
 from rl_prior.metrics.table import Column
 from rl_prior.planning.evaluate import (
     SCENE_KEY,
@@ -78,7 +79,7 @@ class PlanningReport:
 
     def __init__(
         self,
-        num_samples: int = 50,
+        num_samples: int = NUM_EVAL_SAMPLES,
         config: PlannerConfig | None = None,
         progress_weights: tuple[float, ...] = PROGRESS_WEIGHTS,
     ) -> None:

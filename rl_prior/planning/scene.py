@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from rl_prior.constants import NUM_WAYPOINTS, WAYPOINT_DT
 from rl_prior.data.scenario import Scenario
 from rl_prior.geometry import actor_to_world, world_to_actor, wrap_angle
 from rl_prior.grid import RasterGrid
@@ -90,7 +91,7 @@ class PlanningScene:
 
 
 def scene_from_scenario(
-    scenario: Scenario, time_index: int, num_waypoints: int = 11, waypoint_dt: float = 0.5
+    scenario: Scenario, time_index: int, num_waypoints: int = NUM_WAYPOINTS, waypoint_dt: float = WAYPOINT_DT
 ) -> PlanningScene:
     """The ``PlanningScene`` of ``scenario`` at step ``time_index``; raises ``ValueError`` when the SDV is not
     logged then. The route is ``scenario.sdv_route`` when the source has a planner, else the lanes the SDV
