@@ -9,7 +9,10 @@ One config per concept: the sections of the library's own objects *are* the libr
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
@@ -115,6 +118,32 @@ def schema() -> DictConfig:
 def to_container(cfg: TrainConfig) -> dict:
     """``cfg`` as plain data (what a checkpoint stores, and compares on resume)."""
     return OmegaConf.to_container(_writable(OmegaConf.structured(cfg)))
+
+
+MOVED_KEYS: dict[str, str] = {
+    "objective.estimator.estimator": "objective.estimator.kind",
+}
+"""Dotted keys renamed or moved since a stored config was written -> where they are now (``upgrade``)."""
+
+
+def upgrade(saved: Mapping[str, Any]) -> dict[str, Any]:
+    """A stored config (a checkpoint's ``config``, plain data) in today's layout: every key of ``MOVED_KEYS``
+    it holds moves to its new place, value kept, so that an older run still loads, resumes and evaluates."""
+    out = copy.deepcopy(dict(saved))
+    for old, new in MOVED_KEYS.items():
+        *old_path, old_leaf = old.split(".")
+        node = out
+        for part in old_path:
+            node = node.get(part) if isinstance(node, dict) else None
+        if not isinstance(node, dict) or old_leaf not in node:
+            continue
+        value = node.pop(old_leaf)
+        *new_path, new_leaf = new.split(".")
+        node = out
+        for part in new_path:
+            node = node.setdefault(part, {})
+        node.setdefault(new_leaf, value)
+    return out
 
 
 def register_configs() -> None:

@@ -169,13 +169,13 @@ def _load(
     not the run's own; a missing run or a non-SUMO run is named first."""
     from omegaconf import OmegaConf
 
-    from rl_prior.config import schema
+    from rl_prior.config import schema, upgrade
     from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint
 
     state = load_checkpoint(Path(run) / CHECKPOINT) if (Path(run) / CHECKPOINT).is_file() else None
     if state is None:
         raise FileNotFoundError(f"rl-prior drive: {run} is not a run directory (no {CHECKPOINT} in it)")
-    data = OmegaConf.merge(schema(), state["config"]).data
+    data = OmegaConf.merge(schema(), upgrade(state["config"])).data
     if data.source != "sumo":
         raise ValueError(f"rl-prior drive: {run} was trained on {data.source!r}; closed loop needs the SUMO source")
     first, count = scenarios or (data.scenario_seed + data.num_scenarios, DEFAULT_EPISODES)

@@ -32,7 +32,7 @@ from omegaconf import OmegaConf
 from tensordict.nn import TensorDictModule
 
 from rl_prior.baselines import BASELINES, evaluate_baselines, fallback_note
-from rl_prior.config import DataConfig, TrainConfig, schema, to_container
+from rl_prior.config import DataConfig, TrainConfig, schema, to_container, upgrade
 from rl_prior.metrics import NUM_EVAL_SAMPLES, format_table, write_table
 from rl_prior.metrics.evaluation import evaluate_policy
 from rl_prior.metrics.figure import data_credit
@@ -120,7 +120,7 @@ def _refuse_trained_on(state: Mapping, cfg: TrainConfig, data: RunData, run_dir:
     recorded = state.get("data")
     if recorded is None or recorded["kind"] != data.samples.manifest["source"]["kind"]:
         return
-    if cfg.data.source == "sumo" and to_container(cfg)["data"]["sumo"] != state["config"]["data"]["sumo"]:
+    if cfg.data.source == "sumo" and to_container(cfg)["data"]["sumo"] != upgrade(state["config"])["data"]["sumo"]:
         return  # another simulation: the same numbers are other scenarios
     now = scenario_fingerprints(data, torch.arange(len(data.samples)))
     seen = sorted(k for k, v in now.items() if recorded["train"].get(k) == v)
@@ -149,7 +149,7 @@ def load_run(
     state = load_checkpoint(path)
     if state is None:
         raise FileNotFoundError(f"{path}: no checkpoint (train first: rl-prior train run_dir={run_dir})")
-    cfg: TrainConfig = OmegaConf.to_object(OmegaConf.merge(schema(), state["config"]))
+    cfg: TrainConfig = OmegaConf.to_object(OmegaConf.merge(schema(), upgrade(state["config"])))
     if scenarios is not None:
         cfg = unseen_scenarios(cfg, *scenarios)
     elif data:

@@ -27,12 +27,12 @@ from rl_prior.studies.gradient import (
 TOY = IndicatorToy(reward="halfplane", num_modes=4, num_waypoints=5, seed=0)
 SIZES = [4, 16, 64]
 OPTIONS = [
-    EstimatorConfig(estimator="trajectory", baseline="none"),
-    EstimatorConfig(estimator="waypoint", baseline="none"),
-    EstimatorConfig(estimator="waypoint", baseline="mean"),
-    EstimatorConfig(estimator="waypoint", baseline="leave_one_out"),
-    EstimatorConfig(estimator="waypoint", baseline="critic"),
-    EstimatorConfig(estimator="waypoint", baseline="leave_one_out", rao_blackwell_modes=True),
+    EstimatorConfig(kind="trajectory", baseline="none"),
+    EstimatorConfig(kind="waypoint", baseline="none"),
+    EstimatorConfig(kind="waypoint", baseline="mean"),
+    EstimatorConfig(kind="waypoint", baseline="leave_one_out"),
+    EstimatorConfig(kind="waypoint", baseline="critic"),
+    EstimatorConfig(kind="waypoint", baseline="leave_one_out", rao_blackwell_modes=True),
 ]
 
 
@@ -82,7 +82,7 @@ def test_baselines_lower_the_variance_and_the_study_leaves_out_what_an_option_ca
 
 def test_the_sampled_reference_matches_the_exact_gradient_within_its_noise():
     dist = TOY.distribution(TOY.params)
-    option = EstimatorConfig(estimator="waypoint", baseline="leave_one_out", rao_blackwell_modes=True)
+    option = EstimatorConfig(kind="waypoint", baseline="leave_one_out", rao_blackwell_modes=True)
     ref = reference_gradient(dist, TOY.waypoint_rewards, option, num_samples=2048, chunks=8, seed=3)
     exact = exact_reference()
     # E|ref - exact|^2 = tr Cov(ref): over ~100 coordinates the squared error stays near it

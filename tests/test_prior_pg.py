@@ -88,7 +88,7 @@ def test_mean_baseline_is_biased_by_exactly_s_minus_one_over_s(stats, toy_name, 
 
 
 def test_normalized_advantage_is_biased_and_documented(stats):
-    opt = EstimatorConfig(estimator="waypoint", baseline="leave_one_out", normalize_advantage=True)
+    opt = EstimatorConfig(kind="waypoint", baseline="leave_one_out", normalize_advantage=True)
     assert not opt.unbiased
     st, _ = stats("halfplane", opt)
     assert abs(st.along_exact_z) > 10  # rescales each actor's gradient: not an estimate of the gradient
@@ -96,33 +96,33 @@ def test_normalized_advantage_is_biased_and_documented(stats):
 
 VARIANCE_FACTORS = [  # (option, reference, stated minimum factor of variance reduction)
     (
-        EstimatorConfig(estimator="trajectory", baseline="leave_one_out"),
-        EstimatorConfig(estimator="trajectory", baseline="none"),
+        EstimatorConfig(kind="trajectory", baseline="leave_one_out"),
+        EstimatorConfig(kind="trajectory", baseline="none"),
         1.3,
     ),
     (
-        EstimatorConfig(estimator="trajectory", baseline="critic"),
-        EstimatorConfig(estimator="trajectory", baseline="none"),
+        EstimatorConfig(kind="trajectory", baseline="critic"),
+        EstimatorConfig(kind="trajectory", baseline="none"),
         1.3,
     ),
     (
-        EstimatorConfig(estimator="waypoint", baseline="none"),
-        EstimatorConfig(estimator="trajectory", baseline="none"),
+        EstimatorConfig(kind="waypoint", baseline="none"),
+        EstimatorConfig(kind="trajectory", baseline="none"),
         3.0,
     ),
     (
-        EstimatorConfig(estimator="waypoint", baseline="leave_one_out"),
-        EstimatorConfig(estimator="trajectory", baseline="none"),
+        EstimatorConfig(kind="waypoint", baseline="leave_one_out"),
+        EstimatorConfig(kind="trajectory", baseline="none"),
         4.0,
     ),
     (
-        EstimatorConfig(estimator="waypoint", baseline="leave_one_out"),
-        EstimatorConfig(estimator="waypoint", baseline="none"),
+        EstimatorConfig(kind="waypoint", baseline="leave_one_out"),
+        EstimatorConfig(kind="waypoint", baseline="none"),
         1.1,
     ),
     (
-        EstimatorConfig(estimator="waypoint", baseline="critic"),
-        EstimatorConfig(estimator="waypoint", baseline="none"),
+        EstimatorConfig(kind="waypoint", baseline="critic"),
+        EstimatorConfig(kind="waypoint", baseline="none"),
         1.1,
     ),
 ]
@@ -138,8 +138,8 @@ def test_variance_reduction_factor(stats, toy_name, option, reference, factor):
 @pytest.mark.parametrize("toy_name", list(TOYS))
 def test_rao_blackwell_reduces_mode_weight_gradient_variance(stats, toy_name):
     """The exact mode-weight term: the logits' gradient variance drops >= 2x (measured 6.5x / 2.9x)."""
-    _, plain = stats(toy_name, EstimatorConfig(estimator="trajectory", baseline="none"))
-    _, rb = stats(toy_name, EstimatorConfig(estimator="trajectory", baseline="none", rao_blackwell_modes=True))
+    _, plain = stats(toy_name, EstimatorConfig(kind="trajectory", baseline="none"))
+    _, rb = stats(toy_name, EstimatorConfig(kind="trajectory", baseline="none", rao_blackwell_modes=True))
     k = TOYS[toy_name].num_modes
     assert plain[:, :k].var(0).sum() / rb[:, :k].var(0).sum() > 2.0
 
@@ -163,7 +163,7 @@ def test_surrogate_bad_input():
     with pytest.raises(ValueError, match="non-finite"):
         policy_gradient_surrogate(d, y, torch.full_like(r, float("nan")))
     with pytest.raises(ValueError, match="unknown estimator"):
-        EstimatorConfig(estimator="bogus")
+        EstimatorConfig(kind="bogus")
     with pytest.raises(ValueError, match="unknown baseline"):
         EstimatorConfig(baseline="bogus")
     with pytest.raises(ValueError, match="needs baseline_value"):
@@ -492,9 +492,9 @@ def test_objectives_know_no_environment_and_no_sampler():
 @pytest.mark.parametrize(
     "option",
     [
-        EstimatorConfig(estimator="trajectory", baseline="none"),
-        EstimatorConfig(estimator="waypoint", baseline="leave_one_out"),
-        EstimatorConfig(estimator="waypoint", baseline="leave_one_out", rao_blackwell_modes=True),
+        EstimatorConfig(kind="trajectory", baseline="none"),
+        EstimatorConfig(kind="waypoint", baseline="leave_one_out"),
+        EstimatorConfig(kind="waypoint", baseline="leave_one_out", rao_blackwell_modes=True),
     ],
     ids=lambda o: o.name,
 )

@@ -16,7 +16,7 @@ import pytest
 from omegaconf import OmegaConf
 from test_training import config
 
-from rl_prior.config import TrainConfig
+from rl_prior.config import MOVED_KEYS, TrainConfig, upgrade
 from rl_prior.locks import LockHeldError
 from rl_prior.objectives.estimators import EstimatorConfig
 from rl_prior.training.resume import check_resume, config_diff, truncate_csv_logs, validate_config
@@ -112,6 +112,36 @@ def test_resume_names_the_differing_keys_and_allows_harmless_ones(tmp_path):
     with pytest.raises(ValueError, match=r"trained on the samples of /c/av2_forecasting-abc-111, but this run's data"):
         check_resume(state, _plain(TrainConfig()), "/c/av2_forecasting-abc-222", ckpt)
     assert config_diff({"a": {"b": 1}, "c": 2}, {"a": {"b": 3}, "c": 2}) == {"a.b": (1, 3)}
+
+
+def _older_layout(plain: dict) -> dict:
+    """``plain`` with every key of ``MOVED_KEYS`` back where an older checkpoint stored it."""
+    out = OmegaConf.to_container(OmegaConf.create(plain))
+    for old, new in MOVED_KEYS.items():
+        *path, leaf = new.split(".")
+        node = out
+        for part in path:
+            node = node[part]
+        value = node.pop(leaf)
+        *path, leaf = old.split(".")
+        node = out
+        for part in path:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return out
+
+
+def test_an_older_runs_config_resumes_in_todays_layout(tmp_path):
+    """Keys renamed or moved since (``MOVED_KEYS``: the estimator's ``kind``, ...) are read where they are now:
+    the same run resumes, and a change is named by today's key."""
+    ckpt = tmp_path / "checkpoint.pt"
+    state = {"config": _older_layout(_plain(TrainConfig())), "step": 3, "cache_path": "/c/sumo-abc-111"}
+    assert upgrade(state["config"]) == _plain(TrainConfig())
+    check_resume(state, _plain(TrainConfig()), "/c/sumo-abc-111", ckpt)
+    other = TrainConfig()
+    other.objective.estimator = EstimatorConfig(kind="trajectory")
+    with pytest.raises(ValueError, match=r"objective.estimator.kind: 'waypoint' -> 'trajectory'"):
+        check_resume(state, _plain(other), "/c/sumo-abc-111", ckpt)
 
 
 def test_csv_logs_are_cut_back_to_the_resumed_step(tmp_path):

@@ -4,6 +4,6 @@ experiment: estimator_rao_blackwell
 objective:
   prior: reinforce
   estimator:
-    estimator: waypoint
+    kind: waypoint
     baseline: leave_one_out
     rao_blackwell_modes: true

@@ -4,5 +4,5 @@ experiment: estimator_trajectory_loo
 objective:
   prior: reinforce
   estimator:
-    estimator: trajectory
+    kind: trajectory
     baseline: leave_one_out

@@ -4,5 +4,5 @@ experiment: estimator_trajectory_plain
 objective:
   prior: reinforce
   estimator:
-    estimator: trajectory
+    kind: trajectory
     baseline: none

@@ -4,5 +4,5 @@ experiment: estimator_waypoint_critic
 objective:
   prior: reinforce
   estimator:
-    estimator: waypoint
+    kind: waypoint
     baseline: critic

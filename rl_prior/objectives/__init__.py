@@ -4,7 +4,7 @@ does (``rl_prior.training.loop``)."""
 
 from rl_prior.objectives.combined import PriorForecastObjective, total_loss
 from rl_prior.objectives.estimators import (
-    BASELINES,
+    ESTIMATOR_BASELINES,
     ESTIMATORS,
     EstimatorConfig,
     policy_gradient_surrogate,
@@ -16,7 +16,7 @@ from rl_prior.objectives.prior_pg import PriorPolicyGradientLoss
 from rl_prior.objectives.variance import split_half_variance
 
 __all__ = [
-    "BASELINES",
+    "ESTIMATOR_BASELINES",
     "ESTIMATORS",
     "EstimatorConfig",
     "MTPLoss",

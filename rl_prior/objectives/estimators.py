@@ -6,8 +6,8 @@
 are one ``EstimatorConfig`` (also the training config's ``objective.estimator`` section); all are unbiased
 unless said otherwise, and the unit tests check each against a closed-form gradient:
 
-- ``estimator="trajectory"``: ``r(y) grad log p(y|x)`` with the mode-marginalised trajectory log-density.
-- ``estimator="waypoint"``: ``sum_t r_t(y_t) grad log p_t(y_t|x)`` with the per-t marginal mixture density.
+- ``kind="trajectory"``: ``r(y) grad log p(y|x)`` with the mode-marginalised trajectory log-density.
+- ``kind="waypoint"``: ``sum_t r_t(y_t) grad log p_t(y_t|x)`` with the per-t marginal mixture density.
   Unbiased because each ``r_t`` depends on ``y_t`` only (true of Eqs. 1 and 2); lower variance, as each
   waypoint's reward is credited to its own waypoint only.
 - ``baseline``: ``"none"``; ``"mean"`` (per-actor sample mean, including the sample itself: **biased**, it
@@ -41,7 +41,9 @@ from rl_prior.objectives.reduction import Reduction, reduce_actors
 Estimator = Literal["trajectory", "waypoint"]
 Baseline = Literal["none", "mean", "leave_one_out", "critic"]
 ESTIMATORS: tuple[str, ...] = ("trajectory", "waypoint")
-BASELINES: tuple[str, ...] = ("none", "mean", "leave_one_out", "critic")
+"""The score's level, ``EstimatorConfig.kind``."""
+ESTIMATOR_BASELINES: tuple[str, ...] = ("none", "mean", "leave_one_out", "critic")
+"""``EstimatorConfig.baseline`` (not the forecasting baselines, ``rl_prior.baselines.BASELINES``)."""
 
 
 @dataclass(frozen=True)
@@ -49,16 +51,16 @@ class EstimatorConfig:
     """How the prior's gradient is estimated (see the module docstring); validated on construction."""
 
     num_samples: int = 48  # S per actor; a multiple of K = 16 so Rao-Blackwell stratification is exact
-    estimator: str = "waypoint"  # trajectory | waypoint (an ``Estimator``)
+    kind: str = "waypoint"  # the score's level: trajectory | waypoint (an ``Estimator``)
     baseline: str = "leave_one_out"  # none | mean (biased) | leave_one_out | critic (a ``Baseline``)
     rao_blackwell_modes: bool = False  # stratify the samples over the modes, exact mode-weight gradient
     normalize_advantage: bool = False  # biased step-size heuristic; needs 2+ samples per actor (per mode)
 
     def __post_init__(self) -> None:
-        if self.estimator not in ESTIMATORS:
-            raise ValueError(f"unknown estimator {self.estimator!r}; choose one of {ESTIMATORS}")
-        if self.baseline not in BASELINES:
-            raise ValueError(f"unknown baseline {self.baseline!r}; choose one of {BASELINES}")
+        if self.kind not in ESTIMATORS:
+            raise ValueError(f"unknown estimator kind {self.kind!r}; choose one of {ESTIMATORS}")
+        if self.baseline not in ESTIMATOR_BASELINES:
+            raise ValueError(f"unknown baseline {self.baseline!r}; choose one of {ESTIMATOR_BASELINES}")
         if self.num_samples < 1:
             raise ValueError(f"num_samples must be >= 1, got {self.num_samples}")
         if self.baseline in ("leave_one_out", "mean") and self.num_samples < 2:
@@ -71,8 +73,8 @@ class EstimatorConfig:
 
     @property
     def name(self) -> str:
-        """``estimator/baseline[/rao_blackwell][/normalized]``, for tables."""
-        parts = [self.estimator, self.baseline]
+        """``kind/baseline[/rao_blackwell][/normalized]``, for tables."""
+        parts = [self.kind, self.baseline]
         if self.rao_blackwell_modes:
             parts.append("rao_blackwell")
         if self.normalize_advantage:
@@ -106,7 +108,7 @@ def sample_baseline(returns: Tensor, baseline: str, baseline_value: Tensor | Non
         if baseline_value is None:
             raise ValueError("baseline='critic' needs baseline_value (the critic's V(x))")
         return baseline_value.detach().unsqueeze(0).expand_as(returns)
-    raise ValueError(f"unknown baseline {baseline!r}; choose one of {BASELINES}")
+    raise ValueError(f"unknown baseline {baseline!r}; choose one of {ESTIMATOR_BASELINES}")
 
 
 def stratified_modes(num_samples: int, num_modes: int) -> Tensor:
@@ -206,7 +208,7 @@ def policy_gradient_surrogate(
     if cfg.rao_blackwell_modes:
         _check_stratified(sample_modes, samples.shape[0], dist.num_modes)
         per_actor = _rao_blackwell_surrogate(dist, samples, rewards, cfg, critic)
-    elif cfg.estimator == "trajectory":
+    elif cfg.kind == "trajectory":
         returns = rewards.sum(-1)  # [S, ...]
         adv = returns - sample_baseline(returns, cfg.baseline, None if critic is None else critic.sum(-1))
         if cfg.normalize_advantage:
@@ -237,7 +239,7 @@ def _rao_blackwell_surrogate(
     tril = dist.scale_tril.expand(*batch, *dist.scale_tril.shape[-4:]).movedim(-4, 0)
     log_n = bivariate_normal_log_prob(y, loc, tril)  # [n, K, ..., T]: each sample under its own mode
     critic = None if baseline_value is None else baseline_value.unsqueeze(0)  # same V(x) for every mode
-    if cfg.estimator == "trajectory":
+    if cfg.kind == "trajectory":
         returns = r.sum(-1)  # [n, K, ...]
         adv = returns - sample_baseline(returns, cfg.baseline, None if critic is None else critic.sum(-1))
         if cfg.normalize_advantage:

@@ -28,12 +28,12 @@ def all_options() -> list[EstimatorConfig]:
     """Every estimator x baseline x Rao-Blackwell combination, plus normalisation on the common default (the
     study's own ``num_samples`` argument sets S; the options' ``num_samples`` is not read)."""
     opts = [
-        EstimatorConfig(estimator=e, baseline=b, rao_blackwell_modes=rb)
+        EstimatorConfig(kind=e, baseline=b, rao_blackwell_modes=rb)
         for rb in (False, True)
         for e in ("trajectory", "waypoint")
         for b in ("none", "mean", "leave_one_out", "critic")
     ]
-    return opts + [EstimatorConfig(estimator="waypoint", baseline="leave_one_out", normalize_advantage=True)]
+    return opts + [EstimatorConfig(kind="waypoint", baseline="leave_one_out", normalize_advantage=True)]
 
 
 @dataclass

@@ -25,6 +25,7 @@ from typing import Any
 import torch
 
 from rl_prior import keys
+from rl_prior.config import upgrade
 from rl_prior.training.data import RunData
 from rl_prior.training.schedule import SCHEDULES
 
@@ -222,7 +223,7 @@ def check_resume(
     ``data_changes`` against the recorded identity (when ``data`` is given and the checkpoint has one), or
     another sample cache (its folder's name is ``<source>-<key>``, so the same data under another cache root
     is accepted)."""
-    diff = config_diff(state["config"], config)
+    diff = config_diff(upgrade(state["config"]), config)  # an older run: its keys where they are now
     steps = diff.pop("optim.steps", None)
     if steps is not None and steps[1] is not None and steps[1] < state["step"]:
         raise ValueError(f"{checkpoint}: optim.steps={steps[1]} but the checkpoint is already at step {state['step']}")
