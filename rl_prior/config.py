@@ -3,15 +3,17 @@
 Hydra composes ``configs/train.yaml`` (and an ``experiment=...`` file per row of the paper's ablation) onto
 this schema, so a misspelt key fails with Hydra's "Key 'x' not in 'TrainConfig'" before anything runs.
 One config per concept: the sections of the library's own objects *are* the library's frozen dataclasses
-(``model``: ``ModelConfig``; ``objective.reward``: ``PriorRewardConfig``, signed; ``objective.estimator``:
-``EstimatorConfig``), each with its defaults and validation in one place.
+(``data.samples``: ``SampleConfig``, which owns the grid, H, T and both dts, the model's T and dt derive from
+it; ``model``: ``ModelConfig``; ``objective.reward``: ``PriorRewardConfig``, signed; ``objective.estimator``:
+``EstimatorConfig``), each with its defaults and validation in one place. A checkpoint's stored config from
+before a key moved loads through ``upgrade``.
 """
 
 from __future__ import annotations
 
 import copy
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
@@ -43,9 +45,9 @@ class DataConfig:
     cache_root: str | None = None  # sample cache; default: $RL_PRIOR_CACHE or .cache/samples
     workers: int = 2  # processes building the cache
     batch_size: int = 64  # actors per optimisation step (global, across processes)
-    history_steps: int = SampleConfig.history_steps  # past states per actor including the present
-    prediction_stride_s: float = SampleConfig.prediction_stride_s  # s between prediction times of one scenario
-    raster_dtype: str = SampleConfig.raster_dtype  # input raster storage in the cache: float16 | int8 (half size)
+    # what a sample holds (part of the cache key): history H and its dt, waypoints T and their dt (the model's T
+    # and dt are these), the grid, prediction_stride_s, raster_dtype (float16 | int8, half the cache), ...
+    samples: SampleConfig = field(default_factory=SampleConfig)
 
 
 @dataclass
@@ -73,6 +75,10 @@ class OptimSection:
     min_lr_ratio: float = 0.05  # final learning rate over lr (cosine schedule)
 
 
+DERIVED_MODEL_KEYS = ("num_waypoints", "waypoint_dt")
+"""Fields of the ``model`` section that ``TrainConfig`` takes from ``data.samples``."""
+
+
 @dataclass
 class TrainConfig:
     experiment: str = "reinforce_reach_route"  # the ablation row, names the run directory
@@ -94,9 +100,23 @@ class TrainConfig:
     eval_curve_actors: int = 1024  # held-out actors (whole scenes, fixed) of each logged evaluation
     eval_curve_samples: int = 20  # smooth samples per actor of each logged evaluation
     data: DataConfig = field(default_factory=DataConfig)
-    model: ModelConfig = field(default_factory=ModelConfig)  # sizes; shapes of the inputs come from the samples
+    # sizes; the input shapes come from the samples, T and waypoint_dt from data.samples
+    model: ModelConfig = field(default_factory=ModelConfig)
     objective: ObjectiveSection = field(default_factory=ObjectiveSection)
     optim: OptimSection = field(default_factory=OptimSection)
+
+    def __post_init__(self) -> None:
+        # The model's T and dt are the samples' (one place: data.samples); a model section that names other
+        # values than the samples' (and than the defaults, which it then takes over) is refused.
+        s, m = self.data.samples, self.model
+        for name in DERIVED_MODEL_KEYS:
+            own, theirs = getattr(m, name), getattr(s, name)
+            if own != theirs and own != getattr(ModelConfig, name):
+                raise ValueError(
+                    f"model.{name}={own} but data.samples.{name}={theirs}: the model's {name} is the samples'; "
+                    f"set data.samples.{name}"
+                )
+        self.model = replace(m, **{name: getattr(s, name) for name in DERIVED_MODEL_KEYS})
 
 
 def _writable(node: DictConfig) -> DictConfig:
@@ -122,14 +142,20 @@ def to_container(cfg: TrainConfig) -> dict:
 
 MOVED_KEYS: dict[str, str] = {
     "objective.estimator.estimator": "objective.estimator.kind",
+    "data.history_steps": "data.samples.history_steps",
+    "data.prediction_stride_s": "data.samples.prediction_stride_s",
+    "data.raster_dtype": "data.samples.raster_dtype",
 }
 """Dotted keys renamed or moved since a stored config was written -> where they are now (``upgrade``)."""
 
 
 def upgrade(saved: Mapping[str, Any]) -> dict[str, Any]:
     """A stored config (a checkpoint's ``config``, plain data) in today's layout: every key of ``MOVED_KEYS``
-    it holds moves to its new place, value kept, so that an older run still loads, resumes and evaluates."""
+    it holds moves to its new place, value kept, so that an older run still loads, resumes and evaluates. A
+    config from before ``data.samples`` gets the sample config its run used: the defaults, with its moved keys
+    and the model's T (which the data section then took from there)."""
     out = copy.deepcopy(dict(saved))
+    before_samples = isinstance(out.get("data"), dict) and "samples" not in out["data"]
     for old, new in MOVED_KEYS.items():
         *old_path, old_leaf = old.split(".")
         node = out
@@ -143,6 +169,11 @@ def upgrade(saved: Mapping[str, Any]) -> dict[str, Any]:
         for part in new_path:
             node = node.setdefault(part, {})
         node.setdefault(new_leaf, value)
+    if before_samples:
+        used = asdict(SampleConfig())
+        if "num_waypoints" in out.get("model", {}):
+            used["num_waypoints"] = out["model"]["num_waypoints"]
+        out["data"]["samples"] = {**used, **out["data"].get("samples", {})}
     return out
 
 

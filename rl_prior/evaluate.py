@@ -66,9 +66,19 @@ def unseen_scenarios(cfg: TrainConfig, first: int, count: int) -> TrainConfig:
     return replace(cfg, data=replace(d, scenario_seed=first, num_scenarios=count))
 
 
-SAMPLE_KEYS = frozenset({"history_steps", "raster_dtype"})
-"""Data keys that define the model's input (with the grid, T and dt, which no data key sets): a run is scored
-on other data only through the inputs it was trained on, so ``--data`` refuses them."""
+SAMPLE_KEYS = frozenset(
+    {
+        "samples.history_steps",
+        "samples.history_dt",
+        "samples.num_waypoints",
+        "samples.waypoint_dt",
+        "samples.raster_dtype",
+        "samples.grid",
+    }
+)
+"""Keys of ``data.samples`` that define the model's input (``samples.grid`` with its fields): a run is scored on
+other data only through the inputs it was trained on, so ``--data`` refuses them (the others, e.g.
+``samples.prediction_stride_s``, choose which samples are drawn and are accepted)."""
 
 
 def _data_keys() -> list[str]:
@@ -89,7 +99,7 @@ def data_overrides(pairs: Sequence[str]) -> dict[str, Any]:
             raise ValueError(f"--data: want KEY=VALUE, got {pair!r}")
         if key not in valid:
             raise ValueError(f"--data: {key!r} is not a key of the data section; valid keys: {', '.join(valid)}")
-        if key in SAMPLE_KEYS:
+        if key in SAMPLE_KEYS or key.rpartition(".")[0] in SAMPLE_KEYS:
             raise ValueError(
                 f"--data {key}: part of the run's sample config (what defines the model's input: "
                 f"{', '.join(sorted(SAMPLE_KEYS))}); a run is scored on the inputs it was trained on"

@@ -42,6 +42,25 @@ def test_the_forecast_clock_is_one_constant() -> None:
     assert SampleConfig().history_dt == constants.HISTORY_DT
 
 
+def test_the_training_config_takes_t_and_dt_from_its_samples() -> None:
+    cfg = TrainConfig()
+    assert cfg.model.num_waypoints == cfg.data.samples.num_waypoints
+    assert cfg.model.waypoint_dt == cfg.data.samples.waypoint_dt
+
+
+def test_the_model_section_cannot_hold_another_t_than_the_samples() -> None:
+    from dataclasses import replace
+
+    import pytest
+
+    from rl_prior.config import DataConfig
+
+    short = TrainConfig(data=DataConfig(samples=SampleConfig(num_waypoints=6)))
+    assert short.model.num_waypoints == 6  # the default model section takes the samples' T
+    with pytest.raises(ValueError, match=r"model.num_waypoints=7 but data.samples.num_waypoints=6"):
+        TrainConfig(data=short.data, model=replace(ModelConfig(), num_waypoints=7))
+
+
 def test_evaluation_samples_and_loss_weights_are_one_constant() -> None:
     for where in (
         TrainConfig().eval_samples,

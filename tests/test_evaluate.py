@@ -204,7 +204,7 @@ def test_a_simulator_run_is_scored_on_real_av2_scenes_apart_from_its_own(av2_roo
     assert overrides == {"source": "av2_forecasting", "root": str(av2_root)}
     _, loaded, data = load_run(cfg.run_dir, data=overrides)
     assert loaded.data.source == "av2_forecasting" and loaded.model == cfg.model
-    assert (loaded.data.history_steps, loaded.data.raster_dtype) == (cfg.data.history_steps, cfg.data.raster_dtype)
+    assert loaded.data.samples == cfg.data.samples
     assert len(data.train_index) == 0 and len(data.val_index) == len(data.scene_of) > 0
     scored = {data.samples.manifest["items"][s] for s in data.samples.get(keys.SCENARIO_INDEX).tolist()}
     assert len(scored) == 2  # the two shared scenes with a logged future (the test split's has none)
@@ -234,7 +234,10 @@ def test_data_overrides_refuse_a_misspelt_key_and_the_sample_config(tiny_config)
     with pytest.raises(ValueError, match=r"'sourse' is not a key of the data section; valid keys: .*source"):
         data_overrides(["sourse=av2_forecasting"])
     with pytest.raises(ValueError, match="history_steps: part of the run's sample config"):
-        data_overrides(["data.history_steps=5"])
+        data_overrides(["data.samples.history_steps=5"])
+    with pytest.raises(ValueError, match="samples.grid.resolution: part of the run's sample config"):
+        data_overrides(["samples.grid.resolution=0.25"])
+    assert data_overrides(["data.samples.prediction_stride_s=2"]) == {"samples.prediction_stride_s": 2}
     with pytest.raises(ValueError, match="want KEY=VALUE"):
         data_overrides(["av2_forecasting"])
     assert data_overrides(["data.splits=[val]", "root=null", "sumo.entry_rate=0.2"]) == {

@@ -55,7 +55,9 @@ def test_every_experiment_config_runs_a_few_steps(tiny_config, experiment: str) 
 
 
 def test_int8_raster_cache_trains(tiny_config) -> None:
-    cfg = tiny_config("experiment=reinforce_reach_route", "data.raster_dtype=int8", "optim.steps=2", "evaluate=false")
+    cfg = tiny_config(
+        "experiment=reinforce_reach_route", "data.samples.raster_dtype=int8", "optim.steps=2", "evaluate=false"
+    )
     data = build_data(cfg, progress=False)
     assert data.samples.samples.layout["raster_dtype"] == "int8"  # stored compactly ...
     batch = data.samples[data.train_index[:4]]

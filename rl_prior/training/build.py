@@ -20,7 +20,7 @@ from rl_prior.models import ModelConfig, make_critic, make_policy
 from rl_prior.objectives import MTPLoss, PriorForecastObjective, PriorPolicyGradientLoss
 from rl_prior.objectives.relaxed import RELAXED_FIELDS, ReconstructionLoss, RelaxedPriorLoss, RelaxedPriorObjective
 from rl_prior.rewards import PriorReward
-from rl_prior.training.data import RunData, build_data, sample_config
+from rl_prior.training.data import RunData, build_data
 
 __all__ = [
     "PRIORS",
@@ -56,7 +56,8 @@ def model_config(cfg: TrainConfig, example: TensorDictBase) -> ModelConfig:
             if keys.LANE_PATH in example.keys(True)
             else cfg.model.lane_path_points
         ),
-        waypoint_dt=sample_config(cfg).waypoint_dt,
+        num_waypoints=cfg.data.samples.num_waypoints,
+        waypoint_dt=cfg.data.samples.waypoint_dt,
         reconstruction=cfg.objective.prior == "reconstruction",
     )
 
@@ -69,7 +70,7 @@ def build_policy(cfg: TrainConfig, example: TensorDictBase) -> TensorDictModule:
 def build_env(cfg: TrainConfig, example: TensorDictBase, grid: RasterGrid) -> PriorForecastEnv:
     """The one-step environment of the run; its reward is ``objective.reward`` (Eq. 1 + Eq. 2)."""
     reward = PriorReward(grid=grid, config=cfg.objective.reward)
-    return PriorForecastEnv(example, T=cfg.model.num_waypoints, grid=grid, reward=reward)
+    return PriorForecastEnv(example, T=cfg.data.samples.num_waypoints, grid=grid, reward=reward)
 
 
 def build_critic(cfg: TrainConfig, example: TensorDictBase) -> ValueOperator | None:

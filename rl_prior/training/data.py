@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import Tensor
@@ -29,15 +29,10 @@ class RunData:
 
 
 def sample_config(cfg: TrainConfig) -> SampleConfig:
-    """The per-actor samples a run trains on (the relaxations' distance fields only where used)."""
-    d = cfg.data
-    return SampleConfig(
-        history_steps=d.history_steps,
-        num_waypoints=cfg.model.num_waypoints,
-        prediction_stride_s=d.prediction_stride_s,
-        distance_fields=cfg.objective.prior == "relaxed",
-        raster_dtype=d.raster_dtype,
-    )
+    """The per-actor samples a run trains on: ``data.samples``, with the relaxations' distance fields where
+    the objective uses them."""
+    s = cfg.data.samples
+    return replace(s, distance_fields=s.distance_fields or cfg.objective.prior == "relaxed")
 
 
 def scenario_source(cfg: TrainConfig) -> ScenarioSource:
