@@ -14,19 +14,37 @@ from __future__ import annotations
 import copy
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any
+from typing import Any, Literal, get_args
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from rl_prior.constants import PAPER_BETA, PAPER_GAMMA
 from rl_prior.data.samples import SampleConfig
-from rl_prior.data.sources import ScenarioSource
+from rl_prior.data.sources import SOURCES, ScenarioSource
 from rl_prior.data.sumo.config import NAMED_CONFIGS, SumoConfig
 from rl_prior.metrics.forecasting import NUM_EVAL_SAMPLES
 from rl_prior.models.predictor import ModelConfig
 from rl_prior.objectives.estimators import EstimatorConfig
+from rl_prior.objectives.relaxed import RELAXED_FIELDS, RELAXED_ON
 from rl_prior.rewards import PriorRewardConfig
+
+# The string choices of the sections, each one ``Literal`` (its values: ``get_args``); the fields are typed ``str``
+# (what OmegaConf and the checkpoints hold) and checked in ``__post_init__``, naming the key and the values.
+Prior = Literal["none", "reinforce", "relaxed", "reconstruction"]
+Schedule = Literal["cosine", "constant"]
+Logger = Literal["csv", "tensorboard", "none"]
+Device = Literal["cpu", "cuda", "auto"]
+PRIORS: tuple[str, ...] = get_args(Prior)
+SCHEDULES: tuple[str, ...] = get_args(Schedule)
+LOGGERS: tuple[str, ...] = get_args(Logger)
+DEVICES: tuple[str, ...] = get_args(Device)
+
+
+def check_choice(key: str, value: str, allowed: tuple[str, ...]) -> None:
+    """Raise ``ValueError`` naming ``key``, its allowed values and ``value`` unless it is one of them."""
+    if value not in allowed:
+        raise ValueError(f"{key} must be one of {allowed}, got {value!r}")
 
 
 @dataclass
@@ -49,6 +67,9 @@ class DataConfig:
     # and dt are these), the grid, prediction_stride_s, raster_dtype (float16 | int8, half the cache), ...
     samples: SampleConfig = field(default_factory=SampleConfig)
 
+    def __post_init__(self) -> None:
+        check_choice("data.source", self.source, SOURCES)
+
 
 @dataclass
 class ObjectiveSection:
@@ -63,6 +84,11 @@ class ObjectiveSection:
     reward: PriorRewardConfig = field(default_factory=PriorRewardConfig)  # Eq. 1 + Eq. 2, signed
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)  # REINFORCE options
 
+    def __post_init__(self) -> None:
+        check_choice("objective.prior", self.prior, PRIORS)
+        check_choice("objective.relaxed_field", self.relaxed_field, tuple(RELAXED_FIELDS))
+        check_choice("objective.relaxed_on", self.relaxed_on, RELAXED_ON)
+
 
 @dataclass
 class OptimSection:
@@ -73,6 +99,9 @@ class OptimSection:
     schedule: str = "cosine"  # learning rate: cosine (warm-up, then cosine decay to min_lr_ratio x lr) | constant
     warmup_steps: int = 20  # linear warm-up from lr / warmup_steps (cosine schedule)
     min_lr_ratio: float = 0.05  # final learning rate over lr (cosine schedule)
+
+    def __post_init__(self) -> None:
+        check_choice("optim.schedule", self.schedule, SCHEDULES)
 
 
 DERIVED_MODEL_KEYS = ("num_waypoints", "waypoint_dt")
@@ -106,6 +135,9 @@ class TrainConfig:
     optim: OptimSection = field(default_factory=OptimSection)
 
     def __post_init__(self) -> None:
+        check_choice("logger", self.logger, LOGGERS)
+        if not (self.device in DEVICES or self.device.startswith("cuda:")):
+            raise ValueError(f"device must be one of {DEVICES} (or cuda:N), got {self.device!r}")
         # The model's T and dt are the samples' (one place: data.samples); a model section that names other
         # values than the samples' (and than the defaults, which it then takes over) is refused.
         s, m = self.data.samples, self.model

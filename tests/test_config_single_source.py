@@ -80,3 +80,28 @@ def test_the_reward_values_are_the_configs() -> None:
     c = PriorRewardConfig()
     assert _default(reachable_lanes_reward, "r_d") == c.r_d
     assert [_default(sdv_route_reward, n) for n in ("r_tp", "r_fp", "r_tn", "r_fn")] == [c.r_tp, c.r_fp, c.r_tn, c.r_fn]
+
+
+def test_every_string_choice_is_checked_naming_its_key_and_values() -> None:
+    import pytest
+
+    from rl_prior.config import DataConfig, OptimSection
+
+    cases = [
+        (lambda: DataConfig(source="nuscenes"), r"data.source must be one of \('sumo', "),
+        (
+            lambda: SampleConfig(raster_dtype="int4"),
+            r"data.samples.raster_dtype\) must be one of \('float16', 'int8'\)",
+        ),
+        (lambda: ObjectiveSection(prior="magic"), r"objective.prior must be one of \('none', 'reinforce'"),
+        (lambda: ObjectiveSection(relaxed_field="nowhere"), r"objective.relaxed_field must be one of"),
+        (lambda: ObjectiveSection(relaxed_on="both"), r"objective.relaxed_on must be one of \('mean', 'reparam'\)"),
+        (lambda: OptimSection(schedule="linear"), r"optim.schedule must be one of \('cosine', 'constant'\)"),
+        (lambda: TrainConfig(logger="wandb"), r"logger must be one of \('csv', 'tensorboard', 'none'\)"),
+        (lambda: TrainConfig(device="tpu"), r"device must be one of \('cpu', 'cuda', 'auto'\)"),
+        (lambda: ModelConfig(anchor="x"), r"model.anchor must be one of"),
+    ]
+    for make, message in cases:
+        with pytest.raises(ValueError, match=message):
+            make()
+    assert TrainConfig(device="cuda:1").device == "cuda:1"

@@ -170,7 +170,7 @@ def test_relaxed_loss_applies_only_where_the_ground_truth_is_inside() -> None:
 
 
 def test_relaxed_objective_rejects_an_unknown_target() -> None:
-    with pytest.raises(ValueError, match="on must be 'mean' or 'reparam'"):
+    with pytest.raises(ValueError, match=r"on must be one of \('mean', 'reparam'\)"):
         RelaxedPriorObjective(RelaxedPriorLoss(), on="median")
 
 

@@ -128,6 +128,7 @@ def _older_layout(plain: dict) -> dict:
         for part in path:
             node = node.setdefault(part, {})
         node[leaf] = value
+    del out["data"]["samples"]  # before data.samples: the rest of the sample config was the defaults
     return out
 
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
-from typing import Protocol
+from typing import Literal, Protocol, get_args
 
 import numpy as np
 import torch
@@ -36,6 +36,9 @@ HISTORY_FEATURES: tuple[str, ...] = ("x", "y", "cos_heading", "sin_heading", "vx
 
 
 RASTER_INT8_SCALE = 127.0
+RasterDtype = Literal["float16", "int8"]
+RASTER_DTYPES: tuple[str, ...] = get_args(RasterDtype)
+"""The input raster's storage in the cache (``SampleConfig.raster_dtype``)."""
 
 
 def dequantize_raster(raster: torch.Tensor) -> torch.Tensor:
@@ -174,7 +177,14 @@ class SampleConfig:
     # in [-1, 1]: 0 and 1 stay exact, cos/sin within 1/254), which halves the cache; ``dequantize_raster``
     # (applied by ``SampleDataset``) turns it back into float16
     distance_fields: bool = False  # also store the relaxed priors' distance fields (float16, 64 KB each)
-    raster_dtype: str = "float16"
+    raster_dtype: str = "float16"  # a ``RasterDtype``
+
+    def __post_init__(self) -> None:
+        if self.raster_dtype not in RASTER_DTYPES:
+            raise ValueError(
+                f"SampleConfig.raster_dtype (data.samples.raster_dtype) must be one of {RASTER_DTYPES}, "
+                f"got {self.raster_dtype!r}"
+            )
 
     def to_dict(self) -> dict:
         return asdict(self)

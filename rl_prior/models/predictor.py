@@ -65,6 +65,10 @@ class ModelConfig:
     waypoint_dt: float = WAYPOINT_DT  # s between waypoints (the anchor's clock); training: from the samples
     normalize_inputs: bool = True  # divide history features by encoders.HISTORY_SCALE
 
+    def __post_init__(self) -> None:
+        if self.anchor not in ANCHORS:
+            raise ValueError(f"model.anchor must be one of {ANCHORS}, got {self.anchor!r}")
+
 
 def scene_ids(scenario_index: Tensor, time_index: Tensor) -> Tensor:
     """One id per (scenario, prediction time): the actors that share it form an interaction graph."""
@@ -78,8 +82,6 @@ class ForecastNet(nn.Module):
         super().__init__()
         c = config
         self.config = c
-        if c.anchor not in ANCHORS:
-            raise ValueError(f"model.anchor must be one of {ANCHORS}, got {c.anchor!r}")
         if c.anchor != "none" and c.num_features < 6:
             raise ValueError(
                 f"model.anchor={c.anchor} reads vx, vy (history features 4, 5), got "

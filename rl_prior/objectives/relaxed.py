@@ -38,6 +38,8 @@ RELAXED_FIELDS: dict[str, tuple[str, str]] = {
     "centerline": keys.CENTERLINE_DISTANCE,
 }
 """The relaxations by name (``objective.relaxed_field``): the distance field each samples."""
+RELAXED_ON: tuple[str, ...] = ("mean", "reparam")
+"""What a relaxation is applied to (``objective.relaxed_on``): the mixture mean, or reparameterised samples."""
 
 
 def sample_field(field_: Tensor, points: Tensor, grid: RasterGrid) -> Tensor:
@@ -114,8 +116,8 @@ class RelaxedPriorObjective(LossModule):
         reduction: Reduction = "mean",
     ) -> None:
         super().__init__()
-        if on not in ("mean", "reparam"):
-            raise ValueError(f"RelaxedPriorObjective: on must be 'mean' or 'reparam', got {on!r}")
+        if on not in RELAXED_ON:
+            raise ValueError(f"RelaxedPriorObjective: on must be one of {RELAXED_ON}, got {on!r}")
         self.field_loss, self.on, self.gamma = field_loss, on, float(gamma)
         self.reduction = reduction
 

@@ -14,7 +14,7 @@ from torchrl.modules import ValueOperator
 
 from envs import PriorForecastEnv
 from rl_prior import keys
-from rl_prior.config import TrainConfig
+from rl_prior.config import PRIORS, TrainConfig
 from rl_prior.grid import RasterGrid
 from rl_prior.models import ModelConfig, make_critic, make_policy
 from rl_prior.objectives import MTPLoss, PriorForecastObjective, PriorPolicyGradientLoss
@@ -32,8 +32,6 @@ __all__ = [
     "build_policy",
     "model_config",
 ]
-
-PRIORS = ("none", "reinforce", "relaxed", "reconstruction")
 
 
 def _check_prior(cfg: TrainConfig) -> None:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-SCHEDULES = ("cosine", "constant")
+from rl_prior.config import SCHEDULES
 
 
 def learning_rate(
