@@ -441,7 +441,7 @@ def bench_storage(batch: int = 64, repeats: int = 5) -> None:
     from pathlib import Path
 
     from rl_prior.data import ScenarioSource, build_cache
-    from rl_prior.data.cache import SampleDataset
+    from rl_prior.data.dataset import SampleDataset
 
     with tempfile.TemporaryDirectory() as tmp:
         for dtype in ("float16", "int8"):

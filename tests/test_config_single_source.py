@@ -105,3 +105,14 @@ def test_every_string_choice_is_checked_naming_its_key_and_values() -> None:
         with pytest.raises(ValueError, match=message):
             make()
     assert TrainConfig(device="cuda:1").device == "cuda:1"
+
+
+def test_the_default_producers_keep_the_names_the_cache_key_gave_them() -> None:
+    """Splitting ``rl_prior.data.samples`` moved the default producers to ``rl_prior.data.producers``; the cache
+    key names them as before, so that no cache is rebuilt (``rl_prior.data.cache.KEY_NAMES``)."""
+    from rl_prior.data import ScenarioSource
+    from rl_prior.data.cache import cache_spec
+
+    spec = cache_spec(ScenarioSource(), SampleConfig(), "train")
+    assert spec["prior_factory"] == "rl_prior.data.samples.map_prior_factory"
+    assert spec["raster_fn"] == "rl_prior.data.samples.map_input_raster"

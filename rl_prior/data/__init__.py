@@ -5,15 +5,18 @@ samples and their memory-mapped cache.
 - ``load_av2_forecasting`` / ``load_av2_sensor_log`` / ``load_womd`` (Waymo Open Motion): the real data;
   ``rl_prior.data.sumo``: the simulator.
 - ``ScenarioSource`` / ``load_all``: a set of scenarios; a bad one is reported and skipped.
-- ``build_samples``: scenario -> per-actor TensorDict samples; ``build_cache`` / ``SampleDataset`` /
-  ``sample_loader``: the on-disk cache and a DataLoader over it; ``python -m rl_prior.data build-cache``.
+- ``build_samples`` (``samples.py``; what a sample is: ``schema.py``; its map producers: ``producers.py``):
+  scenario -> per-actor TensorDict samples; ``build_cache`` (``cache.py``: key, build, manifest) and
+  ``SampleDataset`` / ``sample_loader`` (``dataset.py``): the on-disk cache and a DataLoader over it;
+  ``python -m rl_prior.data build-cache``.
 - ``batching``: seeded, resumable batches of whole scenes (``SceneBatchSampler``), split across processes.
 """
 
 from rl_prior.data.actions import action_labels
 from rl_prior.data.av2_forecasting import find_av2_forecasting, load_av2_forecasting
 from rl_prior.data.av2_sensor import find_av2_sensor_logs, load_av2_sensor_log
-from rl_prior.data.cache import SampleDataset, build_cache, cache_key, sample_loader
+from rl_prior.data.cache import build_cache, cache_key
+from rl_prior.data.dataset import SampleDataset, sample_loader
 from rl_prior.data.samples import (
     HISTORY_FEATURES,
     ActorState,

@@ -1,4 +1,5 @@
-"""The on-disk sample cache: built once per (source, config) into a tensordict memory-mapped directory.
+"""The on-disk sample cache: built once per (source, config) into a tensordict memory-mapped directory, and
+named by its key; it is read by ``rl_prior.data.dataset`` (``SampleDataset``, ``sample_loader``).
 
 ``<cache_root>/<kind>-<key>/`` holds the samples in the compact form of ``rl_prior.data.storage`` and
 ``manifest.json`` (the key's inputs, the scenario ids by ``SCENARIO_INDEX``, the counts and the skipped
@@ -15,38 +16,23 @@ import hashlib
 import json
 import logging
 import os
-import pickle
 import shutil
-import signal
 import time
-from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from multiprocessing import get_context
-from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import Any
 
-import torch
-from tensordict import NestedKey, TensorDict, TensorDictBase
-from torch import Tensor
-from torch.utils.data import DataLoader, Dataset
+from tensordict import TensorDict
 from tqdm import tqdm
 
 from rl_prior.data import av2_forecasting, av2_sensor
-from rl_prior.data.samples import (
-    PriorFactory,
-    RasterFn,
-    SampleConfig,
-    SampleCounts,
-    build_samples,
-    map_input_raster,
-    map_prior_factory,
-)
+from rl_prior.data.producers import PriorFactory, RasterFn, map_input_raster, map_prior_factory
+from rl_prior.data.samples import build_samples
+from rl_prior.data.schema import SampleConfig, SampleCounts
 from rl_prior.data.sources import ScenarioSource
-from rl_prior.data.storage import StoredSamples, encode, storage_layout, write_blobs
+from rl_prior.data.storage import encode, storage_layout, write_blobs
 from rl_prior.data.womd import reader as womd_reader
+from rl_prior.data.workers import WorkerDeath, crash_safe_map
 from rl_prior.locks import file_lock
 from rl_prior.paths import cache_home
 
@@ -69,7 +55,18 @@ def default_cache_root() -> Path:
     return Path(os.environ.get("RL_PRIOR_CACHE", cache_home() / "samples"))
 
 
+KEY_NAMES: dict[Callable, str] = {
+    map_prior_factory: "rl_prior.data.samples.map_prior_factory",
+    map_input_raster: "rl_prior.data.samples.map_input_raster",
+}
+"""The default producers under the names the cache key has always given them: they lived in
+``rl_prior.data.samples`` until it was split (``rl_prior.data.producers`` now), and moving code must not
+change the key of every cache built."""
+
+
 def _name(fn: object) -> str:
+    if fn in KEY_NAMES:
+        return KEY_NAMES[fn]
     return f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', type(fn).__qualname__)}"
 
 
@@ -159,99 +156,6 @@ def _build_one(job: tuple) -> tuple[int, TensorDict | None, list[bytes], dict, s
         return index, dense, blobs, asdict(counts), None, scenario.scenario_id, layout
     except ValueError as err:  # DataFormatError, MapFormatError, bad geometry: report and skip
         return index, None, [], asdict(SampleCounts()), f"{type(err).__name__}: {err}", "", None
-
-
-class WorkerDeath(str):
-    """What ``crash_safe_map`` yields for a job whose worker process died: how it died, as a message."""
-
-
-def _describe_exit(code: int | None) -> str:
-    if code is not None and code < 0:
-        name = signal.Signals(-code).name if -code in signal.valid_signals() else "?"
-        why = " (the out-of-memory killer sends it)" if -code == signal.SIGKILL else ""
-        return f"worker died: signal {-code} ({name}){why}"
-    return f"worker died: exit code {code}"
-
-
-def _call_pickled(fn: Callable[[Any], Any], job: Any) -> bytes:
-    """``fn(job)`` as plain pickle bytes: tensors travel by value, not as file descriptors that the parent
-    fetches from the worker later (torch's sharing), which fails once the worker has exited or died."""
-    return pickle.dumps(fn(job), protocol=pickle.HIGHEST_PROTOCOL)
-
-
-def _run_isolated(fn: Callable[[Any], Any], job: Any, conn: Connection) -> None:
-    torch.set_num_threads(1)
-    try:
-        conn.send_bytes(pickle.dumps((True, _call_pickled(fn, job))))
-    except BaseException as err:  # noqa: BLE001 (an error of fn, re-raised in the parent)
-        conn.send_bytes(pickle.dumps((False, err)))
-    conn.close()
-
-
-def _isolated(fn: Callable[[Any], Any], job: Any) -> Any:
-    """``fn(job)`` alone in a fresh process: its result, or a ``WorkerDeath`` when the process dies."""
-    ctx = get_context("spawn")
-    receiver, sender = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_run_isolated, args=(fn, job, sender), daemon=True)
-    proc.start()
-    sender.close()
-    try:
-        ok, value = pickle.loads(receiver.recv_bytes())  # before join: a large result blocks the child's send
-    except EOFError:  # the child died before sending
-        proc.join()
-        return WorkerDeath(_describe_exit(proc.exitcode))
-    proc.join()
-    if not ok:
-        raise value
-    return pickle.loads(value)
-
-
-def crash_safe_map(fn: Callable[[Any], Any], jobs: list, workers: int) -> Iterator[tuple[Any, Any]]:
-    """``(job, fn(job))`` for each job, in completion order, computed in ``workers`` spawned processes.
-
-    A worker that dies (a C++ abort, a segfault, the out-of-memory killer) breaks the pool; the jobs then in
-    flight (at most ``workers``: no more are queued) are run again one by one, each alone in a fresh
-    process, so the one that kills its process is identified and yielded as ``(job, WorkerDeath(...))``
-    naming the signal or exit code; the others' results are kept, and a fresh pool takes the remaining jobs.
-    ``fn`` and the jobs must be picklable; an exception ``fn`` raises is re-raised here.
-    """
-    ctx = get_context("spawn")
-    pending = list(reversed(jobs))
-    while pending:
-        suspects: list = []
-        pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=torch.set_num_threads, initargs=(1,))
-        in_flight: dict[Future, Any] = {}
-        try:
-            while (pending or in_flight) and not suspects:
-                while pending and len(in_flight) < workers:
-                    job = pending.pop()
-                    in_flight[pool.submit(_call_pickled, fn, job)] = job
-                done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
-                for future in done:
-                    job = in_flight.pop(future)
-                    try:
-                        result = pickle.loads(future.result())
-                    except BrokenProcessPool:
-                        suspects.append(job)
-                        continue
-                    yield job, result
-            if suspects:  # the pool is broken: every job still in flight fails with it, some completed first
-                for future in wait(in_flight).done:
-                    try:
-                        yield in_flight[future], pickle.loads(future.result())
-                    except BrokenProcessPool:
-                        suspects.append(in_flight[future])
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
-        for job in suspects:
-            result = _isolated(fn, job)
-            if isinstance(result, WorkerDeath):
-                log.warning("%s on job %s", result, _job_name(job))
-            yield job, result
-
-
-def _job_name(job: Any) -> str:
-    return str(job[1]) if isinstance(job, tuple) and len(job) > 1 else str(job)
 
 
 def _report_stale(path: Path, items: list, inputs: list[str]) -> list[str]:
@@ -401,42 +305,16 @@ def _build(
     }
 
 
-class SampleDataset(Dataset):
-    """Samples of a built cache. ``dataset[i]`` is one sample; ``dataset[[i, j, ...]]`` (and ``__getitems__``,
-    which ``DataLoader`` uses for a batch) one batched TensorDict. ``dataset.samples`` (``StoredSamples``)
-    indexes the same way and gives the dense index keys without decoding."""
-
-    def __init__(self, cache_dir: str | Path) -> None:
-        cache_dir = Path(cache_dir)
-        if not (cache_dir / MANIFEST).is_file():
-            raise FileNotFoundError(f"{cache_dir}: not a complete sample cache (no {MANIFEST})")
-        self.path = cache_dir
-        self.manifest = json.loads((cache_dir / MANIFEST).read_text())
-        if self.manifest.get("format") != CACHE_FORMAT:
-            raise ValueError(
-                f"{cache_dir}: sample cache format {self.manifest.get('format')}, this code reads {CACHE_FORMAT}; "
-                "rebuild it (python -m rl_prior.data build-cache ..., or train, which builds it)"
-            )
-        self.samples = StoredSamples(cache_dir, self.manifest["storage"])
-
-    def __len__(self) -> int:
-        return len(self.samples)
-
-    def __getitem__(self, index: int | slice | Tensor) -> TensorDictBase:
-        return self.samples[index]
-
-    def get(self, key: NestedKey) -> torch.Tensor:
-        """One field of every sample, ``[N, ...]`` (as a TensorDict's ``get``: provenance columns, for one)."""
-        return self.samples.get(key)
-
-    def __getitems__(self, indices: list[int]) -> TensorDict:
-        return self.samples[torch.as_tensor(indices, dtype=torch.long)]
-
-
-def _batch_as_is(batch: TensorDict) -> TensorDict:
-    return batch
-
-
-def sample_loader(dataset: SampleDataset, batch_size: int, *, shuffle: bool = True, **kwargs: Any) -> DataLoader:
-    """A ``DataLoader`` yielding batched TensorDicts ``[batch_size]`` (one gather per batch, no collation)."""
-    return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, collate_fn=_batch_as_is, **kwargs)
+__all__ = [
+    "CACHE_FORMAT",
+    "MANIFEST",
+    "CacheInfo",
+    "WorkerDeath",
+    "build_cache",
+    "cache_key",
+    "cache_spec",
+    "crash_safe_map",
+    "default_cache_root",
+    "input_fingerprints",
+    "source_identity",
+]

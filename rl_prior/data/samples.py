@@ -1,4 +1,4 @@
-"""Scenario + prediction time -> one sample per eligible vehicle, a TensorDict in the actor frame.
+"""Scenario + prediction time -> one sample per eligible vehicle, a TensorDict in the actor frame: the builder.
 
 A sample (keys in ``rl_prior.keys``) holds the actor's history and its neighbours' (``HISTORY_FEATURES``), the
 map input raster and the prior masks on a ``RasterGrid``, the logged future at ``waypoint_dt`` steps with
@@ -8,201 +8,55 @@ False, counted in ``SampleCounts.no_lane_path``, when the actor has no associate
 (``VEHICLE_TYPES``) valid at the prediction time with at least ``min_history_steps`` logged history steps,
 moving or not; for training also at least one logged waypoint after the prediction time.
 
-The map priors and the input raster are injected (``PriorFactory``, ``RasterFn``): the defaults call
-``rl_prior.maps.priors.ScenarioPriors`` and ``rl_prior.maps.raster.input_raster``.
+What a sample is (``SampleConfig``, ``ActorState``, ``PriorMasks``, ``SampleCounts``) lives in
+``rl_prior.data.schema``; the map priors and the input raster are injected (``PriorFactory``, ``RasterFn``,
+``rl_prior.data.producers``: the defaults call ``rl_prior.maps.priors.ScenarioPriors`` and
+``rl_prior.maps.raster.input_raster``). This module re-exports them, so ``from rl_prior.data.samples import
+SampleConfig`` keeps working.
 """
 
 from __future__ import annotations
-
-from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
-from typing import Literal, Protocol, get_args
 
 import numpy as np
 import torch
 from tensordict import TensorDict
 
 from rl_prior import keys
-from rl_prior.constants import HISTORY_DT, HISTORY_STEPS, NUM_WAYPOINTS, WAYPOINT_DT
 from rl_prior.data.actions import action_labels
+from rl_prior.data.producers import PriorFactory, RasterFn, map_input_raster, map_prior_factory
 from rl_prior.data.scenario import VEHICLE_TYPES, ActorType, Scenario
+from rl_prior.data.schema import (
+    HISTORY_FEATURES,
+    RASTER_DTYPES,
+    RASTER_INT8_SCALE,
+    ActorState,
+    PriorMasks,
+    RasterDtype,
+    SampleConfig,
+    SampleCounts,
+    dequantize_raster,
+)
 from rl_prior.geometry import world_to_actor, wrap_angle
-from rl_prior.grid import RasterGrid
-from rl_prior.maps.lane_graph import LaneGraph, SignalState
 from rl_prior.maps.lane_path import LanePathConfig
 
-HISTORY_FEATURES: tuple[str, ...] = ("x", "y", "cos_heading", "sin_heading", "vx", "vy", "length", "width")
-"""Per-step features of ``HISTORY`` and ``NEIGHBOURS`` in the sampled actor's frame (m, m/s); 0 if invalid."""
-
-
-RASTER_INT8_SCALE = 127.0
-RasterDtype = Literal["float16", "int8"]
-RASTER_DTYPES: tuple[str, ...] = get_args(RasterDtype)
-"""The input raster's storage in the cache (``SampleConfig.raster_dtype``)."""
-
-
-def dequantize_raster(raster: torch.Tensor) -> torch.Tensor:
-    """An input raster stored as ``int8`` (see ``SampleConfig.raster_dtype``) as float16, else unchanged."""
-    return raster.to(torch.float16) / RASTER_INT8_SCALE if raster.dtype == torch.int8 else raster
-
-
-@dataclass(frozen=True)
-class ActorState:
-    """An actor at the prediction time, world frame: box centre, heading, box size, speed."""
-
-    position: np.ndarray
-    heading: float
-    length: float
-    width: float
-    speed: float
-    yaw_rate: float = 0.0  # rad/s over the last second of history (0 without one)
-
-
-@dataclass(frozen=True)
-class PriorMasks:
-    """The paper's prior inputs in the actor frame: reachable lanes and SDV route, ``[X, Y]`` bool each; with
-    ``distance_fields`` also the relaxations' fields ``[X, Y]`` float32 metres (else None)."""
-
-    reachable: np.ndarray
-    route: np.ndarray
-    centerline_distance: np.ndarray | None = None
-    reachable_distance: np.ndarray | None = None
-    lane_path: np.ndarray | None = None  # [N, 2] float, actor frame (rl_prior.maps.lane_path); None: no lane
-
-
-class PriorFactory(Protocol):
-    """Per scenario and prediction time, returns the per-actor mask producer.
-
-    ``sdv_future [T, 2]`` is the SDV's logged world positions at the waypoint times (NaN where not logged);
-    the route is derived from it. The returned callable maps an ``ActorState`` to its ``PriorMasks``.
-    """
-
-    def __call__(
-        self,
-        graph: LaneGraph,
-        signal_states: Mapping[int, SignalState],
-        sdv: ActorState,
-        sdv_future: np.ndarray,
-        grid: RasterGrid,
-        distance_fields: bool = False,
-    ) -> Callable[[ActorState], PriorMasks]: ...
-
-
-class RasterFn(Protocol):
-    """The model's map input for one actor: ``[C, X, Y]`` float32 in its frame."""
-
-    def __call__(
-        self, graph: LaneGraph, signal_states: Mapping[int, SignalState], actor: ActorState, grid: RasterGrid
-    ) -> np.ndarray: ...
-
-
-def map_prior_factory(
-    graph: LaneGraph,
-    signal_states: Mapping[int, SignalState],
-    sdv: ActorState,
-    sdv_future: np.ndarray,
-    grid: RasterGrid,
-    distance_fields: bool = False,
-) -> Callable[[ActorState], PriorMasks]:
-    """The default ``PriorFactory``: ``rl_prior.maps.priors.ScenarioPriors`` (traffic rules, lane association,
-    reachable lanes, SDV route, rasterised on ``grid``; the relaxations' distance fields when asked) and the
-    lane-following path (``rl_prior.maps.lane_path``, ``speed * horizon + margin`` long)."""
-    from rl_prior.maps.lane_path import lane_following_path  # deferred: the maps import the data types
-    from rl_prior.maps.priors import MapPriorConfig, ScenarioPriors
-
-    scene = ScenarioPriors(
-        graph,
-        signal_states,
-        sdv_position=sdv.position,
-        sdv_heading=sdv.heading,
-        sdv_future=sdv_future,
-        sdv_length=sdv.length,
-        sdv_width=sdv.width,
-        sdv_speed=sdv.speed,
-        config=MapPriorConfig(grid=grid, distance_fields=distance_fields),
-    )
-
-    path_config = LanePathConfig()
-
-    def actor_masks(actor: ActorState) -> PriorMasks:
-        p = scene.actor(actor.position, actor.heading, actor.length, actor.width, actor.speed)
-        length = actor.speed * scene.config.reachability.horizon_s + path_config.margin_m
-        pose = np.array([*actor.position, actor.heading])
-        # kept per pose under the pruned edges (a stopped actor keeps its pose over prediction times)
-        path = graph.index.remember(
-            "lane path",
-            (scene.edges_key, pose.tobytes(), actor.speed, actor.yaw_rate, length, p.association.lanes, path_config),
-            lambda: lane_following_path(
-                graph,
-                scene.edges,
-                p.association.lanes,
-                actor.position,
-                actor.heading,
-                actor.speed,
-                actor.yaw_rate,
-                length,
-                path_config,
-            ),
-            size=256,
-        )
-        path = None if path is None else world_to_actor(path, pose)
-        return PriorMasks(p.reachable_mask, p.route_mask, p.centerline_distance, p.reachable_distance, path)
-
-    return actor_masks
-
-
-def map_input_raster(
-    graph: LaneGraph, signal_states: Mapping[int, SignalState], actor: ActorState, grid: RasterGrid
-) -> np.ndarray:
-    """The default ``RasterFn``: ``rl_prior.maps.raster.input_raster``."""
-    from rl_prior.maps.raster import input_raster
-
-    return input_raster(graph, signal_states, actor.position, actor.heading, grid)
-
-
-@dataclass(frozen=True)
-class SampleConfig:
-    """What a sample holds; part of the cache key."""
-
-    history_steps: int = HISTORY_STEPS  # past states including the current one
-    history_dt: float = HISTORY_DT  # s between history steps
-    min_history_steps: int = 5  # logged history steps an actor needs to be sampled
-    num_waypoints: int = NUM_WAYPOINTS  # T: ground-truth waypoints, the first at the prediction time (0..5 s)
-    waypoint_dt: float = WAYPOINT_DT  # s between waypoints
-    prediction_stride_s: float = 1.0  # s between the prediction times taken from one scenario
-    max_neighbours: int = 16  # N nearest actors (any type but static) kept for interaction
-    neighbour_radius_m: float = 50.0
-    grid: RasterGrid = field(default_factory=RasterGrid)
-    # the input raster's storage: "float16", or "int8" = round(127 * value) (its channels are 0/1 and cos/sin
-    # in [-1, 1]: 0 and 1 stay exact, cos/sin within 1/254), which halves the cache; ``dequantize_raster``
-    # (applied by ``SampleDataset``) turns it back into float16
-    distance_fields: bool = False  # also store the relaxed priors' distance fields (float16, 64 KB each)
-    raster_dtype: str = "float16"  # a ``RasterDtype``
-
-    def __post_init__(self) -> None:
-        if self.raster_dtype not in RASTER_DTYPES:
-            raise ValueError(
-                f"SampleConfig.raster_dtype (data.samples.raster_dtype) must be one of {RASTER_DTYPES}, "
-                f"got {self.raster_dtype!r}"
-            )
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-@dataclass
-class SampleCounts:
-    """What building samples from scenarios did (counted, reported by the cache build)."""
-
-    scenarios: int = 0
-    samples: int = 0
-    skipped_no_future: int = 0  # test-split (observed-only) scenarios skipped in training mode
-    scenarios_without_samples: int = 0
-    no_lane_path: int = 0  # samples whose actor has no associated lane (lane path zeros, marked invalid)
-
-    def add(self, other: SampleCounts) -> None:
-        for name in self.__dataclass_fields__:
-            setattr(self, name, getattr(self, name) + getattr(other, name))
+__all__ = [
+    "HISTORY_FEATURES",
+    "RASTER_DTYPES",
+    "RASTER_INT8_SCALE",
+    "ActorState",
+    "PriorFactory",
+    "PriorMasks",
+    "RasterDtype",
+    "RasterFn",
+    "SampleConfig",
+    "SampleCounts",
+    "build_samples",
+    "dequantize_raster",
+    "eligible_actors",
+    "map_input_raster",
+    "map_prior_factory",
+    "prediction_times",
+]
 
 
 def _steps(seconds: float, dt: float, what: str) -> int:

@@ -19,7 +19,7 @@ import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
 
 from rl_prior import keys
-from rl_prior.data.samples import RASTER_INT8_SCALE, dequantize_raster
+from rl_prior.data.schema import RASTER_INT8_SCALE, dequantize_raster
 
 ENCODED_KEYS = (keys.RASTER, keys.REACHABLE_MASK, keys.ROUTE_MASK)
 BLOBS = "blobs.bin"
