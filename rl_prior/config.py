@@ -64,7 +64,7 @@ class DataConfig:
     workers: int = 2  # processes building the cache
     batch_size: int = 64  # actors per optimisation step (global, across processes)
     # what a sample holds (part of the cache key): history H and its dt, waypoints T and their dt (the model's T
-    # and dt are these), the grid, prediction_stride_s, raster_dtype (float16 | int8, half the cache), ...
+    # and dt are these), the grid, prediction_stride_s, raster_dtype (float16 | int8), ...
     samples: SampleConfig = field(default_factory=SampleConfig)
 
     def __post_init__(self) -> None:

@@ -54,8 +54,8 @@ from rl_prior.planning.scene import Obstacles, scene_from_scenario
 HISTORY_STEPS = SampleConfig().history_steps  # 1 s at 0.1 s, the present included
 START_STEP = HISTORY_STEPS - 1
 """The scenario step an episode starts at: its first prediction time with a full second of history."""
-FORECAST_S = 5.0  # the forecasts' horizon (11 waypoints every 0.5 s)
 WAYPOINT_DT = SampleConfig().waypoint_dt  # s between a plan's waypoints
+FORECAST_S = (SampleConfig().num_waypoints - 1) * WAYPOINT_DT  # the forecasts' horizon (5 s)
 RASTER_CACHE = 256  # input rasters a driver keeps (``PlannerDriver._raster``)
 
 
