@@ -64,8 +64,8 @@ def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--sumo-scenarios", type=int, default=DataConfig().num_scenarios)
     args = p.parse_args()
-    config = SampleConfig()
     d = DataConfig()
+    config = d.samples  # the training data's sample config
     source = ScenarioSource("sumo", num_scenarios=args.sumo_scenarios, seed=d.scenario_seed, sumo=SumoConfig())
     scenarios, failures = load_all(source)
     sumo = waypoints(scenarios, config)

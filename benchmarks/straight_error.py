@@ -17,7 +17,6 @@ sys.path.insert(0, str(Path(__file__).parent))
 from data_throughput import _moving_labels  # noqa: E402
 
 from rl_prior.config import DataConfig, TrainConfig  # noqa: E402
-from rl_prior.data import SampleConfig  # noqa: E402
 from rl_prior.data.actions import Action  # noqa: E402
 from rl_prior.data.scenario import Scenario  # noqa: E402
 from rl_prior.data.sumo import simulate  # noqa: E402
@@ -26,7 +25,8 @@ from rl_prior.geometry import world_to_actor  # noqa: E402
 
 
 def main() -> None:
-    d, config = DataConfig(), SampleConfig()
+    d = DataConfig()
+    config = d.samples  # the training data's sample config
     by_sim: dict[int, list[int]] = {}
     for n in range(d.scenario_seed, d.scenario_seed + d.num_scenarios):
         sim, i = locate(n, d.sumo)
