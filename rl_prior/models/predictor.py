@@ -42,12 +42,13 @@ class ModelConfig:
     """Sizes of the predictor (defaults train on CPU in minutes); the ``model`` section of the training config.
 
     The trainer takes ``num_features``, ``history_steps``, ``raster_channels`` and ``lane_path_points`` from
-    the samples and
-    ``reconstruction`` from ``objective.prior`` (``rl_prior.training.build.model_config``).
+    the samples, ``num_waypoints`` and ``waypoint_dt`` from their config (``data.samples``: the training
+    config refuses a ``model`` section that names others) and ``reconstruction`` from ``objective.prior``
+    (``rl_prior.training.build.model_config``).
     """
 
     num_modes: int = 16  # K
-    num_waypoints: int = NUM_WAYPOINTS  # T (0..5 s every 0.5 s)
+    num_waypoints: int = NUM_WAYPOINTS  # T (0..5 s every 0.5 s); training: data.samples.num_waypoints
     num_features: int = 8  # F of the history (rl_prior.data.HISTORY_FEATURES); training: from the samples
     history_steps: int = HISTORY_STEPS  # H of the history; training: from the samples
     raster_channels: int = 8  # C of the input raster (rl_prior.maps.raster.INPUT_CHANNELS); training: samples
@@ -62,7 +63,7 @@ class ModelConfig:
     lane_path_input: bool = True  # encode the lane path (keys.LANE_PATH) as a context feature
     lane_path_points: int = 32  # N of the lane path (rl_prior.maps.lane_path); training: from the samples
     score_trajectories: bool = True  # each mode's logit also reads its own mean trajectory (ModeScorer)
-    waypoint_dt: float = WAYPOINT_DT  # s between waypoints (the anchor's clock); training: from the samples
+    waypoint_dt: float = WAYPOINT_DT  # s between waypoints (the anchor's clock); training: data.samples.waypoint_dt
     normalize_inputs: bool = True  # divide history features by encoders.HISTORY_SCALE
 
     def __post_init__(self) -> None:
