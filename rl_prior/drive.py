@@ -25,6 +25,7 @@ from rl_prior.data.samples import SampleConfig
 from rl_prior.data.scenario import Scenario
 from rl_prior.data.sumo import SumoConfig, load_scenario
 from rl_prior.data.sumo.live import scenario_start
+from rl_prior.metrics.forecasting import NUM_EVAL_SAMPLES
 from rl_prior.planning.closed_loop import PRIVILEGED, EpisodeConfig, PlannerDriver, run_episode
 from rl_prior.planning.closed_loop_metrics import CLOSED_LOOP_METRICS, episode_metrics, over_seeds, summarize
 from rl_prior.planning.evaluate import Forecaster, policy_forecaster
@@ -118,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("runs", nargs="+", help="run directories (with checkpoint.pt) of simulator runs")
     parser.add_argument("--scenarios", metavar="FIRST:COUNT", type=scenario_range, default=None)
     parser.add_argument("--non-reactive", action="store_true", help="the others replay the recording")
-    parser.add_argument("--samples", type=int, default=50, help="forecast samples per actor")
+    parser.add_argument("--samples", type=int, default=NUM_EVAL_SAMPLES, help="forecast samples per actor")
     parser.add_argument("--duration", type=float, default=8.0, help="seconds per episode")
     parser.add_argument("--out", default=None, help="where to write closed_loop.json (default: the first run)")
     parser.add_argument("--no-figures", action="store_true", help="skip the episode strips and the frontier")
@@ -168,13 +169,13 @@ def _load(
     not the run's own; a missing run or a non-SUMO run is named first."""
     from omegaconf import OmegaConf
 
-    from rl_prior.config import schema
+    from rl_prior.config import schema, upgrade
     from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint
 
     state = load_checkpoint(Path(run) / CHECKPOINT) if (Path(run) / CHECKPOINT).is_file() else None
     if state is None:
         raise FileNotFoundError(f"rl-prior drive: {run} is not a run directory (no {CHECKPOINT} in it)")
-    data = OmegaConf.merge(schema(), state["config"]).data
+    data = OmegaConf.merge(schema(), upgrade(state["config"])).data
     if data.source != "sumo":
         raise ValueError(f"rl-prior drive: {run} was trained on {data.source!r}; closed loop needs the SUMO source")
     first, count = scenarios or (data.scenario_seed + data.num_scenarios, DEFAULT_EPISODES)

@@ -24,6 +24,7 @@ from torch import Tensor
 from torchrl.objectives import LossModule
 
 from rl_prior import keys
+from rl_prior.constants import PAPER_GAMMA
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.grid import RasterGrid
 from rl_prior.objectives.reduction import Reduction, denominator, reduce_actors
@@ -37,6 +38,8 @@ RELAXED_FIELDS: dict[str, tuple[str, str]] = {
     "centerline": keys.CENTERLINE_DISTANCE,
 }
 """The relaxations by name (``objective.relaxed_field``): the distance field each samples."""
+RELAXED_ON: tuple[str, ...] = ("mean", "reparam")
+"""What a relaxation is applied to (``objective.relaxed_on``): the mixture mean, or reparameterised samples."""
 
 
 def sample_field(field_: Tensor, points: Tensor, grid: RasterGrid) -> Tensor:
@@ -109,12 +112,12 @@ class RelaxedPriorObjective(LossModule):
         field_loss: FieldLoss,
         *,
         on: str = "reparam",
-        gamma: float = 0.1,
+        gamma: float = PAPER_GAMMA,
         reduction: Reduction = "mean",
     ) -> None:
         super().__init__()
-        if on not in ("mean", "reparam"):
-            raise ValueError(f"RelaxedPriorObjective: on must be 'mean' or 'reparam', got {on!r}")
+        if on not in RELAXED_ON:
+            raise ValueError(f"RelaxedPriorObjective: on must be one of {RELAXED_ON}, got {on!r}")
         self.field_loss, self.on, self.gamma = field_loss, on, float(gamma)
         self.reduction = reduction
 
