@@ -73,6 +73,29 @@ class NeighbourEncoder(nn.Module):
         return masked_max(h, valid.any(-1), dim=-2)
 
 
+def avg_pool_2x2(x: Tensor) -> Tensor:
+    """``F.avg_pool2d(x.float(), 2)`` of ``x [..., X, Y]`` (float16 or any dtype), bit for bit, without the
+    full-size float32 copy: each of the four strided quarters is converted as it is added, in ``avg_pool2d``'s
+    own order (row 0 col 0, row 0 col 1, row 1 col 0, row 1 col 1; then / 4; ``+ 0.0`` turns the one value
+    that order gives otherwise, a -0.0 from four -0.0, into its +0.0). A quarter of the memory traffic of
+    convert-then-pool, and on CPU several times faster than ``avg_pool2d``'s NCHW kernel. Odd sizes: that."""
+    if x.shape[-2] % 2 or x.shape[-1] % 2:
+        return torch.nn.functional.avg_pool2d(x.float(), 2)
+    v = x.unflatten(-1, (x.shape[-1] // 2, 2)).unflatten(-3, (x.shape[-2] // 2, 2))  # [..., X/2, 2, Y/2, 2]
+    out = v[..., 0, :, 0].to(torch.float32, copy=True)  # a copy even of float32 input: added to in place
+    out += v[..., 0, :, 1]
+    out += v[..., 1, :, 0]
+    out += v[..., 1, :, 1]
+    return out.div_(4.0).add_(0.0)
+
+
+class AvgPool2x2(nn.Module):
+    """The raster CNN's first layer: 2x2 average pooling in float32 of any input dtype (``avg_pool_2x2``)."""
+
+    def forward(self, x: Tensor) -> Tensor:
+        return avg_pool_2x2(x)
+
+
 class RasterEncoder(nn.Module):
     """A small CNN over the actor-frame raster ``[B, C, X, Y]``.
 
@@ -82,7 +105,7 @@ class RasterEncoder(nn.Module):
 
     def __init__(self, channels: int, width: int, depth: int = 4) -> None:
         super().__init__()
-        layers: list[nn.Module] = [nn.AvgPool2d(2)]
+        layers: list[nn.Module] = [AvgPool2x2()]  # no parameters: checkpoints of nn.AvgPool2d(2) load
         c = channels
         for i in range(depth):
             out = min(width, 16 * 2**i)
@@ -96,7 +119,7 @@ class RasterEncoder(nn.Module):
         self.stride = 2 ** (depth + 1)
 
     def forward(self, raster: Tensor) -> tuple[Tensor, Tensor]:
-        fmap = self.features(raster.float())
+        fmap = self.features(raster)  # the first layer pools in float32 (AvgPool2x2), whatever the storage dtype
         return torch.relu(self.proj(fmap.amax((-2, -1)))), fmap
 
 
