@@ -27,6 +27,7 @@ from torchrl.envs import EnvBase
 
 from envs.sample_contract import SampleContract, WaypointReward
 from rl_prior import keys
+from rl_prior.finite import inner_checks
 from rl_prior.grid import RasterGrid
 from rl_prior.rewards import REACHABLE_LANES_ONLY, PriorReward
 
@@ -201,7 +202,8 @@ class PriorForecastEnv(EnvBase):
             waypoints, per_actor = action, sample[(0,) * (len(batch) - 1)]
         else:  # samples differ along the leading dims: evaluate them as one flat batch of actors
             waypoints, per_actor = action.reshape(-1, *action.shape[-2:]), sample.reshape(-1)
-        self.contract.check_sample(per_actor, self.contract.state_keys)
+        # the values were checked at reset; again here only outside a training step or when debugging
+        self.contract.check_sample(per_actor, self.contract.state_keys, values=inner_checks())
         rewards = self.reward_fn(waypoints, per_actor)
         self.contract.check_waypoint_rewards(rewards, waypoints, self.reward_fn)
         # the spec's dtype, in the batch's own (sample-major) order: a reward may return a view of another

@@ -10,7 +10,9 @@ A per-actor sample is a TensorDict of batch shape ``[B]`` (keys in ``rl_prior.ke
 
 ``SampleContract`` is built once from an example sample; both ``PriorForecastEnv`` (TorchRL) and
 ``PriorForecastGymEnv`` (gymnasium) check every sample, action and reward against it, so their error
-messages are the same.
+messages are the same. Inside the training step the value checks of what it computed (the actions, the
+rewards, the ground truth again at ``step``) are skipped unless ``RL_PRIOR_DEBUG_CHECKS=1``
+(``rl_prior.finite.inner_checks``); the sample's values are checked at ``reset``, always.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from torch import Tensor
 from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
 
 from rl_prior import keys
-from rl_prior.finite import all_finite
+from rl_prior.finite import all_finite, inner_checks
 from rl_prior.grid import RasterGrid
 from rl_prior.keys import key_name
 from rl_prior.rewards import WaypointReward
@@ -157,7 +159,7 @@ class SampleContract:
             )
         if not action.is_floating_point():
             raise TypeError(f"action must be a floating-point trajectory, got dtype {action.dtype}")
-        if not all_finite(action):
+        if inner_checks() and not all_finite(action):
             bad = int((~torch.isfinite(action)).any(-1).sum())
             raise ValueError(f"action has {bad} non-finite waypoints (NaN or inf)")
 
@@ -168,5 +170,5 @@ class SampleContract:
                 f"reward {reward_fn!r} returned shape {list(rewards.shape)} for waypoints "
                 f"{list(waypoints.shape)}; expected {list(waypoints.shape[:-1])}"
             )
-        if not all_finite(rewards):
+        if inner_checks() and not all_finite(rewards):
             raise ValueError(f"reward {reward_fn!r} returned non-finite waypoint rewards")

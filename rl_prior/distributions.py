@@ -9,14 +9,13 @@ Cholesky factor ``A_t^k`` (``Sigma = A A^T``), in closed form, with no batched m
 from __future__ import annotations
 
 import math
-import weakref
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor
 from torch.distributions import Distribution, constraints
 
-from rl_prior.finite import all_finite
+from rl_prior.finite import all_finite, inner_checks
 
 SIGMA_MIN = 0.1
 """Metres: the floor of every waypoint standard deviation (the one default; ``ModelConfig.sigma_min``)."""
@@ -132,32 +131,17 @@ class _MixtureLogProb(torch.autograd.Function):
         return None, g_loc, g_inv00, g_inv11, g_c, g_const, None
 
 
-_last_passed: tuple[tuple[weakref.ref, int], ...] = ()
-"""``(weak reference, version counter)`` of each parameter tensor that last passed ``_check_parameters``."""
-
-
-def _passed_last_check(params: tuple[Tensor, ...]) -> bool:
-    """True when ``params`` are the very tensors that last passed the checks, unmodified since (an in-place
-    write bumps a tensor's version counter; inference tensors have none and are always checked)."""
-    if len(_last_passed) != len(params) or any(p.is_inference() for p in params):
-        return False
-    return all(ref() is p and p._version == version for (ref, version), p in zip(_last_passed, params, strict=True))
-
-
-def _remember_passed(params: tuple[Tensor, ...]) -> None:
-    global _last_passed
-    if not any(p.is_inference() for p in params):
-        _last_passed = tuple((weakref.ref(p), p._version) for p in params)
-
-
 class TrajectoryMixture(Distribution):
     """Mixture of ``K`` trajectory modes, each ``T`` independent bivariate Gaussian waypoints.
 
     Args:
         logits: ``[..., K]`` mode scores (unnormalised log p(a^k | x)).
         loc: ``[..., K, T, 2]`` waypoint means ``mu_t^k`` (actor frame, metres).
-        scale_tril: ``[..., K, T, 2, 2]`` lower-triangular ``A_t^k`` with positive diagonal (checked unless
-            ``validate_args=False``: a nonzero upper entry is rejected, never silently ignored).
+        scale_tril: ``[..., K, T, 2, 2]`` lower-triangular ``A_t^k`` with positive diagonal.
+        validate_args: check the parameters (finite, positive diagonal, nothing above it: a nonzero upper
+            entry is rejected, never silently ignored). ``None`` (the default): checked, except inside a training
+            step (``rl_prior.finite.inner_checks``: the loop builds the step's one mixture from the policy's
+            output, whose finiteness it checks in the losses; ``RL_PRIOR_DEBUG_CHECKS=1`` checks there too).
 
     Batch shape ``[...]``, event shape ``[T, 2]``. Samples carry the sample dims first: ``[S, ..., T, 2]``.
 
@@ -201,16 +185,11 @@ class TrajectoryMixture(Distribution):
         self.scale_tril = scale_tril
         self.num_modes, self.num_waypoints = k, t
         super().__init__(batch_shape, torch.Size([t, 2]), validate_args=False)
-        if validate_args is not False:
+        if validate_args or (validate_args is None and inner_checks()):
             self._check_parameters()
 
     def _check_parameters(self) -> None:
-        # one reduction per check: this runs on every step's parameters, and once per step only: a training
-        # step builds the mixture of one policy output up to three times (to sample, then in each loss), so
-        # the parameters that last passed are remembered (by identity and in-place version) and not re-checked
-        params = (self.logits, self.loc, self.scale_tril)
-        if _passed_last_check(params):
-            return
+        # one reduction per check (each a host sync on a GPU)
         for name in ("logits", "loc", "scale_tril"):
             if not all_finite(getattr(self, name)):
                 raise ValueError(f"TrajectoryMixture: {name} has non-finite values (NaN or inf)")
@@ -224,7 +203,6 @@ class TrajectoryMixture(Distribution):
                 f"{int((upper != 0).sum())} matrices have a nonzero upper entry [0, 1] (max |.| "
                 f"{upper.abs().max().item():.3g})"
             )
-        _remember_passed(params)
 
     # ------------------------------------------------------------------ construction from network outputs
     @classmethod

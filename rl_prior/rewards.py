@@ -25,6 +25,7 @@ from tensordict import TensorDictBase
 from torch import Tensor
 
 from rl_prior import keys
+from rl_prior.finite import inner_checks
 from rl_prior.grid import RasterGrid, check_finite, lookup_mask
 from rl_prior.keys import key_name
 from rl_prior.reward_kernel import prior_reward_kernel
@@ -105,15 +106,28 @@ REACHABLE_LANES_ONLY = PriorRewardConfig(route_weight=0.0)
 """Eq. 1 alone (no SDV route needed in the sample): the environments' default."""
 
 
-@dataclass
 class RewardCounts:
-    """Running counts of what the reward saw (reset with ``reset()``)."""
+    """Running counts of what the reward saw (reset with ``reset()``). The in-extent count stays a tensor on the
+    reward's device until ``out_of_extent`` is read: adding to it does not sync the host (the reward's hot path)."""
 
-    waypoints: int = 0
-    out_of_extent: int = 0
+    def __init__(self) -> None:
+        self.reset()
 
     def reset(self) -> None:
-        self.waypoints = self.out_of_extent = 0
+        self.waypoints = 0
+        self._in_extent: Tensor | int = 0
+
+    def add(self, waypoints: int, in_extent: Tensor | int) -> None:
+        """Count ``waypoints`` more, ``in_extent`` of them inside the raster extent."""
+        self.waypoints += waypoints
+        self._in_extent = self._in_extent + in_extent
+
+    @property
+    def out_of_extent(self) -> int:
+        return self.waypoints - int(self._in_extent)
+
+    def __repr__(self) -> str:
+        return f"RewardCounts(waypoints={self.waypoints}, out_of_extent={self.out_of_extent})"
 
 
 def ground_truth_inside(sample: TensorDictBase, mask: Tensor, grid: RasterGrid) -> tuple[Tensor, Tensor]:
@@ -214,8 +228,7 @@ class PriorReward:
         actor_major = actor_major.reshape(a.shape[0], -1, a.shape[1], 2)  # [B, L, T, 2]
         a, b_reach, b_route = (c[:, None] for c in (a, b_reach, b_route))
         reward, n_in, finite = self._kernel(actor_major, reach, route, a, b_reach, b_route, self.grid)
-        if not bool(finite):
+        if inner_checks() and not bool(finite):  # in a training step: the loop checks the losses instead
             check_finite(waypoints, "PriorReward: waypoints")
-        self.counts.waypoints += reward.numel()
-        self.counts.out_of_extent += reward.numel() - int(n_in)
+        self.counts.add(reward.numel(), n_in)
         return reward.reshape(a.shape[0], *lead, a.shape[-1]).movedim(0, -2)  # [..., B, T], a view

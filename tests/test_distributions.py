@@ -201,29 +201,41 @@ def test_mismatched_batch_shapes_name_the_shapes():
     assert d.log_prob(torch.zeros(7, 3, 5, 2)).shape == (7, 3)
 
 
-def test_parameters_checked_once_until_written(monkeypatch):
-    """The same parameter tensors are checked once (a step builds their mixture to sample and in each loss);
-    an in-place write (also through the tensor they view) and new tensors are checked again."""
+def test_parameters_checked_at_the_boundary_and_inside_a_step_only_when_debugging(monkeypatch):
+    """Every mixture built outside a training step checks its parameters (no cache of what passed); inside
+    ``inner_checks_skipped`` (the loop's step, whose losses are checked instead) only with
+    ``RL_PRIOR_DEBUG_CHECKS=1``; ``validate_args`` True or False decides either way."""
     import rl_prior.distributions as distributions
+    from rl_prior.finite import DEBUG_CHECKS, inner_checks_skipped
 
     calls = []
     real = distributions.all_finite
     monkeypatch.setattr(distributions, "all_finite", lambda x: calls.append(1) or real(x))
-    head = torch.zeros(2, 3 + 3 * 5 * 2)  # one network output, viewed as logits and loc
-    logits, loc = head[:, :3], head[:, 3:].view(2, 3, 5, 2)
+    monkeypatch.delenv(DEBUG_CHECKS, raising=False)
+    logits, loc = torch.zeros(2, 3), torch.zeros(2, 3, 5, 2)
     tril = torch.eye(2).expand(2, 3, 5, 2, 2).clone()
     TrajectoryMixture(logits, loc, tril)
-    checked = len(calls)
-    assert checked == 3  # logits, loc, scale_tril
     TrajectoryMixture(logits, loc, tril)
-    TrajectoryMixture(logits, loc, tril)
-    assert len(calls) == checked  # not re-checked
-    head[1, -1] = float("nan")  # written through the base: loc's version counter moves too
+    assert len(calls) == 6  # logits, loc, scale_tril, each time
+    bad = loc.clone()
+    bad[1, 0, 0, 0] = float("nan")
     with pytest.raises(ValueError, match="loc has non-finite"):
-        TrajectoryMixture(logits, loc, tril)
-    logits, loc = torch.zeros(2, 3), torch.zeros(2, 3, 5, 2)  # new tensors: checked
-    TrajectoryMixture(logits, loc, tril)
-    assert len(calls) == checked + 2 + 3  # the NaN one (stopped at loc), then these three
-    tril[0, 0, 0, 1, 1] = -1.0  # in place on a tensor that just passed
+        TrajectoryMixture(logits, bad, tril)
+    calls.clear()
+    with inner_checks_skipped():
+        TrajectoryMixture(logits, bad, tril)  # not checked: the step's loss check catches what this would
+        assert not calls
+        with pytest.raises(ValueError, match="loc has non-finite"):
+            TrajectoryMixture(logits, bad, tril, validate_args=True)
+        monkeypatch.setenv(DEBUG_CHECKS, "1")
+        with pytest.raises(ValueError, match="loc has non-finite"):
+            TrajectoryMixture(logits, bad, tril)
+        monkeypatch.setenv(DEBUG_CHECKS, "0")
+        TrajectoryMixture(logits, bad, tril)
+    monkeypatch.delenv(DEBUG_CHECKS)
+    calls.clear()
+    TrajectoryMixture(logits, bad, tril, validate_args=False)
+    assert not calls
+    tril[0, 0, 0, 1, 1] = -1.0
     with pytest.raises(ValueError, match="positive diagonal"):
         TrajectoryMixture(logits, loc, tril)

@@ -35,7 +35,7 @@ import torch
 from torch import Tensor
 
 from rl_prior.distributions import TrajectoryMixture, bivariate_normal_log_prob
-from rl_prior.finite import all_finite
+from rl_prior.finite import all_finite, inner_checks
 from rl_prior.objectives.reduction import Reduction, reduce_actors
 
 Estimator = Literal["trajectory", "waypoint"]
@@ -138,6 +138,8 @@ def _check_inputs(dist: TrajectoryMixture, samples: Tensor, waypoint_rewards: Te
         raise ValueError(
             f"waypoint_rewards must be [S, ..., T] = {tuple(samples.shape[:-1])}, got {tuple(waypoint_rewards.shape)}"
         )
+    if not inner_checks():  # in a training step: the env checked the rewards' inputs, the loop checks the loss
+        return
     if not all_finite(waypoint_rewards):
         raise ValueError("waypoint_rewards has non-finite values (NaN or inf)")
     if not all_finite(samples):
@@ -154,6 +156,8 @@ def _check_stratified(sample_modes: Tensor | None, num_samples: int, num_modes: 
             "rao_blackwell_modes needs sample_modes, the modes the samples were drawn from, to check that they "
             "are stratified (TrajectoryMixture.sample_stratified draws from stratified_modes(S, K))"
         )
+    if sample_modes.shape[0] == num_samples and not inner_checks():  # the loop draws them stratified
+        return
     expected = stratified_modes(num_samples, num_modes).to(sample_modes.device)
     expected = expected.view(-1, *([1] * (sample_modes.dim() - 1)))
     if sample_modes.shape[0] != num_samples or not bool((sample_modes == expected).all()):
