@@ -10,6 +10,7 @@ from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
 from torchrl.objectives import LossModule
 
+from rl_prior.distributions import TrajectoryMixture
 from rl_prior.objectives.mtp import MTPLoss
 from rl_prior.objectives.prior_pg import PriorPolicyGradientLoss
 
@@ -27,6 +28,11 @@ def _reads_samples(loss: torch.nn.Module) -> bool:
     return bool(getattr(loss, "needs_samples", False))
 
 
+def _mixture_kwargs(loss: torch.nn.Module, dist: TrajectoryMixture | None) -> dict:
+    """``{"dist": dist}`` for a loss that takes the step's mixture (``loss.reads_mixture``), else nothing."""
+    return {"dist": dist} if dist is not None and getattr(loss, "reads_mixture", False) else {}
+
+
 class PriorForecastObjective(torch.nn.Module):
     """Every loss of one training step, on what the policy and the environment wrote.
 
@@ -36,9 +42,11 @@ class PriorForecastObjective(torch.nn.Module):
     (which reads the mixture parameters from ``actors``: see ``PriorPolicyGradientLoss.distribution``).
     ``mtp`` and ``prior`` may each be None (the MTP-only baseline, or a prior-only study); ``extra`` holds
     further per-actor losses (relaxed priors, reconstruction); one whose ``needs_samples`` is true reads the
-    step's reparameterised samples too, ``loss(actors, stepped)`` (the relaxation on samples). Returns the
-    union of their terms and their ``denominator_*``; ``total_loss`` sums the ``loss_*`` ones. ``diagnose``
-    asks the prior loss for its costlier diagnostics (``estimator_variance``).
+    step's reparameterised samples too, ``loss(actors, stepped)`` (the relaxation on samples). ``dist``, optional:
+    the step's one ``TrajectoryMixture`` of the parameters in ``actors`` (the training loop's, which it sampled
+    from), handed to every loss that reads the mixture (``reads_mixture``) instead of each building its own.
+    Returns the union of their terms and their ``denominator_*``; ``total_loss`` sums the ``loss_*`` ones.
+    ``diagnose`` asks the prior loss for its costlier diagnostics (``estimator_variance``).
     """
 
     def __init__(
@@ -69,7 +77,12 @@ class PriorForecastObjective(torch.nn.Module):
         return any(_reads_samples(loss) for loss in self.per_actor)
 
     def forward(
-        self, actors: TensorDictBase, stepped: TensorDictBase | None = None, *, diagnose: bool = False
+        self,
+        actors: TensorDictBase,
+        stepped: TensorDictBase | None = None,
+        *,
+        dist: TrajectoryMixture | None = None,
+        diagnose: bool = False,
     ) -> TensorDict:
         out = TensorDict({}, batch_size=[])
         if stepped is None and self.needs_samples:
@@ -77,7 +90,8 @@ class PriorForecastObjective(torch.nn.Module):
                 "this objective needs the stepped [S, B] samples (a loss reads them): forward(actors, stepped)"
             )
         for loss in self.per_actor:
-            out.update(loss(actors, stepped) if _reads_samples(loss) else loss(actors))
-        if self.prior is not None:
-            out.update(self.prior(stepped, actors, diagnose=diagnose))  # the mixture parameters read per actor, [B]
+            kw = _mixture_kwargs(loss, dist)
+            out.update(loss(actors, stepped, **kw) if _reads_samples(loss) else loss(actors, **kw))
+        if self.prior is not None:  # the mixture parameters read per actor, [B]
+            out.update(self.prior(stepped, actors, diagnose=diagnose, **_mixture_kwargs(self.prior, dist)))
         return out

@@ -12,6 +12,7 @@ from torchrl.objectives import LossModule
 
 from rl_prior import keys
 from rl_prior.distributions import TrajectoryMixture
+from rl_prior.finite import inner_checks
 from rl_prior.objectives.reduction import denominator
 
 
@@ -44,7 +45,8 @@ def symmetric_loss(dist: TrajectoryMixture, future: Tensor, future_valid: Tensor
 class MTPLoss(LossModule):
     """``beta * L_symmetric``, averaged over the actors that have at least one valid ground-truth waypoint.
 
-    Reads the mixture parameters the policy wrote (``keys.LOGITS``, ``keys.LOC``, ``keys.SCALE_TRIL``) and the
+    Reads the mixture parameters the policy wrote (``keys.LOGITS``, ``keys.LOC``, ``keys.SCALE_TRIL``), or the
+    step's mixture of them when given (``forward(td, dist=...)``, as the training loop hands it), and the
     ground truth; the policy is not re-run. Returns ``loss_symmetric`` (weighted, the term to optimise), its
     ``denominator_symmetric`` (the supervised actors with ``reduction="sum"``) and the unweighted, detached
     diagnostics ``symmetric_nll``, ``symmetric_mode_ce`` and ``num_supervised``.
@@ -71,6 +73,7 @@ class MTPLoss(LossModule):
         future_valid: NestedKey = keys.FUTURE_VALID
 
     default_keys = _AcceptedKeys
+    reads_mixture = True  # forward takes the step's TrajectoryMixture (rl_prior.objectives.combined)
 
     def __init__(self, beta: float = 0.1, reduction: str = "mean") -> None:
         super().__init__()
@@ -88,16 +91,19 @@ class MTPLoss(LossModule):
     def out_keys(self) -> list[NestedKey]:
         return ["loss_symmetric", "denominator_symmetric", "symmetric_nll", "symmetric_mode_ce", "num_supervised"]
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+    def forward(self, tensordict: TensorDictBase, dist: TrajectoryMixture | None = None) -> TensorDict:
+        """The terms on ``tensordict [B]``; ``dist``: the mixture of its parameters, when the caller has built it
+        (the training step's one mixture), else built here from ``tensordict``."""
         k = self.tensor_keys
-        dist = TrajectoryMixture(tensordict.get(k.logits), tensordict.get(k.loc), tensordict.get(k.scale_tril))
+        if dist is None:
+            dist = TrajectoryMixture(tensordict.get(k.logits), tensordict.get(k.loc), tensordict.get(k.scale_tril))
         future, valid = tensordict.get(k.future), tensordict.get(k.future_valid)
         if future.shape[:-2] != dist.batch_shape or future.shape[-2] != dist.num_waypoints:
             raise ValueError(
                 f"MTPLoss: ground truth {tuple(future.shape)} does not match the mixture's batch "
                 f"{tuple(dist.batch_shape)} and T={dist.num_waypoints}"
             )
-        if not torch.isfinite(future[valid]).all():
+        if inner_checks() and not torch.isfinite(future[valid]).all():  # in a step: checked at reset
             raise ValueError("MTPLoss: the ground truth has non-finite values at waypoints marked valid")
         loss, nll, ce = symmetric_loss(dist, future, valid)
         supervised = valid.any(-1).to(loss.dtype)

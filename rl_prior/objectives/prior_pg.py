@@ -79,6 +79,7 @@ class PriorPolicyGradientLoss(LossModule):
         value: NestedKey = "state_value"
 
     default_keys = _AcceptedKeys
+    reads_mixture = True  # forward takes the step's TrajectoryMixture (rl_prior.objectives.combined)
 
     def __init__(
         self,
@@ -133,10 +134,16 @@ class PriorPolicyGradientLoss(LossModule):
         return TrajectoryMixture(*(shared_over_samples(tensordict.get(key), str(key)) for key in names))
 
     def forward(
-        self, tensordict: TensorDictBase, per_actor: TensorDictBase | None = None, *, diagnose: bool = False
+        self,
+        tensordict: TensorDictBase,
+        per_actor: TensorDictBase | None = None,
+        *,
+        dist: TrajectoryMixture | None = None,
+        diagnose: bool = False,
     ) -> TensorDict:
         """The loss terms of a stepped ``[S, B]`` tensordict; ``per_actor [B]``, optional, is the tensordict it
-        was broadcast from: the mixture parameters are then read there (see ``distribution``). ``diagnose``
+        was broadcast from: the mixture parameters are then read there (see ``distribution``); ``dist``, optional,
+        is their mixture ``[B]`` when the caller has built it (the training step's one mixture). ``diagnose``
         adds ``estimator_variance``."""
         k, cfg = self.tensor_keys, self.config
         if tensordict.batch_dims != 2:
@@ -149,7 +156,12 @@ class PriorPolicyGradientLoss(LossModule):
                 f"per_actor must be the [B] tensordict the stepped one was broadcast from: batch "
                 f"{list(tensordict.batch_size[1:])}, got {list(per_actor.batch_size)}"
             )
-        dist = raw = self.distribution(tensordict, per_actor)
+        if dist is not None and tuple(dist.batch_shape) != tuple(tensordict.batch_size[1:]):
+            raise ValueError(
+                f"dist must be the mixture of the [B]={list(tensordict.batch_size[1:])} actors, got batch "
+                f"{list(dist.batch_shape)}"
+            )
+        dist = raw = dist if dist is not None else self.distribution(tensordict, per_actor)
         if self.logit_weight != 1.0 or self.scale_tril_weight != 1.0:
             # less through the logits: the prior shapes the modes more than it re-weights them; less through the
             # covariances: it moves the modes more than it narrows them (issue 11: the trade-offs with minADE)

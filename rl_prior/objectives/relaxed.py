@@ -103,6 +103,7 @@ class RelaxedPriorObjective(LossModule):
         action: NestedKey = keys.ACTION
 
     default_keys = _AcceptedKeys
+    reads_mixture = True  # forward takes the step's TrajectoryMixture (rl_prior.objectives.combined)
 
     def __init__(
         self,
@@ -132,10 +133,19 @@ class RelaxedPriorObjective(LossModule):
         """True when ``forward`` reads the step's reparameterised samples (``on="reparam"``)."""
         return self.on == "reparam"
 
-    def forward(self, tensordict: TensorDictBase, samples: TensorDictBase | None = None) -> TensorDict:
+    def forward(
+        self,
+        tensordict: TensorDictBase,
+        samples: TensorDictBase | None = None,
+        *,
+        dist: TrajectoryMixture | None = None,
+    ) -> TensorDict:
+        """The terms on ``tensordict [B]`` (and the loop's ``samples [S, B]``); ``dist``, optional: the mixture of
+        the parameters in ``tensordict`` when the caller has built it (the training step's one mixture)."""
         k = self.tensor_keys
         if self.on == "mean":
-            dist = TrajectoryMixture(tensordict.get(k.logits), tensordict.get(k.loc), tensordict.get(k.scale_tril))
+            if dist is None:
+                dist = TrajectoryMixture(tensordict.get(k.logits), tensordict.get(k.loc), tensordict.get(k.scale_tril))
             per_actor = self.field_loss(dist.mean, tensordict).sum(-1)
         else:
             if samples is None or samples.batch_dims != 2 or samples.batch_size[1:] != tensordict.batch_size:

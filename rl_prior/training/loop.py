@@ -4,7 +4,11 @@ One optimisation step (``step_losses``), in one direction, as a TorchRL user exp
 scenes; this process's scenes -> ``env.reset`` (observation and state) -> the policy, one forward (the
 mixture parameters) -> S samples per actor -> ``env.step`` on their stride-0 ``[S, B]`` view (the waypoint
 rewards) -> the losses, which read the action, ``("next", "waypoint_reward")`` and the mixture parameters.
-They are summed over actors and divided by the global counts; backward, clip, Adam. Every
+They are summed over actors and divided by the global counts; backward, clip, Adam (``train_step``). The
+step's inputs are checked at ``env.reset``, its outputs (the loss and the gradient norm) in one host sync
+before the optimiser steps; the checks between are skipped (``rl_prior.finite``: ``RL_PRIOR_DEBUG_CHECKS=1``
+runs them). The policy's output becomes one ``TrajectoryMixture`` per step (``step_mixture``), sampled from
+and handed to every loss. Every
 ``checkpoint_every`` steps (and at the end) the full state (model, critic, optimiser, RNG, batch position) is
 written atomically; ``resume`` continues from it, and a resumed run ends bit-for-bit where an uninterrupted
 one does. ``init_from=RUN`` starts a fresh run from RUN's weights (``rl_prior.training.init_from``).
@@ -28,9 +32,10 @@ from tqdm import tqdm
 from envs import PriorForecastEnv, broadcast_to_samples
 from rl_prior import keys
 from rl_prior.baselines import evaluate_baselines
-from rl_prior.config import TrainConfig, to_container
+from rl_prior.config import OptimSection, TrainConfig, to_container
 from rl_prior.data.batching import BatchPosition, SceneBatchSampler, shard_by_scene
 from rl_prior.distributions import TrajectoryMixture
+from rl_prior.finite import inner_checks_skipped
 from rl_prior.metrics.evaluation import evaluate_policy
 from rl_prior.metrics.figure import data_credit
 from rl_prior.objectives import PriorForecastObjective
@@ -98,13 +103,35 @@ def non_finite_rows(td: TensorDictBase) -> torch.Tensor:
     return torch.nonzero(bad).squeeze(-1)
 
 
-def check_losses_finite(losses: TensorDictBase, batch: TensorDictBase, step: int) -> None:
-    """Raise ``NonFiniteError`` naming the samples at fault when a ``loss_*`` term is NaN or inf."""
-    for name, value in losses.items():
-        if name.startswith(LOSS_PREFIX) and not torch.isfinite(value).all():
-            rows = non_finite_rows(batch.select(keys.CONTEXT, keys.GROUND_TRUTH, keys.POLICY, strict=False))
-            where = sample_ids(batch, rows) if len(rows) else "no non-finite input or output per sample"
-            raise NonFiniteError(f"step {step}: {name} is {value.item()}; offending samples: {where}")
+def non_finite_terms(losses: TensorDictBase) -> dict[str, float]:
+    """The ``loss_*`` terms of ``losses`` that are NaN or inf, by name (the error path: a host sync per term)."""
+    return {
+        name: float(value.detach().sum())
+        for name, value in losses.items()
+        if name.startswith(LOSS_PREFIX) and not torch.isfinite(value).all()
+    }
+
+
+def check_step_finite(
+    loss: Tensor, grad_norm: Tensor, losses: TensorDictBase, batch: TensorDictBase, actors: TensorDictBase, step: int
+) -> None:
+    """Raise ``NonFiniteError`` naming the samples at fault when the step's loss (the sum of its ``loss_*``
+    terms: a NaN or inf in any of them makes it non-finite) or its gradient norm is NaN or inf.
+
+    One host sync per step, the only check on the training hot path that can fail there; naming the term and
+    the samples costs more, and only when it fails.
+    """
+    if bool(torch.isfinite(torch.stack([loss.detach(), grad_norm.detach().to(loss.dtype)])).all()):
+        return
+    bad = non_finite_terms(losses)
+    if bad:
+        name, value = next(iter(bad.items()))
+        rows = non_finite_rows(actors.select(keys.CONTEXT, keys.GROUND_TRUTH, keys.POLICY, strict=False))
+        where = sample_ids(batch, rows) if len(rows) else "no non-finite input or output per sample"
+        raise NonFiniteError(f"step {step}: {name} is {value}; offending samples: {where}")
+    rows = non_finite_rows(batch.select(keys.CONTEXT, keys.GROUND_TRUTH, strict=False))
+    ids = sample_ids(batch, rows)
+    raise NonFiniteError(f"step {step}: gradient norm {float(grad_norm)}; non-finite samples {ids}")
 
 
 def normalised_terms(losses: TensorDictBase, info: DistInfo) -> dict[str, torch.Tensor]:
@@ -138,15 +165,77 @@ def step_losses(
     loss needs samples, e.g. MTP only). ``diagnose`` asks the losses for their costlier diagnostics (a logged step).
     """
     actors = policy(env.reset(batch))  # observation + state in; one forward writes the mixture parameters
+    dist = step_mixture(actors)  # the step's one mixture: sampled from, and handed to every loss
     stepped = None
     if objective.needs_samples:
-        dist = TrajectoryMixture(*(actors.get(k) for k in keys.MIXTURE_PARAMS))
         with nullcontext() if objective.reparameterised else torch.no_grad():  # REINFORCE's samples: constants
             action, modes = draw(dist)  # [S, B, T, 2] and the mode each sample was drawn from
         stepped = broadcast_to_samples(actors, action).set(keys.SAMPLE_MODE, modes)  # stride-0 [S, B] view
         if objective.needs_rewards:
             stepped = env.step(stepped)  # ("next", "waypoint_reward") [S, B, T]
-    return objective(actors, stepped, diagnose=diagnose), actors, stepped
+    return objective(actors, stepped, dist=dist, diagnose=diagnose), actors, stepped
+
+
+def step_mixture(actors: TensorDictBase) -> TrajectoryMixture:
+    """The ``TrajectoryMixture [B]`` of the policy's output in ``actors`` (``keys.MIXTURE_PARAMS``); its
+    parameters are checked unless inside ``rl_prior.finite.inner_checks_skipped`` (the training step, whose
+    losses are checked instead)."""
+    return TrajectoryMixture(*(actors.get(k) for k in keys.MIXTURE_PARAMS))
+
+
+@dataclass
+class StepResult:
+    """What ``train_step`` returns: the losses' output, the normalised terms, their sum, the gradient norm
+    (before clipping) and the learning rate; all tensors stay on the device (read them on logged steps only)."""
+
+    losses: TensorDict
+    terms: dict[str, Tensor]
+    loss: Tensor
+    grad_norm: Tensor
+    lr: float
+
+
+def train_step(
+    batch: TensorDictBase,
+    env: PriorForecastEnv,
+    policy: torch.nn.Module,
+    objective: PriorForecastObjective,
+    draw: Sampler,
+    optimizer: torch.optim.Optimizer,
+    params: list[Tensor],
+    optim: OptimSection,
+    step: int,
+    info: DistInfo,
+    *,
+    diagnose: bool = False,
+) -> StepResult:
+    """One optimisation step of ``train()`` on this process's ``batch``: ``step_losses``, the global-batch
+    means, backward, clip, one finiteness check (``check_step_finite``: the step's one host sync), Adam.
+
+    The inputs are checked at ``env.reset``; the checks of what the step computes from them are skipped
+    (``rl_prior.finite.inner_checks_skipped``; ``RL_PRIOR_DEBUG_CHECKS=1`` runs them) because a NaN or inf
+    they would catch reaches the loss or the gradient, which ``check_step_finite`` checks before the
+    optimiser touches the weights.
+    """
+    with inner_checks_skipped():
+        try:
+            losses, actors, _ = step_losses(batch, env, policy, objective, draw, diagnose=diagnose)
+        except ValueError as err:  # e.g. a non-finite input at reset: name the samples at fault
+            rows = non_finite_rows(batch.select(keys.CONTEXT, keys.GROUND_TRUTH, strict=False))
+            if not len(rows):
+                raise
+            raise NonFiniteError(f"step {step}: {err}; non-finite inputs in samples {sample_ids(batch, rows)}") from err
+        terms = normalised_terms(losses, info)
+        loss = torch.stack(list(terms.values())).sum()
+        optimizer.zero_grad(set_to_none=True)
+        (loss * info.world_size).backward()  # DDP averages gradients over processes: undo its 1/world
+        grad_norm = torch.nn.utils.clip_grad_norm_(params, optim.grad_clip)
+    check_step_finite(loss, grad_norm, losses, batch, actors, step)
+    lr = learning_rate(step, optim.lr, optim.steps, optim.schedule, optim.warmup_steps, optim.min_lr_ratio)
+    for group in optimizer.param_groups:
+        group["lr"] = lr
+    optimizer.step()
+    return StepResult(losses, terms, loss, grad_norm, lr)
 
 
 CURVE_METRICS = {
@@ -276,29 +365,10 @@ def train(cfg: TrainConfig) -> TrainResult:
         last = step + 1 == cfg.optim.steps
         curve = curve_at is not None and cfg.eval_every > 0 and (step + 1) % cfg.eval_every == 0
         logged = (step + 1) % cfg.log_every == 0 or last or curve
-        try:
-            losses, actors, _ = step_losses(batch, env, forward, objective, draw, diagnose=logged)
-        except ValueError as err:  # e.g. the mixture rejecting non-finite parameters: name the inputs at fault
-            rows = non_finite_rows(batch.select(keys.CONTEXT, keys.GROUND_TRUTH, strict=False))
-            if not len(rows):
-                raise
-            raise NonFiniteError(f"step {step}: {err}; non-finite inputs in samples {sample_ids(batch, rows)}") from err
-        check_losses_finite(losses, actors, step)
-        terms = normalised_terms(losses, info)
-        loss = torch.stack(list(terms.values())).sum()
-        optimizer.zero_grad(set_to_none=True)
-        (loss * info.world_size).backward()  # DDP averages gradients over processes: undo its 1/world
-        grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.optim.grad_clip)
-        if not torch.isfinite(grad_norm):
-            rows = non_finite_rows(batch.select(keys.CONTEXT, keys.GROUND_TRUTH, strict=False))
-            ids = sample_ids(batch, rows)
-            raise NonFiniteError(f"step {step}: gradient norm {grad_norm.item()}; non-finite samples {ids}")
-        lr = learning_rate(
-            step, cfg.optim.lr, cfg.optim.steps, cfg.optim.schedule, cfg.optim.warmup_steps, cfg.optim.min_lr_ratio
+        out = train_step(
+            batch, env, forward, objective, draw, optimizer, params, cfg.optim, step, info, diagnose=logged
         )
-        for group in optimizer.param_groups:
-            group["lr"] = lr
-        optimizer.step()
+        losses, terms, loss, grad_norm, lr = out.losses, out.terms, out.loss, out.grad_norm, out.lr
         step += 1
         position = BatchPosition(position.epoch, position.index + 1)
 
