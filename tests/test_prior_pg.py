@@ -575,3 +575,51 @@ def test_normalized_advantage_of_equal_rewards_is_zero_not_amplified_rounding():
     loss = policy_gradient_surrogate(dist, dist.sample((64,)), rewards, config)
     (grad,) = torch.autograd.grad(loss, logits)
     assert torch.equal(grad, torch.zeros_like(grad))
+
+
+def test_the_step_builds_one_mixture_and_hands_it_to_every_loss(monkeypatch):
+    """Issue 21 item 3: one ``TrajectoryMixture`` per step, sampled from and read by MTP and the prior."""
+    import sys
+
+    import rl_prior.distributions as distributions
+
+    built = []
+    real_init = distributions.TrajectoryMixture.__init__
+
+    def counting(self, *args, **kwargs) -> None:
+        if sys._getframe(1).f_code.co_name != "from_raw":  # not the policy head's (a parameter transform)
+            built.append(self)
+        real_init(self, *args, **kwargs)
+
+    policy, td, env = policy_and_batch()
+    objective = PriorForecastObjective(MTPLoss(beta=0.1), PriorPolicyGradientLoss(EstimatorConfig(num_samples=16)))
+    sampled = []
+
+    def draw(dist: TrajectoryMixture) -> tuple[torch.Tensor, torch.Tensor]:
+        sampled.append(dist)
+        return mixture_samples(16)(dist)
+
+    monkeypatch.setattr(distributions.TrajectoryMixture, "__init__", counting)
+    out, _, _ = step_losses(td, env, policy, objective, draw)
+    assert len(built) == 1 and sampled == built
+    assert {"loss_symmetric", "loss_prior"} <= set(out.keys())
+
+
+def test_inner_checks_run_inside_the_step_only_with_the_debug_flag(monkeypatch):
+    """Inside the training step's scope a NaN action reaches the env unchecked (the step's loss check catches
+    its consequences); with ``RL_PRIOR_DEBUG_CHECKS=1`` the env refuses it, as it always does outside."""
+    from envs import broadcast_to_samples
+    from rl_prior.finite import DEBUG_CHECKS, inner_checks_skipped
+
+    policy, td, env = policy_and_batch()
+    actors = policy(env.reset(td))
+    action = torch.zeros(2, *td.batch_size, 5, 2)
+    action[0, 0, 1, 0] = float("nan")
+    monkeypatch.delenv(DEBUG_CHECKS, raising=False)
+    with pytest.raises(ValueError, match="non-finite waypoints"):
+        env.step(broadcast_to_samples(actors, action))
+    with inner_checks_skipped():
+        env.step(broadcast_to_samples(actors, action))
+        monkeypatch.setenv(DEBUG_CHECKS, "1")
+        with pytest.raises(ValueError, match="non-finite waypoints"):
+            env.step(broadcast_to_samples(actors, action))
