@@ -347,7 +347,7 @@ def ab(job: Job, threads: list[int], rounds: int) -> None:
 
 def child(args: argparse.Namespace) -> None:
     """``--ref-tree``'s worker: this tree's step (``train_step``, or 757af73's body where there is none) on the
-    main job's batches; each stdin line ``THREADS STEPS`` answers the median ms of that many steps."""
+    main job's batches; each stdin line ``THREADS STEPS`` answers the median wall and CPU ms of that many steps."""
     job = Job(main_config(args.overrides))
     step = new_step if NEW else reference_step
     for n in (1, 2):
@@ -357,13 +357,14 @@ def child(args: argparse.Namespace) -> None:
     for line in sys.stdin:
         n, steps = map(int, line.split())
         torch.set_num_threads(n)
-        ms = []
+        wall, cpu = [], []
         for _ in range(steps):
             index, batch = job.next_batch()
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             step(job, index, batch)
-            ms.append((time.perf_counter() - t0) * 1e3)
-        print(statistics.median(ms), flush=True)
+            wall.append((time.perf_counter() - t0) * 1e3)
+            cpu.append((time.process_time() - c0) * 1e3)
+        print(statistics.median(wall), statistics.median(cpu), flush=True)
 
 
 def cross_tree(args: argparse.Namespace) -> None:
@@ -378,24 +379,27 @@ def cross_tree(args: argparse.Namespace) -> None:
     try:
         for c in children.values():
             assert c.stdout.readline().strip() == "ready"
-        ms: dict[tuple[str, int], list[float]] = defaultdict(list)
+        ms: dict[tuple[str, int], list[list[float]]] = defaultdict(list)
         for _ in range(args.rounds):
             for n in args.threads:
                 for label, c in children.items():
                     c.stdin.write(f"{n} {args.child_steps}\n")
                     c.stdin.flush()
-                    ms[(label, n)].append(float(c.stdout.readline()))
+                    ms[(label, n)].append([float(x) for x in c.stdout.readline().split()])
     finally:
         for c in children.values():
             c.stdin.close()
             c.wait()
     print(f"\n## {args.ref_tree} against this tree: train()'s step, {args.rounds} rounds x {args.child_steps} steps")
     print("load average " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
-    print("| threads | 757af73 ms | this tree ms | ratio |")
-    print("|---:|---:|---:|---:|")
+    print("| threads | 757af73 wall ms | this tree wall ms | ratio | 757af73 CPU ms | this tree CPU ms | ratio |")
+    print("|---:|---:|---:|---:|---:|---:|---:|")
     for n in args.threads:
-        old, new = (statistics.median(ms[(label, n)]) for label in children)
-        print(f"| {n} | {old:.1f} | {new:.1f} | {old / new:.2f} |")
+        (old, old_cpu), (new, new_cpu) = (
+            [statistics.median(v[i] for v in ms[(label, n)]) for i in (0, 1)] for label in children
+        )
+        cpu = f"{old_cpu:.1f} | {new_cpu:.1f} | {old_cpu / new_cpu:.2f}"
+        print(f"| {n} | {old:.1f} | {new:.1f} | {old / new:.2f} | {cpu} |")
 
 
 def matmul_peak(threads: int, n: int = 2048, repeats: int = 5) -> float:
