@@ -402,19 +402,18 @@ def cross_tree(args: argparse.Namespace) -> None:
         print(f"| {n} | {old:.1f} | {new:.1f} | {old / new:.2f} | {cpu} |")
 
 
-def matmul_peak(threads: int, n: int = 2048, repeats: int = 5) -> float:
-    """float32 flop/s of an ``n x n`` matmul at ``threads`` threads (best of ``repeats``)."""
+def matmul_peak(threads: int, n: int = 2048, repeats: int = 5) -> tuple[float, float]:
+    """float32 flop per wall second and per CPU second (all threads) of an ``n x n`` matmul at ``threads``
+    threads, best of ``repeats``: the per-CPU-second figure is the steadier on a loaded machine."""
     torch.set_num_threads(threads)
     a, b = torch.randn(n, n), torch.randn(n, n)
     a @ b
-    best = min(_wall(lambda: a @ b) for _ in range(repeats))
-    return 2 * n**3 / best
-
-
-def _wall(fn) -> float:  # noqa: ANN001
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        a @ b
+        times.append((time.perf_counter() - t0, time.process_time() - c0))
+    return 2 * n**3 / min(w for w, _ in times), 2 * n**3 / max(min(c for _, c in times), 1e-9)
 
 
 def step_flops(job: Job) -> tuple[int, dict[str, int]]:
@@ -531,14 +530,20 @@ def main() -> None:
     print(f"\nFLOPs of forward + losses + backward (FlopCounterMode, matmul/conv only): {flops:.3g}")
     print("  top: " + ", ".join(f"{op} {n:.2g}" for op, n in top))
     print(f"  + the estimator's elementwise log-densities (by hand, not counted above): {est_flops:.3g}")
+    total_flops = flops + est_flops
     for n in args.threads:
-        compute_ms = sum(prof[n][p][0] for p in ("policy forward", "MTP loss", "prior loss", "backward"))
-        step_s = totals[n] / 1e3
+        phases = ("policy forward", "MTP loss", "prior loss", "backward")
+        compute_ms = sum(prof[n][p][0] for p in phases)
+        compute_cpu_ms = sum(prof[n][p][1] for p in phases)
+        step_s, step_cpu_s = totals[n] / 1e3, sum(c for _, c in prof[n].values()) / 1e3
+        peak, peak_cpu = peaks[n]
         print(
-            f"{n} thread(s): matmul peak {peaks[n] / 1e9:.1f} Gflop/s; step {(flops + est_flops) / step_s / 1e9:.2f} "
-            f"Gflop/s = {(flops + est_flops) / step_s / peaks[n]:.1%} of peak; forward+losses+backward alone "
-            f"{(flops + est_flops) / (compute_ms / 1e3) / 1e9:.2f} Gflop/s; floor (all of it at peak) "
-            f"{(flops + est_flops) / peaks[n] * 1e3:.1f} ms vs {totals[n]:.1f} ms"
+            f"{n} thread(s): matmul peak {peak / 1e9:.1f} Gflop/s ({peak_cpu / 1e9:.1f} per CPU-s); step "
+            f"{total_flops / step_s / 1e9:.2f} Gflop/s = {total_flops / step_s / peak:.1%} of peak "
+            f"({total_flops / step_cpu_s / peak_cpu:.1%} per CPU-s); forward+losses+backward alone "
+            f"{total_flops / (compute_ms / 1e3) / 1e9:.2f} Gflop/s "
+            f"({total_flops / (compute_cpu_ms / 1e3) / peak_cpu:.1%} of peak per CPU-s); floor (all of it at "
+            f"peak) {total_flops / peak * 1e3:.1f} ms vs {totals[n]:.1f} ms"
         )
         bound = max((p for p in PHASES), key=lambda p: prof[n][p][0])
         print(f"  largest phase at {n} thread(s): {bound} ({prof[n][bound][0] / totals[n]:.0%})")
