@@ -116,9 +116,27 @@ class SampleContract:
                 )
         if not values:
             return
-        if keys.FUTURE in sample_keys:
+        observed = [k for k in sample_keys if k in self.observation_keys]
+        if self.values_pass(sample, keys.FUTURE in sample_keys, observed):
+            return
+        if keys.FUTURE in sample_keys:  # something failed: the exact checks, naming the key
             self.check_ground_truth(sample)
-        self.check_observation_finite(sample, [k for k in sample_keys if k in self.observation_keys])
+        self.check_observation_finite(sample, observed)
+
+    @staticmethod
+    def values_pass(sample: TensorDictBase, ground_truth: bool, observation_keys: list[NestedKey]) -> bool:
+        """Whether ``check_ground_truth`` and ``check_observation_finite`` would pass, in one host sync (the
+        reset of every training step runs this): True is certain; False means one of them raises, or a sum
+        overflowed and the exact checks decide."""
+        ok = []
+        if ground_truth:
+            future, valid = sample.get(keys.FUTURE), sample.get(keys.FUTURE_VALID)
+            ok.append(~(valid & ~torch.isfinite(future).all(-1)).any())
+        for key in observation_keys:
+            value = sample.get(key)
+            if key != keys.RASTER and value.is_floating_point():
+                ok.append(torch.isfinite(value.sum()))
+        return not ok or bool(torch.stack(ok).all())
 
     @staticmethod
     def check_observation_finite(sample: TensorDictBase, observation_keys: list[NestedKey]) -> None:
