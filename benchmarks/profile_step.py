@@ -12,10 +12,11 @@ FLOPs of one step (forward, losses, backward) by ``torch.utils.flop_counter.Flop
 matmuls and convolutions only; the elementwise work, most of the estimator's, is not in it), and the achieved
 flop/s against a large float32 matmul timed in the same run.
 
-``--ab``: the step as ``train()`` runs it now against the step as it ran before this round's changes
-(``RL_PRIOR_DEBUG_CHECKS=1``'s checks on every step, the mixture rebuilt in each loss, the host syncs of the
-loop), interleaved in one process, same batches, same weights: medians and ratios, and the gradients of the
-two compared.
+``--ab``: the step as ``train()`` runs it now against the step as it ran at 757af73 (its first raster layer,
+the inner checks it ran, here by ``RL_PRIOR_DEBUG_CHECKS=1``, its host sync per loss term and on the gradient
+norm), one change at a time, interleaved in one process, same batches: medians and ratios, and each variant's
+gradient and updated weights compared bitwise with the reference's. ``--ref-tree PATH``: ``train()``'s step of
+a 757af73 checkout (its own code, in a child process) against this tree's, interleaved.
 
 Run: ``RL_PRIOR_CACHE=... python benchmarks/profile_step.py`` (``--help``).
 """
