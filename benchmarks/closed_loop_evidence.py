@@ -53,6 +53,7 @@ from rl_prior.drive import (
     row_drivers,
     sweep_weights,
 )
+from rl_prior.metrics.forecasting import NUM_EVAL_SAMPLES
 from rl_prior.planning.closed_loop import EpisodeConfig
 from rl_prior.planning.closed_loop_figures import plot_closed_loop_frontier
 from rl_prior.planning.closed_loop_metrics import at_equal_progress, over_seeds, summarize
@@ -213,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenarios", metavar="FIRST:COUNT", type=scenario_range, default=None)
     parser.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES))
     parser.add_argument("--progress-weights", nargs="+", type=float, default=list(DEFAULT_WEIGHTS), metavar="W")
-    parser.add_argument("--samples", type=int, default=50, help="forecast samples per actor")
+    parser.add_argument("--samples", type=int, default=NUM_EVAL_SAMPLES, help="forecast samples per actor")
     parser.add_argument("--duration", type=float, default=8.0, help="seconds per episode")
     parser.add_argument("--prior", default="reinforce_reach_route", help="the prior row's label")
     parser.add_argument("--baseline", default="mtp_only", help="the row the prior is compared against")

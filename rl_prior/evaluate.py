@@ -32,8 +32,8 @@ from omegaconf import OmegaConf
 from tensordict.nn import TensorDictModule
 
 from rl_prior.baselines import BASELINES, evaluate_baselines, fallback_note
-from rl_prior.config import DataConfig, TrainConfig, schema, to_container
-from rl_prior.metrics import format_table, write_table
+from rl_prior.config import DataConfig, TrainConfig, schema, to_container, upgrade
+from rl_prior.metrics import NUM_EVAL_SAMPLES, format_table, write_table
 from rl_prior.metrics.evaluation import evaluate_policy
 from rl_prior.metrics.figure import data_credit
 from rl_prior.training.build import build_policy, model_config
@@ -66,9 +66,19 @@ def unseen_scenarios(cfg: TrainConfig, first: int, count: int) -> TrainConfig:
     return replace(cfg, data=replace(d, scenario_seed=first, num_scenarios=count))
 
 
-SAMPLE_KEYS = frozenset({"history_steps", "raster_dtype"})
-"""Data keys that define the model's input (with the grid, T and dt, which no data key sets): a run is scored
-on other data only through the inputs it was trained on, so ``--data`` refuses them."""
+SAMPLE_KEYS = frozenset(
+    {
+        "samples.history_steps",
+        "samples.history_dt",
+        "samples.num_waypoints",
+        "samples.waypoint_dt",
+        "samples.raster_dtype",
+        "samples.grid",
+    }
+)
+"""Keys of ``data.samples`` that define the model's input (``samples.grid`` with its fields): a run is scored on
+other data only through the inputs it was trained on, so ``--data`` refuses them (the others, e.g.
+``samples.prediction_stride_s``, choose which samples are drawn and are accepted)."""
 
 
 def _data_keys() -> list[str]:
@@ -89,7 +99,7 @@ def data_overrides(pairs: Sequence[str]) -> dict[str, Any]:
             raise ValueError(f"--data: want KEY=VALUE, got {pair!r}")
         if key not in valid:
             raise ValueError(f"--data: {key!r} is not a key of the data section; valid keys: {', '.join(valid)}")
-        if key in SAMPLE_KEYS:
+        if key in SAMPLE_KEYS or key.rpartition(".")[0] in SAMPLE_KEYS:
             raise ValueError(
                 f"--data {key}: part of the run's sample config (what defines the model's input: "
                 f"{', '.join(sorted(SAMPLE_KEYS))}); a run is scored on the inputs it was trained on"
@@ -120,7 +130,7 @@ def _refuse_trained_on(state: Mapping, cfg: TrainConfig, data: RunData, run_dir:
     recorded = state.get("data")
     if recorded is None or recorded["kind"] != data.samples.manifest["source"]["kind"]:
         return
-    if cfg.data.source == "sumo" and to_container(cfg)["data"]["sumo"] != state["config"]["data"]["sumo"]:
+    if cfg.data.source == "sumo" and to_container(cfg)["data"]["sumo"] != upgrade(state["config"])["data"]["sumo"]:
         return  # another simulation: the same numbers are other scenarios
     now = scenario_fingerprints(data, torch.arange(len(data.samples)))
     seen = sorted(k for k, v in now.items() if recorded["train"].get(k) == v)
@@ -149,7 +159,7 @@ def load_run(
     state = load_checkpoint(path)
     if state is None:
         raise FileNotFoundError(f"{path}: no checkpoint (train first: rl-prior train run_dir={run_dir})")
-    cfg: TrainConfig = OmegaConf.to_object(OmegaConf.merge(schema(), state["config"]))
+    cfg: TrainConfig = OmegaConf.to_object(OmegaConf.merge(schema(), upgrade(state["config"])))
     if scenarios is not None:
         cfg = unseen_scenarios(cfg, *scenarios)
     elif data:
@@ -213,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
         help="where to write forecasting.md/.csv and the figures across runs (default: the first run; with "
         "--scenarios or --data its figures-<tag> folder, so the run's own stay)",
     )
-    parser.add_argument("--samples", type=int, default=50)
+    parser.add_argument("--samples", type=int, default=NUM_EVAL_SAMPLES)
     parser.add_argument("--figures", type=int, default=4, help="forecast figures per run (run_dir/figures)")
     parser.add_argument("--no-planning", action="store_true", help="skip the planning columns and figures")
     parser.add_argument("--no-baselines", action="store_true", help="skip the baseline and oracle rows")

@@ -25,52 +25,13 @@ from tensordict import TensorDictBase
 from torch import Tensor
 
 from rl_prior import keys
+from rl_prior.finite import inner_checks
 from rl_prior.grid import RasterGrid, check_finite, lookup_mask
 from rl_prior.keys import key_name
 from rl_prior.reward_kernel import prior_reward_kernel
 
 WaypointReward = Callable[[Tensor, TensorDictBase], Tensor]
 """The reward slot: ``(waypoints [..., B, T, 2] actor frame, sample [B]) -> waypoint rewards [..., B, T]``."""
-
-
-def reachable_lanes_reward(waypoint_inside: Tensor, ground_truth_inside: Tensor, r_d: float = 1.0) -> Tensor:
-    """Paper Eq. 1, per waypoint.
-
-    ``r_reach(y_t, x) = +r_d`` if ``y_t in reach(x)`` and ``y_t^gt in reach(x)``;
-    ``-r_d`` if ``y_t not in reach(x)`` and ``y_t^gt in reach(x)``; ``0`` otherwise.
-
-    Args:
-        waypoint_inside: ``[..., B, T]`` bool, predicted waypoint inside the reachable lanes (False outside
-            the raster extent).
-        ground_truth_inside: ``[B, T]`` (or broadcastable) bool, ground-truth waypoint inside them.
-    """
-    sign = waypoint_inside.to(torch.get_default_dtype()) * 2.0 - 1.0
-    return sign * ground_truth_inside.to(sign.dtype) * r_d
-
-
-def sdv_route_reward(
-    waypoint_in_route: Tensor,
-    ground_truth_in_route: Tensor,
-    r_tp: float = 1.0,
-    r_fp: float = -1.0,
-    r_tn: float = 0.1,
-    r_fn: float = -1.0,
-) -> Tensor:
-    """Paper Eq. 2, per waypoint.
-
-    ``r_route(y_t, x) = r_tp`` if ``y_t in route`` and ``y_t^gt in route``; ``r_fp`` if ``y_t in route`` and
-    ``y_t^gt not in route``; ``r_tn`` if neither; ``r_fn`` if ``y_t not in route`` and ``y_t^gt in route``.
-    Values are signed (see ``PriorRewardConfig``).
-
-    Args:
-        waypoint_in_route: ``[..., B, T]`` bool.
-        ground_truth_in_route: ``[B, T]`` (or broadcastable) bool.
-    """
-    dtype = torch.get_default_dtype()
-    w, g = waypoint_in_route, ground_truth_in_route
-    hit = torch.where(g, torch.tensor(r_tp, dtype=dtype), torch.tensor(r_fp, dtype=dtype))
-    miss = torch.where(g, torch.tensor(r_fn, dtype=dtype), torch.tensor(r_tn, dtype=dtype))
-    return torch.where(w, hit, miss)
 
 
 @dataclass(frozen=True)
@@ -101,19 +62,74 @@ class PriorRewardConfig:
                 )
 
 
+def reachable_lanes_reward(
+    waypoint_inside: Tensor, ground_truth_inside: Tensor, r_d: float = PriorRewardConfig.r_d
+) -> Tensor:
+    """Paper Eq. 1, per waypoint.
+
+    ``r_reach(y_t, x) = +r_d`` if ``y_t in reach(x)`` and ``y_t^gt in reach(x)``;
+    ``-r_d`` if ``y_t not in reach(x)`` and ``y_t^gt in reach(x)``; ``0`` otherwise.
+
+    Args:
+        waypoint_inside: ``[..., B, T]`` bool, predicted waypoint inside the reachable lanes (False outside
+            the raster extent).
+        ground_truth_inside: ``[B, T]`` (or broadcastable) bool, ground-truth waypoint inside them.
+    """
+    sign = waypoint_inside.to(torch.get_default_dtype()) * 2.0 - 1.0
+    return sign * ground_truth_inside.to(sign.dtype) * r_d
+
+
+def sdv_route_reward(
+    waypoint_in_route: Tensor,
+    ground_truth_in_route: Tensor,
+    r_tp: float = PriorRewardConfig.r_tp,
+    r_fp: float = PriorRewardConfig.r_fp,
+    r_tn: float = PriorRewardConfig.r_tn,
+    r_fn: float = PriorRewardConfig.r_fn,
+) -> Tensor:
+    """Paper Eq. 2, per waypoint.
+
+    ``r_route(y_t, x) = r_tp`` if ``y_t in route`` and ``y_t^gt in route``; ``r_fp`` if ``y_t in route`` and
+    ``y_t^gt not in route``; ``r_tn`` if neither; ``r_fn`` if ``y_t not in route`` and ``y_t^gt in route``.
+    Values are signed (see ``PriorRewardConfig``).
+
+    Args:
+        waypoint_in_route: ``[..., B, T]`` bool.
+        ground_truth_in_route: ``[B, T]`` (or broadcastable) bool.
+    """
+    dtype = torch.get_default_dtype()
+    w, g = waypoint_in_route, ground_truth_in_route
+    hit = torch.where(g, torch.tensor(r_tp, dtype=dtype), torch.tensor(r_fp, dtype=dtype))
+    miss = torch.where(g, torch.tensor(r_fn, dtype=dtype), torch.tensor(r_tn, dtype=dtype))
+    return torch.where(w, hit, miss)
+
+
 REACHABLE_LANES_ONLY = PriorRewardConfig(route_weight=0.0)
 """Eq. 1 alone (no SDV route needed in the sample): the environments' default."""
 
 
-@dataclass
 class RewardCounts:
-    """Running counts of what the reward saw (reset with ``reset()``)."""
+    """Running counts of what the reward saw (reset with ``reset()``). The in-extent count stays a tensor on the
+    reward's device until ``out_of_extent`` is read: adding to it does not sync the host (the reward's hot path)."""
 
-    waypoints: int = 0
-    out_of_extent: int = 0
+    def __init__(self) -> None:
+        self.reset()
 
     def reset(self) -> None:
-        self.waypoints = self.out_of_extent = 0
+        self.waypoints = 0
+        self._in_extent: Tensor | int = 0
+
+    def add(self, waypoints: int, in_extent: Tensor | int) -> None:
+        """Count ``waypoints`` more, ``in_extent`` of them inside the raster extent."""
+        self.waypoints += waypoints
+        self._in_extent = self._in_extent + in_extent
+
+    @property
+    def out_of_extent(self) -> int:
+        return self.waypoints - int(self._in_extent)
+
+    def __repr__(self) -> str:
+        return f"RewardCounts(waypoints={self.waypoints}, out_of_extent={self.out_of_extent})"
 
 
 def ground_truth_inside(sample: TensorDictBase, mask: Tensor, grid: RasterGrid) -> tuple[Tensor, Tensor]:
@@ -214,8 +230,7 @@ class PriorReward:
         actor_major = actor_major.reshape(a.shape[0], -1, a.shape[1], 2)  # [B, L, T, 2]
         a, b_reach, b_route = (c[:, None] for c in (a, b_reach, b_route))
         reward, n_in, finite = self._kernel(actor_major, reach, route, a, b_reach, b_route, self.grid)
-        if not bool(finite):
+        if inner_checks() and not bool(finite):  # in a training step: the loop checks the losses instead
             check_finite(waypoints, "PriorReward: waypoints")
-        self.counts.waypoints += reward.numel()
-        self.counts.out_of_extent += reward.numel() - int(n_in)
+        self.counts.add(reward.numel(), n_in)
         return reward.reshape(a.shape[0], *lead, a.shape[-1]).movedim(0, -2)  # [..., B, T], a view

@@ -18,7 +18,8 @@ from torchrl.modules import ProbabilisticActor
 
 from rl_prior import keys
 from rl_prior.baselines import constant_velocity_path, lane_constant_velocity_path, last_velocity
-from rl_prior.distributions import SIGMA_MIN, TrajectoryMixture
+from rl_prior.constants import HISTORY_STEPS, NUM_WAYPOINTS, WAYPOINT_DT
+from rl_prior.distributions import RHO_MAX, SIGMA_MIN, TrajectoryMixture
 from rl_prior.models.encoders import (
     LANE_PATH_SCALE,
     HistoryEncoder,
@@ -41,28 +42,33 @@ class ModelConfig:
     """Sizes of the predictor (defaults train on CPU in minutes); the ``model`` section of the training config.
 
     The trainer takes ``num_features``, ``history_steps``, ``raster_channels`` and ``lane_path_points`` from
-    the samples and
-    ``reconstruction`` from ``objective.prior`` (``rl_prior.training.build.model_config``).
+    the samples, ``num_waypoints`` and ``waypoint_dt`` from their config (``data.samples``: the training
+    config refuses a ``model`` section that names others) and ``reconstruction`` from ``objective.prior``
+    (``rl_prior.training.build.model_config``).
     """
 
     num_modes: int = 16  # K
-    num_waypoints: int = 11  # T (0..5 s every 0.5 s)
+    num_waypoints: int = NUM_WAYPOINTS  # T (0..5 s every 0.5 s); training: data.samples.num_waypoints
     num_features: int = 8  # F of the history (rl_prior.data.HISTORY_FEATURES); training: from the samples
-    history_steps: int = 11  # H of the history; training: from the samples
+    history_steps: int = HISTORY_STEPS  # H of the history; training: from the samples
     raster_channels: int = 8  # C of the input raster (rl_prior.maps.raster.INPUT_CHANNELS); training: samples
     width: int = 64  # feature width everywhere
     raster_depth: int = 4  # stride-2 conv layers of the raster CNN
     interaction_rounds: int = 2  # graph-propagation rounds over the actors of a scene (0: no interaction)
     reconstruction: bool = False  # the auxiliary reachable-lanes reconstruction head (ablation); training: set
     sigma_min: float = SIGMA_MIN  # metres, floor of the waypoint standard deviations
-    rho_max: float = 0.95  # bound of the waypoint correlation coefficients
+    rho_max: float = RHO_MAX  # bound of the waypoint correlation coefficients
     step_scale: float = 2.0  # metres per unit of the head's per-waypoint displacement output
     anchor: str = "lane"  # means = anchor + learned offsets: lane | constant_velocity | none (ANCHORS)
     lane_path_input: bool = True  # encode the lane path (keys.LANE_PATH) as a context feature
     lane_path_points: int = 32  # N of the lane path (rl_prior.maps.lane_path); training: from the samples
     score_trajectories: bool = True  # each mode's logit also reads its own mean trajectory (ModeScorer)
-    waypoint_dt: float = 0.5  # s between waypoints (the anchor's clock); training: from the samples
+    waypoint_dt: float = WAYPOINT_DT  # s between waypoints (the anchor's clock); training: data.samples.waypoint_dt
     normalize_inputs: bool = True  # divide history features by encoders.HISTORY_SCALE
+
+    def __post_init__(self) -> None:
+        if self.anchor not in ANCHORS:
+            raise ValueError(f"model.anchor must be one of {ANCHORS}, got {self.anchor!r}")
 
 
 def scene_ids(scenario_index: Tensor, time_index: Tensor) -> Tensor:
@@ -77,8 +83,6 @@ class ForecastNet(nn.Module):
         super().__init__()
         c = config
         self.config = c
-        if c.anchor not in ANCHORS:
-            raise ValueError(f"model.anchor must be one of {ANCHORS}, got {c.anchor!r}")
         if c.anchor != "none" and c.num_features < 6:
             raise ValueError(
                 f"model.anchor={c.anchor} reads vx, vy (history features 4, 5), got "

@@ -24,6 +24,7 @@ from torch import Tensor
 from torchrl.objectives import LossModule
 
 from rl_prior import keys
+from rl_prior.constants import PAPER_GAMMA
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.grid import RasterGrid
 from rl_prior.objectives.reduction import Reduction, denominator, reduce_actors
@@ -37,6 +38,8 @@ RELAXED_FIELDS: dict[str, tuple[str, str]] = {
     "centerline": keys.CENTERLINE_DISTANCE,
 }
 """The relaxations by name (``objective.relaxed_field``): the distance field each samples."""
+RELAXED_ON: tuple[str, ...] = ("mean", "reparam")
+"""What a relaxation is applied to (``objective.relaxed_on``): the mixture mean, or reparameterised samples."""
 
 
 def sample_field(field_: Tensor, points: Tensor, grid: RasterGrid) -> Tensor:
@@ -103,18 +106,19 @@ class RelaxedPriorObjective(LossModule):
         action: NestedKey = keys.ACTION
 
     default_keys = _AcceptedKeys
+    reads_mixture = True  # forward takes the step's TrajectoryMixture (rl_prior.objectives.combined)
 
     def __init__(
         self,
         field_loss: FieldLoss,
         *,
         on: str = "reparam",
-        gamma: float = 0.1,
+        gamma: float = PAPER_GAMMA,
         reduction: Reduction = "mean",
     ) -> None:
         super().__init__()
-        if on not in ("mean", "reparam"):
-            raise ValueError(f"RelaxedPriorObjective: on must be 'mean' or 'reparam', got {on!r}")
+        if on not in RELAXED_ON:
+            raise ValueError(f"RelaxedPriorObjective: on must be one of {RELAXED_ON}, got {on!r}")
         self.field_loss, self.on, self.gamma = field_loss, on, float(gamma)
         self.reduction = reduction
 
@@ -132,10 +136,19 @@ class RelaxedPriorObjective(LossModule):
         """True when ``forward`` reads the step's reparameterised samples (``on="reparam"``)."""
         return self.on == "reparam"
 
-    def forward(self, tensordict: TensorDictBase, samples: TensorDictBase | None = None) -> TensorDict:
+    def forward(
+        self,
+        tensordict: TensorDictBase,
+        samples: TensorDictBase | None = None,
+        *,
+        dist: TrajectoryMixture | None = None,
+    ) -> TensorDict:
+        """The terms on ``tensordict [B]`` (and the loop's ``samples [S, B]``); ``dist``, optional: the mixture of
+        the parameters in ``tensordict`` when the caller has built it (the training step's one mixture)."""
         k = self.tensor_keys
         if self.on == "mean":
-            dist = TrajectoryMixture(tensordict.get(k.logits), tensordict.get(k.loc), tensordict.get(k.scale_tril))
+            if dist is None:
+                dist = TrajectoryMixture(tensordict.get(k.logits), tensordict.get(k.loc), tensordict.get(k.scale_tril))
             per_actor = self.field_loss(dist.mean, tensordict).sum(-1)
         else:
             if samples is None or samples.batch_dims != 2 or samples.batch_size[1:] != tensordict.batch_size:
