@@ -358,12 +358,23 @@ def recheck_collisions(
 ) -> Plan:
     """``plan`` with its collision term counted every ``dt`` against ``fine`` (obstacles at those times,
     5 s over ``dt`` + 1 of them) on the same proposals at those times, the SDV's box grown by ``margin_m``
-    on every side, and the proposal chosen again."""
+    on every side (the exact box against an actor within the margin at ``t = 0``), and the proposal chosen
+    again."""
     times = torch.arange(fine.boxes.shape[2], dtype=torch.float64) * dt
     p = make_proposals(scene.reference, scene.s0, scene.d0, scene.sdv_speed, 0.0, times, planner.proposals)
     length, width = scene.sdv_size
+    boxes = fine.boxes.to(torch.float32)
     ego = p.boxes(length + 2 * margin_m, width + 2 * margin_m).to(torch.float32)
-    hits = collision_hits(ego, fine.boxes.to(torch.float32), fine.valid)
+    hits = collision_hits(ego, boxes, fine.valid)
+    # an actor inside the margin already now would make every proposal collide (and the cheapest then is the
+    # boldest): it is checked with the exact box instead
+    now = hits[3] == 0
+    if margin_m > 0 and bool(now.any()):
+        inside = torch.zeros(fine.valid.shape[:2], dtype=torch.bool)
+        inside[hits[1][now], hits[2][now]] = True
+        keep = ~inside[hits[1], hits[2]]
+        exact = collision_hits(p.boxes(length, width).to(torch.float32), boxes, fine.valid & inside[..., None])
+        hits = tuple(torch.cat([h[keep], e]) for h, e in zip(hits, exact, strict=True))
     terms = plan.terms.clone()
     terms[:, COST_TERMS.index("collision")] = collision_cost(hits, ego.shape[0], fine.boxes.shape[0], ~fine.follower)
     total, chosen = choose(terms, planner.weights)

@@ -93,3 +93,19 @@ def test_the_privileged_floor_no_longer_turns_across_an_oncoming_car() -> None:
     assert m["at_fault_collision"] == 1.0
     assert (m["collision_with"], m["collision_kind"], m["collision_t_s"]) == ("v109", "FRONT", 1.6)
     assert episode_metrics(run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED), config))["at_fault_collision"] == 0.0
+
+
+def test_a_car_inside_the_margin_now_is_checked_with_the_exact_box() -> None:
+    """A car parked 0.2 m beside the SDV at the prediction time, in the next lane: with the margin every
+    proposal would collide with it at once (and the planner would pick the boldest); its exact box is used."""
+    config = PlannerConfig()
+    beside = ((10.0, -LANE_WIDTH / 2 + 2.0 + 0.2), 0.0, 0.0)
+    sc = constant_velocity_scenario(
+        two_lane_road("DASHED_WHITE", "DASHED_WHITE", length=200.0), [SDV, beside], route=(2,)
+    )
+    scene = scene_from_scenario(sc, T0)
+    coarse = plan_scene(scene, Obstacles.ground_truth(scene), config)
+    checked = recheck_collisions(coarse, scene, true_fine_obstacles(sc, scene, T0, 5), 0.1, config, margin_m=0.3)
+    col = COST_TERMS.index("collision")
+    assert checked.terms[checked.chosen, col] == 0.0 and int((checked.terms[:, col] == 0).sum()) > 100
+    assert checked.chosen == coarse.chosen  # driving on in its lane, as with exact boxes
