@@ -196,7 +196,7 @@ def policy_gradient_surrogate(
 
     Examples:
         >>> dist = TrajectoryMixture(torch.zeros(3, 2), torch.zeros(3, 2, 4, 2), torch.eye(2).expand(3, 2, 4, 2, 2))
-        >>> y = dist.sample((8,))
+        >>> y = torch.randn(8, 3, 4, 2)  # 8 draws from dist: every mode is N(0, I); losses never sample (the loop does)
         >>> policy_gradient_surrogate(dist, y, (y[..., 1] > 0).float(), EstimatorConfig()).shape
         torch.Size([])
     """
