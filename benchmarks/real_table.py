@@ -4,9 +4,10 @@ Each finished run under ``--runs LABEL=DIR`` (``DIR/<row>/seed<S>``, as ``benchm
 is scored on every real source (Argoverse 2 forecasting scenarios, Argoverse 2 sensor logs, the Waymo Open Motion
 scenario), every sample held out, exactly as ``rl-prior evaluate RUN --data source=... root=...`` does it (the run's
 own model and sample config, 50 smooth samples, the run's evaluation seed, batches of whole scenes), and the
-constant-velocity and lane-following baselines on the same actors. Per actor it keeps meanADE, minADE and the
-final lane error (``rl_prior.metrics.forecasting.per_actor_metrics``), written to ``<run>/real-<source>.npz``
-(read back on a rerun: the script resumes), and checks that their means equal ``evaluate_policy``'s.
+constant-velocity and lane-following baselines on the same actors. Per actor it keeps meanADE, minADE, pointADE
+(the most likely mode's mean: a point forecast, as the baselines are) and the final lane error
+(``rl_prior.metrics.forecasting.per_actor_metrics``), written to ``<run>/real-<source>.npz`` (read back on a rerun:
+the script resumes; a file missing a field is scored again), and checks that their means equal ``evaluate_policy``'s.
 
 The table, per source and over all real sources pooled, per action (straight / left / right, the moving actors
 with a logged future): the actor count ``n``; for each trained row the mean over seeds of the per-seed means, +-
@@ -48,8 +49,13 @@ SOURCES: dict[str, Callable[[], Path]] = {  # source -> its data root (the share
     "av2_sensor": av2_root,
     "womd": womd_root,
 }
-FIELDS = ("action", "has_future", "mean_ade", "min_ade", "fle", "fle_defined")
-METRICS = (("meanADE m", "mean_ade", 1.0), ("FLE %", "fle", 100.0), ("minADE m", "min_ade", 1.0))
+FIELDS = ("action", "has_future", "mean_ade", "min_ade", "point_ade", "fle", "fle_defined")
+METRICS = (
+    ("meanADE m", "mean_ade", 1.0),
+    ("FLE %", "fle", 100.0),
+    ("minADE m", "min_ade", 1.0),
+    ("pointADE m", "point_ade", 1.0),  # the most likely mode's mean: a point forecast beside the baselines'
+)
 BASELINE_ROWS = tuple(BASELINES)
 
 
@@ -73,6 +79,12 @@ def _save(path: Path, actors: Actors) -> None:
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, index=actors.index, **actors.values)
     tmp.replace(path)  # atomic: an interrupted run leaves no half file
+
+
+def _complete(path: Path) -> bool:
+    """Whether ``path`` holds every field (a file written before a field was added is scored again)."""
+    with np.load(path) as f:
+        return all(k in f.files for k in FIELDS)
 
 
 def _load(path: Path) -> Actors:
@@ -119,7 +131,7 @@ def scored(run: Path, source: str, root: Path) -> tuple[Actors, dict[str, Actors
     """``score_run``, read back from ``<run>/real-<source>.npz`` when a previous call wrote it."""
     path = run / f"real-{source}.npz"
     paths = {name: run / f"real-{source}-{name}.npz" for name in BASELINE_ROWS}
-    if path.exists() and all(p.exists() for p in paths.values()):
+    if all(p.exists() and _complete(p) for p in (path, *paths.values())):
         return _load(path), {name: _load(p) for name, p in paths.items()}
     actors, baselines = score_run(run, source, root)
     for name, a in baselines.items():
@@ -184,8 +196,8 @@ def table(results: Mapping[str, Mapping[int, Actors]], baselines: Mapping[str, A
                 continue
             for _, metric, scale in METRICS:
                 values = actors.cell(metric, int(a))
-                if metric == "min_ade" or not len(values):
-                    cells.append("=" if len(values) else "-")  # one forecast: minADE is meanADE
+                if metric in ("min_ade", "point_ade") or not len(values):
+                    cells.append("=" if len(values) else "-")  # one forecast: minADE and pointADE are meanADE
                     continue
                 mean, se = _mean_se(values)
                 cells.append(f"{scale * mean:.2f} +- {scale * se:.2f}")

@@ -34,6 +34,7 @@ def actors(rt, mean_ade, fle, action, has_future=None, fle_defined=None):
         "has_future": np.ones(n, bool) if has_future is None else np.asarray(has_future, bool),
         "mean_ade": np.asarray(mean_ade, dtype=np.float64),
         "min_ade": np.asarray(mean_ade, dtype=np.float64) / 2,
+        "point_ade": np.asarray(mean_ade, dtype=np.float64) / 4,
         "fle": np.asarray(fle, dtype=np.float64),
         "fle_defined": np.ones(n, bool) if fle_defined is None else np.asarray(fle_defined, bool),
     }
@@ -68,17 +69,18 @@ def test_trained_row_is_mean_and_se_over_seeds_with_actor_se_and_cv_ratio(real_t
     fle_actor_se = statistics.mean([100 * statistics.stdev([0, 0, 1, 1]) / 2, 100 * statistics.stdev([0, 0, 0, 1]) / 2])
     assert row[3] == f"37.50 +- {statistics.stdev([50.0, 25.0]) / math.sqrt(2):.2f} [{fle_actor_se:.2f}]"
     assert row[4].startswith("1.50 +- ")  # minADE: half of meanADE here
-    assert row[5] == f"1.50 +- {statistics.stdev([1.25, 1.75]) / math.sqrt(2):.2f}"  # meanADE / CV per seed
-    assert baseline[:3] == ["constant_velocity", "4", "2.00 +- 0.00"] and baseline[4] == "=" and baseline[5] == "1.00"
+    assert row[5].startswith("0.75 +- ")  # pointADE: a quarter here
+    assert row[6] == f"1.50 +- {statistics.stdev([1.25, 1.75]) / math.sqrt(2):.2f}"  # meanADE / CV per seed
+    assert baseline[:3] == ["constant_velocity", "4", "2.00 +- 0.00"] and baseline[4:7] == ["=", "=", "1.00"]
     # left and right have no actors: below min_actors, only the count
-    assert row[6] == "0" and set(row[7:11]) == {"-"}
+    assert row[7] == "0" and set(row[8:13]) == {"-"}
 
 
 def test_cells_below_min_actors_print_only_their_count(real_table):
     seeds = {0: actors(real_table, [1.0, 2.0, 3.0], [0, 0, 0], [0, 0, 0])}
     cv = actors(real_table, [1.0, 1.0, 1.0], [0, 0, 0], [0, 0, 0])
     row = cells(real_table.table({"row": seeds}, {"constant_velocity": cv}, min_actors=4)[2])
-    assert row[1] == "3" and set(row[2:6]) == {"-"}
+    assert row[1] == "3" and set(row[2:7]) == {"-"}
 
 
 def test_pooled_concatenates_sources_and_saved_actors_read_back(real_table, tmp_path):
