@@ -5,7 +5,8 @@ is scored on every real source (Argoverse 2 forecasting scenarios, Argoverse 2 s
 scenario), every sample held out, exactly as ``rl-prior evaluate RUN --data source=... root=...`` does it (the run's
 own model and sample config, 50 smooth samples, the run's evaluation seed, batches of whole scenes), and the
 constant-velocity and lane-following baselines on the same actors. Per actor it keeps meanADE, minADE, pointADE
-(the most likely mode's mean: a point forecast, as the baselines are) and the final lane error
+(the most likely mode's mean: a point forecast, as the baselines are), that point forecast's signed along-track
+error at 5 s (+: ahead of the truth; where the forecast's centre is off) and the final lane error
 (``rl_prior.metrics.forecasting.per_actor_metrics``), written to ``<run>/real-<source>.npz`` (read back on a rerun:
 the script resumes; a file missing a field is scored again), and checks that their means equal ``evaluate_policy``'s.
 
@@ -49,12 +50,13 @@ SOURCES: dict[str, Callable[[], Path]] = {  # source -> its data root (the share
     "av2_sensor": av2_root,
     "womd": womd_root,
 }
-FIELDS = ("action", "has_future", "mean_ade", "min_ade", "point_ade", "fle", "fle_defined")
+FIELDS = ("action", "has_future", "mean_ade", "min_ade", "point_ade", "along_5s", "final_defined", "fle", "fle_defined")
 METRICS = (
     ("meanADE m", "mean_ade", 1.0),
     ("FLE %", "fle", 100.0),
     ("minADE m", "min_ade", 1.0),
     ("pointADE m", "point_ade", 1.0),  # the most likely mode's mean: a point forecast beside the baselines'
+    ("along 5 s m", "along_5s", 1.0),  # the point forecast's signed along-track error at 5 s (+: too far ahead)
 )
 BASELINE_ROWS = tuple(BASELINES)
 
@@ -72,6 +74,8 @@ class Actors:
         mask = (v["action"] == action) & v["has_future"].astype(bool)
         if metric == "fle":
             mask &= v["fle_defined"].astype(bool)
+        if metric == "along_5s":
+            mask &= v["final_defined"].astype(bool)
         return v[metric][mask]
 
 
@@ -98,6 +102,13 @@ def _collect(rows: list[tuple[torch.Tensor, object]]) -> Actors:
     return Actors(index, values)
 
 
+def _with_along(metrics: dict, point: torch.Tensor, batch: object) -> dict:
+    """``metrics`` plus ``along_5s``: the point forecast's last waypoint minus the truth's along the actor's
+    heading (the actor frame's x), where the last waypoint is logged: + ahead of the truth, - behind it."""
+    along = (point[:, -1, 0] - batch.get(keys.FUTURE)[:, -1, 0]) * metrics["final_defined"]
+    return {**metrics, "along_5s": along}
+
+
 def score_run(run: Path, source: str, root: Path) -> tuple[Actors, dict[str, Actors]]:
     """Per-actor metrics of ``run`` on ``source`` (and the baselines' on the same actors): the loop of
     ``evaluate_policy``, keeping the per-actor values; its means are checked against ``evaluate_policy``."""
@@ -112,10 +123,12 @@ def score_run(run: Path, source: str, root: Path) -> tuple[Actors, dict[str, Act
             batch = policy(data.samples[chunk])
             dist = TrajectoryMixture(*(batch.get(k) for k in keys.MIXTURE_PARAMS))
             samples = evaluation_samples(dist, NUM_EVAL_SAMPLES, generator=generator)
-            rows.append((chunk, per_actor_metrics(samples, dist, batch, data.grid, route=False)))
+            rows.append((chunk, _with_along(per_actor_metrics(samples, dist, batch, data.grid, route=False),
+                                            dist.deterministic_sample, batch)))  # fmt: skip
             for name, forecast in BASELINES.items():
                 path = forecast(batch)
-                baseline_rows[name].append((chunk, per_actor_metrics(path[None], None, batch, data.grid, False, path)))
+                metrics = per_actor_metrics(path[None], None, batch, data.grid, False, path)
+                baseline_rows[name].append((chunk, _with_along(metrics, path, batch)))
     actors = _collect(rows)
     reference = evaluate_policy(policy, data.samples, index, data.scene_of, data.grid, NUM_EVAL_SAMPLES,
                                 cfg.data.batch_size, seed=cfg.seed)  # fmt: skip

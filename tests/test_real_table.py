@@ -27,7 +27,7 @@ def real_table():
     del sys.modules["real_table"]
 
 
-def actors(rt, mean_ade, fle, action, has_future=None, fle_defined=None):
+def actors(rt, mean_ade, fle, action, has_future=None, fle_defined=None, along=None, final_defined=None):
     n = len(mean_ade)
     values = {
         "action": np.asarray(action, dtype=np.int64),
@@ -35,6 +35,8 @@ def actors(rt, mean_ade, fle, action, has_future=None, fle_defined=None):
         "mean_ade": np.asarray(mean_ade, dtype=np.float64),
         "min_ade": np.asarray(mean_ade, dtype=np.float64) / 2,
         "point_ade": np.asarray(mean_ade, dtype=np.float64) / 4,
+        "along_5s": np.zeros(n) if along is None else np.asarray(along, dtype=np.float64),
+        "final_defined": np.ones(n, bool) if final_defined is None else np.asarray(final_defined, bool),
         "fle": np.asarray(fle, dtype=np.float64),
         "fle_defined": np.ones(n, bool) if fle_defined is None else np.asarray(fle_defined, bool),
     }
@@ -46,10 +48,11 @@ def cells(line: str) -> list[str]:
 
 
 def test_cell_masks_actions_futures_and_undefined_fle(real_table):
-    a = actors(real_table, [1.0, 2.0, 3.0, 4.0], [1.0, 0.0, 1.0, 1.0], [0, 0, 1, 0],
-               has_future=[1, 1, 1, 0], fle_defined=[1, 0, 1, 1])  # fmt: skip
+    a = actors(real_table, [1.0, 2.0, 3.0, 4.0], [1.0, 0.0, 1.0, 1.0], [0, 0, 1, 0], has_future=[1, 1, 1, 0],
+               fle_defined=[1, 0, 1, 1], along=[2.0, -5.0, 0.0, 0.0], final_defined=[1, 0, 1, 1])  # fmt: skip
     assert a.cell("mean_ade", int(Action.STRAIGHT)).tolist() == [1.0, 2.0]  # the actor without a future is out
     assert a.cell("fle", int(Action.STRAIGHT)).tolist() == [1.0]  # and FLE only where it is defined
+    assert a.cell("along_5s", int(Action.STRAIGHT)).tolist() == [2.0]  # and the 5 s error where 5 s is logged
     assert a.cell("mean_ade", int(Action.LEFT)).tolist() == [3.0]
 
 
@@ -59,7 +62,7 @@ def test_trained_row_is_mean_and_se_over_seeds_with_actor_se_and_cv_ratio(real_t
         0: actors(real_table, [1.0, 2.0, 3.0, 4.0], [0, 0, 1, 1], straight),  # mean 2.5, FLE 50 %
         1: actors(real_table, [2.0, 3.0, 4.0, 5.0], [0, 0, 0, 1], straight),  # mean 3.5, FLE 25 %
     }
-    cv = actors(real_table, [2.0, 2.0, 2.0, 2.0], [0, 0, 0, 0], straight)
+    cv = actors(real_table, [2.0, 2.0, 2.0, 2.0], [0, 0, 0, 0], straight, along=[1.0, 1.0, -1.0, -1.0])
     lines = real_table.table({"row": seeds}, {"constant_velocity": cv}, min_actors=4)
     row, baseline = cells(lines[2]), cells(lines[3])
     assert row[0] == "row (2)" and row[1] == "4"
@@ -70,17 +73,19 @@ def test_trained_row_is_mean_and_se_over_seeds_with_actor_se_and_cv_ratio(real_t
     assert row[3] == f"37.50 +- {statistics.stdev([50.0, 25.0]) / math.sqrt(2):.2f} [{fle_actor_se:.2f}]"
     assert row[4].startswith("1.50 +- ")  # minADE: half of meanADE here
     assert row[5].startswith("0.75 +- ")  # pointADE: a quarter here
-    assert row[6] == f"1.50 +- {statistics.stdev([1.25, 1.75]) / math.sqrt(2):.2f}"  # meanADE / CV per seed
-    assert baseline[:3] == ["constant_velocity", "4", "2.00 +- 0.00"] and baseline[4:7] == ["=", "=", "1.00"]
+    assert row[6] == "0.00 +- 0.00 [0.00]"  # along-track error at 5 s
+    assert row[7] == f"1.50 +- {statistics.stdev([1.25, 1.75]) / math.sqrt(2):.2f}"  # meanADE / CV per seed
+    assert baseline[:3] == ["constant_velocity", "4", "2.00 +- 0.00"] and baseline[4:6] == ["=", "="]
+    assert baseline[6] == f"0.00 +- {statistics.stdev([1.0, 1.0, -1.0, -1.0]) / 2:.2f}" and baseline[7] == "1.00"
     # left and right have no actors: below min_actors, only the count
-    assert row[7] == "0" and set(row[8:13]) == {"-"}
+    assert row[8] == "0" and set(row[9:15]) == {"-"}
 
 
 def test_cells_below_min_actors_print_only_their_count(real_table):
     seeds = {0: actors(real_table, [1.0, 2.0, 3.0], [0, 0, 0], [0, 0, 0])}
     cv = actors(real_table, [1.0, 1.0, 1.0], [0, 0, 0], [0, 0, 0])
     row = cells(real_table.table({"row": seeds}, {"constant_velocity": cv}, min_actors=4)[2])
-    assert row[1] == "3" and set(row[2:7]) == {"-"}
+    assert row[1] == "3" and set(row[2:8]) == {"-"}
 
 
 def test_pooled_concatenates_sources_and_saved_actors_read_back(real_table, tmp_path):
