@@ -103,6 +103,18 @@ def test_green_scale_lengthens_the_signal_cycle():
     assert changes(replace(SMALL, green_scale=2.0)) < 0.75 * changes(SMALL)
 
 
+def test_calibrated_drivers_is_calibrated_with_the_uncalibrated_turns():
+    """``data/sumo=calibrated_drivers`` composes the fitted drivers, signals and density with 45 % / 45 % turns."""
+    cal, uncal, mixed = SumoConfig.calibrated(), SumoConfig.uncalibrated(), NAMED_CONFIGS["calibrated_drivers"]
+    assert mixed == SumoConfig.calibrated_drivers()
+    assert (mixed.driver, mixed.entry_rate, mixed.green_scale) == (cal.driver, cal.entry_rate, cal.green_scale)
+    assert (mixed.turn_left, mixed.turn_right) == (uncal.turn_left, uncal.turn_right) == (0.45, 0.45)
+    assert (cal.turn_left, cal.turn_right) != (mixed.turn_left, mixed.turn_right)
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        composed = to_train_config(compose("train", overrides=["data/sumo=calibrated_drivers"]))
+    assert composed.data.sumo == mixed
+
+
 def test_calibrated_config_is_written_loads_and_simulates(tmp_path):
     """``SumoConfig.calibrated()`` is what ``data/sumo=calibrated`` composes, its driver attributes reach
     the motor vehicles' vTypes (not the cyclists'), and it simulates."""

@@ -158,6 +158,14 @@ class SumoConfig:
         (BENCHMARKS.md, issue 18 item 3); ``overrides``: any other field."""
         return replace(cls(driver=CALIBRATED_DRIVER, **CALIBRATED_DEMAND), **overrides)
 
+    @classmethod
+    def calibrated_drivers(cls, **overrides: object) -> SumoConfig:
+        """``calibrated`` with the uncalibrated turn shares (45 % left, 45 % right): the fitted drivers, signal
+        timing and density, and turns enough for per-action evidence (the fitted 23 % / 5 % leave under 100
+        right-turners in a held-out split); ``overrides``: any other field. BENCHMARKS.md, the real-data table."""
+        turns = cls.uncalibrated()
+        return cls.calibrated(turn_left=turns.turn_left, turn_right=turns.turn_right, **overrides)
+
 
 # the pick of ``benchmarks/calibrate_sumo.py`` at its defaults (fit to the AV2 sensor logs; BENCHMARKS.md, issue
 # 18 item 3): Krauss drivers dawdling less (sigma 0.27) with gentler acceleration and braking and longer headways,
@@ -182,5 +190,6 @@ CALIBRATED_DEMAND: dict[str, float] = {
 NAMED_CONFIGS: dict[str, SumoConfig] = {
     "uncalibrated": SumoConfig.uncalibrated(),
     "calibrated": SumoConfig.calibrated(),
+    "calibrated_drivers": SumoConfig.calibrated_drivers(),
 }
 """The SUMO sources by name (Hydra: ``data/sumo=<name>``)."""
