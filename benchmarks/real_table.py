@@ -59,6 +59,7 @@ METRICS = (
     ("along 5 s m", "along_5s", 1.0),  # the point forecast's signed along-track error at 5 s (+: too far ahead)
 )
 BASELINE_ROWS = tuple(BASELINES)
+DEFINED_BY = {"fle": "fle_defined", "along_5s": "final_defined"}  # metrics defined only where this flag is set
 
 
 @dataclass(frozen=True)
@@ -72,10 +73,8 @@ class Actors:
         """The metric's values over the moving actors of ``action`` that define it."""
         v = self.values
         mask = (v["action"] == action) & v["has_future"].astype(bool)
-        if metric == "fle":
-            mask &= v["fle_defined"].astype(bool)
-        if metric == "along_5s":
-            mask &= v["final_defined"].astype(bool)
+        if metric in DEFINED_BY:
+            mask &= v[DEFINED_BY[metric]].astype(bool)
         return v[metric][mask]
 
 
@@ -85,14 +84,14 @@ def _save(path: Path, actors: Actors) -> None:
     tmp.replace(path)  # atomic: an interrupted run leaves no half file
 
 
-def _complete(path: Path) -> bool:
-    """Whether ``path`` holds every field (a file written before a field was added is scored again)."""
+def _load(path: Path) -> Actors | None:
+    """The actors saved at ``path``; None when it is absent or lacks a field (written before the field was added,
+    so the run is scored again)."""
+    if not path.exists():
+        return None
     with np.load(path) as f:
-        return all(k in f.files for k in FIELDS)
-
-
-def _load(path: Path) -> Actors:
-    with np.load(path) as f:
+        if not all(k in f.files for k in FIELDS):
+            return None
         return Actors(f["index"], {k: f[k] for k in FIELDS})
 
 
@@ -144,8 +143,9 @@ def scored(run: Path, source: str, root: Path) -> tuple[Actors, dict[str, Actors
     """``score_run``, read back from ``<run>/real-<source>.npz`` when a previous call wrote it."""
     path = run / f"real-{source}.npz"
     paths = {name: run / f"real-{source}-{name}.npz" for name in BASELINE_ROWS}
-    if all(p.exists() and _complete(p) for p in (path, *paths.values())):
-        return _load(path), {name: _load(p) for name, p in paths.items()}
+    actors, baselines = _load(path), {name: _load(p) for name, p in paths.items()}
+    if actors is not None and all(b is not None for b in baselines.values()):
+        return actors, baselines
     actors, baselines = score_run(run, source, root)
     for name, a in baselines.items():
         _save(paths[name], a)

@@ -59,8 +59,8 @@ def test_cell_masks_actions_futures_and_undefined_fle(real_table):
 def test_trained_row_is_mean_and_se_over_seeds_with_actor_se_and_cv_ratio(real_table):
     straight = [0] * 4
     seeds = {
-        0: actors(real_table, [1.0, 2.0, 3.0, 4.0], [0, 0, 1, 1], straight),  # mean 2.5, FLE 50 %
-        1: actors(real_table, [2.0, 3.0, 4.0, 5.0], [0, 0, 0, 1], straight),  # mean 3.5, FLE 25 %
+        0: actors(real_table, [1.0, 2.0, 3.0, 4.0], [0, 0, 1, 1], straight, along=[2.0] * 4),  # mean 2.5, FLE 50 %
+        1: actors(real_table, [2.0, 3.0, 4.0, 5.0], [0, 0, 0, 1], straight, along=[4.0] * 4),  # mean 3.5, FLE 25 %
     }
     cv = actors(real_table, [2.0, 2.0, 2.0, 2.0], [0, 0, 0, 0], straight, along=[1.0, 1.0, -1.0, -1.0])
     lines = real_table.table({"row": seeds}, {"constant_velocity": cv}, min_actors=4)
@@ -73,7 +73,7 @@ def test_trained_row_is_mean_and_se_over_seeds_with_actor_se_and_cv_ratio(real_t
     assert row[3] == f"37.50 +- {statistics.stdev([50.0, 25.0]) / math.sqrt(2):.2f} [{fle_actor_se:.2f}]"
     assert row[4].startswith("1.50 +- ")  # minADE: half of meanADE here
     assert row[5].startswith("0.75 +- ")  # pointADE: a quarter here
-    assert row[6] == "0.00 +- 0.00 [0.00]"  # along-track error at 5 s
+    assert row[6] == f"3.00 +- {statistics.stdev([2.0, 4.0]) / math.sqrt(2):.2f} [0.00]"  # along-track error at 5 s
     assert row[7] == f"1.50 +- {statistics.stdev([1.25, 1.75]) / math.sqrt(2):.2f}"  # meanADE / CV per seed
     assert baseline[:3] == ["constant_velocity", "4", "2.00 +- 0.00"] and baseline[4:6] == ["=", "="]
     assert baseline[6] == f"0.00 +- {statistics.stdev([1.0, 1.0, -1.0, -1.0]) / 2:.2f}" and baseline[7] == "1.00"
@@ -97,4 +97,7 @@ def test_pooled_concatenates_sources_and_saved_actors_read_back(real_table, tmp_
     real_table._save(path, both)
     back = real_table._load(path)
     assert all(np.array_equal(back.values[k], both.values[k]) for k in real_table.FIELDS)
+    assert real_table._load(tmp_path / "absent.npz") is None
+    np.savez(tmp_path / "old.npz", index=both.index, **{k: both.values[k] for k in real_table.FIELDS[:-1]})
+    assert real_table._load(tmp_path / "old.npz") is None  # a file missing a field is scored again
     assert not list(tmp_path.glob("*.tmp*"))  # the atomic write leaves no temporary file
