@@ -48,6 +48,20 @@ def test_shard_by_scene_splits_scenes_between_processes():
     assert sorted(torch.cat(parts).tolist()) == [0, 1, 2]  # fewer scenes than processes: split actors
 
 
+def test_shard_by_scene_balances_actor_counts():
+    """Scenes of 5, 4, 3, 3 and 1 actors on 2 processes: largest first to the lighter one gives 5+3 | 4+3+1
+    (8 | 8), where taking them in turn gives 5+3+1 | 4+3 (9 | 7); on 3 processes 5 | 4+1 | 3+3."""
+    scenes = torch.tensor([0] * 5 + [1] * 4 + [2] * 3 + [3] * 3 + [4])
+    indices = torch.randperm(len(scenes), generator=torch.Generator().manual_seed(0))
+    for world, loads in ((2, [8, 8]), (3, [5, 5, 6])):
+        parts = [shard_by_scene(indices, scenes, r, world) for r in range(world)]
+        assert sorted(torch.cat(parts).tolist()) == list(range(len(scenes)))
+        assert [len(p) for p in parts] == loads
+        for a in range(world):  # whole scenes
+            for b in range(a + 1, world):
+                assert set(scenes[indices[parts[a]]].tolist()).isdisjoint(scenes[indices[parts[b]]].tolist())
+
+
 def test_checkpoint_is_atomic_and_corruption_is_named(tmp_path):
     path = tmp_path / "run" / "checkpoint.pt"
     assert load_checkpoint(path) is None
