@@ -114,6 +114,9 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"  # cpu | cuda | auto (cuda when present)
     threads: int = 0  # torch CPU threads per process; 0: auto, the idle usable cores (rl_prior.training.threads)
+    # processes training one run on this machine (data parallel); 0: auto, one single-thread process per usable
+    # core when threads and device are auto / cpu, else 1 (rl_prior.training.launch)
+    processes: int = 0
     run_dir: str = "runs/${experiment}/seed${seed}"  # checkpoints, logs, metrics (parallel seeds apart)
     resume: bool = True  # continue from run_dir/checkpoint.pt when it exists
     # start a fresh run from this run directory's weights (fine-tuning; same model config; optimiser fresh)

@@ -29,10 +29,10 @@ def to_train_config(cfg: DictConfig) -> TrainConfig:
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="train")
 def _main(cfg: DictConfig) -> None:
-    from rl_prior.training.loop import train
+    from rl_prior.training.launch import launch
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    result = train(to_train_config(cfg))
+    result = launch(to_train_config(cfg))  # one process, or one per core (``processes``)
     if result.metrics is not None:
         from rl_prior.baselines import fallback_note
         from rl_prior.metrics import format_table

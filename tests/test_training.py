@@ -151,8 +151,13 @@ def test_two_processes_match_one_on_the_same_global_batch(tmp_path, cache_root, 
     ]
     done = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
-    one = load_checkpoint(tmp_path / "one" / CHECKPOINT)
-    two = load_checkpoint(tmp_path / "two" / CHECKPOINT)
+    assert_same_run(load_checkpoint(tmp_path / "one" / CHECKPOINT), load_checkpoint(tmp_path / "two" / CHECKPOINT))
+
+
+def assert_same_run(one: dict, two: dict, steps: int = 4) -> None:
+    """Two checkpoints of one run, trained by one process and by two: the same global loss and gradient norm
+    per step (to float tolerance), and the same weights but for a few (below)."""
+    assert len(one["history"]) == len(two["history"]) > 0
     for r1, r2 in zip(one["history"], two["history"], strict=True):  # global loss and gradient norm per step
         assert abs(r1["loss"] - r2["loss"]) <= 1e-5 * abs(r1["loss"]), (r1, r2)
         assert abs(r1["grad_norm"] - r2["grad_norm"]) <= 1e-5 * r1["grad_norm"], (r1, r2)
@@ -162,7 +167,61 @@ def test_two_processes_match_one_on_the_same_global_batch(tmp_path, cache_root, 
         [(value.float() - two["model"][name].float()).abs().flatten() for name, value in one["model"].items()]
     )
     assert (diff > 1e-5).float().mean() < 0.005
-    assert diff.max() <= 2 * 1e-3 * 4
+    assert diff.max() <= 2 * 1e-3 * steps
+
+
+@pytest.mark.slow
+def test_processes_trains_one_run_as_several_processes(tmp_path, cache_root):
+    """``processes=2`` (``rl_prior.training.launch``): rank 0 in this process, rank 1 spawned; the run matches
+    one process's, records its count, and a resume with ``processes=0`` (auto) keeps it."""
+    from rl_prior.training.launch import launch, resolve_processes
+
+    steps = ["optim.steps=4", "checkpoint_every=2", "evaluate=false", "data.batch_size=160"]
+    train(config(tmp_path / "one", cache_root, *steps, "threads=1"))
+    result = launch(config(tmp_path / "two", cache_root, *steps, "threads=0", "processes=2"))
+    assert result.steps == 4 and "WORLD_SIZE" not in os.environ  # the caller's environment as it was
+    two = load_checkpoint(tmp_path / "two" / CHECKPOINT)
+    assert (two["processes"], two["threads"]) == (2, 1)
+    assert_same_run(load_checkpoint(tmp_path / "one" / CHECKPOINT), two)
+    more = config(tmp_path / "two", cache_root, "optim.steps=6", *steps[1:], "threads=0", "processes=0")
+    assert resolve_processes(more) == 2  # auto resumes with the checkpoint's count, whatever the cores
+    assert resolve_processes(config(tmp_path / "new", cache_root, "threads=1")) == 1  # explicit threads: one
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rank", [0, 1])
+def test_the_failing_process_error_reaches_the_caller(tmp_path, cache_root, rank):
+    """A non-finite input in the samples of one rank's first batch: that rank's error, naming the sample, is
+    raised in the calling process (rank 1's as a ``ProcessRaisedException``: rank 0's collective breaks when rank
+    1 exits; rank 0's own error as itself, not the broken collective its worker then sees), no worker is left
+    running and the environment is as before."""
+    import torch.multiprocessing as mp
+    from tensordict import TensorDict
+
+    from rl_prior.data.batching import SceneBatchSampler, shard_by_scene
+    from rl_prior.training.build import build_data
+    from rl_prior.training.launch import launch
+    from rl_prior.training.step import NonFiniteError
+
+    poisoned = tmp_path / "poisoned_cache"
+    train(config(tmp_path / "ok", cache_root, "optim.steps=1", "evaluate=false", "experiment=mtp_only"))
+    shutil.copytree(cache_root, poisoned)
+    bad = ["optim.steps=3", "evaluate=false", "experiment=mtp_only", "threads=0", "processes=2"]
+    cfg = config(tmp_path / "bad", poisoned, *bad)
+    data = build_data(cfg, progress=False)
+    local = next(SceneBatchSampler(data.scene_of[data.train_index], cfg.data.batch_size, cfg.seed).iterate())[1]
+    first = data.train_index[local]
+    target = int(first[shard_by_scene(first, data.scene_of, rank, 2)][0])  # an actor of that rank's first batch
+    samples = TensorDict.load_memmap(Path(data.cache_path) / "samples")
+    history = samples.get(keys.HISTORY).clone()
+    history[target, -1, 0] = float("nan")
+    samples.set_(keys.HISTORY, history)
+    track = int(samples.get(keys.TRACK_INDEX)[target])
+    raised = NonFiniteError if rank == 0 else mp.ProcessRaisedException
+    with pytest.raises(raised, match=f"'track_index': {track}") as err:
+        launch(cfg)
+    assert "NonFiniteError" in str(err.value) or isinstance(err.value, NonFiniteError)
+    assert not mp.active_children() and "WORLD_SIZE" not in os.environ
 
 
 def test_bad_config_keys_fail_with_hydra_errors(tmp_path):

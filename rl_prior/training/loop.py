@@ -251,6 +251,7 @@ def train(cfg: TrainConfig) -> TrainResult:
                     "cache_path": data.cache_path,
                     "data": identity,
                     "threads": threads,
+                    "processes": info.world_size,
                     "init_from": started_from,
                 },
             )

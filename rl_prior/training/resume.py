@@ -32,9 +32,10 @@ from rl_prior.training.schedule import SCHEDULES
 log = logging.getLogger(__name__)
 
 # Keys a resumed run may change: display, evaluation at the end, cache-building processes, where the cache
-# lives (the data itself is checked by its key), and whether to resume.
+# lives (the data itself is checked by its key), whether to resume, and the training processes (auto resumes
+# with the checkpoint's count; another count continues the same run with other float sums, as threads do).
 HARMLESS_KEYS = frozenset(
-    {"progress", "evaluate", "eval_samples", "eval_figures", "resume", "data.workers", "data.cache_root"}
+    {"progress", "evaluate", "eval_samples", "eval_figures", "resume", "data.workers", "data.cache_root", "processes"}
 )
 
 
@@ -54,6 +55,7 @@ def validate_config(cfg: Any) -> None:
         ("optim.warmup_steps", cfg.optim.warmup_steps),
         ("eval_every", cfg.eval_every),
         ("threads", cfg.threads),
+        ("processes", cfg.processes),
     ):
         if value < 0:
             problems.append(f"{name}={value} must be >= 0")
