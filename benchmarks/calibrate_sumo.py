@@ -164,7 +164,7 @@ def main() -> None:
     args = parser.parse_args()
     fit = list(dict.fromkeys(args.fit or ["av2_sensor"]))
     config = TrafficStatsConfig()
-    base = SumoConfig()
+    base = SumoConfig.uncalibrated()  # the search starts from, and is scored against, the source before the fit
     search_base = replace(base, scenarios_per_simulation=args.windows)
 
     start = time.perf_counter()

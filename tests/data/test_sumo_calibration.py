@@ -61,11 +61,12 @@ def test_bad_parameters_fail_clearly(make, message):
 @pytest.mark.skipif(version("libsumo") != "1.28.0", reason="the digest was recorded with SUMO 1.28.0")
 def test_defaults_reproduce_the_simulations_before_them_bit_for_bit():
     """Unset driver attributes are not written (SUMO's class defaults apply) and a green scale of 1 leaves the
-    programs alone, so simulation 1 of SMALL is what the code before these fields made; the named
-    ``uncalibrated`` config is today's default."""
+    programs alone, so simulation 1 of SMALL (``uncalibrated``) is what the code before these fields made; the
+    default is the calibrated source with 45 % / 45 % turns, and ``uncalibrated`` what the default was."""
     simulate.cache_clear()
     assert _digest(simulate(1, SMALL).scenarios) == BEFORE_DRIVER_CONFIG
-    assert SumoConfig.uncalibrated() == SumoConfig() == NAMED_CONFIGS["uncalibrated"]
+    assert SumoConfig.uncalibrated() == NAMED_CONFIGS["uncalibrated"] != SumoConfig()
+    assert SumoConfig() == SumoConfig.calibrated_drivers() == NAMED_CONFIGS["calibrated_drivers"]
     assert DriverConfig().vtype_attributes() == {"minGap": "2.0"}
 
 
@@ -104,7 +105,8 @@ def test_green_scale_lengthens_the_signal_cycle():
 
 
 def test_calibrated_drivers_is_calibrated_with_the_uncalibrated_turns():
-    """``data/sumo=calibrated_drivers`` composes the fitted drivers, signals and density with 45 % / 45 % turns."""
+    """``data/sumo=calibrated_drivers`` composes the fitted drivers, signals and density with 45 % / 45 % turns,
+    and so does the default (no ``data/sumo``)."""
     cal, uncal, mixed = SumoConfig.calibrated(), SumoConfig.uncalibrated(), NAMED_CONFIGS["calibrated_drivers"]
     assert mixed == SumoConfig.calibrated_drivers()
     assert (mixed.driver, mixed.entry_rate, mixed.green_scale) == (cal.driver, cal.entry_rate, cal.green_scale)
@@ -113,13 +115,15 @@ def test_calibrated_drivers_is_calibrated_with_the_uncalibrated_turns():
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         composed = to_train_config(compose("train", overrides=["data/sumo=calibrated_drivers"]))
     assert composed.data.sumo == mixed
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        assert to_train_config(compose("train")).data.sumo == mixed
 
 
 def test_calibrated_config_is_written_loads_and_simulates(tmp_path):
     """``SumoConfig.calibrated()`` is what ``data/sumo=calibrated`` composes, its driver attributes reach
     the motor vehicles' vTypes (not the cyclists'), and it simulates."""
     cal = SumoConfig.calibrated(layouts=SMALL.layouts, warmup_s=SMALL.warmup_s, scenarios_per_simulation=3)
-    assert parameters_of(cal) != parameters_of(SumoConfig())
+    assert parameters_of(cal) != parameters_of(SumoConfig.uncalibrated())
     for p in SEARCH_SPACE:  # a value the search can give
         value = parameters_of(cal)[p.path]
         assert value in p.choices if p.choices else p.low <= value <= p.high

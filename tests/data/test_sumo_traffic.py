@@ -141,20 +141,25 @@ def _labels(scenarios: list[Scenario]) -> np.ndarray:
 @pytest.mark.slow
 def test_default_demand_turns_and_vehicle_mix():
     """Default shares (45 % left, 45 % right per junction). Simulation 0 of the default config (80 scenarios):
-    at least 25 % of moving vehicles turn (30 % measured on the default data's held-out half, BENCHMARKS.md),
-    left and right within a factor 2 of each other; buses and cyclists present."""
+    at least 20 % of moving vehicles turn (23.9 % measured on the default data's held-out half, 571 left and 542
+    right per seed; 30 % before calibration: BENCHMARKS.md), left and right within a factor 2 of each other;
+    buses and cyclists present."""
     scenarios = [s for s in simulate(0).scenarios if isinstance(s, Scenario)]
     labels = _labels(scenarios)
     left, right = (labels == Action.LEFT).sum(), (labels == Action.RIGHT).sum()
     moving = np.isin(labels, [Action.STRAIGHT, Action.LEFT, Action.RIGHT]).sum()
-    assert (left + right) / moving >= 0.25
+    assert (left + right) / moving >= 0.20
     assert 0.5 <= left / right <= 2.0
     types = np.concatenate([s.actor_types for s in scenarios])
     assert (types == ActorType.BUS).sum() > 0 and (types == ActorType.CYCLIST).sum() > 0
 
 
 def test_no_turns_configured_no_turns_logged():
-    cfg = SumoConfig(layouts=("grid3x2",), warmup_s=40.0, scenarios_per_simulation=3, turn_left=0.0, turn_right=0.0)
+    """The uncalibrated drivers, as SMALL (``tests/sumo_configs.py``): the turn shares are what is tested, and
+    this seed's simulation under the denser uncalibrated demand fills its first window."""
+    cfg = SumoConfig.uncalibrated(
+        layouts=("grid3x2",), warmup_s=40.0, scenarios_per_simulation=3, turn_left=0.0, turn_right=0.0
+    )
     labels = _labels(simulate(1, cfg).scenarios)
     moving = np.isin(labels, [Action.STRAIGHT, Action.LEFT, Action.RIGHT]).sum()
     assert moving > 200 and np.isin(labels, [Action.LEFT, Action.RIGHT]).sum() <= 0.01 * moving

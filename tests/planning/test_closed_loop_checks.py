@@ -77,16 +77,16 @@ def test_the_margin_keeps_the_sdv_off_a_car_it_would_pass_close() -> None:
 
 
 def test_the_privileged_floor_no_longer_turns_across_an_oncoming_car() -> None:
-    """Scenario 218 of the default data, non-reactive (the closing note of issue 22's first round: its one
-    at-fault collision of the privileged floor): on the planner's 0.5 s checks the SDV turns left across an
-    oncoming car the true future shows (free at every waypoint, overlapping it from 1.6 to 1.9 s); checked
-    every 0.1 s with the margin it waits."""
+    """Scenario 218 of the uncalibrated data (the default then), non-reactive (the closing note of issue 22's
+    first round: its one at-fault collision of the privileged floor): on the planner's 0.5 s checks the SDV turns
+    left across an oncoming car the true future shows (free at every waypoint, overlapping it from 1.6 to 1.9 s);
+    checked every 0.1 s with the margin it waits."""
     from rl_prior.data.sumo import SumoConfig, load_scenario
     from rl_prior.data.sumo.live import scenario_start
     from rl_prior.planning.closed_loop import PRIVILEGED, EpisodeConfig, PlannerDriver, run_episode
     from rl_prior.planning.closed_loop_metrics import episode_metrics
 
-    cfg, n, config = SumoConfig(), 218, EpisodeConfig(reactive=False, duration_s=3.0)
+    cfg, n, config = SumoConfig.uncalibrated(), 218, EpisodeConfig(reactive=False, duration_s=3.0)
     sc, start = load_scenario(n, cfg), scenario_start(n, cfg)
     old = run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED, fine_collisions=False, collision_margin_m=0.0), config)
     m = episode_metrics(old)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 from rl_prior.data.sumo.networks import DEFAULT_LAYOUTS, NETWORK_VERSION
 
@@ -62,9 +62,32 @@ class DriverConfig:
         return {sumo: str(getattr(self, name)) for name, sumo in names.items() if getattr(self, name) is not None}
 
 
+# the pick of ``benchmarks/calibrate_sumo.py`` at its defaults (fit to the AV2 sensor logs; BENCHMARKS.md, issue
+# 18 item 3): Krauss drivers dawdling less (sigma 0.27) with gentler acceleration and braking and longer headways,
+# greens 1.9x as long, three-quarters of the demand and fewer turns. The default source takes all of it but the
+# turns (``SumoConfig.calibrated_drivers``)
+CALIBRATED_DRIVER = DriverConfig(
+    speed_factor=0.97,
+    speed_dev=0.148,
+    accel=1.252,
+    decel=3.056,
+    sigma=0.272,
+    tau=2.075,
+    min_gap=1.844,
+    car_follow_model="Krauss",
+)
+CALIBRATED_ENTRY_RATE = 0.155  # vehicles per second per entry road
+CALIBRATED_GREEN_SCALE = 1.929
+CALIBRATED_TURNS = (0.226, 0.051)  # left, right: the fit's, too few right-turners for per-action evidence
+
+
 @dataclass(frozen=True)
 class SumoConfig:
     """One simulation per seed on ``layouts[seed % len(layouts)]`` (or ``network_files``), cut into scenarios.
+
+    The defaults are the source calibrated against real logs with turns enough for per-action evidence
+    (``calibrated_drivers``: the fitted drivers, signal timing and density, 45 % left and 45 % right turns);
+    ``uncalibrated`` and ``calibrated`` are the others of ``NAMED_CONFIGS``.
 
     Every scenario has ``scenario_s`` at ``dt`` (the AV2 length: 1 s of history before the first prediction
     time, 5 s after the last), taken every ``scenario_stride_s`` after ``warmup_s``; each window yields
@@ -90,14 +113,15 @@ class SumoConfig:
     sdvs_per_window: int | None = None
     crop_radius_m: float = 60.0  # actors farther from every SDV are left out
     # demand
-    entry_rate: float = 0.2  # vehicles per second per entry road (Poisson)
+    entry_rate: float = CALIBRATED_ENTRY_RATE  # vehicles per second per entry road (Poisson; uncalibrated 0.2)
     # on a user network (network_files): vehicles per second per km of lane cars may use, shared among its entry
-    # roads (a city has hundreds of entry roads: a rate per road would flood it); 0.28 is the layouts' mean
-    # (entry_rate over their motor-lane km). None: entry_rate per entry road there too. The layouts keep entry_rate
+    # roads (a city has hundreds of entry roads: a rate per road would flood it); 0.28 is the layouts' mean at the
+    # uncalibrated 0.2 per road (entry_rate over their motor-lane km). None: entry_rate per entry road there too.
+    # The layouts keep entry_rate
     entry_rate_per_lane_km: float | None = 0.28
-    driver: DriverConfig = field(default_factory=DriverConfig)  # how the motor vehicles drive (SUMO vTypes)
+    driver: DriverConfig = CALIBRATED_DRIVER  # how the motor vehicles drive (SUMO vTypes; frozen, so shared)
     # every signal's green phases last this many times as long as the layout's (yellow and red clearance kept)
-    green_scale: float = 1.0
+    green_scale: float = CALIBRATED_GREEN_SCALE
     turn_left: float = 0.45  # share of left turns at each junction where one is possible
     turn_right: float = 0.45  # share of right turns
     max_route_edges: int = 14
@@ -145,7 +169,7 @@ class SumoConfig:
 
     @classmethod
     def uncalibrated(cls, **overrides: object) -> SumoConfig:
-        """The source before its calibration (issue 18; the default today): SUMO's default drivers (Krauss,
+        """The source before its calibration (issue 18; the default until it): SUMO's default drivers (Krauss,
         sigma 0.5, ...) with the layouts' 2 m gap, the layouts' signal timing, 0.2 vehicles/s per entry road,
         45 % left and 45 % right turns; ``overrides``: any other field."""
         driver = DriverConfig(None, None, None, None, None, None, LAYOUT_MIN_GAP, None)
@@ -154,38 +178,18 @@ class SumoConfig:
 
     @classmethod
     def calibrated(cls, **overrides: object) -> SumoConfig:
-        """Drivers, signal timing and demand fitted to the AV2 sensor logs by ``benchmarks/calibrate_sumo.py``
-        (BENCHMARKS.md, issue 18 item 3); ``overrides``: any other field."""
-        return replace(cls(driver=CALIBRATED_DRIVER, **CALIBRATED_DEMAND), **overrides)
+        """Drivers, signal timing, demand and turn shares fitted to the AV2 sensor logs by
+        ``benchmarks/calibrate_sumo.py`` (BENCHMARKS.md, issue 18 item 3); ``overrides``: any other field."""
+        left, right = CALIBRATED_TURNS
+        return replace(cls(turn_left=left, turn_right=right), **overrides)
 
     @classmethod
     def calibrated_drivers(cls, **overrides: object) -> SumoConfig:
-        """``calibrated`` with the uncalibrated turn shares (45 % left, 45 % right): the fitted drivers, signal
-        timing and density, and turns enough for per-action evidence (the fitted 23 % / 5 % leave under 100
-        right-turners in a held-out split); ``overrides``: any other field. BENCHMARKS.md, the real-data table."""
-        turns = cls.uncalibrated()
-        return cls.calibrated(turn_left=turns.turn_left, turn_right=turns.turn_right, **overrides)
+        """The default: ``calibrated`` with 45 % left and 45 % right turns, turns enough for per-action evidence
+        (the fitted 23 % / 5 % leave under 100 right-turners in a held-out split); ``overrides``: any other
+        field. BENCHMARKS.md, the real-data table."""
+        return cls(**overrides)
 
-
-# the pick of ``benchmarks/calibrate_sumo.py`` at its defaults (fit to the AV2 sensor logs; BENCHMARKS.md, issue
-# 18 item 3): Krauss drivers dawdling less (sigma 0.27) with gentler acceleration and braking and longer headways,
-# greens 1.9x as long, three-quarters of the demand and fewer turns
-CALIBRATED_DRIVER = DriverConfig(
-    speed_factor=0.97,
-    speed_dev=0.148,
-    accel=1.252,
-    decel=3.056,
-    sigma=0.272,
-    tau=2.075,
-    min_gap=1.844,
-    car_follow_model="Krauss",
-)
-CALIBRATED_DEMAND: dict[str, float] = {
-    "entry_rate": 0.155,
-    "green_scale": 1.929,
-    "turn_left": 0.226,
-    "turn_right": 0.051,
-}
 
 NAMED_CONFIGS: dict[str, SumoConfig] = {
     "uncalibrated": SumoConfig.uncalibrated(),
