@@ -2,7 +2,7 @@
 # Pick the ablation row with experiment=<name> (configs/experiment/); override any field on the command line.
 defaults:
   - train_schema
-  - data/sumo: null  # a named SUMO source, e.g. data/sumo=calibrated (rl_prior.data.sumo.config.NAMED_CONFIGS)
+  - data/sumo: null  # a named SUMO source, e.g. data/sumo=uncalibrated (NAMED_CONFIGS); none: calibrated_drivers
   - experiment: reinforce_reach_route
   - _self_
 

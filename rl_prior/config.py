@@ -214,7 +214,8 @@ def upgrade(saved: Mapping[str, Any]) -> dict[str, Any]:
 
 def register_configs() -> None:
     """Register the schema as ``train_schema`` (``configs/train.yaml`` lists it first in its defaults) and the
-    named SUMO sources as the group ``data/sumo`` (``data/sumo=calibrated``; none selected by default)."""
+    named SUMO sources as the group ``data/sumo`` (``data/sumo=uncalibrated``; none selected by default, which
+    is ``SumoConfig()``: the ``calibrated_drivers`` source)."""
     store = ConfigStore.instance()
     store.store(name="train_schema", node=schema())
     for name, sumo in NAMED_CONFIGS.items():
