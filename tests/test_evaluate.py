@@ -14,7 +14,7 @@ import torch
 from rl_prior import keys
 from rl_prior.evaluate import load_run, main
 from rl_prior.metrics import CELLS
-from rl_prior.metrics.evaluation import evaluate_policy
+from rl_prior.metrics.evaluation import evaluate_policy, forecast_metrics
 from rl_prior.paths import REPO_ROOT
 from rl_prior.training.build import build_policy
 from rl_prior.training.data import build_data
@@ -39,6 +39,24 @@ def test_evaluate_policy_is_seeded_and_in_range(tiny_config) -> None:
     assert 0.0 <= first["fle/all"] <= 1.0 and first["min_ade/all"] <= first["mean_ade/all"]
     assert all(f"count/fle/{c}" in first for c in CELLS)
     assert policy.training  # evaluation restores the mode it found
+
+
+def test_the_parts_of_a_held_out_evaluation_add_up_to_the_whole(tiny_config) -> None:
+    """``forecast_metrics(part=(p, n))`` (each data-parallel process's share of the curves): the totals of
+    parts 0 and 1 of 2 equal part 0 of 1's, whose batches draw from their own seeds, so not from
+    ``evaluate_policy``'s one stream; a part outside ``0 <= p < n`` is refused."""
+    cfg = tiny_config("experiment=mtp_only")
+    data = build_data(cfg, progress=False)
+    policy = build_policy(cfg, data.samples[data.val_index[:2]])
+    args = (policy, data.samples, data.val_index, data.scene_of, data.grid, 8, 4)  # batches of whole scenes
+    whole = forecast_metrics(*args, seed=3, part=(0, 1))
+    halves = [forecast_metrics(*args, seed=3, part=(p, 2)) for p in (0, 1)]
+    assert min(h.num_batches for h in halves) >= 1  # both parts hold batches
+    assert sum(h.num_batches for h in halves) == whole.num_batches
+    torch.testing.assert_close(halves[0].totals + halves[1].totals, whole.totals, rtol=1e-12, atol=1e-9)
+    assert whole.compute()["min_ade/all"] != evaluate_policy(*args, seed=3)["min_ade/all"]
+    with pytest.raises(ValueError, match="part must be"):
+        forecast_metrics(*args, seed=3, part=(2, 2))
 
 
 def test_a_run_is_loaded_and_evaluated_from_its_checkpoint(tiny_config, tmp_path, capsys) -> None:

@@ -16,9 +16,10 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from rl_prior import keys
+from rl_prior.evaluate import load_run
 from rl_prior.train import CONFIG_DIR, to_train_config
 from rl_prior.training.checkpoint import load_checkpoint
-from rl_prior.training.loop import CHECKPOINT, NonFiniteError, train
+from rl_prior.training.loop import CHECKPOINT, CURVE_METRICS, NonFiniteError, curve_index, curve_metrics, train
 
 REPO = Path(__file__).parent.parent
 TINY = [  # a CPU-sized run: a few simulated scenarios, a small model, few samples
@@ -186,6 +187,26 @@ def test_processes_trains_one_run_as_several_processes(tmp_path, cache_root):
     more = config(tmp_path / "two", cache_root, "optim.steps=6", *steps[1:], "threads=0", "processes=0")
     assert resolve_processes(more) == 2  # auto resumes with the checkpoint's count, whatever the cores
     assert resolve_processes(config(tmp_path / "new", cache_root, "threads=1")) == 1  # explicit threads: one
+
+
+@pytest.mark.slow
+def test_the_held_out_curve_is_shared_out_over_the_processes(tmp_path, cache_root):
+    """Under ``processes=2`` each process scores its part of the held-out curve's scene batches and the sums
+    are added: the logged curve is what one process computes alone on the same weights."""
+    from rl_prior.data.batching import SceneBatchSampler
+    from rl_prior.training.launch import launch
+
+    run = config(tmp_path / "two", cache_root, "optim.steps=2", "evaluate=false", "eval_every=2", "processes=2")
+    launch(run)
+    logged = load_checkpoint(tmp_path / "two" / CHECKPOINT)["history"][-1]
+    policy, cfg, data = load_run(tmp_path / "two")
+    curve_at = curve_index(data.val_index, data.scene_of, cfg.eval_curve_actors)
+    batches = SceneBatchSampler(data.scene_of[curve_at], cfg.data.batch_size, cfg.seed).epoch_batches(0)
+    assert len(batches) >= 2  # both processes hold a part
+    alone = curve_metrics(policy, data, curve_at, cfg, torch.device("cpu"))
+    assert set(alone) == set(CURVE_METRICS) <= set(logged)
+    for name, value in alone.items():
+        assert abs(logged[name] - value) <= 1e-5 * abs(value), (name, logged[name], value)
 
 
 @pytest.mark.slow

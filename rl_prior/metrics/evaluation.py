@@ -40,19 +40,55 @@ def evaluate_policy(
 ) -> dict[str, float | int]:
     """Metrics of ``policy`` on ``samples[index]``, batched by whole scenes, with a fixed sampling seed; with
     ``figures > 0`` also that many forecast figures (moving actors of the first batch) in ``figure_dir``."""
+    metrics = forecast_metrics(
+        policy, samples, index, scene_of, grid, num_samples, batch_size, device, seed, None, figures, figure_dir, credit
+    )
+    return metrics.compute()
+
+
+@torch.no_grad()
+def forecast_metrics(
+    policy: torch.nn.Module,
+    samples: TensorDictBase | SampleDataset,
+    index: Tensor,
+    scene_of: Tensor,
+    grid: RasterGrid,
+    num_samples: int = NUM_EVAL_SAMPLES,
+    batch_size: int = 64,
+    device: torch.device | str = "cpu",
+    seed: int = 0,
+    part: tuple[int, int] | None = None,
+    figures: int = 0,
+    figure_dir: str | Path | None = None,
+    credit: str | None = None,
+) -> ForecastMetrics:
+    """``evaluate_policy``'s accumulated ``ForecastMetrics``, before ``compute``.
+
+    ``part=(p, parts)``: only the scene batches ``i`` with ``i % parts == p``, each batch's samples drawn from a
+    generator seeded by ``(seed, i)`` instead of one stream over all batches, so the ``totals`` of the parts
+    ``0 .. parts-1`` add up to those of ``part=(0, 1)`` (what data-parallel processes share out). ``None``: every
+    batch from one stream seeded by ``seed`` (``evaluate_policy``'s samples).
+    """
+    if part is not None and not 0 <= part[0] < part[1]:
+        raise ValueError(f"forecast_metrics: part must be (p, parts) with 0 <= p < parts, got {part}")
     was_training = policy.training
     policy.eval()
     metrics = ForecastMetrics(grid)
     generator = torch.Generator(device=device).manual_seed(seed)
-    for local in SceneBatchSampler(scene_of[index], batch_size, seed).epoch_batches(0):
+    for i, local in enumerate(SceneBatchSampler(scene_of[index], batch_size, seed).epoch_batches(0)):
+        if part is not None:
+            if i % part[1] != part[0]:
+                continue
+            generator.manual_seed(seed * 1_000_003 + i)
         batch = policy(samples[index[local]].to(device))
         dist = TrajectoryMixture(*(batch.get(k) for k in keys.MIXTURE_PARAMS))
         samples_ = evaluation_samples(dist, num_samples, generator=generator)
         metrics.update(samples_, dist, batch)
         if figures > 0 and figure_dir is not None:
             moving = torch.isin(batch.get(keys.ACTION_LABEL), torch.tensor([int(a) for a in MOVING_ACTIONS]))
-            for i in torch.nonzero(moving).squeeze(-1)[:figures].tolist():
-                plot_batch_actor(batch, samples_, i, grid, Path(figure_dir) / f"forecast_{i:03d}.png", credit=credit)
+            for i_actor in torch.nonzero(moving).squeeze(-1)[:figures].tolist():
+                path = Path(figure_dir) / f"forecast_{i_actor:03d}.png"
+                plot_batch_actor(batch, samples_, i_actor, grid, path, credit=credit)
             figures = 0
     policy.train(was_training)
-    return metrics.compute()
+    return metrics

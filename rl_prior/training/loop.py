@@ -23,12 +23,12 @@ from rl_prior.baselines import evaluate_baselines
 from rl_prior.config import TrainConfig, to_container
 from rl_prior.data.batching import BatchPosition, SceneBatchSampler, shard_by_scene
 from rl_prior.distributions import TrajectoryMixture
-from rl_prior.metrics.evaluation import evaluate_policy
+from rl_prior.metrics.evaluation import evaluate_policy, forecast_metrics
 from rl_prior.metrics.figure import data_credit
 from rl_prior.training.build import build_critic, build_env, build_objective, build_policy
 from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from rl_prior.training.data import RunData, build_data
-from rl_prior.training.distributed import GlobalNoiseSampler, global_sum, init_distributed
+from rl_prior.training.distributed import DistInfo, GlobalNoiseSampler, global_sum, init_distributed
 from rl_prior.training.init_from import init_from_run
 from rl_prior.training.resume import check_resume, data_identity, truncate_csv_logs, validate_config
 from rl_prior.training.run_lock import lock_run_dir
@@ -105,11 +105,23 @@ def curve_index(val_index: Tensor, scene_of: Tensor, num_actors: int) -> Tensor:
 
 
 def curve_metrics(
-    policy: torch.nn.Module, data: RunData, index: Tensor, cfg: TrainConfig, device: torch.device
+    policy: torch.nn.Module,
+    data: RunData,
+    index: Tensor,
+    cfg: TrainConfig,
+    device: torch.device,
+    info: DistInfo | None = None,
 ) -> dict[str, float]:
-    """The ``CURVE_METRICS`` of ``policy`` on held-out ``index`` (fixed seed; the training RNG untouched)."""
+    """The ``CURVE_METRICS`` of ``policy`` on held-out ``index`` (fixed seed; the training RNG untouched).
+
+    Collective: every process evaluates its share of the scene batches (``forecast_metrics``' ``part``) and
+    the sums are added over processes, so the curve costs each of them 1/world_size of it (rank 0 alone
+    kept the others waiting) and the values do not depend on the process count but for float summation order.
+    ``info``: this process's place in the run (default: the only process).
+    """
+    info = info or DistInfo()
     with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
-        m = evaluate_policy(
+        m = forecast_metrics(
             policy,
             data.samples,
             index,
@@ -119,9 +131,12 @@ def curve_metrics(
             cfg.data.batch_size,
             device,
             seed=cfg.seed,
+            part=(info.rank, info.world_size),
         )
+    m.totals = global_sum(m.totals.to(device), info).cpu()  # float64 sums and counts: the parts add exactly
+    result = m.compute()
     scale = {"eval_fle": 100.0}
-    return {name: m[key] * scale.get(name, 1.0) for name, key in CURVE_METRICS.items() if key in m}
+    return {name: result[key] * scale.get(name, 1.0) for name, key in CURVE_METRICS.items() if key in result}
 
 
 def _logger(cfg: TrainConfig, run_dir: Path):  # noqa: ANN202 (a TorchRL logger or None)
@@ -226,8 +241,8 @@ def train(cfg: TrainConfig) -> TrainResult:
             row.update({k: float(global_sum(v.detach(), info)) for k, v in terms.items()})  # global means
             row["actors_per_s"] = cfg.data.batch_size * cfg.log_every / max(time.perf_counter() - t0, 1e-9)
             row["lr"] = lr
-            if curve and info.is_main:
-                row.update(curve_metrics(policy, data, curve_at, cfg, device))
+            if curve:  # every process: its share of the held-out batches
+                row.update(curve_metrics(policy, data, curve_at, cfg, device, info))
             t0 = time.perf_counter()
             history.append(row)
             if logger is not None:
