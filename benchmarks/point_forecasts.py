@@ -26,42 +26,38 @@ from rl_prior.baselines import BASELINES
 from rl_prior.data.batching import SceneBatchSampler
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.evaluate import load_run
-from rl_prior.metrics.forecasting import NUM_EVAL_SAMPLES, evaluation_samples
-
-
-def ade(point: Tensor, future: Tensor, valid: Tensor) -> Tensor:
-    """``[..., B]`` mean displacement over each actor's valid waypoints of ``point [..., B, T, 2]``."""
-    error = (point - future).norm(dim=-1) * valid
-    return error.sum(-1) / valid.sum(-1).clamp(min=1)
+from rl_prior.metrics.forecasting import NUM_EVAL_SAMPLES, evaluation_samples, per_actor_metrics
 
 
 @torch.no_grad()
 def point_forecasts(run: Path, data_overrides: dict | None = None, seed: int = 0) -> dict[str, Tensor]:
-    """Per-actor values (see the module docstring) over the held-out straight actors with a 5 s waypoint."""
+    """Per-actor values (see the module docstring) over the held-out straight actors with a 5 s waypoint; the
+    ADEs are ``per_actor_metrics``' (its ``point_ade`` of each point forecast, its ``mean_ade``)."""
     policy, cfg, data = load_run(run, data=data_overrides) if data_overrides else load_run(run)
     policy.eval()
     index = data.val_index
     generator = torch.Generator().manual_seed(seed)
     out: dict[str, list[Tensor]] = {}
     for local in SceneBatchSampler(data.scene_of[index], cfg.data.batch_size, cfg.seed).epoch_batches(0):
-        batch = data.samples[index[local]]
-        future, valid = batch.get(keys.FUTURE), batch.get(keys.FUTURE_VALID).float()
-        keep = (batch.get(keys.ACTION_LABEL) == int(Action.STRAIGHT)) & (valid[:, -1] > 0)
+        batch = policy(data.samples[index[local]])
+        dist = TrajectoryMixture(*(batch.get(k) for k in keys.MIXTURE_PARAMS))
+        draws = evaluation_samples(dist, NUM_EVAL_SAMPLES, generator=generator)  # the metrics' smooth samples
+        actor = per_actor_metrics(draws, dist, batch, data.grid, route=False)
+        keep = (actor["action"] == int(Action.STRAIGHT)) & actor["has_future"] & actor["final_defined"]
         if not keep.any():
             continue
-        out_td = policy(batch)
-        dist = TrajectoryMixture(*(out_td.get(k) for k in keys.MIXTURE_PARAMS))
         weights = dist.logits.softmax(-1)  # [B, K]
         points = {
             "constant velocity": BASELINES["constant_velocity"](batch),
-            "most likely mode": dist.loc[torch.arange(len(weights)), weights.argmax(-1)],
+            "most likely mode": dist.deterministic_sample,
             "mixture mean": (weights[..., None, None] * dist.loc).sum(1),
         }
+        future = batch.get(keys.FUTURE)
         for name, point in points.items():
-            out.setdefault(f"ADE m, {name}", []).append(ade(point, future, valid)[keep])
+            point_ade = per_actor_metrics(point[None], None, batch, data.grid, False, point)["point_ade"]
+            out.setdefault(f"ADE m, {name}", []).append(point_ade[keep])
             out.setdefault(f"along 5 s m, {name}", []).append((point[:, -1, 0] - future[:, -1, 0])[keep])
-        draws = evaluation_samples(dist, NUM_EVAL_SAMPLES, generator=generator)  # the metrics' smooth samples
-        out.setdefault(f"meanADE m ({NUM_EVAL_SAMPLES} samples)", []).append(ade(draws, future, valid).mean(0)[keep])
+        out.setdefault(f"meanADE m ({NUM_EVAL_SAMPLES} samples)", []).append(actor["mean_ade"][keep])
         out.setdefault("weight of the most likely mode", []).append(weights.max(-1).values[keep])
     if not out:
         raise ValueError(f"{run}: no held-out straight moving actor with a 5 s future")
