@@ -41,9 +41,10 @@ def evaluate_policy(
     """Metrics of ``policy`` on ``samples[index]``, batched by whole scenes, with a fixed sampling seed; with
     ``figures > 0`` also that many forecast figures (moving actors of the first batch) in ``figure_dir``."""
     metrics = forecast_metrics(
-        policy, samples, index, scene_of, grid, num_samples, batch_size, device, seed, None, figures, figure_dir, credit
-    )
-    return metrics.compute()
+        policy, samples, index, scene_of, grid, num_samples, batch_size, device, seed,
+        figures=figures, figure_dir=figure_dir, credit=credit,
+    )  # fmt: skip
+    return metrics.compute()  # part=None: one sample stream over all batches (the digits README and BENCHMARKS print)
 
 
 @torch.no_grad()

@@ -29,6 +29,7 @@ import torch.multiprocessing as mp
 
 from rl_prior.config import TrainConfig
 from rl_prior.training.checkpoint import CHECKPOINT, load_checkpoint
+from rl_prior.training.resume import validate_config
 from rl_prior.training.threads import AUTO, usable_cores
 
 log = logging.getLogger(__name__)
@@ -39,8 +40,7 @@ RANK_ENV = ("RANK", "LOCAL_RANK", "WORLD_SIZE", "LOCAL_WORLD_SIZE", "MASTER_ADDR
 
 def resolve_processes(cfg: TrainConfig) -> int:
     """The number of processes ``cfg`` trains with on this machine (see the module docstring)."""
-    if cfg.processes < 0:
-        raise ValueError(f"processes={cfg.processes} must be >= 0 (0: auto)")
+    validate_config(cfg)  # processes >= 0 among the rest, before anything is built or started
     if cfg.processes != AUTO:
         return cfg.processes
     checkpoint = Path(cfg.run_dir) / CHECKPOINT
