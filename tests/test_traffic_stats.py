@@ -16,6 +16,7 @@ from rl_prior.data.traffic_stats import (
     PREDICTED,
     TrafficStatsConfig,
     distances,
+    junction_distance,
     lanes_ahead,
     mean_normalised_w1,
     reference_scale,
@@ -70,6 +71,7 @@ def test_constant_acceleration_on_a_lane_with_a_known_offset():
     np.testing.assert_allclose(v["speed"], v0 + a * DT * np.array([19, 29, 39, 49, 59]))
     for tau in (1, 3, 5):
         np.testing.assert_allclose(v[f"speed_change_{tau}s"], a * tau)
+    np.testing.assert_allclose(v["fast_speed_change"], [a * 5, a * 5])  # the two at 9.9 and 10.9 m/s (>= 9)
     assert len(v["accel_lon"]) == PREDICTION_TIMES * 51  # every step of the 5 s future
     np.testing.assert_allclose(v["accel_lon"], a, atol=1e-9)
     np.testing.assert_allclose(v["jerk"], 0.0, atol=1e-9)
@@ -126,6 +128,34 @@ def test_leader_at_a_known_gap():
 def test_lanes_ahead_follow_successors_up_to_the_range():
     graph = straight_road(10, segment_length=10.0)  # lanes 1..10, each 10 m, the next its successor
     assert lanes_ahead(graph, 1, 3.0, 25.0) == pytest.approx({1: -3.0, 2: 7.0, 3: 17.0})
+
+
+def test_junction_distance_along_the_lanes_censored_at_the_range_unknown_at_the_map_edge():
+    graph, _ = four_way_intersection({})  # approach 1 is 50 m long, its connectors are the junction
+    assert junction_distance(graph, 1, 20.0, 250.0) == pytest.approx(30.0)  # 30 m to the approach's end
+    assert junction_distance(graph, 2, 3.0, 250.0) == 0.0  # on a connector: in the junction
+    assert junction_distance(graph, 1, 20.0, 25.0) == 25.0  # farther than the range: censored at it
+    assert junction_distance(graph, 100, 5.0, 250.0) is None  # an exit ending on the map's edge: unknown
+    road = straight_road(10, segment_length=10.0)  # 100 m, no junction
+    assert junction_distance(road, 1, 0.0, 50.0) == 50.0  # the road goes on past the range
+    assert junction_distance(road, 1, 0.0, 150.0) is None  # it ends first
+
+
+def test_junction_distance_feature_and_its_unknown_count():
+    graph, _ = four_way_intersection({})
+    # a car on approach 0 (from the west, heading +x at y = -half lane) at 2 m/s: 60 m from the centre at t = 0
+    x = -60.0 + 2.0 * TIMES
+    positions = np.stack([x, np.full(T, -1.75)], -1)[None]
+    f = traffic_features([scenario(positions, np.zeros((1, T)), np.full((1, T), 2.0), graph)])
+    v = f.values["vehicle"]
+    t0 = np.array([19, 29, 39, 49, 59]) * DT
+    np.testing.assert_allclose(v["junction_distance"], 50.0 - 2.0 * t0, atol=1e-6)  # to x = -10
+    assert f.counts["vehicle"]["junction_unknown"] == 0
+    # on the exit (x > 10) the way ahead ends on the map's edge before the range: no value, counted
+    exit_positions = np.stack([15.0 + 2.0 * TIMES, np.full(T, -1.75)], -1)[None]
+    f = traffic_features([scenario(exit_positions, np.zeros((1, T)), np.full((1, T), 2.0), graph)])
+    assert len(f.values["vehicle"]["junction_distance"]) == 0
+    assert f.counts["vehicle"]["junction_unknown"] == PREDICTION_TIMES
 
 
 @pytest.mark.parametrize(("state", "expected"), [(SignalState.RED, 1.0), (SignalState.GREEN, 0.0)])

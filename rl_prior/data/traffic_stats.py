@@ -14,6 +14,9 @@ is the logged speed (world-frame velocity norm), ``t0`` the prediction time, ``H
 
 - ``speed`` (m/s): ``s(t0)``, one value per actor-sample.
 - ``speed_change_<tau>s`` (m/s), per ``tau`` of ``speed_change_s`` (1, 3, 5 s): ``|s(t0 + tau) - s(t0)|``.
+- ``fast_speed_change`` (m/s, signed): ``s(t0 + H) - s(t0)`` of the actor-samples at ``s(t0) >=
+  fast_speed_mps``: whether a fast vehicle keeps its speed over the horizon, the case a forecaster trained on
+  short blocks gets wrong (it learns that fast means braking for the next junction).
 - ``accel_lon`` (m/s^2): the rate of change of speed (the along-track acceleration), ``ds/dt`` by a
   Savitzky-Golay filter (quadratic, ``smoothing_s`` = 1 s span: 11 steps at 10 Hz; polynomial fits at the
   window's ends) over ``s`` on ``[t0, t0 + H]``; every step's value (51 per actor-sample at 10 Hz), pooled.
@@ -29,6 +32,13 @@ is the logged speed (world-frame velocity norm), ``t0`` the prediction time, ``H
   whose associated lanes include the actor's lane ahead of it or a lane reached along successors, with its
   centre at most ``headway_range_m`` ahead along the lanes; ``gap`` = that distance minus the two half
   lengths, clipped at 0. No leader within range: no value (the count says how many have one).
+- ``junction_distance`` (m): at ``t0``, for moving ``LANE_TYPES`` with a lane, the distance along the lanes
+  from the actor to the start of the nearest intersection lane ahead (``LaneSegment.is_intersection``; 0 on
+  one), searched along successors up to ``junction_range_m`` and censored there (a value of the range: no
+  junction that near). Where every way ahead ends on the map's edge before a junction or the range, the
+  distance is unknown: no value, counted as ``junction_unknown``. How often a fast vehicle has room to keep
+  its speed: on short blocks it brakes for the next junction within the 5 s horizon, on an arterial it need
+  not, and a forecaster learns which from its training traffic.
 - ``stopped_at_red`` (share, 0/1): over *all* actor-samples of ``LANE_TYPES`` with a lane (stationary ones
   included: waiting out a red light is the stationary case), 1 when ``s(t0) < stopped_speed_mps``, the
   actor's lane is not itself governed by a red light and a lane within ``red_light_range_m`` ahead along
@@ -98,6 +108,8 @@ class TrafficStatsConfig:
     headway_min_speed_mps: float = 1.0  # slower followers have no time headway (gap / speed diverges)
     stopped_speed_mps: float = 0.5  # below it an actor is stopped
     red_light_range_m: float = 50.0  # a red-governed lane this far ahead (about 7 queued cars) stops the actor
+    fast_speed_mps: float = 9.0  # a fast actor (``fast_speed_change``): about the real logs' 70th percentile
+    junction_range_m: float = 250.0  # farthest junction searched (5 s at 50 m/s); farther ones count as this
     association: AssociationConfig = field(default_factory=AssociationConfig)  # cyclists': with bike lanes
 
     def association_of(self, actor_type: int) -> AssociationConfig:
@@ -111,7 +123,7 @@ class TrafficStatsConfig:
         for tau in self.speed_change_s:
             if not 0 < tau <= horizon + 1e-9:
                 raise ValueError(f"TrafficStatsConfig.speed_change_s: {tau} s is not in (0, {horizon}] s")
-        for name in ("smoothing_s", "headway_range_m", "red_light_range_m"):
+        for name in ("smoothing_s", "headway_range_m", "red_light_range_m", "junction_range_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"TrafficStatsConfig.{name} must be positive, got {getattr(self, name)}")
 
@@ -122,17 +134,20 @@ class TrafficStatsConfig:
 
     def feature_names(self) -> tuple[str, ...]:
         changes = tuple(f"speed_change_{tau:g}s" for tau in self.speed_change_s)
-        return ("speed", *changes, "accel_lon", "jerk", "yaw_rate", "lateral_offset", "time_headway", *SHARE_FEATURES)
+        lane = ("lateral_offset", "time_headway", "junction_distance")
+        return ("speed", *changes, "fast_speed_change", "accel_lon", "jerk", "yaw_rate", *lane, *SHARE_FEATURES)
 
 
 FEATURE_UNITS: dict[str, str] = {
     "speed": "m/s",
     "speed_change": "m/s",
+    "fast_speed_change": "m/s",
     "accel_lon": "m/s^2",
     "jerk": "m/s^3",
     "yaw_rate": "rad/s",
     "lateral_offset": "m",
     "time_headway": "s",
+    "junction_distance": "m",
     "stopped_at_red": "share",
     "turn_left": "share",
     "turn_right": "share",
@@ -206,6 +221,20 @@ def lanes_ahead(graph: LaneGraph, lane: int, arc: float, range_m: float) -> dict
     return ahead
 
 
+def junction_distance(graph: LaneGraph, lane: int, arc: float, range_m: float) -> float | None:
+    """Metres along the lanes from arc position ``arc`` on ``lane`` to the start of the nearest intersection
+    lane ahead (0 on one), ``range_m`` when none is nearer, None when every way ahead ends (the map's edge)
+    before a junction and before ``range_m`` (module docstring, ``junction_distance``)."""
+    if graph.segments[lane].is_intersection:
+        return 0.0
+    ahead = lanes_ahead(graph, lane, arc, range_m)
+    found = [d for ln, d in ahead.items() if ln != lane and graph.segments[ln].is_intersection]
+    if found:
+        return min(min(found), range_m)
+    reach = max(d + graph.index.length_of[ln] for ln, d in ahead.items())  # the farthest point searched
+    return range_m if reach >= range_m else None
+
+
 @dataclass(frozen=True)
 class LanePosition:
     """Where an actor is on the map at a step: its associated lanes, the nearest of them (to its centre), its
@@ -262,7 +291,8 @@ class _Accumulator:
         self.values: dict[str, list[np.ndarray]] = {n: [] for n in names}
         self.types: dict[str, list[np.ndarray]] = {n: [] for n in names}
         self.counts: dict[str, np.ndarray] = {
-            k: np.zeros(len(ActorType), dtype=np.int64) for k in ("actor_samples", "moving", "off_map", "with_leader")
+            k: np.zeros(len(ActorType), dtype=np.int64)
+            for k in ("actor_samples", "moving", "off_map", "with_leader", "junction_unknown")
         }
         self.scenarios = 0
         self.scenarios_with_signals = 0
@@ -344,6 +374,8 @@ def _scenario_features(s: Scenario, config: TrafficStatsConfig, acc: _Accumulato
         acc.add("speed", window_speed[:, 0], m_types)
         for tau, name in zip(taus, config.feature_names()[1 : 1 + len(taus)], strict=True):
             acc.add(name, np.abs(window_speed[:, tau] - window_speed[:, 0]), m_types)
+        fast = window_speed[:, 0] >= config.fast_speed_mps
+        acc.add("fast_speed_change", window_speed[fast, -1] - window_speed[fast, 0], m_types[fast])
         if len(m_rows):
             per_step = m_types[:, None]
             acc.add("accel_lon", savgol_derivative(window_speed, s.dt, window, 2, 1), per_step)
@@ -365,7 +397,8 @@ def _lane_features(
     acc: _Accumulator,
     on_lanes: np.ndarray,
 ) -> None:
-    """Lateral offset, time headway and stopped-at-red of the ``LANE_TYPES`` among ``rows`` at ``t0``."""
+    """Lateral offset, time headway, junction distance and stopped-at-red of the ``LANE_TYPES`` among ``rows``
+    at ``t0``."""
     lane_rows = on_lanes[rows]
     signals = bool(s.signal_states)
     wanted = lane_rows & (moving | signals)
@@ -393,6 +426,11 @@ def _lane_features(
         if not mv:
             continue
         acc.add("lateral_offset", [on.offset], [ty])
+        junction = junction_distance(s.lane_graph, on.lane, on.arc, config.junction_range_m)
+        if junction is None:
+            acc.count("junction_unknown", [ty])
+        else:
+            acc.add("junction_distance", [junction], [ty])
         if v >= config.headway_min_speed_mps:
             gap = leader_gap(s, row, t0, on, road_users, config.headway_range_m)
             if gap is not None:
