@@ -17,6 +17,7 @@ from rl_prior.data.sumo import SumoConfig, SumoError, SumoNotInstalledError, bui
 from rl_prior.data.sumo.demand import write_routes
 from rl_prior.data.sumo.lanegraph import network_lane_graph
 from rl_prior.data.sumo.netfile import read_network
+from rl_prior.data.sumo.networks import LAYOUTS, layout
 from rl_prior.data.sumo.tools import binary, run_tool
 from rl_prior.maps.lane_graph import MarkType, SignalState
 from rl_prior.maps.priors import ScenarioPriors
@@ -120,6 +121,36 @@ def test_default_layouts_build_the_same_network_twice(tmp_path):
     a = build_layout("grid2x2", tmp_path / "c", sidewalks=True).read_text().split("-->", 1)[1]
     b = build_layout("grid2x2", tmp_path / "d", sidewalks=True).read_text().split("-->", 1)[1]
     assert a == b and 'function="crossing"' in a
+
+
+def test_a_scaled_layout_has_its_junctions_that_much_farther_apart(tmp_path):
+    """``"grid3x2*2"``: the real netgenerate puts its junctions 240 m apart (120 unscaled) and its arms' ends
+    180 m out (90); signals, lanes and the turn-lane section as the layout's."""
+
+    def junctions(name: str) -> dict[str, np.ndarray]:
+        root = ET.parse(build_layout(name, tmp_path / name.replace("*", "_"))).getroot()
+        return {j.get("id"): np.array([float(j.get("x")), float(j.get("y"))]) for j in root.iter("junction")}
+
+    for name, block, arm in (("grid3x2", 120.0, 90.0), ("grid3x2*2", 240.0, 180.0), ("grid3x2*1.5", 180.0, 135.0)):
+        xy = junctions(name)
+        assert np.linalg.norm(xy["B0"] - xy["A0"]) == pytest.approx(block, abs=0.01)
+        assert np.linalg.norm(xy["A1"] - xy["A0"]) == pytest.approx(block, abs=0.01)
+        west = min(p[0] for p in xy.values())  # the western arms' ends
+        assert xy["A0"][0] - west == pytest.approx(arm, abs=0.01)
+    scaled = layout("grid3x2*2")
+    base = LAYOUTS["grid3x2"]
+    assert (scaled.signals, scaled.lanes, scaled.speed, scaled.turn_lane_m) == (
+        base.signals,
+        base.lanes,
+        base.speed,
+        base.turn_lane_m,
+    )
+    assert layout("grid2x2") is LAYOUTS["grid2x2"]
+    for bad in ("grid3x2*0", "grid3x2*-1", "grid3x2*x", "grid3x2*nan"):
+        with pytest.raises(SumoError, match="the scale after"):
+            layout(bad)
+    with pytest.raises(SumoError, match="unknown SUMO layout 'nope\\*2'"):
+        layout("nope*2")
 
 
 OSM = """<?xml version="1.0" encoding="UTF-8"?>

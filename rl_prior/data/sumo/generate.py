@@ -52,7 +52,8 @@ def load_network(name: str, sidewalks: bool = False) -> NetworkGraph:
     if name.endswith(".xml"):
         path = Path(name)
     else:
-        path = build_layout(name, _workdir() / (f"{name}-sidewalks" if sidewalks else name), sidewalks=sidewalks)
+        folder = name.replace("*", "-scaled-") + ("-sidewalks" if sidewalks else "")
+        path = build_layout(name, _workdir() / folder, sidewalks=sidewalks)
     return network_lane_graph(read_network(path))
 
 

@@ -16,8 +16,9 @@ A generated layout is built in three runs of SUMO's tools:
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from rl_prior.data.sumo.tools import SumoError, run_tool
@@ -83,16 +84,45 @@ LAYOUTS: dict[str, Layout] = {
 }
 DEFAULT_LAYOUTS: tuple[str, ...] = ("grid3x2", "grid2x2")
 
+_DISTANCE_OPTIONS = frozenset(
+    {"--grid.length", "--grid.attach-length", "--spider.space-radius", "--spider.attach-length"}
+)
+"""netgenerate options that are distances between junctions or to the network's edge: what a block scale scales."""
+
+
+def layout(name: str) -> Layout:
+    """The layout a name means: one of ``LAYOUTS``, or ``"<layout>*<scale>"``, that layout with its distances
+    between junctions and its arms scaled (``"grid3x2*2"``: junctions 240 m apart, arms 180 m; the turn-lane
+    section, lanes, speed and signals kept). Real cities' blocks are longer than the layouts': the distance to
+    the next junction ahead of a moving vehicle (``rl_prior.data.traffic_stats``, ``junction_distance``) has
+    its median at 9 m on the layouts against 16 m on the AV2 sensor logs (BENCHMARKS.md)."""
+    base, _, factor = name.partition("*")
+    if base not in LAYOUTS:
+        raise SumoError(f"unknown SUMO layout {name!r}; known: {sorted(LAYOUTS)}, each also as '<layout>*<scale>'")
+    if not factor:
+        return LAYOUTS[base]
+    try:
+        scale = float(factor)
+    except ValueError:
+        scale = float("nan")
+    if not (math.isfinite(scale) and scale > 0):
+        raise SumoError(f"SUMO layout {name!r}: the scale after '*' must be a positive number, got {factor!r}")
+    lay = LAYOUTS[base]
+    args = list(lay.generator)
+    for i in range(len(args) - 1):
+        if args[i] in _DISTANCE_OPTIONS:
+            args[i + 1] = f"{float(args[i + 1]) * scale:g}"
+    return replace(lay, name=name, generator=tuple(args))
+
 
 def build_layout(name: str, out_dir: Path, seed: int = 0, sidewalks: bool = False) -> Path:
     """Build layout ``name`` into ``out_dir`` (created); returns the ``.net.xml`` path. With ``sidewalks``
     every road gets one (lane 0, pedestrians only) and every junction crossings (netconvert's guesses), the
     signal programs then rebuilt with their pedestrian phases (same timings for the vehicles' links)."""
-    if name not in LAYOUTS:
-        raise SumoError(f"unknown SUMO layout {name!r}; known: {sorted(LAYOUTS)}")
-    lay = LAYOUTS[name]
+    lay = layout(name)
     out_dir.mkdir(parents=True, exist_ok=True)
-    raw, net = out_dir / f"{name}.raw.net.xml", out_dir / f"{name}.net.xml"
+    stem = name.replace("*", "-scaled-")  # a file name without a shell pattern in it
+    raw, net = out_dir / f"{stem}.raw.net.xml", out_dir / f"{stem}.net.xml"
     signals = ["--tls.set", ",".join(lay.signals)] if lay.signals else ["--tls.guess"]
     run_tool(
         "netgenerate",
@@ -119,7 +149,7 @@ def build_layout(name: str, out_dir: Path, seed: int = 0, sidewalks: bool = Fals
         ],
         f"layout {name}",
     )
-    plain = out_dir / f"{name}.plain"
+    plain = out_dir / f"{stem}.plain"
     run_tool("netconvert", ["-s", str(raw), "--plain-output-prefix", str(plain), "--no-warnings"], f"layout {name}")
     _add_solid_sections(Path(f"{plain}.edg.xml"), Path(f"{plain}.nod.xml"))
     walking = ["--sidewalks.guess", "--crossings.guess", "--walkingareas"]
