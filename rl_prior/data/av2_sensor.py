@@ -122,20 +122,24 @@ def _read_feather(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
 
 
 def _finite_difference_velocity(positions: np.ndarray, valid: np.ndarray, dt: float) -> np.ndarray:
-    """Central differences where both neighbours are valid, one-sided at track ends; 0 where undefined."""
+    """Backward differences ``(p[t] - p[t-1]) / dt`` where both steps are valid, the forward difference at a
+    track's first step (and the first after a gap), 0 where undefined.
+
+    Backward, not central: a sample's present velocity must not read the position 0.1 s after it (a central
+    difference at ``t0`` does, and hands constant velocity and the forecaster a piece of the future); the
+    forward difference at a first step reads the next one, which a sample needing 5 history steps never has
+    as its present unless the track resumes there after a gap."""
     vel = np.zeros_like(positions)
-    prev_ok = np.zeros_like(valid)
-    next_ok = np.zeros_like(valid)
-    prev_ok[:, 1:] = valid[:, 1:] & valid[:, :-1]
-    next_ok[:, :-1] = valid[:, :-1] & valid[:, 1:]
-    fwd = np.zeros_like(positions)
-    fwd[:, :-1] = (positions[:, 1:] - positions[:, :-1]) / dt
-    bwd = np.zeros_like(positions)
-    bwd[:, 1:] = (positions[:, 1:] - positions[:, :-1]) / dt
-    both = prev_ok & next_ok
-    vel[both] = 0.5 * (fwd[both] + bwd[both])
-    vel[next_ok & ~prev_ok] = fwd[next_ok & ~prev_ok]
-    vel[prev_ok & ~next_ok] = bwd[prev_ok & ~next_ok]
+    step = np.zeros_like(positions)
+    step[:, 1:] = (positions[:, 1:] - positions[:, :-1]) / dt
+    pair = np.zeros_like(valid)
+    pair[:, 1:] = valid[:, 1:] & valid[:, :-1]  # step t and t-1 both logged
+    vel[pair] = step[pair]
+    first = valid.copy()
+    first[:, 1:] &= ~valid[:, :-1]  # a logged step whose predecessor is not
+    first_with_next = np.zeros_like(valid)
+    first_with_next[:, :-1] = first[:, :-1] & valid[:, 1:]
+    vel[first_with_next] = step[:, 1:][first_with_next[:, :-1]]
     return vel
 
 

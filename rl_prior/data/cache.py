@@ -74,12 +74,20 @@ def _digest(obj: object, n: int) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:n]
 
 
+READER_VERSIONS: dict[str, int] = {"av2_sensor": 2}
+"""A file source's reader version where it changed what it reads from the same files (bump on such a change;
+in the key, so caches of the old reading are rebuilt). av2_sensor 2: causal velocities (backward differences)."""
+
+
 def source_identity(source: ScenarioSource) -> dict:
-    """``source.describe()`` without the knobs that do not determine a file source's scenarios."""
+    """``source.describe()`` without the knobs that do not determine a file source's scenarios, with the
+    reader's version where it has one (``READER_VERSIONS``)."""
     d = source.describe()
     if source.kind in INPUT_FILES:
         for knob in SIMULATOR_KNOBS:
             d.pop(knob, None)
+    if source.kind in READER_VERSIONS:
+        d["reader_version"] = READER_VERSIONS[source.kind]
     return d
 
 

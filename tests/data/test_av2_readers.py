@@ -12,7 +12,7 @@ import shapely
 
 from rl_prior.data import DataFormatError, ScenarioSource, load_all, load_av2_forecasting, load_av2_sensor_log
 from rl_prior.data.av2_forecasting import find_av2_forecasting, read_tracks
-from rl_prior.data.av2_sensor import find_av2_sensor_logs, quaternion_to_rotation, yaw_of
+from rl_prior.data.av2_sensor import _finite_difference_velocity, find_av2_sensor_logs, quaternion_to_rotation, yaw_of
 from rl_prior.data.scenario import VEHICLE_TYPES
 from rl_prior.maps.av2_map import MapFormatError
 
@@ -137,6 +137,24 @@ def test_sensor_tracks_land_on_the_map(sensor_logs):
         # the raw cuboid centres (ego frame, no pose composition) do not: the transform puts them there
         raw = pd.read_feather(next(Path(s.path).glob("annotations*.feather")))[["tx_m", "ty_m"]].to_numpy()
         assert shapely.contains_xy(drivable, raw[:, 0], raw[:, 1]).mean() < 0.05
+
+
+def test_sensor_velocities_are_causal(sensor_logs):
+    """A logged step's velocity is its backward difference (the forward one only at a track's first step or
+    the first after a gap): moving every later position leaves it as it was, on closed-form tracks and on the
+    real logs."""
+    p = np.array([[[0, 0], [1, 0], [3, 0], [6, 0], [0, 0], [10, 0], [12, 0]]], float)
+    valid = np.array([[1, 1, 1, 1, 0, 1, 1]], bool)
+    np.testing.assert_array_equal(_finite_difference_velocity(p, valid, 1.0)[0, :, 0], [1, 1, 2, 3, 0, 2, 2])
+    for s in sensor_logs:
+        v = _finite_difference_velocity(s.positions, s.valid, s.dt)
+        np.testing.assert_array_equal(v, s.velocities)
+        t = s.num_steps // 2
+        later = s.positions.copy()
+        later[:, t + 1 :] += 7.0
+        has_past = s.valid[:, t] & s.valid[:, t - 1]
+        assert has_past.sum() > 10
+        np.testing.assert_array_equal(_finite_difference_velocity(later, s.valid, s.dt)[has_past, t], v[has_past, t])
 
 
 def test_sensor_headings_match_motion(sensor_logs):
