@@ -8,7 +8,9 @@ constant-velocity and lane-following baselines on the same actors. Per actor it 
 (the most likely mode's mean: a point forecast, as the baselines are), that point forecast's signed along-track
 error at 5 s (+: ahead of the truth; where the forecast's centre is off) and the final lane error
 (``rl_prior.metrics.forecasting.per_actor_metrics``), written to ``<run>/real-<source>.npz`` (read back on a rerun:
-the script resumes; a file missing a field is scored again), and checks that their means equal ``evaluate_policy``'s.
+the script resumes; a file missing a field, or scored from another sample cache than the run's on that
+source now (the data or their reader changed), is scored again), and checks that their means equal
+``evaluate_policy``'s.
 
 The table, per source and over all real sources pooled, per action (straight / left / right, the moving actors
 with a logged future): the actor count ``n``; for each trained row the mean over seeds of the per-seed means, +-
@@ -78,19 +80,20 @@ class Actors:
         return v[metric][mask]
 
 
-def _save(path: Path, actors: Actors) -> None:
+def _save(path: Path, actors: Actors, cache: str) -> None:
     tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, index=actors.index, **actors.values)
+    np.savez(tmp, index=actors.index, cache=np.array(cache), **actors.values)
     tmp.replace(path)  # atomic: an interrupted run leaves no half file
 
 
-def _load(path: Path) -> Actors | None:
-    """The actors saved at ``path``; None when it is absent or lacks a field (written before the field was added,
-    so the run is scored again)."""
+def _load(path: Path, cache: str) -> Actors | None:
+    """The actors saved at ``path``; None when it is absent, lacks a field (written before the field was added)
+    or was scored on other samples than the cache named ``cache`` (the data or their reader changed since:
+    the cache's key names both), so the run is scored again."""
     if not path.exists():
         return None
     with np.load(path) as f:
-        if not all(k in f.files for k in FIELDS):
+        if not all(k in f.files for k in FIELDS) or "cache" not in f.files or str(f["cache"]) != cache:
             return None
         return Actors(f["index"], {k: f[k] for k in FIELDS})
 
@@ -108,10 +111,11 @@ def _with_along(metrics: dict, point: torch.Tensor, batch: object) -> dict:
     return {**metrics, "along_5s": along}
 
 
-def score_run(run: Path, source: str, root: Path) -> tuple[Actors, dict[str, Actors]]:
-    """Per-actor metrics of ``run`` on ``source`` (and the baselines' on the same actors): the loop of
-    ``evaluate_policy``, keeping the per-actor values; its means are checked against ``evaluate_policy``."""
-    policy, cfg, data = load_run(run, data={"source": source, "root": str(root)})
+def score_run(run: Path, source: str, loaded: tuple) -> tuple[Actors, dict[str, Actors]]:
+    """Per-actor metrics of ``run`` (``loaded``: its ``load_run`` on ``source``) and the baselines' on the same
+    actors: the loop of ``evaluate_policy``, keeping the per-actor values; its means are checked against
+    ``evaluate_policy``'s."""
+    policy, cfg, data = loaded
     policy.eval()
     index = data.val_index
     generator = torch.Generator().manual_seed(cfg.seed)
@@ -140,16 +144,19 @@ def score_run(run: Path, source: str, root: Path) -> tuple[Actors, dict[str, Act
 
 
 def scored(run: Path, source: str, root: Path) -> tuple[Actors, dict[str, Actors]]:
-    """``score_run``, read back from ``<run>/real-<source>.npz`` when a previous call wrote it."""
+    """``score_run``, read back from ``<run>/real-<source>.npz`` when a previous call wrote it from the same
+    sample cache (the run is loaded to name it; that is cheap once the cache is built)."""
+    loaded = load_run(run, data={"source": source, "root": str(root)})
+    cache = loaded[2].cache_path.name
     path = run / f"real-{source}.npz"
     paths = {name: run / f"real-{source}-{name}.npz" for name in BASELINE_ROWS}
-    actors, baselines = _load(path), {name: _load(p) for name, p in paths.items()}
+    actors, baselines = _load(path, cache), {name: _load(p, cache) for name, p in paths.items()}
     if actors is not None and all(b is not None for b in baselines.values()):
         return actors, baselines
-    actors, baselines = score_run(run, source, root)
+    actors, baselines = score_run(run, source, loaded)
     for name, a in baselines.items():
-        _save(paths[name], a)
-    _save(path, actors)
+        _save(paths[name], a, cache)
+    _save(path, actors, cache)
     return actors, baselines
 
 

@@ -94,10 +94,13 @@ def test_pooled_concatenates_sources_and_saved_actors_read_back(real_table, tmp_
     both = real_table.pooled([a, b])
     assert both.cell("mean_ade", 0).tolist() == [1.0, 2.0] and both.cell("mean_ade", 2).tolist() == [5.0]
     path = tmp_path / "real-x.npz"
-    real_table._save(path, both)
-    back = real_table._load(path)
+    real_table._save(path, both, "av2_sensor-b41519c15ddc-828e65da")
+    back = real_table._load(path, "av2_sensor-b41519c15ddc-828e65da")
     assert all(np.array_equal(back.values[k], both.values[k]) for k in real_table.FIELDS)
-    assert real_table._load(tmp_path / "absent.npz") is None
+    assert real_table._load(path, "av2_sensor-0123456789ab-828e65da") is None  # other samples: scored again
+    assert real_table._load(tmp_path / "absent.npz", "x") is None
     np.savez(tmp_path / "old.npz", index=both.index, **{k: both.values[k] for k in real_table.FIELDS[:-1]})
-    assert real_table._load(tmp_path / "old.npz") is None  # a file missing a field is scored again
+    assert real_table._load(tmp_path / "old.npz", "x") is None  # a file missing a field is scored again
+    np.savez(tmp_path / "unnamed.npz", index=both.index, **both.values)
+    assert real_table._load(tmp_path / "unnamed.npz", "x") is None  # written before the cache was named
     assert not list(tmp_path.glob("*.tmp*"))  # the atomic write leaves no temporary file
