@@ -147,7 +147,7 @@ def scored(run: Path, source: str, root: Path) -> tuple[Actors, dict[str, Actors
     """``score_run``, read back from ``<run>/real-<source>.npz`` when a previous call wrote it from the same
     sample cache (the run is loaded to name it; that is cheap once the cache is built)."""
     loaded = load_run(run, data={"source": source, "root": str(root)})
-    cache = loaded[2].cache_path.name
+    cache = Path(loaded[2].cache_path).name
     path = run / f"real-{source}.npz"
     paths = {name: run / f"real-{source}-{name}.npz" for name in BASELINE_ROWS}
     actors, baselines = _load(path, cache), {name: _load(p, cache) for name, p in paths.items()}
