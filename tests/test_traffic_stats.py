@@ -71,7 +71,12 @@ def test_constant_acceleration_on_a_lane_with_a_known_offset():
     np.testing.assert_allclose(v["speed"], v0 + a * DT * np.array([19, 29, 39, 49, 59]))
     for tau in (1, 3, 5):
         np.testing.assert_allclose(v[f"speed_change_{tau}s"], a * tau)
-    np.testing.assert_allclose(v["fast_speed_change"], [a * 5, a * 5])  # the two at 9.9 and 10.9 m/s (>= 9)
+    # given the speed: 6.9, 7.9, 8.9 m/s in the 3-9 band, 9.9 and 10.9 in the 9+ band, none under 3
+    np.testing.assert_allclose(v["speed_change_signed_3-9mps"], [a * 5] * 3)
+    np.testing.assert_allclose(v["speed_change_signed_9+mps"], [a * 5] * 2)
+    assert len(v["speed_change_signed_0-3mps"]) == 0
+    with pytest.raises(ValueError, match="speed_bands_mps"):
+        TrafficStatsConfig(speed_bands_mps=(9.0, 3.0))
     assert len(v["accel_lon"]) == PREDICTION_TIMES * 51  # every step of the 5 s future
     np.testing.assert_allclose(v["accel_lon"], a, atol=1e-9)
     np.testing.assert_allclose(v["jerk"], 0.0, atol=1e-9)

@@ -14,9 +14,11 @@ is the logged speed (world-frame velocity norm), ``t0`` the prediction time, ``H
 
 - ``speed`` (m/s): ``s(t0)``, one value per actor-sample.
 - ``speed_change_<tau>s`` (m/s), per ``tau`` of ``speed_change_s`` (1, 3, 5 s): ``|s(t0 + tau) - s(t0)|``.
-- ``fast_speed_change`` (m/s, signed): ``s(t0 + H) - s(t0)`` of the actor-samples at ``s(t0) >=
-  fast_speed_mps``: whether a fast vehicle keeps its speed over the horizon, the case a forecaster trained on
-  short blocks gets wrong (it learns that fast means braking for the next junction).
+- ``speed_change_signed_<lo>-<hi>mps`` (m/s, signed), per band of ``speed_bands_mps`` (0-3, 3-9, 9+ m/s by
+  default; the last ``speed_change_signed_<lo>+mps``): ``s(t0 + H) - s(t0)`` of the actor-samples whose
+  ``s(t0)`` is in the band. The speed change *given* the speed, which is what a forecaster learns: whether
+  a fast vehicle keeps its speed over the horizon (on short blocks it brakes for the next junction), whether
+  a slow one is pulling away from a stop or slowing into one.
 - ``accel_lon`` (m/s^2): the rate of change of speed (the along-track acceleration), ``ds/dt`` by a
   Savitzky-Golay filter (quadratic, ``smoothing_s`` = 1 s span: 11 steps at 10 Hz; polynomial fits at the
   window's ends) over ``s`` on ``[t0, t0 + H]``; every step's value (51 per actor-sample at 10 Hz), pooled.
@@ -108,7 +110,8 @@ class TrafficStatsConfig:
     headway_min_speed_mps: float = 1.0  # slower followers have no time headway (gap / speed diverges)
     stopped_speed_mps: float = 0.5  # below it an actor is stopped
     red_light_range_m: float = 50.0  # a red-governed lane this far ahead (about 7 queued cars) stops the actor
-    fast_speed_mps: float = 9.0  # a fast actor (``fast_speed_change``): about the real logs' 70th percentile
+    # band edges of the signed speed change given the speed, m/s (9: about the real logs' 70th percentile)
+    speed_bands_mps: tuple[float, ...] = (3.0, 9.0)
     junction_range_m: float = 250.0  # farthest junction searched (5 s at 50 m/s); farther ones count as this
     association: AssociationConfig = field(default_factory=AssociationConfig)  # cyclists': with bike lanes
 
@@ -123,6 +126,9 @@ class TrafficStatsConfig:
         for tau in self.speed_change_s:
             if not 0 < tau <= horizon + 1e-9:
                 raise ValueError(f"TrafficStatsConfig.speed_change_s: {tau} s is not in (0, {horizon}] s")
+        edges = self.speed_bands_mps
+        if any(not e > 0 for e in edges) or any(b <= a for a, b in zip(edges, edges[1:], strict=False)):
+            raise ValueError(f"TrafficStatsConfig.speed_bands_mps must be positive and increasing, got {edges}")
         for name in ("smoothing_s", "headway_range_m", "red_light_range_m", "junction_range_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"TrafficStatsConfig.{name} must be positive, got {getattr(self, name)}")
@@ -132,16 +138,36 @@ class TrafficStatsConfig:
         """The future every actor-sample has logged in full, seconds."""
         return (self.samples.num_waypoints - 1) * self.samples.waypoint_dt
 
+    def speed_bands(self) -> tuple[tuple[float, float], ...]:
+        """``(low, high)`` m/s of each band of ``speed_bands_mps`` (the first from 0, the last to infinity)."""
+        edges = (0.0, *self.speed_bands_mps, math.inf)
+        return tuple(zip(edges[:-1], edges[1:], strict=True))
+
+    def banded_speed_changes(self) -> tuple[str, ...]:
+        """The names of the signed speed changes per speed band (module docstring)."""
+        return tuple(
+            f"speed_change_signed_{lo:g}+mps" if math.isinf(hi) else f"speed_change_signed_{lo:g}-{hi:g}mps"
+            for lo, hi in self.speed_bands()
+        )
+
     def feature_names(self) -> tuple[str, ...]:
         changes = tuple(f"speed_change_{tau:g}s" for tau in self.speed_change_s)
         lane = ("lateral_offset", "time_headway", "junction_distance")
-        return ("speed", *changes, "fast_speed_change", "accel_lon", "jerk", "yaw_rate", *lane, *SHARE_FEATURES)
+        return (
+            "speed",
+            *changes,
+            *self.banded_speed_changes(),
+            "accel_lon",
+            "jerk",
+            "yaw_rate",
+            *lane,
+            *SHARE_FEATURES,
+        )
 
 
 FEATURE_UNITS: dict[str, str] = {
     "speed": "m/s",
     "speed_change": "m/s",
-    "fast_speed_change": "m/s",
     "accel_lon": "m/s^2",
     "jerk": "m/s^3",
     "yaw_rate": "rad/s",
@@ -374,8 +400,9 @@ def _scenario_features(s: Scenario, config: TrafficStatsConfig, acc: _Accumulato
         acc.add("speed", window_speed[:, 0], m_types)
         for tau, name in zip(taus, config.feature_names()[1 : 1 + len(taus)], strict=True):
             acc.add(name, np.abs(window_speed[:, tau] - window_speed[:, 0]), m_types)
-        fast = window_speed[:, 0] >= config.fast_speed_mps
-        acc.add("fast_speed_change", window_speed[fast, -1] - window_speed[fast, 0], m_types[fast])
+        for (lo, hi), name in zip(config.speed_bands(), config.banded_speed_changes(), strict=True):
+            band = (window_speed[:, 0] >= lo) & (window_speed[:, 0] < hi)
+            acc.add(name, window_speed[band, -1] - window_speed[band, 0], m_types[band])
         if len(m_rows):
             per_step = m_types[:, None]
             acc.add("accel_lon", savgol_derivative(window_speed, s.dt, window, 2, 1), per_step)
