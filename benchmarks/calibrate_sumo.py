@@ -4,7 +4,8 @@
 
 Each candidate of ``rl_prior.data.sumo.calibration.SEARCH_SPACE`` is simulated (``--seeds``, one
 simulation per seed, ``--windows`` windows each), its traffic statistics computed, and scored by
-``calibration.objective`` against the real scenes of ``--fit`` (pooled): per calibration feature the ratio
+``calibration.objective`` against the real scenes of ``--fit`` (pooled): per calibration feature (``--features
+dynamics``: also the signed speed change per speed band, the speed change given the speed) the ratio
 W1 / the uncalibrated source's W1, their mean and largest averaged. The search: the uncalibrated source
 first (the baseline), ``--init`` Latin-hypercube candidates, then ``--local`` Gaussian steps around the best
 so far (the step shrinking from 0.2 of each range by 10 % a step to 0.05). Every evaluation is appended to
@@ -110,9 +111,13 @@ def fmt(x: float) -> str:
 
 
 def report_table(
-    real: dict[str, TrafficFeatures], uncal: TrafficFeatures, cal: TrafficFeatures, names: tuple[str, ...]
+    real: dict[str, TrafficFeatures],
+    uncal: TrafficFeatures,
+    cal: TrafficFeatures,
+    names: tuple[str, ...],
+    fitted: tuple[str, ...] = CALIBRATION_FEATURES,
 ) -> list[str]:
-    """Per real source: W1 uncalibrated, calibrated, their ratio (``*``: a calibration feature)."""
+    """Per real source: W1 uncalibrated, calibrated, their ratio (``*``: a feature of ``fitted``)."""
     cols = " | ".join(f"{k}: W1 uncal / cal / ratio" for k in real)
     lines = [f"| feature | {cols} |", "| --- |" + " ---: |" * len(real)]
     d_u = {k: distances(f.values[PREDICTED], uncal.values[PREDICTED]) for k, f in real.items()}
@@ -125,9 +130,9 @@ def report_table(
                 continue
             u, c = d_u[k][name].w1, d_c[k][name].w1
             cells.append(f"{fmt(u)} / {fmt(c)} / {fmt(c / u if u > 0 else math.nan)}")
-        lines.append(f"| {name}{' *' if name in CALIBRATION_FEATURES else ''} | " + " | ".join(cells) + " |")
+        lines.append(f"| {name}{' *' if name in fitted else ''} | " + " | ".join(cells) + " |")
     for k in real:
-        ratios = [d_c[k][n].w1 / d_u[k][n].w1 for n in CALIBRATION_FEATURES if n in d_u[k] and d_u[k][n].w1 > 0]
+        ratios = [d_c[k][n].w1 / d_u[k][n].w1 for n in fitted if n in d_u[k] and d_u[k][n].w1 > 0]
         lines.append(
             f"{k}: mean ratio over the calibration features {fmt(float(np.mean(ratios)))}, max {fmt(max(ratios))}"
         )
@@ -161,9 +166,19 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="seeds the search")
     parser.add_argument("--top", type=int, default=5, help="best candidates scored again on --noise-seeds")
     parser.add_argument("--report-seeds", type=int, nargs="*", default=[0, 1], help="none: no report")
+    parser.add_argument(
+        "--features",
+        choices=("calibration", "dynamics"),
+        default="calibration",
+        help="what the objective matches: CALIBRATION_FEATURES (the default source's fit), or those and the "
+        "signed speed change per speed band (the speed change given the speed); a log holds one choice",
+    )
     args = parser.parse_args()
     fit = list(dict.fromkeys(args.fit or ["av2_sensor"]))
     config = TrafficStatsConfig()
+    features = CALIBRATION_FEATURES
+    if args.features == "dynamics":
+        features = (*CALIBRATION_FEATURES, *config.banded_speed_changes())
     base = SumoConfig.uncalibrated()  # the search starts from, and is scored against, the source before the fit
     search_base = replace(base, scenarios_per_simulation=args.windows)
 
@@ -193,7 +208,7 @@ def main() -> None:
         f"baseline (uncalibrated) on seeds {args.seeds}: {baseline_f.counts[PREDICTED]['moving']} moving "
         f"actor-samples, {time.perf_counter() - t:.1f} s"
     )
-    noise = objective(fit_f, sumo_features(search_base, args.noise_seeds, config), baseline)
+    noise = objective(fit_f, sumo_features(search_base, args.noise_seeds, config), baseline, features)
     print(
         f"noise: the uncalibrated source on seeds {args.noise_seeds} scores {noise.objective:.3f} (1 = the "
         "baseline); per feature " + ", ".join(f"{k} {v:.2f}" for k, v in noise.ratios.items())
@@ -208,7 +223,8 @@ def main() -> None:
         t = time.perf_counter()
         cfg = search_base if u is None else with_parameters(search_base, values_of(u))
         try:
-            entry = score_entry(name, u, objective(fit_f, sumo_features(cfg, args.seeds, config), baseline), 0)
+            score = objective(fit_f, sumo_features(cfg, args.seeds, config), baseline, features)
+            entry = score_entry(name, u, score, 0)
         except SumoError as err:
             simulate.cache_clear()
             entry = score_entry(name, u, None, 0, str(err)[:300])
@@ -231,9 +247,8 @@ def main() -> None:
         if k not in rescored:
             u = None if entry["unit"] is None else np.array(entry["unit"])
             cfg = search_base if u is None else with_parameters(search_base, values_of(u))
-            again = score_entry(
-                entry["name"], u, objective(fit_f, sumo_features(cfg, args.noise_seeds, config), baseline), 0
-            )
+            score = objective(fit_f, sumo_features(cfg, args.noise_seeds, config), baseline, features)
+            again = score_entry(entry["name"], u, score, 0)
             rescored[k] = {**again, "rescore": True}
             with log_path.open("a") as fh:
                 fh.write(json.dumps(rescored[k]) + "\n")
@@ -261,9 +276,10 @@ def main() -> None:
     report["sumo calibrated"] = sumo_features(calibrated, args.report_seeds, config)
     pooled = {**real_f, "pooled": traffic_features([s for v in real.values() for s in v], config)}
     print(f"\nreport: simulations {args.report_seeds} at the default length; calibration features marked *")
-    print(
-        "\n".join(report_table(pooled, report["sumo uncalibrated"], report["sumo calibrated"], config.feature_names()))
+    tables = report_table(
+        pooled, report["sumo uncalibrated"], report["sumo calibrated"], config.feature_names(), features
     )
+    print("\n".join(tables))
     print()
     print("\n".join(speed_figures({**report, **pooled})))
 
