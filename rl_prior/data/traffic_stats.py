@@ -193,8 +193,8 @@ class TrafficFeatures:
         values: group -> feature -> ``[N]`` float64 values (module docstring). A feature the source cannot
             give (``stopped_at_red`` without signal states) is absent, not empty.
         counts: group -> ``actor_samples`` (eligible, full horizon), ``moving``, ``off_map`` (moving
-            ``LANE_TYPES`` actor-samples without a lane), ``with_leader`` (moving ones with a time headway);
-            and ``"all"`` -> ``scenarios``, ``scenarios_with_signals``.
+            ``LANE_TYPES`` actor-samples without a lane), ``with_leader`` (moving ones with a time headway),
+            ``junction_unknown`` (moving ones whose way ahead ends on the map's edge first); and ``"all"`` -> ``scenarios``, ``scenarios_with_signals``.
     """
 
     values: dict[str, dict[str, np.ndarray]]
