@@ -194,7 +194,8 @@ class TrafficFeatures:
             give (``stopped_at_red`` without signal states) is absent, not empty.
         counts: group -> ``actor_samples`` (eligible, full horizon), ``moving``, ``off_map`` (moving
             ``LANE_TYPES`` actor-samples without a lane), ``with_leader`` (moving ones with a time headway),
-            ``junction_unknown`` (moving ones whose way ahead ends on the map's edge first); and ``"all"`` -> ``scenarios``, ``scenarios_with_signals``.
+            ``junction_unknown`` (moving ones whose way ahead ends on the map's edge first); and ``"all"`` ->
+            ``scenarios``, ``scenarios_with_signals``.
     """
 
     values: dict[str, dict[str, np.ndarray]]
