@@ -224,6 +224,20 @@ def test_lane_changes_are_bounded():
     assert reachable_lanes(graph, edges, assoc, np.array([10.0, 0.0]), 10.0, wide) == {0, 1, 2, 3, 4}
 
 
+def test_sdv_route_keeps_its_own_lane_when_far_along_it():
+    """An SDV 70 m along a 100 m lane, its logged future 25 m ahead: the bound is max(travel bound at 1 m/s =
+    30 m, 25 + 5 m slack) = 30 m. Lane 1's reverse label counts from the lane's start, 70 + 25 = 95 m, past the
+    bound; its forward label is -70, so the path through it is 25 m, within it. A reverse search reaching only
+    the bound dropped the SDV's own lane (53 of 200 SDV routes of the default data missed their start lane)."""
+    graph = LaneGraph(segments={1: lane(1, (0, 0), (100, 0), successors=(2,)), 2: lane(2, (100, 0), (200, 0))})
+    future = np.stack([np.linspace(72.5, 95, 10), np.zeros(10)], -1)  # on lane 1, 25 m ahead at the end
+    route = sdv_route(graph, apply_traffic_rules(graph), np.array([70.0, 0.0]), 0.0, future, speed=1.0)
+    assert route.status == "ok" and route.lanes == {1}
+    future = np.stack([np.linspace(72.5, 125, 10), np.zeros(10)], -1)  # onto lane 2, 25 m into it
+    route = sdv_route(graph, apply_traffic_rules(graph), np.array([70.0, 0.0]), 0.0, future, speed=1.0)
+    assert route.status == "ok" and route.lanes == {1, 2}
+
+
 def test_sdv_route_is_the_union_of_lanes_to_the_target():
     # a road 1 -> 2 -> 3 with a branch 2 -> 4 (a right turn) and a parallel lane 5 left of 2 (dashed)
     segs = {

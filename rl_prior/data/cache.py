@@ -37,7 +37,9 @@ from rl_prior.locks import file_lock
 from rl_prior.paths import cache_home
 
 log = logging.getLogger(__name__)
-CACHE_FORMAT = 3  # bump when the stored sample layout changes (2: compact storage; 3: the lane-following path)
+# bump when the stored sample layout, or what the default producers store from the same input, changes (2: compact
+# storage; 3: the lane-following path; 4: the SDV route keeps the SDV's own lane)
+CACHE_FORMAT = 4
 MANIFEST = "manifest.json"
 # Sources whose items are files: their content identity is the files' sizes and modification times, and the
 # simulator's knobs (``num_scenarios``, ``seed``) do not change what they hold.

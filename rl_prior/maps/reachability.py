@@ -168,7 +168,11 @@ def sdv_route(
         if es is None:
             continue
         fwd = bounded_search(graph, es, start, bound, config.max_lane_changes)
-        bwd = bounded_search(graph, es, goal_labels, bound, config.max_lane_changes, reverse=True)
+        # a reverse label runs from a lane's *start* to the goal, so on the SDV's own lane it also counts the arc
+        # the SDV is along it (its forward label is minus that arc): the reverse search must reach that far past
+        # the bound, or the SDV's own lane drops out of its route whenever it is far along a long lane
+        behind = max(0.0, -min(start.values()))
+        bwd = bounded_search(graph, es, goal_labels, bound + behind, config.max_lane_changes, reverse=True)
         lanes = frozenset(lane for lane in fwd if lane in bwd and fwd[lane] + bwd[lane] <= bound)
         if lanes & set(target.lanes):
             return SdvRoute(lanes, status)
