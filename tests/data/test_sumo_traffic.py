@@ -14,12 +14,15 @@ from sumo_configs import SMALL, VIOLATORS
 from rl_prior import keys
 from rl_prior.actions import Action
 from rl_prior.data.actions import action_labels
-from rl_prior.data.samples import SampleConfig, build_samples
+from rl_prior.data.samples import SampleConfig, build_samples, prediction_times
 from rl_prior.data.scenario import VEHICLE_TYPES, ActorType, Scenario
 from rl_prior.data.sumo import SumoConfig, generate_scenarios, load_network, load_scenario, simulate
 from rl_prior.data.sumo.generate import locate, per_simulation
 from rl_prior.geometry import world_to_actor, wrap_angle
+from rl_prior.maps.association import AssociationConfig, associate_lanes
 from rl_prior.maps.raster import INPUT_CHANNELS, input_raster
+from rl_prior.maps.reachability import sdv_route
+from rl_prior.maps.rules import apply_traffic_rules, lane_graph_edges
 
 
 def _same(a: Scenario, b: Scenario) -> bool:
@@ -152,6 +155,37 @@ def test_default_demand_turns_and_vehicle_mix():
     assert 0.5 <= left / right <= 2.0
     types = np.concatenate([s.actor_types for s in scenarios])
     assert (types == ActorType.BUS).sum() > 0 and (types == ActorType.CYCLIST).sum() > 0
+
+
+def test_every_sdv_route_holds_the_sdvs_own_lane():
+    """At every prediction time of simulation 0's first 40 scenarios, the SDV's route (to the lane of its logged
+    5 s position) is found and holds a lane the SDV is on: before the reverse search reached past the bound by
+    the SDV's arc along its lane, 53 of 200 such routes on the default data missed it."""
+    config = SampleConfig()
+    stride = round(config.waypoint_dt / 0.1)
+    checked = 0
+    for s in [s for s in simulate(0).scenarios if isinstance(s, Scenario)][:40]:
+        i = s.sdv_index
+        for t0 in prediction_times(s, config, "train"):
+            steps = t0 + stride * np.arange(1, config.num_waypoints)
+            if not s.valid[i, t0] or steps[-1] >= s.num_steps:
+                continue
+            future = np.where(s.valid[i, steps][:, None], s.positions[i, steps], np.nan)
+            speed = float(np.linalg.norm(s.velocities[i, t0]))
+            pose = (s.positions[i, t0], float(s.headings[i, t0]), *s.box_sizes[i])
+            route = sdv_route(
+                s.lane_graph,
+                apply_traffic_rules(s.lane_graph, s.signal_states_at(t0)),
+                *pose[:2],
+                future,
+                *pose[2:],
+                speed,
+                unruled_edges=lane_graph_edges(s.lane_graph),
+            )
+            own = associate_lanes(s.lane_graph, *pose, AssociationConfig()).lanes
+            assert route.status in ("ok", "unruled") and set(own) & route.lanes, (s.scenario_id, t0, route.status)
+            checked += 1
+    assert checked >= 150
 
 
 def test_no_turns_configured_no_turns_logged():
