@@ -130,16 +130,12 @@ def _finite_difference_velocity(positions: np.ndarray, valid: np.ndarray, dt: fl
     forward difference at a first step reads the next one, which a sample needing 5 history steps never has
     as its present unless the track resumes there after a gap."""
     vel = np.zeros_like(positions)
-    step = np.zeros_like(positions)
-    step[:, 1:] = (positions[:, 1:] - positions[:, :-1]) / dt
-    pair = np.zeros_like(valid)
-    pair[:, 1:] = valid[:, 1:] & valid[:, :-1]  # step t and t-1 both logged
-    vel[pair] = step[pair]
-    first = valid.copy()
-    first[:, 1:] &= ~valid[:, :-1]  # a logged step whose predecessor is not
-    first_with_next = np.zeros_like(valid)
-    first_with_next[:, :-1] = first[:, :-1] & valid[:, 1:]
-    vel[first_with_next] = step[:, 1:][first_with_next[:, :-1]]
+    step = np.diff(positions, axis=1) / dt  # step[:, t]: from t to t + 1
+    pair = valid[:, 1:] & valid[:, :-1]  # steps t and t + 1 both logged
+    vel[:, 1:][pair] = step[pair]  # backward: step t + 1's velocity from step t
+    first = pair.copy()
+    first[:, 1:] &= ~pair[:, :-1]  # ... and step t has no logged predecessor: its forward difference
+    vel[:, :-1][first] = step[first]
     return vel
 
 
