@@ -27,7 +27,7 @@ from rl_prior.data.sumo.config import SumoConfig
 from rl_prior.data.sumo.demand import write_routes
 from rl_prior.data.sumo.lanegraph import NetworkGraph, network_lane_graph
 from rl_prior.data.sumo.netfile import read_network
-from rl_prior.data.sumo.networks import build_layout
+from rl_prior.data.sumo.networks import build_layout, layout_file_stem
 from rl_prior.data.sumo.scenarios import NetworkFacts, cut_scenarios, first_recorded_step, sdvs_per_window
 from rl_prior.data.sumo.simulation import run_simulation
 from rl_prior.data.sumo.tools import SumoError
@@ -52,7 +52,7 @@ def load_network(name: str, sidewalks: bool = False) -> NetworkGraph:
     if name.endswith(".xml"):
         path = Path(name)
     else:
-        folder = name.replace("*", "-scaled-") + ("-sidewalks" if sidewalks else "")
+        folder = layout_file_stem(name) + ("-sidewalks" if sidewalks else "")
         path = build_layout(name, _workdir() / folder, sidewalks=sidewalks)
     return network_lane_graph(read_network(path))
 

@@ -115,13 +115,18 @@ def layout(name: str) -> Layout:
     return replace(lay, name=name, generator=tuple(args))
 
 
+def layout_file_stem(name: str) -> str:
+    """A file or folder name for layout ``name``, without the shell pattern a scaled name's ``*`` would be."""
+    return name.replace("*", "-scaled-")
+
+
 def build_layout(name: str, out_dir: Path, seed: int = 0, sidewalks: bool = False) -> Path:
     """Build layout ``name`` into ``out_dir`` (created); returns the ``.net.xml`` path. With ``sidewalks``
     every road gets one (lane 0, pedestrians only) and every junction crossings (netconvert's guesses), the
     signal programs then rebuilt with their pedestrian phases (same timings for the vehicles' links)."""
     lay = layout(name)
     out_dir.mkdir(parents=True, exist_ok=True)
-    stem = name.replace("*", "-scaled-")  # a file name without a shell pattern in it
+    stem = layout_file_stem(name)
     raw, net = out_dir / f"{stem}.raw.net.xml", out_dir / f"{stem}.net.xml"
     signals = ["--tls.set", ",".join(lay.signals)] if lay.signals else ["--tls.guess"]
     run_tool(
