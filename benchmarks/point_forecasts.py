@@ -26,7 +26,7 @@ from torch import Tensor
 
 from rl_prior import keys
 from rl_prior.actions import Action
-from rl_prior.baselines import BASELINES
+from rl_prior.baselines import BASELINES, last_velocity
 from rl_prior.data.batching import SceneBatchSampler
 from rl_prior.distributions import TrajectoryMixture
 from rl_prior.evaluate import load_run
@@ -95,7 +95,7 @@ def point_forecasts(run: Path, data_overrides: dict | None = None, seed: int = 0
             out.setdefault(f"along 5 s m, {name}", []).append((point[:, -1, 0] - future[:, -1, 0])[keep])
         out.setdefault(f"meanADE m ({NUM_EVAL_SAMPLES} samples)", []).append(actor["mean_ade"][keep])
         out.setdefault("weight of the most likely mode", []).append(weights.max(-1).values[keep])
-        out.setdefault(SPEED, []).append(batch.get(keys.HISTORY)[:, -1, 4:6].float().norm(dim=-1)[keep])
+        out.setdefault(SPEED, []).append(last_velocity(batch.get(keys.HISTORY)).norm(dim=-1)[keep])
     if not out:
         raise ValueError(f"{run}: no held-out straight moving actor with a 5 s future")
     return {k: torch.cat(v).double() for k, v in out.items()}
