@@ -14,6 +14,10 @@ missing, so an interrupted run loses at most the episode in flight (a torn last 
 SUMO cannot start is logged as skipped with the error, not retried. ``OUT/config.json`` holds what the log was
 made with; a restart with other runs, scenarios, modes, weights or episode settings is refused.
 
+``--shard I/N`` drives every N-th scenario from the I-th (0-based), so N processes of one core each share the
+scenarios; each appends to its own ``OUT/episodes-shard-I-of-N.jsonl`` (no two writers on one file), and every
+process, and ``--report``, reads every ``OUT/episodes*.jsonl``.
+
 Printed per mode, on the scenarios every row has finished (the same episodes for every row): each row's metrics
 (mean +- standard error over episodes; a label of several runs also as one row over its seeds, mean +- standard
 error over seeds), each row's frontier (progress / at-fault per weight), the at-fault collision rate of every
@@ -66,26 +70,33 @@ PAPER_CHANGE = -17.0  # % the paper's open-loop collision change at equal progre
 
 class EpisodeLog:
     """The append-only log ``path`` (jsonl): ``done[(mode, scenario)][(row, weight)]`` -> metrics, and
-    ``skipped[(mode, scenario)]`` -> the error, read back from it."""
+    ``skipped[(mode, scenario)]`` -> the error, read back from it and from the logs ``others`` (other shards'
+    files, read only: their writers may be running)."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, others: Sequence[Path] = ()) -> None:
         self.path = path
         self.done: dict[tuple[str, int], dict[tuple[str, float | None], dict]] = defaultdict(dict)
         self.skipped: dict[tuple[str, int], str] = {}
-        if path.exists():
-            *lines, tail = path.read_bytes().split(b"\n")  # ``tail``: after the last newline, b"" or torn
-            good = 0
-            for line in lines:
-                try:
-                    record = json.loads(line)
-                except ValueError:
-                    break  # a torn line (killed mid-write): dropped with what follows, cut from the file below
-                self._add(record)
-                good += len(line) + 1
-            if good < path.stat().st_size:
-                with path.open("r+b") as f:
-                    f.truncate(good)
+        for other in others:
+            if other != path:
+                self._read(other)
+        if path.exists() and (good := self._read(path)) < path.stat().st_size:
+            with path.open("r+b") as f:  # a torn tail (killed mid-write) is cut, so appends start on a new line
+                f.truncate(good)
         self._file = path.open("a")
+
+    def _read(self, path: Path) -> int:
+        """Adds ``path``'s whole lines up to the first torn one; returns the bytes they take."""
+        *lines, _tail = path.read_bytes().split(b"\n")  # ``_tail``: after the last newline, b"" or torn
+        good = 0
+        for line in lines:
+            try:
+                record = json.loads(line)
+            except ValueError:
+                break  # a torn line: dropped with what follows
+            self._add(record)
+            good += len(line) + 1
+        return good
 
     def _add(self, record: dict) -> None:
         key = (record["mode"], record["scenario"])
@@ -107,6 +118,18 @@ class EpisodeLog:
 def parse_run(text: str) -> tuple[str | None, str]:
     label, _, path = text.rpartition("=")
     return (label or None), path
+
+
+def shard(text: str) -> tuple[int, int]:
+    """``I/N`` -> (I, N), 0 <= I < N."""
+    index, _, count = text.partition("/")
+    try:
+        i, n = int(index), int(count)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--shard wants I/N (e.g. 0/2), got {text!r}") from None
+    if not 0 <= i < n:
+        raise argparse.ArgumentTypeError(f"--shard {text}: I must be in [0, N)")
+    return i, n
 
 
 def mean_se(values: Sequence[float]) -> str:
@@ -221,6 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reference", default=None, help="the label whose progress is 'equal' (default --prior)")
     parser.add_argument("--out", default="runs/closed-loop-evidence")
     parser.add_argument("--report", action="store_true", help="only print the tables of the log under --out")
+    parser.add_argument("--shard", type=shard, default=None, metavar="I/N", help="drive every N-th scenario from I")
     args = parser.parse_args(argv)
     args.reference = args.reference or args.prior
     torch.set_num_threads(1)
@@ -255,21 +279,24 @@ def main(argv: list[str] | None = None) -> int:
     if saved.exists() and json.loads(saved.read_text()) != settings:
         raise SystemExit(f"closed_loop_evidence: {out} holds a log made with {saved.read_text()}; not {settings}")
     saved.write_text(json.dumps(settings, indent=1))
-    log = EpisodeLog(out / "episodes.jsonl")
-    total = len(args.modes) * len(scenarios) * len(keys)
+    own = "episodes.jsonl" if args.shard is None else "episodes-shard-{}-of-{}.jsonl".format(*args.shard)
+    log = EpisodeLog(out / own, sorted(out.glob("episodes*.jsonl")))
+    mine = scenarios if args.shard is None else scenarios[args.shard[0] :: args.shard[1]]
+    total = len(args.modes) * len(mine) * len(keys)
     finished = sum(
         len([k for k in keys if k in log.done.get((m, n), {})]) if (m, n) not in log.skipped else len(keys)
         for m in args.modes
-        for n in scenarios
+        for n in mine
     )
     print(f"closed-loop evidence: {len(forecasters) - len(BASELINES)} runs, {len(keys)} episode-rows per scenario "
           f"and mode ({len(weights)} weights: {weights}), {len(scenarios)} scenarios from {scenarios[0]}, "
-          f"modes {args.modes}; {finished}/{total} already in {log.path}")  # fmt: skip
+          f"modes {args.modes}{'' if args.shard is None else ', shard {}/{}'.format(*args.shard)}; "
+          f"{finished}/{total} already in {out}")  # fmt: skip
     if not args.report:
         bar = tqdm(total=total, initial=finished, unit="episode-row", smoothing=0.05)
         for mode in args.modes:
             config = EpisodeConfig(duration_s=args.duration, reactive=mode == "reactive")
-            for n in scenarios:
+            for n in mine:
                 if (mode, n) in log.skipped:
                     continue
                 bar.set_description(f"{mode} {n}")
@@ -287,6 +314,8 @@ def main(argv: list[str] | None = None) -> int:
                     log.append({"mode": mode, "scenario": n, "skipped": str(err)})
                     bar.update(left)
         bar.close()
+        log.close()
+        log = EpisodeLog(out / own, sorted(out.glob("episodes*.jsonl")))  # the other shards' episodes since
     results = {mode: report(log, mode, scenarios, keys, labels, args) for mode in args.modes}
     log.close()
     (out / "summary.json").write_text(json.dumps(results, indent=1, default=float))

@@ -88,3 +88,39 @@ def test_the_report_compares_the_prior_over_seeds_at_equal_progress(tmp_path, ca
     assert result["rows"]["prior (over 2 seeds)"]["at_fault_collision_equal_progress"] == pytest.approx(0.25)
     assert result["seconds_per_episode"] == pytest.approx(1.0 + 4 * 2 * 2.0)  # the expert, 4 runs x 2 weights
     assert "-66.7 % at-fault collisions (meets the paper's -17 %)" in capsys.readouterr().out
+
+
+def test_shards_drive_their_own_scenarios_into_their_own_logs_and_report_them_all(tiny_config, tmp_path) -> None:
+    """``--shard 1/2`` of scenarios 2-3 drives scenario 3 only, into its own file; the report of either shard
+    (and a plain ``--report``) reads both files; a torn line in another shard's file is skipped, not cut."""
+    from rl_prior.training.loop import train
+
+    evidence = evidence_module()
+    torch.set_num_threads(1)
+    cfg = tiny_config("experiment=mtp_only", "optim.steps=2", "evaluate=false")
+    train(cfg)
+    out = tmp_path / "evidence"
+    argv = ["--runs", f"mtp_only={cfg.run_dir}", "--prior", "mtp_only", "--scenarios", "2:2", "--duration", "1.0",
+            "--samples", "4", "--progress-weights", "0.2", "--modes", "reactive", "--out", str(out)]  # fmt: skip
+    assert evidence.main([*argv, "--shard", "1/2"]) == 0
+    assert not (out / "episodes.jsonl").exists()
+    mine = (out / "episodes-shard-1-of-2.jsonl").read_text()
+    assert {json.loads(line)["scenario"] for line in mine.splitlines()} == {3}
+    assert json.loads((out / "summary.json").read_text())["reactive"]["episodes"] == 1
+    other = out / "episodes-shard-0-of-2.jsonl"
+    other.write_text(mine.replace('"scenario": 3', '"scenario": 2') + '{"mode": "react')  # a writer mid-line
+    assert evidence.main([*argv, "--report"]) == 0
+    assert json.loads((out / "summary.json").read_text())["reactive"]["episodes"] == 2
+    assert other.read_text().endswith('{"mode": "react')  # another writer's file is never truncated
+    with pytest.raises(SystemExit):
+        evidence.main([*argv, "--shard", "2/2"])
+
+
+def test_shard_parses_i_of_n() -> None:
+    evidence = evidence_module()
+    assert evidence.shard("0/2") == (0, 2)
+    import argparse
+
+    for bad in ("2/2", "-1/2", "a/b", "3"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            evidence.shard(bad)
