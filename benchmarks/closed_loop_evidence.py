@@ -83,7 +83,7 @@ class EpisodeLog:
         if path.exists() and (good := self._read(path)) < path.stat().st_size:
             with path.open("r+b") as f:  # a torn tail (killed mid-write) is cut, so appends start on a new line
                 f.truncate(good)
-        self._file = path.open("a")
+        self._file = None  # opened at the first append: a ``--report`` writes no file
 
     def _read(self, path: Path) -> int:
         """Adds ``path``'s whole lines up to the first torn one; returns the bytes they take."""
@@ -106,13 +106,17 @@ class EpisodeLog:
             self.done[key][(record["row"], record["progress_weight"])] = record["metrics"]
 
     def append(self, record: dict) -> None:
+        if self._file is None:
+            self._file = self.path.open("a")
         self._file.write(json.dumps(record) + "\n")
         self._file.flush()
         os.fsync(self._file.fileno())
         self._add(record)
 
     def close(self) -> None:
-        self._file.close()
+        if self._file is not None:
+            self._file.close()
+            self._file = None
 
 
 def parse_run(text: str) -> tuple[str | None, str]:

@@ -112,6 +112,7 @@ def test_shards_drive_their_own_scenarios_into_their_own_logs_and_report_them_al
     assert evidence.main([*argv, "--report"]) == 0
     assert json.loads((out / "summary.json").read_text())["reactive"]["episodes"] == 2
     assert other.read_text().endswith('{"mode": "react')  # another writer's file is never truncated
+    assert not (out / "episodes.jsonl").exists()  # a report writes no log
     with pytest.raises(SystemExit):
         evidence.main([*argv, "--shard", "2/2"])
 
