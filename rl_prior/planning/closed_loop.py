@@ -64,7 +64,7 @@ from rl_prior.geometry import actor_to_world, world_to_actor, wrap_angle
 from rl_prior.grid import RasterGrid
 from rl_prior.maps.lane_graph import LaneGraph, SignalState
 from rl_prior.planning.collision import collision_hits
-from rl_prior.planning.costs import COST_TERMS, collision_cost
+from rl_prior.planning.costs import COST_TERMS, collision_cost, first_collision_step
 from rl_prior.planning.evaluate import Forecaster, as_samples
 from rl_prior.planning.planner import Plan, PlannerConfig, choose, plan_scene
 from rl_prior.planning.proposals import make_proposals
@@ -377,8 +377,11 @@ def recheck_collisions(
         hits = tuple(torch.cat([h[keep], e]) for h, e in zip(hits, exact, strict=True))
     terms = plan.terms.clone()
     terms[:, COST_TERMS.index("collision")] = collision_cost(hits, ego.shape[0], fine.boxes.shape[0], ~fine.follower)
-    total, chosen = choose(terms, planner.weights)
-    return Plan(plan.proposals, terms, total, chosen, plan.hits)
+    # in waypoint steps, as ``plan_scene``'s: fine step k is waypoint step k / r
+    r = (fine.boxes.shape[2] - 1) / (plan.proposals.xy.shape[1] - 1)
+    first = first_collision_step(hits, ego.shape[0], fine.boxes.shape[0], ~fine.follower, fine.boxes.shape[2]) / r
+    total, chosen = choose(terms, planner.weights, first)
+    return Plan(plan.proposals, terms, total, chosen, plan.hits, first)
 
 
 def _intent(plan: np.ndarray | None, waypoint_dt: float, elapsed_s: float) -> np.ndarray | None:

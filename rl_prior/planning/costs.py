@@ -81,6 +81,20 @@ def collision_cost(hits: tuple[Tensor, ...], num_proposals: int, num_samples: in
     return hit.to(torch.float32).mean(1).to(torch.float64) @ counted.to(torch.float64)
 
 
+def first_collision_step(
+    hits: tuple[Tensor, ...], num_proposals: int, num_samples: int, counted: Tensor, num_steps: int
+) -> Tensor:
+    """The expected step of each proposal's first collision ``[P]`` (float64): per forecast sample, the
+    earliest ``t >= 1`` at which a ``counted [A]`` actor overlaps (``num_steps`` where none does), averaged
+    over the ``num_samples`` samples; from ``collision_hits``' ``(p, s, a, t)``. ``choose`` reads it when
+    every proposal collides."""
+    p, s, a, t = hits
+    keep = (t >= 1) & counted[a]
+    first = torch.full((num_proposals * num_samples,), num_steps, dtype=torch.int64, device=counted.device)
+    first.scatter_reduce_(0, p[keep] * num_samples + s[keep], t[keep].to(torch.int64), "amin")
+    return first.view(num_proposals, num_samples).to(torch.float64).mean(1)
+
+
 def pixel_lookup(field: Tensor, points: Tensor, grid: RasterGrid) -> tuple[Tensor, Tensor]:
     """``(field [X, Y] at points [..., T, 2], in_extent [..., T])`` (SDV frame; clamped to the grid's edge)."""
     flat, in_extent = flat_pixel_index(points.unsqueeze(-3), grid)  # one "actor": the scene's grid

@@ -56,7 +56,7 @@ class ProgressFrontier:
         are those of ``plan.chosen`` already (``plan_metrics``), not computed again."""
         metrics_of: dict[int, dict[str, float | None]] = {} if metrics is None else {plan.chosen: metrics}
         for weights, totals in zip(self.weights, self.totals, strict=True):
-            _, chosen = choose(plan.terms, weights)
+            _, chosen = choose(plan.terms, weights, plan.first_collision)
             if chosen not in metrics_of:
                 metrics_of[chosen] = plan_metrics(scene, plan.proposals.xy[chosen], plan.proposals.heading[chosen])
             totals.add_scene(metrics_of[chosen])

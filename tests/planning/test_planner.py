@@ -11,9 +11,10 @@ from hand_maps import LANE_WIDTH, four_way_intersection, two_lane_road
 from rl_prior.data.scenario import SIGNAL_CODE
 from rl_prior.maps.lane_graph import SignalState
 from rl_prior.planning import Obstacles, plan_scene, scene_from_scenario
-from rl_prior.planning.costs import COST_TERMS
+from rl_prior.planning.costs import COST_TERMS, CostWeights, first_collision_step
 from rl_prior.planning.kinematics import headings_along
 from rl_prior.planning.metrics import CollisionKind, collision_events, plan_metrics
+from rl_prior.planning.planner import choose
 
 from .scenes import STEPS, constant_velocity_scenario
 
@@ -58,6 +59,34 @@ def test_the_planner_stops_when_both_lanes_are_blocked() -> None:
     assert plan.chosen_terms()["collision"] == 0.0
     front = plan.xy[:, 0] + scene.sdv_size[0] / 2
     assert float(front.max()) < 45.0 - 4.5 / 2  # stops short of the cars' rear
+
+
+def test_when_every_proposal_collides_the_latest_collision_wins_not_the_boldest() -> None:
+    """Both lanes blocked 10 m ahead of the SDV's front at 10 m/s: no proposal stops in time (11 m at 4.5
+    m/s^2), so each costs one collision and the weighted total alone would drive the boldest into the cars;
+    the planner brakes instead, on a proposal whose first collision is the latest."""
+    scene = road_scene([(24.5, -LANE_WIDTH / 2), (24.5, LANE_WIDTH / 2)])
+    plan = plan_scene(scene, Obstacles.from_forecasts(scene, *NO_FORECAST))
+    collision = plan.terms[:, COST_TERMS.index("collision")]
+    assert bool((collision >= 1.0).all())
+    assert float(plan.first_collision[plan.chosen]) == float(plan.first_collision.max())
+    _, boldest = choose(plan.terms, CostWeights())  # the total alone
+    assert float(plan.first_collision[boldest]) < float(plan.first_collision[plan.chosen])
+    progress = plan.proposals.s[:, -1] - plan.proposals.s[:, 0]
+    assert float(progress[plan.chosen]) < float(progress[boldest])
+
+
+def test_first_collision_step_is_the_expected_first_hit_over_samples() -> None:
+    """Two proposals, two samples, three actors (the third a follower, not counted), five steps: proposal 0
+    hits actor 0 at t = 3 and 2 in sample 0 (first: 2) and nothing counted in sample 1 (the follower at 1,
+    a t = 0 overlap), so (2 + 5) / 2; proposal 1 hits actor 1 at t = 4 in both samples."""
+    p = torch.tensor([0, 0, 0, 0, 1, 1])
+    s = torch.tensor([0, 0, 1, 1, 0, 1])
+    a = torch.tensor([0, 0, 2, 1, 1, 1])
+    t = torch.tensor([3, 2, 1, 0, 4, 4])
+    counted = torch.tensor([True, True, False])
+    first = first_collision_step((p, s, a, t), 2, 2, counted, 5)
+    assert first.tolist() == [3.5, 4.0]
 
 
 def test_forecast_samples_are_avoided_in_expectation() -> None:
