@@ -38,9 +38,12 @@ Drivers (``Driver``):
   the two close at over 27 m/s, and 50 samples at 0.1 s cost 3x as much (0.26 against 0.08 s in a dense
   scene). The other terms stay the planner's.
 - ``PlannerDriver(PRIVILEGED)``: the forecasts are the simulation's true next 5 s, simulated ahead from the
-  present in a forked copy of the simulation (SUMO's driver holding the SDV in it; non-reactive, the others
-  replaying the recording there too), planned against as ``Obstacles.ground_truth``: the floor of what
-  forecasts can do for this planner.
+  present in a forked copy of the simulation, planned against as ``Obstacles.ground_truth``: the floor of
+  what forecasts can do for this planner. In the fork the SDV drives on along its intent (its last plan,
+  ``intent_moves``; SUMO's driver after its end), non-reactive the others replay the recording there too, so
+  the others react there to the SDV as they will live. With SUMO's driver holding the SDV in the fork
+  instead, the reactive floor hit a car stopped in the SDV's lane after a turn (scenario 227 of the
+  default data): in the fork, behind a slower SDV, the car drove off; live it waited for the SDV.
 - ``EXPERT`` (None): SUMO's own driver drives the SDV: the progress reference, never at fault.
 """
 
@@ -274,7 +277,9 @@ class PlannerDriver:
 
     def __call__(self, ctx: DriverContext) -> np.ndarray:
         privileged = isinstance(self.forecaster, PrivilegedForecasts)
-        future = ctx.sim.lookahead(round(FORECAST_S / 0.1), ctx.others) if privileged else ()
+        now, i = ctx.history[-1], ctx.history[-1].index()[ctx.sdv]
+        ahead = intent_moves(ctx.sdv, ctx.intent, now.xy[i], float(now.heading[i]), ctx.others)
+        future = ctx.sim.lookahead(round(FORECAST_S / 0.1), ahead) if privileged else ()
         sc = live_scenario(ctx.history, ctx.sdv, ctx.route, ctx.sim.net, ctx.config.radius_m, future, ctx.intent)
         t0 = len(ctx.history) - 1
         scene = scene_from_scenario(sc, t0, self.samples.num_waypoints, self.samples.waypoint_dt)
@@ -382,6 +387,34 @@ def recheck_collisions(
     first = first_collision_step(hits, ego.shape[0], fine.boxes.shape[0], ~fine.follower, fine.boxes.shape[2]) / r
     total, chosen = choose(terms, planner.weights, first)
     return Plan(plan.proposals, terms, total, chosen, plan.hits, first)
+
+
+def intent_moves(
+    sdv: str,
+    intent: np.ndarray | None,
+    position: np.ndarray,
+    heading: float,
+    others: Callable[[int, Snapshot], dict[str, tuple[np.ndarray, float]]] | None = None,
+) -> Callable[[int, Snapshot], dict[str, tuple[np.ndarray, float]]] | None:
+    """A look ahead's moves (``LiveSimulation.lookahead``): at step ``j`` ahead the SDV at ``intent[j]``
+    (world box centres every 0.1 s from the next step), its heading that of its displacement from the step
+    before (from ``position``, its present centre; the last heading, from ``heading`` on, while it moves
+    under 1 cm), beside ``others``' moves; past the intent's end only ``others``'."""
+    if intent is None or not len(intent):
+        return others
+    headings, h = [], heading
+    for d in np.diff(np.concatenate([np.asarray(position, dtype=float)[None], intent]), axis=0):
+        if np.hypot(*d) >= 0.01:
+            h = float(np.arctan2(d[1], d[0]))
+        headings.append(h)
+
+    def moves(j: int, snap: Snapshot) -> dict[str, tuple[np.ndarray, float]]:
+        out = {} if others is None else dict(others(j, snap))
+        if j < len(intent) and sdv in snap.ids:
+            out[sdv] = (intent[j], headings[j])
+        return out
+
+    return moves
 
 
 def _intent(plan: np.ndarray | None, waypoint_dt: float, elapsed_s: float) -> np.ndarray | None:

@@ -25,6 +25,7 @@ from rl_prior.planning.closed_loop import (
     DriverContext,
     EpisodeConfig,
     PlannerDriver,
+    intent_moves,
     run_episode,
 )
 from rl_prior.planning.closed_loop_metrics import episode_metrics
@@ -106,6 +107,27 @@ def test_a_lookahead_is_the_true_future_and_leaves_the_simulation() -> None:
         assert np.array_equal(a.xy, b.xy) and np.array_equal(a.speed, b.speed)
     moved = [s.xy[s.index()[vid]] for s in stepped]
     assert np.allclose(np.linalg.norm(np.diff(moved, axis=0), axis=-1), 0.3)  # placed where it was told
+
+
+def test_the_privileged_look_ahead_drives_the_sdv_along_its_intent() -> None:
+    """``intent_moves``: in the fork the SDV is placed on its intent (a crawl at 3 m/s along its heading
+    here), headed along its displacement, then SUMO drives it on; the others' moves pass through."""
+    sc, start = scenario(2)
+    sdv = sc.track_ids[sc.sdv_index]
+    with LiveSimulation(start.seed, SMALL) as sim:
+        now = sim.run_to(start.first_step + START_STEP)
+        i = now.index()[sdv]
+        u = np.array([np.cos(now.heading[i]), np.sin(now.heading[i])])
+        intent = now.xy[i] + 0.3 * np.arange(1, 11)[:, None] * u  # 10 steps of 0.1 s
+        moves = intent_moves(sdv, intent, now.xy[i], float(now.heading[i]))
+        ahead = sim.lookahead(15, moves)
+    fork = np.array([s.xy[s.index()[sdv]] for s in ahead])
+    assert np.allclose(fork[:10], intent, atol=1e-6)
+    assert (np.linalg.norm(np.diff(fork[9:], axis=0), axis=-1) > 0.05).all()  # SUMO drives it on after it
+    assert moves(0, now)[sdv][1] == pytest.approx(float(now.heading[i]))
+    assert intent_moves(sdv, None, now.xy[i], 0.0, None) is None
+    other = intent_moves(sdv, intent[:2], now.xy[i], 0.0, lambda j, snap: {"x": (np.zeros(2), 0.0)})
+    assert set(other(1, now)) == {sdv, "x"} and set(other(2, now)) == {"x"}
 
 
 def test_privileged_forecasts_drive_without_collision_bit_for_bit() -> None:
