@@ -182,6 +182,7 @@ def _slug(name: str) -> str:
 
 COLUMNS = (
     ("at-fault coll. %", "at_fault_collision", 100.0),
+    ("at fault, vehicles %", "at_fault_vehicle_collision", 100.0),
     ("coll. %", "collision", 100.0),
     ("SUMO coll. %", "sumo_collision", 100.0),
     ("red light %", "red_light", 100.0),
@@ -195,6 +196,7 @@ COLUMNS = (
 )
 EQUAL_PROGRESS_COLUMNS = (
     ("at-fault @ eq. progress %", "at_fault_collision_equal_progress", 100.0),
+    ("at fault, vehicles @ eq. progress %", "at_fault_vehicle_collision_equal_progress", 100.0),
     ("coll. @ eq. progress %", "collision_equal_progress", 100.0),
     ("weight there", "progress_weight_equal_progress", 1.0),
 )

@@ -4,7 +4,11 @@ Per episode, with the SDV's driven path every 0.1 s from the start:
 
 - collision / at-fault collision: the open-loop definitions (``metrics.collision_events``: the project's box
   checker, classified by ``CollisionKind``) applied to the simulated boxes of every actor over the whole
-  episode, in the SDV's frame at the start; ``sumo_collision``: SUMO's own detection reported the SDV in a
+  episode, in the SDV's frame at the start; ``at_fault_vehicle_collision``: at fault with a vehicle (not a
+  pedestrian). Apart because SUMO's right-turn junction lanes graze the corners where its pedestrians wait:
+  the expert's every at-fault collision on the first 55 unseen default scenarios (4) was a pedestrian
+  standing on the corner, 1.1-1.2 m beside the SDV's centre (its half width 0.9 m + the walker's 0.3 m),
+  which SUMO does not count; ``sumo_collision``: SUMO's own detection reported the SDV in a
   collision at some step (a cross-check; SUMO checks vehicles on one lane, not on junctions).
 - red light: the SDV *ran a red light* as the recording's events define it
   (``rl_prior.data.sumo.scenarios.track_events``: it moved onto a junction path whose signal was red then),
@@ -51,7 +55,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from rl_prior.data.scenario import Scenario
+from rl_prior.data.scenario import ActorType, Scenario
 from rl_prior.data.sumo.scenarios import NetworkFacts, track_events
 from rl_prior.data.sumo.simulation import Track
 from rl_prior.geometry import world_to_actor, wrap_angle
@@ -65,7 +69,7 @@ from rl_prior.planning.scene import PlanningScene, scene_from_scenario
 TTC_S = 1.0
 TTC_RADIUS_M = 40.0  # actors farther than this cannot close within TTC_S at urban speeds
 MIN_EXPERT_PROGRESS_M = 5.0
-EQUAL_PROGRESS_METRICS = ("at_fault_collision", "collision", "score")
+EQUAL_PROGRESS_METRICS = ("at_fault_collision", "at_fault_vehicle_collision", "collision", "score")
 """The metrics ``at_equal_progress`` reads off a row's frontier (``"<name>_equal_progress"``), with the
 progress weight there (``"progress_weight_equal_progress"``)."""
 EQUAL_PROGRESS_KEYS = (*(f"{m}_equal_progress" for m in EQUAL_PROGRESS_METRICS), "progress_weight_equal_progress")
@@ -75,6 +79,7 @@ COMFORT_DT = 0.5
 CLOSED_LOOP_METRICS = (
     "collision",
     "at_fault_collision",
+    "at_fault_vehicle_collision",
     "sumo_collision",
     "red_light",
     "progress",
@@ -105,12 +110,15 @@ def episode_metrics(episode: Episode, expert_progress: float | None = None) -> d
     jk = jerk(coarse, COMFORT_DT) if len(coarse) >= 4 else torch.zeros(1)
     comfortable = bool(lat.max() <= MAX_LATERAL_ACCELERATION and jk.max() <= MAX_JERK)
     at_fault = any(k in AT_FAULT for k in kinds)
+    walker = [int(sc.actor_types[int(scene.actor_track[a])]) == ActorType.PEDESTRIAN for a in events[:, 0].tolist()]
+    at_fault_vehicle = any(k in AT_FAULT and not w for k, w in zip(kinds, walker, strict=True))
     first = _first_collision(events, sc, scene)
     red = ran_red_light(episode)
     ttc = ttc_below(sc)
     out = {
         "collision": float(bool(kinds)),
         "at_fault_collision": float(at_fault),
+        "at_fault_vehicle_collision": float(at_fault_vehicle),
         "sumo_collision": float(any(episode.sdv in s.colliding for s in snaps)),
         "red_light": float(red),
         "progress": progress,

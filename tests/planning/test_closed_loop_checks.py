@@ -92,7 +92,23 @@ def test_the_privileged_floor_no_longer_turns_across_an_oncoming_car() -> None:
     m = episode_metrics(old)
     assert m["at_fault_collision"] == 1.0
     assert (m["collision_with"], m["collision_kind"], m["collision_t_s"]) == ("v109", "FRONT", 1.6)
+    assert m["at_fault_vehicle_collision"] == 1.0  # a car
     assert episode_metrics(run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED), config))["at_fault_collision"] == 0.0
+
+
+def test_a_pedestrian_grazed_at_a_corner_is_at_fault_but_not_a_vehicle_collision() -> None:
+    """Scenario 247 of the default data, SUMO's own driver: on its right turn's junction lane it passes a
+    pedestrian standing on the corner 1.2 m from its centre (its half width 0.9 m, the walker's 0.3 m): the
+    box checker's at-fault collision, not one with a vehicle (``closed_loop_metrics`` docstring)."""
+    from rl_prior.data.sumo import SumoConfig, load_scenario
+    from rl_prior.data.sumo.live import scenario_start
+    from rl_prior.planning.closed_loop import EXPERT, run_episode
+    from rl_prior.planning.closed_loop_metrics import episode_metrics
+
+    cfg, n = SumoConfig(), 247
+    m = episode_metrics(run_episode(load_scenario(n, cfg), scenario_start(n, cfg), cfg, EXPERT))
+    assert (m["at_fault_collision"], m["at_fault_vehicle_collision"], m["sumo_collision"]) == (1.0, 0.0, 0.0)
+    assert m["collision_with"].startswith("p") and m["collision_kind"] == "SIDE"
 
 
 def test_a_car_inside_the_margin_now_is_checked_with_the_exact_box() -> None:
