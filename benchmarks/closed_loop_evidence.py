@@ -184,28 +184,32 @@ def report(
     )
     print(f"\nwrote {figure} (every row's curve, its value at equal progress marked)")
     print(f"\nAt equal progress: {progress:.2f} m ({why}; each run's frontier, weights {weights})\n")
-    print("| row | at-fault % at equal progress (over seeds; +- s.e. over episodes for one run) | weight there |")
-    print("| --- | --- | --- |")
-    at = {}
+    print("| row | at-fault % at equal progress (over seeds; +- s.e. over episodes for one run) | with vehicles | "
+          "weight there |\n| --- | --- | --- | --- |")  # fmt: skip
+    at: dict[str, dict[str, list[float]]] = {"at_fault_collision": {}, "at_fault_vehicle_collision": {}}
     for label, runs in {**labels, **{n: [n] for n in planner if not any(n in r for r in labels.values())}}.items():
-        values = [100 * summaries[r]["at_fault_collision_equal_progress"] for r in runs
-                  if "at_fault_collision_equal_progress" in summaries[r]]  # fmt: skip
+        cells = []
+        for metric, per_label in at.items():
+            key = f"{metric}_equal_progress"
+            values = per_label[label] = [100 * summaries[r][key] for r in runs if key in summaries[r]]
+            cell = mean_se(values)
+            if len(runs) == 1 and values:
+                cell += f" +- {100 * summaries[runs[0]].get(f'se/{key}', math.nan):.2f}"
+            cells.append(cell)
         weight = [summaries[r]["progress_weight_equal_progress"] for r in runs
                   if "progress_weight_equal_progress" in summaries[r]]  # fmt: skip
-        at[label] = values
-        cell = mean_se(values)
-        if len(runs) == 1 and values:
-            cell += f" +- {100 * summaries[runs[0]].get('se/at_fault_collision_equal_progress', math.nan):.2f}"
-        print(f"| {label} ({len(values)}/{len(runs)} runs reach it) | {cell} | {mean_se(weight)} |")
-    prior, base = at.get(args.prior), at.get(args.baseline)
-    change = None
-    if prior and base and statistics.mean(base) > 0:
-        change = 100 * (statistics.mean(prior) / statistics.mean(base) - 1)
-        verdict = "meets" if change <= PAPER_CHANGE else "misses"
-        print(f"\n{args.prior} against {args.baseline} at equal progress: {change:+.1f} % at-fault collisions "
-              f"({verdict} the paper's {PAPER_CHANGE:.0f} %)")  # fmt: skip
-    elif prior and base:
-        print(f"\n{args.prior} against {args.baseline} at equal progress: {args.baseline} has no at-fault collision")
+        reach = len(at["at_fault_collision"][label])
+        print(f"| {label} ({reach}/{len(runs)} runs reach it) | {cells[0]} | {cells[1]} | {mean_se(weight)} |")
+    change = {}
+    for metric, what in zip(at, ("at-fault collisions", "at-fault collisions with vehicles"), strict=True):
+        prior, base = at[metric].get(args.prior), at[metric].get(args.baseline)
+        if prior and base and statistics.mean(base) > 0:
+            change[metric] = 100 * (statistics.mean(prior) / statistics.mean(base) - 1)
+            verdict = "meets" if change[metric] <= PAPER_CHANGE else "misses"
+            print(f"\n{args.prior} against {args.baseline} at equal progress: {change[metric]:+.1f} % {what} "
+                  f"({verdict} the paper's {PAPER_CHANGE:.0f} %)")  # fmt: skip
+        elif prior and base:
+            print(f"\n{args.prior} against {args.baseline} at equal progress: {args.baseline} has none ({what})")
     cost = {n: [e["wall_s"] for w in ([None] if n == EXPERT_ROW else weights) for e in per[(n, w)]] for n in names}
     print("\nCost, seconds per episode per row (episode and metrics; this machine, this load):\n")
     print("| row | median s | mean s | episodes |")
@@ -224,8 +228,10 @@ def report(
         "skipped": skipped,
         "reference_progress": progress,
         "rows": summaries,
-        "at_fault_equal_progress": at,
-        "prior_change_pct": change,
+        "at_fault_equal_progress": at["at_fault_collision"],
+        "at_fault_vehicle_equal_progress": at["at_fault_vehicle_collision"],
+        "prior_change_pct": change.get("at_fault_collision"),
+        "prior_change_vehicles_pct": change.get("at_fault_vehicle_collision"),
         "seconds_per_episode_row": per_row_episode,
         "seconds_per_episode": per_episode,
     }
