@@ -37,6 +37,14 @@ Drivers (``Driver``):
   crossing the SDV's path (its width and margin plus the car's length, >= 6.9 m) is sampled on it unless
   the two close at over 27 m/s, and 50 samples at 0.1 s cost 3x as much (0.26 against 0.08 s in a dense
   scene). The other terms stay the planner's.
+- In those checks the SDV's box also grows ahead by a time gap, ``HEADWAY_S`` (1 s) at its speed, opening
+  from none at the present over ``HEADWAY_RAMP_S`` (2 s; ``headway_boxes``): the plan keeps a second behind
+  what is ahead. A plan is free over 5 s only; ending them close behind a car at speed, it has no free
+  continuation when the car slows past the horizon, since the proposals' hardest braking needs
+  ``v0 tau`` (1.5 s at the present speed) to stop. Found on the privileged floor, reactive, scenarios 221
+  and 230 of the default data (each met the car ahead braking after 7 s; free with the gap, at 0.95x and
+  0.66x the progress without it); on scenarios 200-259 at the default weight the floor's at-fault collisions
+  went 2 -> 0 of 60 and its progress 69.0 -> 62.0 m. SUMO's drivers keep 2.1 s (the calibrated ``tau``).
 - ``PlannerDriver(PRIVILEGED)``: the forecasts are the simulation's true next 5 s, simulated ahead from the
   present in a forked copy of the simulation, planned against as ``Obstacles.ground_truth``: the floor of
   what forecasts can do for this planner. In the fork the SDV drives on along its intent (its last plan,
@@ -55,6 +63,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from rl_prior import keys
 from rl_prior.data.samples import ActorState, SampleConfig, build_samples, dequantize_raster, map_input_raster
@@ -70,7 +79,7 @@ from rl_prior.planning.collision import collision_hits
 from rl_prior.planning.costs import COST_TERMS, collision_cost, first_collision_step
 from rl_prior.planning.evaluate import Forecaster, as_samples
 from rl_prior.planning.planner import Plan, PlannerConfig, choose, plan_scene
-from rl_prior.planning.proposals import make_proposals
+from rl_prior.planning.proposals import Proposals, make_proposals
 from rl_prior.planning.scene import Obstacles, PlanningScene, scene_from_scenario
 
 HISTORY_STEPS = SampleConfig().history_steps  # 1 s at 0.1 s, the present included
@@ -82,6 +91,8 @@ RASTER_CACHE = 256  # input rasters a driver keeps (``PlannerDriver._raster``)
 PRIVILEGED_COLLISION_DT = 0.1  # s between the closed-loop planner's collision checks on the true future
 FORECAST_COLLISION_DT = 0.25  # s between them on forecast samples (module docstring)
 COLLISION_MARGIN_M = 0.3  # m the SDV's box grows on every side in those checks (module docstring)
+HEADWAY_S = 1.0  # s of time gap the SDV's box grows ahead by in those checks (module docstring)
+HEADWAY_RAMP_S = 2.0  # s over which that gap opens from none at the present
 
 
 class PrivilegedForecasts:
@@ -246,6 +257,7 @@ class PlannerDriver:
         fine_collisions: bool = True,
         collision_dt: float | None = None,
         collision_margin_m: float = COLLISION_MARGIN_M,
+        headway_s: float = HEADWAY_S,
     ) -> None:
         self.forecaster = forecaster
         self.planner = planner or PlannerConfig()
@@ -257,6 +269,7 @@ class PlannerDriver:
         default_dt = PRIVILEGED_COLLISION_DT if privileged else FORECAST_COLLISION_DT
         self.collision_dt = default_dt if collision_dt is None else collision_dt
         self.collision_margin_m = collision_margin_m
+        self.headway_s = headway_s
         self.last_plan: np.ndarray | None = None
         self.last_forecast: np.ndarray | None = None
         self._rasters: OrderedDict[tuple, np.ndarray] = OrderedDict()
@@ -306,7 +319,9 @@ class PlannerDriver:
         if self.fine_collisions and self.collision_dt < scene.dt:
             r = round(scene.dt / self.collision_dt)
             fine_obs = true_fine_obstacles(sc, scene, t0, r) if privileged else fine_obstacles(obstacles, r)
-            plan = recheck_collisions(plan, scene, fine_obs, self.collision_dt, self.planner, self.collision_margin_m)
+            plan = recheck_collisions(
+                plan, scene, fine_obs, self.collision_dt, self.planner, self.collision_margin_m, self.headway_s
+            )
         pose = torch.as_tensor(scene.sdv_pose, dtype=torch.float64)
         self.last_plan = actor_to_world(plan.xy.double(), pose).numpy()
         # the chosen proposal at every simulation step of the next ``replan_s`` (the proposal grid is the same
@@ -358,18 +373,48 @@ def true_fine_obstacles(sc: Scenario, scene: PlanningScene, t0: int, r: int) -> 
     )
 
 
+def headway_boxes(p: Proposals, times: Tensor, length: float, width: float, headway_s: float) -> Tensor:
+    """The SDV's boxes ``[P, T, 5]`` along proposals ``p`` at ``times``, each grown ahead by the distance it
+    covers in ``h(t) = headway_s min(t / HEADWAY_RAMP_S, 1)`` at its speed there, ``h(t) v(t)`` (the box's
+    rear held, its centre moved forward by half of it): a time gap to what is ahead that opens over the first
+    ``HEADWAY_RAMP_S``, so a plan ending 5 s out close behind a car at speed counts as colliding
+    (module docstring)."""
+    boxes = p.boxes(length, width)
+    if headway_s <= 0:
+        return boxes
+    speed = torch.gradient(p.s, spacing=(times.to(p.s.dtype),), dim=1)[0].clamp(min=0.0)  # [P, T]
+    ahead = headway_s * (times.to(p.s.dtype) / HEADWAY_RAMP_S).clamp(max=1.0) * speed
+    heading = boxes[..., 2]
+    return torch.stack(
+        [
+            boxes[..., 0] + 0.5 * ahead * torch.cos(heading),
+            boxes[..., 1] + 0.5 * ahead * torch.sin(heading),
+            heading,
+            boxes[..., 3] + ahead,
+            boxes[..., 4],
+        ],
+        -1,
+    )
+
+
 def recheck_collisions(
-    plan: Plan, scene: PlanningScene, fine: Obstacles, dt: float, planner: PlannerConfig, margin_m: float = 0.0
+    plan: Plan,
+    scene: PlanningScene,
+    fine: Obstacles,
+    dt: float,
+    planner: PlannerConfig,
+    margin_m: float = 0.0,
+    headway_s: float = 0.0,
 ) -> Plan:
     """``plan`` with its collision term counted every ``dt`` against ``fine`` (obstacles at those times,
     5 s over ``dt`` + 1 of them) on the same proposals at those times, the SDV's box grown by ``margin_m``
-    on every side (the exact box against an actor within the margin at ``t = 0``), and the proposal chosen
-    again."""
+    on every side (the exact box against an actor within the margin at ``t = 0``) and ahead by a time gap
+    ``headway_s`` (``headway_boxes``), and the proposal chosen again."""
     times = torch.arange(fine.boxes.shape[2], dtype=torch.float64) * dt
     p = make_proposals(scene.reference, scene.s0, scene.d0, scene.sdv_speed, 0.0, times, planner.proposals)
     length, width = scene.sdv_size
     boxes = fine.boxes.to(torch.float32)
-    ego = p.boxes(length + 2 * margin_m, width + 2 * margin_m).to(torch.float32)
+    ego = headway_boxes(p, times, length + 2 * margin_m, width + 2 * margin_m, headway_s).to(torch.float32)
     hits = collision_hits(ego, boxes, fine.valid)
     # an actor inside the margin already now would make every proposal collide (and the cheapest then is the
     # boldest): it is checked with the exact box instead

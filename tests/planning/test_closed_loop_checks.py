@@ -9,7 +9,13 @@ import torch
 from hand_maps import LANE_WIDTH, two_lane_road
 
 from rl_prior.planning import Obstacles, plan_scene, scene_from_scenario
-from rl_prior.planning.closed_loop import fine_obstacles, recheck_collisions, true_fine_obstacles
+from rl_prior.planning.closed_loop import (
+    HEADWAY_RAMP_S,
+    fine_obstacles,
+    headway_boxes,
+    recheck_collisions,
+    true_fine_obstacles,
+)
 from rl_prior.planning.costs import COST_TERMS
 from rl_prior.planning.planner import PlannerConfig
 from rl_prior.planning.proposals import make_proposals
@@ -125,3 +131,59 @@ def test_a_car_inside_the_margin_now_is_checked_with_the_exact_box() -> None:
     col = COST_TERMS.index("collision")
     assert checked.terms[checked.chosen, col] == 0.0 and int((checked.terms[:, col] == 0).sum()) > 100
     assert checked.chosen == coarse.chosen  # driving on in its lane, as with exact boxes
+
+
+def test_the_headway_grows_the_box_ahead_by_the_time_gap_at_its_speed() -> None:
+    """Closed form on the straight lane: a proposal holding the SDV's 10 m/s has its box grown ahead by
+    ``h min(t / ramp, 1) v`` (none now, half at half the ramp, all of it after), its rear where it was."""
+    config = PlannerConfig()
+    _, scene = crossing_scene(None, 0.0)
+    times = torch.tensor([0.0, HEADWAY_RAMP_S / 2, HEADWAY_RAMP_S, 4.0], dtype=torch.float64)
+    p = make_proposals(scene.reference, scene.s0, scene.d0, 10.0, 0.0, times, config.proposals)
+    hold = int(((p.target_speed - 10.0).abs() + p.target_offset.abs()).argmin())
+    assert abs(float(p.target_speed[hold]) - 10.0) < 0.4 and float(p.target_offset[hold]) == 0.0
+    speed = torch.gradient(p.s[hold], spacing=(times,))[0]
+    exact, grown = p.boxes(4.5, 2.0)[hold], headway_boxes(p, times, 4.5, 2.0, headway_s=1.5)[hold]
+    ahead = 1.5 * torch.tensor([0.0, 0.5, 1.0, 1.0], dtype=torch.float64) * speed
+    assert torch.allclose(grown[:, 3] - exact[:, 3], ahead)
+    assert torch.allclose(grown[:, 0] - exact[:, 0], ahead / 2)  # along +x: the rear held
+    assert torch.equal(grown[:, [1, 2, 4]], exact[:, [1, 2, 4]])
+    assert torch.equal(headway_boxes(p, times, 4.5, 2.0, headway_s=0.0), p.boxes(4.5, 2.0))
+
+
+def test_the_headway_keeps_a_time_gap_behind_a_car_at_the_same_speed() -> None:
+    """A car 10 m ahead (5.5 m between the boxes) at the SDV's 10 m/s: following it at that speed is free with
+    exact boxes; a 1 s gap at 10 m/s is 10 m, so with the headway the plan drops back and is free of it."""
+    config = PlannerConfig()
+    leader = ((10.0 - 10.0 * T0 * 0.1 + 10.0, -LANE_WIDTH / 2), 0.0, 10.0)
+    sc = constant_velocity_scenario(
+        two_lane_road("SOLID_WHITE", "SOLID_WHITE", length=300.0), [SDV, leader], route=(2,)
+    )
+    scene = scene_from_scenario(sc, T0)
+    coarse = plan_scene(scene, Obstacles.ground_truth(scene), config)
+    fine = true_fine_obstacles(sc, scene, T0, 5)
+    col = COST_TERMS.index("collision")
+    exact = recheck_collisions(coarse, scene, fine, 0.1, config)
+    gap = recheck_collisions(coarse, scene, fine, 0.1, config, headway_s=1.0)
+    assert exact.terms[exact.chosen, col] == 0.0 and gap.terms[gap.chosen, col] == 0.0
+    assert gap.terms[exact.chosen, col] == 1.0  # the exact plan within a second of the car
+    s = lambda plan: float(plan.proposals.s[plan.chosen, -1])  # noqa: E731
+    assert s(gap) < s(exact)
+
+
+def test_the_privileged_floor_keeps_a_gap_to_a_car_braking_past_its_horizon() -> None:
+    """Scenario 221 of the default data, reactive (``closed_loop`` docstring): without the time gap the
+    privileged floor follows the car ahead so closely that it cannot stop when the car brakes after 7 s (its
+    front meets it); with the default gap it stays behind."""
+    from rl_prior.data.sumo import SumoConfig, load_scenario
+    from rl_prior.data.sumo.live import scenario_start
+    from rl_prior.planning.closed_loop import HEADWAY_S, PRIVILEGED, PlannerDriver, run_episode
+    from rl_prior.planning.closed_loop_metrics import episode_metrics
+
+    cfg, n = SumoConfig(), 221
+    sc, start = load_scenario(n, cfg), scenario_start(n, cfg)
+    close = episode_metrics(run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED, headway_s=0.0)))
+    assert (close["at_fault_collision"], close["collision_kind"]) == (1.0, "FRONT") and close["collision_t_s"] > 7.0
+    assert HEADWAY_S == 1.0
+    kept = episode_metrics(run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED)))
+    assert kept["collision"] == 0.0 and kept["progress"] > 0.9 * close["progress"]
