@@ -14,6 +14,12 @@ missing, so an interrupted run loses at most the episode in flight (a torn last 
 SUMO cannot start is logged as skipped with the error, not retried. ``OUT/config.json`` holds what the log was
 made with; a restart with other runs, scenarios, modes, weights or episode settings is refused.
 
+Two ways to drive more scenarios in the same time, both off by default. ``--split-seeds``: a label's S runs
+share its scenarios, the i-th scenario driven by the label's (i mod S)-th run only, so the k-th seeds of the
+prior and the baseline face the same starts (paired) and each label still drives every scenario once.
+``--sweep-trained-only``: the baselines and the privileged forecasts drive at the default weight only (their
+frontier is not swept); the trained rows still sweep every weight, which the equal-progress reading needs.
+
 ``--shard I/N`` drives every N-th scenario from the I-th (0-based), so N processes of one core each share the
 scenarios; each appends to its own ``OUT/episodes-shard-I-of-N.jsonl`` (no two writers on one file), and every
 process, and ``--report``, reads every ``OUT/episodes*.jsonl``.
@@ -39,7 +45,7 @@ import math
 import os
 import statistics
 from collections import defaultdict
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import torch
@@ -50,6 +56,7 @@ from rl_prior.data.sumo import SumoError
 from rl_prior.drive import (
     DEFAULT_PROGRESS_WEIGHT,
     EXPERT_ROW,
+    PRIVILEGED_ROW,
     _load,
     drive_scenario,
     format_frontiers,
@@ -136,6 +143,19 @@ def shard(text: str) -> tuple[int, int]:
     return i, n
 
 
+def rows_due(
+    keys: Sequence[tuple[str, float | None]], labels: Mapping[str, Sequence[str]], index: int, split_seeds: bool
+) -> list[tuple[str, float | None]]:
+    """The row keys the ``index``-th scenario of the range is driven by: all of ``keys``, or with
+    ``split_seeds`` only the (index mod S)-th run of each label of S runs (``labels``: label -> run names)
+    beside every row of no label (the expert, the baselines, the privileged forecasts)."""
+    if not split_seeds:
+        return list(keys)
+    owned = {name for runs in labels.values() for name in runs}
+    due = {runs[index % len(runs)] for runs in labels.values()}
+    return [k for k in keys if k[0] not in owned or k[0] in due]
+
+
 def mean_se(values: Sequence[float]) -> str:
     if not values:
         return "-"
@@ -151,19 +171,28 @@ def report(
     keys: Sequence[tuple[str, float | None]],
     labels: Mapping[str, list[str]],
     args: argparse.Namespace,
+    wanted: Callable[[int], list[tuple[str, float | None]]] | None = None,
 ) -> dict:
-    """Print the tables of ``mode`` (module docstring) on the scenarios every row finished; returns them."""
-    complete = [n for n in scenarios if all(k in log.done.get((mode, n), {}) for k in keys)]
+    """Print the tables of ``mode`` (module docstring) on the scenarios where every row due (``wanted``:
+    scenario -> its row keys; default every key) finished; returns them."""
+    wanted = wanted or (lambda n: list(keys))
+    complete = [n for n in scenarios if all(k in log.done.get((mode, n), {}) for k in wanted(n))]
     skipped = [n for n in scenarios if (mode, n) in log.skipped]
-    print(f"\n## {mode}: {len(complete)} episodes every row finished ({len(skipped)} scenarios SUMO could not start)")
+    split = "; each run of a label of S seeds drove every S-th of them" if getattr(args, "split_seeds", False) else ""
+    print(f"\n## {mode}: {len(complete)} scenarios every row due finished ({len(skipped)} SUMO could not start){split}")
     if not complete:
         return {}
-    per = {k: [log.done[(mode, n)][k] for n in complete] for k in keys}
+    per = {k: [log.done[(mode, n)][k] for n in complete if k in wanted(n)] for k in keys}
     weights = sorted({w for _, w in keys if w is not None})
-    names = list(dict.fromkeys(name for name, _ in keys))
+    names = [
+        n
+        for n in dict.fromkeys(name for name, _ in keys)
+        if per[(n, None if n == EXPERT_ROW else DEFAULT_PROGRESS_WEIGHT)]
+    ]
+    labels = {label: kept for label, runs in labels.items() if (kept := [r for r in runs if r in names])}
     planner = [n for n in names if n != EXPERT_ROW]
     rows = {n: per[(n, None if n == EXPERT_ROW else DEFAULT_PROGRESS_WEIGHT)] for n in names}
-    curves = {n: [(w, per[(n, w)]) for w in weights] for n in planner}
+    curves = {n: [(w, per[(n, w)]) for w in weights if (n, w) in per] for n in planner}
     summaries = {n: summarize(eps) for n, eps in rows.items()}
     reference = labels.get(args.reference, [])
     if reference:
@@ -210,17 +239,22 @@ def report(
                   f"({verdict} the paper's {PAPER_CHANGE:.0f} %)")  # fmt: skip
         elif prior and base:
             print(f"\n{args.prior} against {args.baseline} at equal progress: {args.baseline} has none ({what})")
-    cost = {n: [e["wall_s"] for w in ([None] if n == EXPERT_ROW else weights) for e in per[(n, w)]] for n in names}
+    cost = {
+        n: [e["wall_s"] for w in ([None] if n == EXPERT_ROW else weights) for e in per.get((n, w), [])] for n in names
+    }
     print("\nCost, seconds per episode per row (episode and metrics; this machine, this load):\n")
     print("| row | median s | mean s | episodes |")
     print("| --- | ---: | ---: | ---: |")
     for n, secs in cost.items():
         print(f"| {n} | {statistics.median(secs):.2f} | {statistics.mean(secs):.2f} | {len(secs)} |")
     loads = [e.get("load_s", 0.0) for e in per[(EXPERT_ROW, None)]]
-    per_episode = sum(statistics.mean(e["wall_s"] for e in per[k]) for k in keys) + statistics.mean(loads)
+    due_per_scenario = statistics.mean(len(wanted(n)) for n in complete)
+    per_episode = statistics.mean(
+        sum(log.done[(mode, n)][k]["wall_s"] for k in wanted(n)) + log.done[(mode, n)][(EXPERT_ROW, None)].get(
+            "load_s", 0.0) for n in complete)  # fmt: skip
     per_row_episode = statistics.mean([x for s in cost.values() for x in s])
     hours = per_episode / 3600
-    print(f"\nOne episode, every row x weight ({len(keys)} episode-rows) and the scenario's loading "
+    print(f"\nOne scenario, every row x weight due ({due_per_scenario:g} episode-rows) and its loading "
           f"({statistics.mean(loads):.2f} s): {per_episode:.1f} s on one core; {args.episodes} episodes in this "
           f"mode: {args.episodes * hours:.1f} h, 1,000: {1000 * hours:.1f} h (halve for two processes)")  # fmt: skip
     return {
@@ -254,6 +288,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reference", default=None, help="the label whose progress is 'equal' (default --prior)")
     parser.add_argument("--out", default="runs/closed-loop-evidence")
     parser.add_argument("--report", action="store_true", help="only print the tables of the log under --out")
+    parser.add_argument("--split-seeds", action="store_true", help="a label's seeds share its scenarios (docstring)")
+    parser.add_argument("--sweep-trained-only", action="store_true", help="baselines at the default weight only")
     parser.add_argument("--shard", type=shard, default=None, metavar="I/N", help="drive every N-th scenario from I")
     args = parser.parse_args(argv)
     args.reference = args.reference or args.prior
@@ -280,11 +316,21 @@ def main(argv: list[str] | None = None) -> int:
     forecasters.update({n: (lambda b, f=f: f(b, samples.num_waypoints)) for n, f in BASELINES.items()})
     weights = sweep_weights(args.progress_weights)
     drivers = row_drivers(forecasters, samples, weights)
+    if args.sweep_trained_only:
+        fixed = {*BASELINES, PRIVILEGED_ROW}
+        drivers = {(n, w): d for (n, w), d in drivers.items() if n not in fixed or w == DEFAULT_PROGRESS_WEIGHT}
     keys = [(EXPERT_ROW, None), *drivers]
+
+    def wanted(n: int) -> list[tuple[str, float | None]]:
+        return rows_due(keys, labels, n - scenarios[0], args.split_seeds)
+
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     settings = {"runs": args.runs, "scenarios": [scenarios[0], len(scenarios)], "modes": args.modes,
                 "progress_weights": weights, "samples": args.samples, "duration": args.duration}  # fmt: skip
+    for flag in ("split_seeds", "sweep_trained_only"):  # recorded only when on: older logs stay valid
+        if getattr(args, flag):
+            settings[flag] = True
     saved = out / "config.json"
     if saved.exists() and json.loads(saved.read_text()) != settings:
         raise SystemExit(f"closed_loop_evidence: {out} holds a log made with {saved.read_text()}; not {settings}")
@@ -292,13 +338,14 @@ def main(argv: list[str] | None = None) -> int:
     own = "episodes.jsonl" if args.shard is None else "episodes-shard-{}-of-{}.jsonl".format(*args.shard)
     log = EpisodeLog(out / own, sorted(out.glob("episodes*.jsonl")))
     mine = scenarios if args.shard is None else scenarios[args.shard[0] :: args.shard[1]]
-    total = len(args.modes) * len(mine) * len(keys)
+    total = len(args.modes) * sum(len(wanted(n)) for n in mine)
     finished = sum(
-        len([k for k in keys if k in log.done.get((m, n), {})]) if (m, n) not in log.skipped else len(keys)
+        len([k for k in wanted(n) if k in log.done.get((m, n), {})]) if (m, n) not in log.skipped else len(wanted(n))
         for m in args.modes
         for n in mine
     )
-    print(f"closed-loop evidence: {len(forecasters) - len(BASELINES)} runs, {len(keys)} episode-rows per scenario "
+    per_scenario = total / max(1, len(args.modes) * len(mine))
+    print(f"closed-loop evidence: {len(forecasters) - len(BASELINES)} runs, {per_scenario:g} episode-rows per scenario "
           f"and mode ({len(weights)} weights: {weights}), {len(scenarios)} scenarios from {scenarios[0]}, "
           f"modes {args.modes}{'' if args.shard is None else ', shard {}/{}'.format(*args.shard)}; "
           f"{finished}/{total} already in {out}")  # fmt: skip
@@ -318,15 +365,16 @@ def main(argv: list[str] | None = None) -> int:
                     bar.update(1)
 
                 try:
-                    drive_scenario(n, cfg, drivers, config, None, log.done.get((mode, n), {}), on_row)
+                    due = {k: drivers[k] for k in wanted(n) if k in drivers}
+                    drive_scenario(n, cfg, due, config, None, log.done.get((mode, n), {}), on_row)
                 except SumoError as err:
-                    left = len([k for k in keys if k not in log.done.get((mode, n), {})])
+                    left = len([k for k in wanted(n) if k not in log.done.get((mode, n), {})])
                     log.append({"mode": mode, "scenario": n, "skipped": str(err)})
                     bar.update(left)
         bar.close()
         log.close()
         log = EpisodeLog(out / own, sorted(out.glob("episodes*.jsonl")))  # the other shards' episodes since
-    results = {mode: report(log, mode, scenarios, keys, labels, args) for mode in args.modes}
+    results = {mode: report(log, mode, scenarios, keys, labels, args, wanted) for mode in args.modes}
     log.close()
     (out / "summary.json").write_text(json.dumps(results, indent=1, default=float))
     print(f"\nwrote {out / 'summary.json'}")

@@ -125,3 +125,81 @@ def test_shard_parses_i_of_n() -> None:
     for bad in ("2/2", "-1/2", "a/b", "3"):
         with pytest.raises(argparse.ArgumentTypeError):
             evidence.shard(bad)
+
+
+def test_split_seeds_gives_each_scenario_one_run_of_each_label_and_every_unlabelled_row() -> None:
+    evidence = evidence_module()
+    keys = [("expert", None), ("p (a)", 0.2), ("p (b)", 0.2), ("m (c)", 0.2), ("m (d)", 0.2), ("cv", 0.2)]
+    labels = {"p": ["p (a)", "p (b)"], "m": ["m (c)", "m (d)"]}
+    assert evidence.rows_due(keys, labels, 3, split_seeds=False) == keys
+    assert evidence.rows_due(keys, labels, 0, split_seeds=True) == [keys[0], keys[1], keys[3], keys[5]]
+    assert evidence.rows_due(keys, labels, 1, split_seeds=True) == [keys[0], keys[2], keys[4], keys[5]]
+    assert evidence.rows_due(keys, labels, 2, split_seeds=True) == evidence.rows_due(keys, labels, 0, True)
+
+
+def test_the_split_seeds_report_reads_each_seed_on_its_own_scenarios(tmp_path) -> None:
+    """Four scenarios, two seeds per label, each seed on every other scenario: each run's rows hold its own two
+    episodes, the label's rate over seeds is the mean of its seeds', and a scenario is complete when the rows
+    due there are (the other seed's rows are never asked for)."""
+    import argparse
+    from functools import partial
+
+    from rl_prior.drive import EXPERT_ROW
+
+    evidence = evidence_module()
+    at_fault = {"prior (a)": [1, None, 0, None], "prior (b)": [None, 0, None, 0],
+                "mtp_only (c)": [1, None, 1, None], "mtp_only (d)": [None, 1, None, 0]}  # fmt: skip
+    log = evidence.EpisodeLog(tmp_path / "episodes.jsonl")
+    for n in range(4):
+        expert = {"scenario": n, "progress": 20.0, "at_fault_collision": 0.0, "wall_s": 1.0}
+        log.append({"mode": "reactive", "scenario": n, "row": EXPERT_ROW, "progress_weight": None, "metrics": expert})
+        for row, values in at_fault.items():
+            if values[n] is not None:
+                metrics = {"scenario": n, "progress": 20.0, "at_fault_collision": float(values[n]), "collision": 0.0,
+                           "score": 1.0, "wall_s": 2.0}  # fmt: skip
+                log.append({"mode": "reactive", "scenario": n, "row": row, "progress_weight": 0.2, "metrics": metrics})
+    log.close()
+    log = evidence.EpisodeLog(tmp_path / "episodes.jsonl")
+    keys = [(EXPERT_ROW, None), *((row, 0.2) for row in at_fault)]
+    labels = {"prior": ["prior (a)", "prior (b)"], "mtp_only": ["mtp_only (c)", "mtp_only (d)"]}
+    args = argparse.Namespace(reference="prior", prior="prior", baseline="mtp_only", episodes=1000, out=str(tmp_path),
+                              split_seeds=True)  # fmt: skip
+    wanted = partial(evidence.rows_due, keys, labels, split_seeds=True)
+    assert evidence.report(log, "reactive", [0, 1, 2, 3], keys, labels, args) == {}  # every row everywhere: none
+    result = evidence.report(log, "reactive", [0, 1, 2, 3], keys, labels, args, lambda n: wanted(n))
+    log.close()
+    assert result["episodes"] == 4
+    assert result["rows"]["prior (a)"]["at_fault_collision"] == pytest.approx(0.5)
+    assert result["rows"]["prior (b)"]["at_fault_collision"] == 0.0
+    assert result["at_fault_equal_progress"]["prior"] == [50.0, 0.0]
+    assert result["at_fault_equal_progress"]["mtp_only"] == [100.0, 50.0]
+    assert result["prior_change_pct"] == pytest.approx(100 * (0.25 / 0.75 - 1))
+    assert result["seconds_per_episode"] == pytest.approx(1.0 + 2 * 2.0)  # the expert and one run of each label
+
+
+def test_the_evidence_script_splits_seeds_and_sweeps_only_the_trained_rows(tiny_config, tmp_path) -> None:
+    """Two runs of one label on scenarios 2-3 with ``--split-seeds --sweep-trained-only``: scenario 2 is driven
+    by the first run only, 3 by the second, each at both weights; the baselines at the default weight only."""
+    import shutil
+
+    from rl_prior.drive import EXPERT_ROW, PRIVILEGED_ROW
+    from rl_prior.training.loop import train
+
+    evidence = evidence_module()
+    torch.set_num_threads(1)
+    cfg = tiny_config("experiment=mtp_only", "optim.steps=2", "evaluate=false")
+    train(cfg)
+    a, b = Path(cfg.run_dir), tmp_path / "second"
+    shutil.copytree(a, b)
+    out = tmp_path / "evidence"
+    argv = ["--runs", f"prior={a}", f"prior={b}", "--prior", "prior", "--scenarios", "2:2", "--duration", "1.0",
+            "--samples", "4", "--progress-weights", "0.05", "0.2", "--modes", "reactive", "--split-seeds",
+            "--sweep-trained-only", "--out", str(out)]  # fmt: skip
+    assert evidence.main(argv) == 0
+    driven = {(r["scenario"], r["row"], r["progress_weight"]) for r in map(json.loads, (out / "episodes.jsonl").open())}
+    fixed = {(n, row, 0.2) for n in (2, 3) for row in ("constant_velocity", "lane_constant_velocity", PRIVILEGED_ROW)}
+    runs = {(2, f"prior ({a})", w) for w in (0.05, 0.2)} | {(3, f"prior ({b})", w) for w in (0.05, 0.2)}
+    assert driven == {(2, EXPERT_ROW, None), (3, EXPERT_ROW, None)} | fixed | runs
+    summary = json.loads((out / "summary.json").read_text())["reactive"]
+    assert summary["episodes"] == 2 and summary["rows"][f"prior ({a})"]["count/progress"] == 1
+    assert json.loads((out / "config.json").read_text())["split_seeds"] is True
