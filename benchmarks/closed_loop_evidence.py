@@ -29,9 +29,12 @@ Printed per mode, on the scenarios every row has finished (the same episodes for
 error over seeds), each row's frontier (progress / at-fault per weight), the at-fault collision rate of every
 row at equal progress (read on each run's curve at the mean progress of the ``--reference`` label's runs at the
 default weight: ``closed_loop_metrics.at_equal_progress``), the change of ``--prior`` against ``--baseline``
-there (the paper's claim: lower by >= 17 %), the frontier figure ``OUT/closed_loop_frontier_<mode>.png``, and
-the measured cost: seconds per episode per row (median and mean, this machine, this load), and what
-``--episodes`` would take. ``--report`` prints the tables of the log as it is, driving nothing.
+there (the paper's claim: lower by >= 17 %) and paired episode by episode (the k-th seeds of both on the same
+scenarios: ``closed_loop_metrics.paired_at_equal_progress``, the difference with its standard error over the
+pairs and the episodes where only one of them collided), the frontier figure
+``OUT/closed_loop_frontier_<mode>.png``, and the measured cost: seconds per episode per row (median and mean,
+this machine, this load), and what ``--episodes`` would take. ``--report`` prints the tables of the log as it
+is, driving nothing.
 
     python benchmarks/closed_loop_evidence.py --runs runs/ablation/reinforce_reach_route/seed{0,1,2} \\
         runs/ablation/mtp_only/seed{0,1,2} --episodes 1000 --out runs/closed-loop-evidence
@@ -67,7 +70,7 @@ from rl_prior.drive import (
 from rl_prior.metrics.forecasting import NUM_EVAL_SAMPLES
 from rl_prior.planning.closed_loop import EpisodeConfig
 from rl_prior.planning.closed_loop_figures import plot_closed_loop_frontier
-from rl_prior.planning.closed_loop_metrics import at_equal_progress, over_seeds, summarize
+from rl_prior.planning.closed_loop_metrics import at_equal_progress, over_seeds, paired_at_equal_progress, summarize
 from rl_prior.planning.evaluate import policy_forecaster
 
 MODES = ("reactive", "non-reactive")
@@ -239,6 +242,18 @@ def report(
                   f"({verdict} the paper's {PAPER_CHANGE:.0f} %)")  # fmt: skip
         elif prior and base:
             print(f"\n{args.prior} against {args.baseline} at equal progress: {args.baseline} has none ({what})")
+    paired = {}
+    if args.prior in labels and args.baseline in labels:
+        pairs = [(curves[a], curves[b]) for a, b in zip(labels[args.prior], labels[args.baseline], strict=False)]
+        for metric in at:
+            paired[metric] = p = paired_at_equal_progress(pairs, progress, metric)
+            if p:
+                z = p["difference"] / p["se/difference"] if p["se/difference"] > 0 else math.nan
+                print(f"\nPaired episode by episode ({metric}; the k-th seeds of {args.prior} and {args.baseline} "
+                      f"on the same scenarios, {p['pairs']} pairs): {100 * p['a']:.2f} % against {100 * p['b']:.2f} %,"
+                      f" difference {100 * p['difference']:+.2f} +- {100 * p['se/difference']:.2f} points (z = "
+                      f"{z:+.2f}); at fault where only {args.prior} was: {p['only_a']:.1f} episodes, only "
+                      f"{args.baseline}: {p['only_b']:.1f}")  # fmt: skip
     cost = {
         n: [e["wall_s"] for w in ([None] if n == EXPERT_ROW else weights) for e in per.get((n, w), [])] for n in names
     }
@@ -266,6 +281,7 @@ def report(
         "at_fault_vehicle_equal_progress": at["at_fault_vehicle_collision"],
         "prior_change_pct": change.get("at_fault_collision"),
         "prior_change_vehicles_pct": change.get("at_fault_vehicle_collision"),
+        "paired_equal_progress": paired,
         "seconds_per_episode_row": per_row_episode,
         "seconds_per_episode": per_episode,
     }

@@ -248,10 +248,11 @@ def frontier_points(curve: FrontierCurve) -> list[dict[str, float | int]]:
     return [{"progress_weight": w, **summarize(episodes)} for w, episodes in curve]
 
 
-def at_equal_progress(curve: FrontierCurve, progress: float) -> dict[str, float | int]:
-    """``EQUAL_PROGRESS_KEYS`` of ``curve`` at mean progress ``progress`` (m; module docstring), each with
-    ``"se/<key>"`` and ``"count/<key>"`` (the episodes both weights drove); empty where no segment of the
-    curve holds ``progress``."""
+def equal_progress_episodes(curve: FrontierCurve, progress: float) -> tuple[float, dict[int, dict[str, float]]] | None:
+    """Each episode of ``curve`` at mean progress ``progress`` (m; module docstring): the progress weight there
+    and scenario -> ``EQUAL_PROGRESS_METRICS`` -> ``(1 - lam) * a + lam * b``, its values under the two weights
+    whose mean progress brackets ``progress`` (``lam`` placing it between them), for the episodes both weights
+    drove; None where no segment of the curve holds ``progress``."""
     means = [float(np.mean([e["progress"] for e in eps])) if eps else math.nan for _, eps in curve]
     segments = list(zip(range(len(curve)), range(1, len(curve)), strict=False)) or [(0, 0)]
     for i, j in segments:
@@ -261,13 +262,62 @@ def at_equal_progress(curve: FrontierCurve, progress: float) -> dict[str, float 
         lam = 0.0 if xa == xb else (progress - xa) / (xb - xa)
         a = {e["scenario"]: e for e in curve[i][1]}
         b = {e["scenario"]: e for e in curve[j][1]}
-        both = [n for n in a if n in b]
-        out: dict[str, float | int] = {}
-        for m in EQUAL_PROGRESS_METRICS:
-            values = np.array([(1 - lam) * a[n][m] + lam * b[n][m] for n in both if m in a[n] and m in b[n]])
-            out[f"count/{m}_equal_progress"] = len(values)
-            out.update(_mean_and_se(f"{m}_equal_progress", values))
-        out["progress_weight_equal_progress"] = (1 - lam) * curve[i][0] + lam * curve[j][0]
-        out["count/progress_weight_equal_progress"] = len(both)
-        return out
-    return {}
+        episodes = {
+            n: {m: (1 - lam) * a[n][m] + lam * b[n][m] for m in EQUAL_PROGRESS_METRICS if m in a[n] and m in b[n]}
+            for n in a
+            if n in b
+        }
+        return (1 - lam) * curve[i][0] + lam * curve[j][0], episodes
+    return None
+
+
+def at_equal_progress(curve: FrontierCurve, progress: float) -> dict[str, float | int]:
+    """``EQUAL_PROGRESS_KEYS`` of ``curve`` at mean progress ``progress`` (``equal_progress_episodes``' means),
+    each with ``"se/<key>"`` and ``"count/<key>"`` (the episodes both weights drove); empty where no segment of
+    the curve holds ``progress``."""
+    found = equal_progress_episodes(curve, progress)
+    if found is None:
+        return {}
+    weight, episodes = found
+    out: dict[str, float | int] = {}
+    for m in EQUAL_PROGRESS_METRICS:
+        values = np.array([e[m] for e in episodes.values() if m in e])
+        out[f"count/{m}_equal_progress"] = len(values)
+        out.update(_mean_and_se(f"{m}_equal_progress", values))
+    out["progress_weight_equal_progress"] = weight
+    out["count/progress_weight_equal_progress"] = len(episodes)
+    return out
+
+
+def paired_at_equal_progress(
+    pairs: Sequence[tuple[FrontierCurve, FrontierCurve]], progress: float, metric: str = "at_fault_collision"
+) -> dict[str, float | int]:
+    """``metric`` of row A against row B at mean progress ``progress``, paired episode by episode: over every
+    pair of runs in ``pairs`` (A's and B's curves on the same scenarios, e.g. the k-th seeds of each) and every
+    scenario both read there, the mean of A and of B, the mean difference A - B with its standard error over
+    the pairs of episodes, and the episodes where only A collided and only B did (for a 0/1 ``metric`` at one
+    weight; fractions where the reading interpolates between weights). Empty where no pair reaches
+    ``progress``."""
+    a_values, b_values = [], []
+    for curve_a, curve_b in pairs:
+        found_a, found_b = equal_progress_episodes(curve_a, progress), equal_progress_episodes(curve_b, progress)
+        if found_a is None or found_b is None:
+            continue
+        ea, eb = found_a[1], found_b[1]
+        for n in ea:
+            if n in eb and metric in ea[n] and metric in eb[n]:
+                a_values.append(ea[n][metric])
+                b_values.append(eb[n][metric])
+    if not a_values:
+        return {}
+    a, b = np.array(a_values), np.array(b_values)
+    diff = a - b
+    return {
+        "pairs": len(diff),
+        "a": float(a.mean()),
+        "b": float(b.mean()),
+        "difference": float(diff.mean()),
+        "se/difference": float(diff.std(ddof=1) / math.sqrt(len(diff))) if len(diff) > 1 else math.nan,
+        "only_a": float(np.clip(diff, 0, None).sum()),
+        "only_b": float(np.clip(-diff, 0, None).sum()),
+    }

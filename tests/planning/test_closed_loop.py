@@ -272,3 +272,28 @@ def test_drive_sweeps_the_progress_weight_into_a_frontier_per_row(tmp_path) -> N
     assert "at-fault @ eq. progress %" in format_rows(summaries) and "w = 0.02" in format_frontiers(frontiers)
     path = plot_closed_loop_frontier(summaries, tmp_path / "frontier.png", frontiers, progress)
     assert path.stat().st_size > 10_000
+
+
+def test_two_rows_are_compared_at_equal_progress_pair_by_pair() -> None:
+    """Row A and row B, two runs each on the same two scenarios: each episode read at 20 m on its own run's
+    curve, then A - B paired per scenario; ``only_a`` / ``only_b`` sum the positive / negative differences."""
+    from rl_prior.planning.closed_loop_metrics import equal_progress_episodes, paired_at_equal_progress
+
+    def curve(low, high, scenarios=(0, 1)):  # noqa: ANN001, ANN202  # at fault per scenario at 10 m and at 30 m
+        def eps(progress, at_fault):  # noqa: ANN001, ANN202
+            return [{"scenario": n, "progress": progress, "at_fault_collision": a}
+                    for n, a in zip(scenarios, at_fault, strict=True)]  # fmt: skip
+
+        return [(0.1, eps(10.0, low)), (0.4, eps(30.0, high))]
+
+    a1, b1 = curve([0.0, 0.0], [0.0, 1.0]), curve([0.0, 1.0], [1.0, 1.0])  # halfway: A (0, 0.5), B (0.5, 1)
+    a2, b2 = curve([0.0], [0.0], (2,)), curve([0.0], [0.0], (2,))
+    weight, episodes = equal_progress_episodes(a1, 20.0)
+    assert weight == pytest.approx(0.25) and episodes[1]["at_fault_collision"] == pytest.approx(0.5)
+    assert equal_progress_episodes(a1, 40.0) is None
+    p = paired_at_equal_progress([(a1, b1), (a2, b2)], 20.0)
+    assert p["pairs"] == 3 and p["a"] == pytest.approx(0.5 / 3) and p["b"] == pytest.approx(1.5 / 3)
+    assert p["difference"] == pytest.approx(-1 / 3)
+    assert p["se/difference"] == pytest.approx(np.std([-0.5, -0.5, 0.0], ddof=1) / np.sqrt(3))
+    assert p["only_a"] == 0.0 and p["only_b"] == pytest.approx(1.0)
+    assert paired_at_equal_progress([(a1, b1)], 40.0) == {}

@@ -175,6 +175,9 @@ def test_the_split_seeds_report_reads_each_seed_on_its_own_scenarios(tmp_path) -
     assert result["at_fault_equal_progress"]["mtp_only"] == [100.0, 50.0]
     assert result["prior_change_pct"] == pytest.approx(100 * (0.25 / 0.75 - 1))
     assert result["seconds_per_episode"] == pytest.approx(1.0 + 2 * 2.0)  # the expert and one run of each label
+    paired = result["paired_equal_progress"]["at_fault_collision"]  # seeds a-c on 0, 2 and b-d on 1, 3
+    assert paired["pairs"] == 4 and paired["difference"] == pytest.approx(-0.5)
+    assert paired["only_a"] == 0.0 and paired["only_b"] == 2.0
 
 
 def test_the_evidence_script_splits_seeds_and_sweeps_only_the_trained_rows(tiny_config, tmp_path) -> None:
