@@ -48,7 +48,7 @@ import math
 import os
 import statistics
 from collections import defaultdict
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import torch
@@ -174,27 +174,24 @@ def report(
     keys: Sequence[tuple[str, float | None]],
     labels: Mapping[str, list[str]],
     args: argparse.Namespace,
-    wanted: Callable[[int], list[tuple[str, float | None]]] | None = None,
+    due_rows: Mapping[int, Sequence[tuple[str, float | None]]] | None = None,
 ) -> dict:
-    """Print the tables of ``mode`` (module docstring) on the scenarios where every row due (``wanted``:
-    scenario -> its row keys; default every key) finished; returns them."""
-    wanted = wanted or (lambda n: list(keys))
-    complete = [n for n in scenarios if all(k in log.done.get((mode, n), {}) for k in wanted(n))]
+    """Print the tables of ``mode`` (module docstring) on the scenarios where every row due (``due_rows``:
+    scenario -> its row keys, ``rows_due``; default every key) finished; returns them."""
+    due = {n: due_rows[n] if due_rows else keys for n in scenarios}
+    complete = [n for n in scenarios if all(k in log.done.get((mode, n), {}) for k in due[n])]
     skipped = [n for n in scenarios if (mode, n) in log.skipped]
     split = "; each run of a label of S seeds drove every S-th of them" if getattr(args, "split_seeds", False) else ""
     print(f"\n## {mode}: {len(complete)} scenarios every row due finished ({len(skipped)} SUMO could not start){split}")
     if not complete:
         return {}
-    per = {k: [log.done[(mode, n)][k] for n in complete if k in wanted(n)] for k in keys}
+    per = {k: [log.done[(mode, n)][k] for n in complete if k in due[n]] for k in keys}
     weights = sorted({w for _, w in keys if w is not None})
-    names = [
-        n
-        for n in dict.fromkeys(name for name, _ in keys)
-        if per[(n, None if n == EXPERT_ROW else DEFAULT_PROGRESS_WEIGHT)]
-    ]
-    labels = {label: kept for label, runs in labels.items() if (kept := [r for r in runs if r in names])}
+    default = {n: (n, None if n == EXPERT_ROW else DEFAULT_PROGRESS_WEIGHT) for n in dict.fromkeys(n for n, _ in keys)}
+    rows = {n: per[key] for n, key in default.items() if per[key]}  # a run due on no finished scenario: none
+    names = list(rows)
+    labels = {label: kept for label, runs in labels.items() if (kept := [r for r in runs if r in rows])}
     planner = [n for n in names if n != EXPERT_ROW]
-    rows = {n: per[(n, None if n == EXPERT_ROW else DEFAULT_PROGRESS_WEIGHT)] for n in names}
     curves = {n: [(w, per[(n, w)]) for w in weights if (n, w) in per] for n in planner}
     summaries = {n: summarize(eps) for n, eps in rows.items()}
     reference = labels.get(args.reference, [])
@@ -263,10 +260,9 @@ def report(
     for n, secs in cost.items():
         print(f"| {n} | {statistics.median(secs):.2f} | {statistics.mean(secs):.2f} | {len(secs)} |")
     loads = [e.get("load_s", 0.0) for e in per[(EXPERT_ROW, None)]]
-    due_per_scenario = statistics.mean(len(wanted(n)) for n in complete)
-    per_episode = statistics.mean(
-        sum(log.done[(mode, n)][k]["wall_s"] for k in wanted(n)) + log.done[(mode, n)][(EXPERT_ROW, None)].get(
-            "load_s", 0.0) for n in complete)  # fmt: skip
+    due_per_scenario = statistics.mean(len(due[n]) for n in complete)
+    scenario_s = [sum(log.done[(mode, n)][k]["wall_s"] for k in due[n]) for n in complete]
+    per_episode = statistics.mean(scenario_s) + statistics.mean(loads)
     per_row_episode = statistics.mean([x for s in cost.values() for x in s])
     hours = per_episode / 3600
     print(f"\nOne scenario, every row x weight due ({due_per_scenario:g} episode-rows) and its loading "
@@ -337,8 +333,7 @@ def main(argv: list[str] | None = None) -> int:
         drivers = {(n, w): d for (n, w), d in drivers.items() if n not in fixed or w == DEFAULT_PROGRESS_WEIGHT}
     keys = [(EXPERT_ROW, None), *drivers]
 
-    def wanted(n: int) -> list[tuple[str, float | None]]:
-        return rows_due(keys, labels, n - scenarios[0], args.split_seeds)
+    due_rows = {n: rows_due(keys, labels, i, args.split_seeds) for i, n in enumerate(scenarios)}
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -354,9 +349,11 @@ def main(argv: list[str] | None = None) -> int:
     own = "episodes.jsonl" if args.shard is None else "episodes-shard-{}-of-{}.jsonl".format(*args.shard)
     log = EpisodeLog(out / own, sorted(out.glob("episodes*.jsonl")))
     mine = scenarios if args.shard is None else scenarios[args.shard[0] :: args.shard[1]]
-    total = len(args.modes) * sum(len(wanted(n)) for n in mine)
+    total = len(args.modes) * sum(len(due_rows[n]) for n in mine)
     finished = sum(
-        len([k for k in wanted(n) if k in log.done.get((m, n), {})]) if (m, n) not in log.skipped else len(wanted(n))
+        len([k for k in due_rows[n] if k in log.done.get((m, n), {})])
+        if (m, n) not in log.skipped
+        else len(due_rows[n])
         for m in args.modes
         for n in mine
     )
@@ -381,16 +378,16 @@ def main(argv: list[str] | None = None) -> int:
                     bar.update(1)
 
                 try:
-                    due = {k: drivers[k] for k in wanted(n) if k in drivers}
+                    due = {k: drivers[k] for k in due_rows[n] if k in drivers}
                     drive_scenario(n, cfg, due, config, None, log.done.get((mode, n), {}), on_row)
                 except SumoError as err:
-                    left = len([k for k in wanted(n) if k not in log.done.get((mode, n), {})])
+                    left = len([k for k in due_rows[n] if k not in log.done.get((mode, n), {})])
                     log.append({"mode": mode, "scenario": n, "skipped": str(err)})
                     bar.update(left)
         bar.close()
         log.close()
         log = EpisodeLog(out / own, sorted(out.glob("episodes*.jsonl")))  # the other shards' episodes since
-    results = {mode: report(log, mode, scenarios, keys, labels, args, wanted) for mode in args.modes}
+    results = {mode: report(log, mode, scenarios, keys, labels, args, due_rows) for mode in args.modes}
     log.close()
     (out / "summary.json").write_text(json.dumps(results, indent=1, default=float))
     print(f"\nwrote {out / 'summary.json'}")

@@ -38,6 +38,15 @@ def crossing_scene(at: tuple[float, float] | None, t_cross: float):  # noqa: ANN
     return sc, scene_from_scenario(sc, T0)
 
 
+def planned_beside(marking: str, length: float, other: tuple, config: PlannerConfig):  # noqa: ANN201
+    """The two-lane road (``marking`` lines, ``length`` m), the SDV in lane 2 and ``other`` (a
+    constant-velocity track): the planning scene, the plan on its true waypoints and the true boxes every
+    0.1 s."""
+    sc = constant_velocity_scenario(two_lane_road(marking, marking, length=length), [SDV, other], route=(2,))
+    scene = scene_from_scenario(sc, T0)
+    return scene, plan_scene(scene, Obstacles.ground_truth(scene), config), true_fine_obstacles(sc, scene, T0, 5)
+
+
 def test_a_car_crossing_between_two_waypoints_is_caught_every_tenth_of_a_second() -> None:
     config = PlannerConfig()
     _, free = crossing_scene(None, 0.0)
@@ -71,12 +80,7 @@ def test_the_margin_keeps_the_sdv_off_a_car_it_would_pass_close() -> None:
     assert float(free.d0) == 0.0 and float(free.reference[:, 1].abs().max()) < 1e-9  # along the lane's axis
     assert float(plan_scene(free, Obstacles.ground_truth(free), config).proposals.d[chosen].abs().max()) < 1e-9
     parked = ((40.0, -LANE_WIDTH / 2 + 2.0 + 0.2), 0.0, 0.0)  # both 2 m wide: 0.2 m between the boxes
-    sc = constant_velocity_scenario(
-        two_lane_road("DASHED_WHITE", "DASHED_WHITE", length=200.0), [SDV, parked], route=(2,)
-    )
-    scene = scene_from_scenario(sc, T0)
-    coarse = plan_scene(scene, Obstacles.ground_truth(scene), config)
-    fine = true_fine_obstacles(sc, scene, T0, 5)
+    scene, coarse, fine = planned_beside("DASHED_WHITE", 200.0, parked, config)
     col = COST_TERMS.index("collision")
     assert recheck_collisions(coarse, scene, fine, 0.1, config).terms[chosen, col] == 0.0
     assert recheck_collisions(coarse, scene, fine, 0.1, config, margin_m=0.3).terms[chosen, col] == 1.0
@@ -156,12 +160,7 @@ def test_the_headway_keeps_a_time_gap_behind_a_car_at_the_same_speed() -> None:
     exact boxes; a 1 s gap at 10 m/s is 10 m, so with the headway the plan drops back and is free of it."""
     config = PlannerConfig()
     leader = ((10.0 - 10.0 * T0 * 0.1 + 10.0, -LANE_WIDTH / 2), 0.0, 10.0)
-    sc = constant_velocity_scenario(
-        two_lane_road("SOLID_WHITE", "SOLID_WHITE", length=300.0), [SDV, leader], route=(2,)
-    )
-    scene = scene_from_scenario(sc, T0)
-    coarse = plan_scene(scene, Obstacles.ground_truth(scene), config)
-    fine = true_fine_obstacles(sc, scene, T0, 5)
+    scene, coarse, fine = planned_beside("SOLID_WHITE", 300.0, leader, config)
     col = COST_TERMS.index("collision")
     exact = recheck_collisions(coarse, scene, fine, 0.1, config)
     gap = recheck_collisions(coarse, scene, fine, 0.1, config, headway_s=1.0)

@@ -142,7 +142,6 @@ def test_the_split_seeds_report_reads_each_seed_on_its_own_scenarios(tmp_path) -
     episodes, the label's rate over seeds is the mean of its seeds', and a scenario is complete when the rows
     due there are (the other seed's rows are never asked for)."""
     import argparse
-    from functools import partial
 
     from rl_prior.drive import EXPERT_ROW
 
@@ -164,9 +163,9 @@ def test_the_split_seeds_report_reads_each_seed_on_its_own_scenarios(tmp_path) -
     labels = {"prior": ["prior (a)", "prior (b)"], "mtp_only": ["mtp_only (c)", "mtp_only (d)"]}
     args = argparse.Namespace(reference="prior", prior="prior", baseline="mtp_only", episodes=1000, out=str(tmp_path),
                               split_seeds=True)  # fmt: skip
-    wanted = partial(evidence.rows_due, keys, labels, split_seeds=True)
+    due = {n: evidence.rows_due(keys, labels, n, split_seeds=True) for n in range(4)}
     assert evidence.report(log, "reactive", [0, 1, 2, 3], keys, labels, args) == {}  # every row everywhere: none
-    result = evidence.report(log, "reactive", [0, 1, 2, 3], keys, labels, args, lambda n: wanted(n))
+    result = evidence.report(log, "reactive", [0, 1, 2, 3], keys, labels, args, due)
     log.close()
     assert result["episodes"] == 4
     assert result["rows"]["prior (a)"]["at_fault_collision"] == pytest.approx(0.5)
