@@ -12,7 +12,8 @@ Resumable and crash-safe: every finished episode-row (mode, scenario, row, weigh
 appended to ``OUT/episodes.jsonl`` and flushed to disk at once; a restart reads it back and drives only what is
 missing, so an interrupted run loses at most the episode in flight (a torn last line is dropped). A scenario
 SUMO cannot start is logged as skipped with the error, not retried. ``OUT/config.json`` holds what the log was
-made with; a restart with other runs, scenarios, modes, weights or episode settings is refused.
+made with; a restart with other runs, scenarios, modes, weights, episode settings or planner (logs from before
+the lateral moves went on, ``CLOSED_LOOP_PROPOSALS``) is refused; ``--report`` reads any log, with a warning.
 
 Two ways to drive more scenarios in the same time, both off by default. ``--split-seeds``: a label's S runs
 share its scenarios, the i-th scenario driven by the label's (i mod S)-th run only, so the k-th seeds of the
@@ -68,7 +69,7 @@ from rl_prior.drive import (
     sweep_weights,
 )
 from rl_prior.metrics.forecasting import NUM_EVAL_SAMPLES
-from rl_prior.planning.closed_loop import EpisodeConfig
+from rl_prior.planning.closed_loop import CLOSED_LOOP_PROPOSALS, EpisodeConfig
 from rl_prior.planning.closed_loop_figures import plot_closed_loop_frontier
 from rl_prior.planning.closed_loop_metrics import at_equal_progress, over_seeds, paired_at_equal_progress, summarize
 from rl_prior.planning.evaluate import policy_forecaster
@@ -342,10 +343,15 @@ def main(argv: list[str] | None = None) -> int:
     for flag in ("split_seeds", "sweep_trained_only"):  # recorded only when on: older logs stay valid
         if getattr(args, flag):
             settings[flag] = True
+    if CLOSED_LOOP_PROPOSALS.continue_lateral:  # the planner's lateral moves go on: logs from before differ
+        settings["continue_lateral"] = True
     saved = out / "config.json"
     if saved.exists() and json.loads(saved.read_text()) != settings:
-        raise SystemExit(f"closed_loop_evidence: {out} holds a log made with {saved.read_text()}; not {settings}")
-    saved.write_text(json.dumps(settings, indent=1))
+        if not args.report:
+            raise SystemExit(f"closed_loop_evidence: {out} holds a log made with {saved.read_text()}; not {settings}")
+        print(f"closed_loop_evidence: reporting a log made with other settings: {saved.read_text()}")
+    elif not args.report:
+        saved.write_text(json.dumps(settings, indent=1))
     own = "episodes.jsonl" if args.shard is None else "episodes-shard-{}-of-{}.jsonl".format(*args.shard)
     log = EpisodeLog(out / own, sorted(out.glob("episodes*.jsonl")))
     mine = scenarios if args.shard is None else scenarios[args.shard[0] :: args.shard[1]]

@@ -78,8 +78,8 @@ from rl_prior.maps.lane_graph import LaneGraph, SignalState
 from rl_prior.planning.collision import collision_hits
 from rl_prior.planning.costs import COST_TERMS, collision_cost, first_collision_step
 from rl_prior.planning.evaluate import Forecaster, as_samples
-from rl_prior.planning.planner import Plan, PlannerConfig, choose, plan_scene
-from rl_prior.planning.proposals import Proposals, make_proposals
+from rl_prior.planning.planner import Plan, PlannerConfig, choose, make_scene_proposals, plan_scene
+from rl_prior.planning.proposals import ProposalConfig, Proposals
 from rl_prior.planning.scene import Obstacles, PlanningScene, scene_from_scenario
 
 HISTORY_STEPS = SampleConfig().history_steps  # 1 s at 0.1 s, the present included
@@ -92,6 +92,9 @@ PRIVILEGED_COLLISION_DT = 0.1  # s between the closed-loop planner's collision c
 FORECAST_COLLISION_DT = 0.25  # s between them on forecast samples (module docstring)
 COLLISION_MARGIN_M = 0.3  # m the SDV's box grows on every side in those checks (module docstring)
 HEADWAY_S = 1.0  # s of time gap the SDV's box grows ahead by in those checks (module docstring)
+CLOSED_LOOP_PROPOSALS = ProposalConfig(continue_lateral=True)
+"""The closed-loop planner's proposals: a lateral move goes on from the SDV's slope and curvature at every
+replanning step (``rl_prior.planning.proposals``)."""
 HEADWAY_RAMP_S = 2.0  # s over which that gap opens from none at the present
 
 
@@ -260,7 +263,7 @@ class PlannerDriver:
         headway_s: float = HEADWAY_S,
     ) -> None:
         self.forecaster = forecaster
-        self.planner = planner or PlannerConfig()
+        self.planner = planner or PlannerConfig(proposals=CLOSED_LOOP_PROPOSALS)
         self.samples = samples or SampleConfig()
         self.keep_forecasts = keep_forecasts
         # collisions between the waypoints (module docstring); False: at the waypoints only, as open loop
@@ -328,7 +331,7 @@ class PlannerDriver:
         # at any times, so the chosen index names the same proposal)
         k = round(ctx.config.replan_s / 0.1)
         fine = torch.arange(k + 1, dtype=torch.float64) * 0.1
-        p = make_proposals(scene.reference, scene.s0, scene.d0, scene.sdv_speed, 0.0, fine, self.planner.proposals)
+        p = make_scene_proposals(scene, self.planner.proposals, fine)
         xy = actor_to_world(p.xy[plan.chosen, 1:], pose).numpy()
         heading = wrap_angle(p.heading[plan.chosen, 1:].numpy() + scene.sdv_pose[2])
         return np.concatenate([xy, heading[:, None]], -1)
@@ -411,7 +414,7 @@ def recheck_collisions(
     on every side (the exact box against an actor within the margin at ``t = 0``) and ahead by a time gap
     ``headway_s`` (``headway_boxes``), and the proposal chosen again."""
     times = torch.arange(fine.boxes.shape[2], dtype=torch.float64) * dt
-    p = make_proposals(scene.reference, scene.s0, scene.d0, scene.sdv_speed, 0.0, times, planner.proposals)
+    p = make_scene_proposals(scene, planner.proposals, times)
     length, width = scene.sdv_size
     boxes = fine.boxes.to(torch.float32)
     ego = headway_boxes(p, times, length + 2 * margin_m, width + 2 * margin_m, headway_s).to(torch.float32)

@@ -59,8 +59,10 @@ class Plan:
         return {name: float(v) for name, v in zip(COST_TERMS, self.terms[self.chosen], strict=True)}
 
 
-def make_scene_proposals(scene: PlanningScene, config: ProposalConfig) -> Proposals:
-    return make_proposals(scene.reference, scene.s0, scene.d0, scene.sdv_speed, 0.0, scene.times, config)
+def make_scene_proposals(scene: PlanningScene, config: ProposalConfig, times: Tensor | None = None) -> Proposals:
+    """``scene``'s proposals at ``times`` (its waypoint times by default) from the SDV's state in it."""
+    times = scene.times if times is None else times
+    return make_proposals(scene.reference, scene.s0, scene.d0, scene.sdv_speed, 0.0, times, config, scene.lateral0)
 
 
 COLLIDING = 1.0

@@ -105,6 +105,39 @@ def project(line: Tensor, points: Tensor) -> tuple[Tensor, Tensor]:
     return s, d
 
 
+MAX_LATERAL_SLOPE = 0.5  # dd/ds: 27 degrees off the line; beyond, the line is not the one the SDV follows
+MAX_LATERAL_CURVATURE = 0.1  # 1/m: a 10 m radius relative to the line
+MIN_CURVATURE_ARC_M = 0.3  # the arc between two poses below which their slopes' difference is noise
+
+
+def tangent_heading(line: Tensor, s: Tensor) -> Tensor:
+    """The heading of ``line [N, 2]`` (spaced ``REFERENCE_STEP_M``) at arc length ``s [...]``."""
+    i = (s / REFERENCE_STEP_M).floor().long().clamp(0, line.shape[0] - 2)
+    tangent = line[i + 1] - line[i]
+    return torch.atan2(tangent[..., 1], tangent[..., 0])
+
+
+def lateral_state(line: Tensor, pose: Tensor, previous: Tensor | None) -> tuple[float, float]:
+    """The SDV's lateral slope ``dd/ds = tan(psi - psi_line(s))`` and curvature ``d^2d/ds^2`` on ``line``
+    (SDV frame) from its ``pose [3]`` (x, y, heading) and its ``previous`` pose one step before: the slopes'
+    difference over the arc between them, 0 where that arc is under ``MIN_CURVATURE_ARC_M`` or no previous
+    pose is known. Clipped to ``MAX_LATERAL_SLOPE`` and ``MAX_LATERAL_CURVATURE``."""
+
+    def slope(p: Tensor) -> tuple[Tensor, Tensor]:
+        s, _ = project(line, p[:2])
+        rel = torch.atan2(torch.sin(p[2] - tangent_heading(line, s)), torch.cos(p[2] - tangent_heading(line, s)))
+        return s, torch.tan(rel.clamp(-1.2, 1.2)).clamp(-MAX_LATERAL_SLOPE, MAX_LATERAL_SLOPE)
+
+    s0, slope0 = slope(pose)
+    if previous is None:
+        return float(slope0), 0.0
+    s1, slope1 = slope(previous)
+    if float(s0 - s1) < MIN_CURVATURE_ARC_M:
+        return float(slope0), 0.0
+    curvature = ((slope0 - slope1) / (s0 - s1)).clamp(-MAX_LATERAL_CURVATURE, MAX_LATERAL_CURVATURE)
+    return float(slope0), float(curvature)
+
+
 def frenet_to_xy(line: Tensor, s: Tensor, d: Tensor) -> Tensor:
     """Points ``[..., 2]`` at arc length ``s`` and lateral offset ``d`` (each ``[...]``) on ``line [N, 2]``
     spaced ``REFERENCE_STEP_M`` apart; beyond either end the end segment is extended straight."""

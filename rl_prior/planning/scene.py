@@ -28,7 +28,7 @@ from rl_prior.maps.lane_graph import LaneGraph, LaneType
 from rl_prior.maps.raster import _SOLID, centerline_distance_field, draw_polylines, fill_polygons, lane_mask
 from rl_prior.maps.rules import red_lanes
 from rl_prior.planning.kinematics import headings_along
-from rl_prior.planning.reference import project, reference_line, route_lanes_chain
+from rl_prior.planning.reference import lateral_state, project, reference_line, route_lanes_chain
 
 FOLLOWER_BEHIND_M = 2.25  # half a car: a centre behind the SDV's rear
 FOLLOWER_LATERAL_M = 1.75  # half a lane
@@ -47,7 +47,9 @@ class PlanningScene:
         sdv_speed: m/s at the prediction time.
         sdv_size: ``(length, width)``.
         sdv_logged: ``[T, 2]`` the SDV's logged positions (0 where not logged), ``sdv_logged_valid [T]``.
-        reference: ``[N, 2]`` the reference line; ``s0, d0``: the SDV's Frenet coordinates on it.
+        reference: ``[N, 2]`` the reference line; ``s0, d0``: the SDV's Frenet coordinates on it; ``lateral0``:
+            its lateral slope and curvature there (``reference.lateral_state``; where the proposals' lateral
+            moves start with ``ProposalConfig.continue_lateral``).
         actor_track: ``[A]`` scenario rows of the other actors (every one logged at some waypoint time).
         actor_boxes: ``[A, T, 5]`` ground-truth boxes, ``actor_valid [A, T]``.
         present: ``[A]`` logged at the prediction time.
@@ -79,6 +81,7 @@ class PlanningScene:
     lane_distance: Tensor
     solid: Tensor
     ahead: Tensor
+    lateral0: tuple[float, float] = (0.0, 0.0)
     grid: RasterGrid = PLANNING_GRID
 
     @property
@@ -124,6 +127,11 @@ def scene_from_scenario(
     line_world = reference_line(s.lane_graph, route, pose[:2], float(pose[2]))
     line = torch.from_numpy(world_to_actor(line_world, pose))
     s0, d0 = project(line, torch.zeros(2, dtype=torch.float64))
+    previous = None
+    if time_index > 0 and s.valid[sdv, time_index - 1]:
+        back = world_to_actor(s.positions[sdv, time_index - 1][None], pose)[0]
+        previous = torch.tensor([*back, wrap_angle(s.headings[sdv, time_index - 1] - pose[2])], dtype=torch.float64)
+    lateral0 = lateral_state(line, torch.zeros(3, dtype=torch.float64), previous)
     graph, signals = s.lane_graph, s.signal_states_at(time_index)
     lanes = [seg for seg in graph.segments.values() if seg.lane_type in (LaneType.VEHICLE, LaneType.BUS)]
     ahead = _lanes_ahead(graph, route, pose)
@@ -156,6 +164,7 @@ def scene_from_scenario(
         lane_distance=torch.from_numpy(centerline_distance_field(graph, sorted(ahead), pose, PLANNING_GRID)),
         solid=torch.from_numpy(solid.astype(bool)),
         ahead=torch.from_numpy(lane_mask(graph, ahead, pose, PLANNING_GRID).astype(bool)),
+        lateral0=lateral0,
     )
 
 

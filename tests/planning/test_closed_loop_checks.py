@@ -18,7 +18,7 @@ from rl_prior.planning.closed_loop import (
 )
 from rl_prior.planning.costs import COST_TERMS
 from rl_prior.planning.planner import PlannerConfig
-from rl_prior.planning.proposals import make_proposals
+from rl_prior.planning.proposals import ProposalConfig, make_proposals
 
 from .scenes import constant_velocity_scenario
 
@@ -171,18 +171,39 @@ def test_the_headway_keeps_a_time_gap_behind_a_car_at_the_same_speed() -> None:
 
 
 def test_the_privileged_floor_keeps_a_gap_to_a_car_braking_past_its_horizon() -> None:
-    """Scenario 221 of the default data, reactive (``closed_loop`` docstring): without the time gap the
-    privileged floor follows the car ahead so closely that it cannot stop when the car brakes after 7 s (its
-    front meets it); with the default gap it stays behind."""
+    """Scenario 221 of the default data, reactive (``closed_loop`` docstring), with the proposals it was found
+    on (each lateral move from rest; with the move going on, ``CLOSED_LOOP_PROPOSALS``, 221 is free without
+    the gap too): without the time gap the privileged floor follows the car ahead so closely that it cannot
+    stop when the car brakes after 7 s (its front meets it); with the default gap it stays behind."""
     from rl_prior.data.sumo import SumoConfig, load_scenario
     from rl_prior.data.sumo.live import scenario_start
     from rl_prior.planning.closed_loop import HEADWAY_S, PRIVILEGED, PlannerDriver, run_episode
     from rl_prior.planning.closed_loop_metrics import episode_metrics
 
-    cfg, n = SumoConfig(), 221
+    cfg, n, from_rest = SumoConfig(), 221, PlannerConfig(ProposalConfig(continue_lateral=False))
     sc, start = load_scenario(n, cfg), scenario_start(n, cfg)
-    close = episode_metrics(run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED, headway_s=0.0)))
+    close = episode_metrics(run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED, from_rest, headway_s=0.0)))
     assert (close["at_fault_collision"], close["collision_kind"]) == (1.0, "FRONT") and close["collision_t_s"] > 7.0
     assert HEADWAY_S == 1.0
-    kept = episode_metrics(run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED)))
+    kept = episode_metrics(run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED, from_rest)))
     assert kept["collision"] == 0.0 and kept["progress"] > 0.9 * close["progress"]
+
+
+def test_the_privileged_floor_finishes_its_lane_change_before_the_queue() -> None:
+    """Scenario 679 of the default data, reactive (``rl_prior.planning.proposals`` docstring): the SDV starts
+    a lane (3.2 m) right of its route lane, behind a queue in its own. Each lateral move from rest, it
+    covers half of that in 8 s and meets the queue (its front, at fault); going on from its slope and
+    curvature (the closed-loop default) it is in the route lane within 3 s and drives on free."""
+    from rl_prior.data.sumo import SumoConfig, load_scenario
+    from rl_prior.data.sumo.live import scenario_start
+    from rl_prior.planning.closed_loop import CLOSED_LOOP_PROPOSALS, PRIVILEGED, PlannerDriver, run_episode
+    from rl_prior.planning.closed_loop_metrics import episode_metrics
+
+    cfg, n = SumoConfig(), 679
+    sc, start = load_scenario(n, cfg), scenario_start(n, cfg)
+    from_rest = PlannerConfig(ProposalConfig(continue_lateral=False))
+    met = episode_metrics(run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED, from_rest)))
+    assert (met["at_fault_collision"], met["collision_kind"]) == (1.0, "FRONT")
+    assert CLOSED_LOOP_PROPOSALS.continue_lateral
+    free = episode_metrics(run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED)))
+    assert free["collision"] == 0.0 and free["progress"] > met["progress"]
