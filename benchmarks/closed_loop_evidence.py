@@ -12,8 +12,8 @@ Resumable and crash-safe: every finished episode-row (mode, scenario, row, weigh
 appended to ``OUT/episodes.jsonl`` and flushed to disk at once; a restart reads it back and drives only what is
 missing, so an interrupted run loses at most the episode in flight (a torn last line is dropped). A scenario
 SUMO cannot start is logged as skipped with the error, not retried. ``OUT/config.json`` holds what the log was
-made with; a restart with other runs, scenarios, modes, weights, episode settings or planner (logs from before
-the lateral moves went on, ``CLOSED_LOOP_PROPOSALS``) is refused; ``--report`` reads any log, with a warning.
+made with; a restart with other runs, scenarios, modes, weights, episode settings or episode code
+(``closed_loop.CLOSED_LOOP_VERSION``) is refused; ``--report`` reads any log, with a warning.
 
 Two ways to drive more scenarios in the same time, both off by default. ``--split-seeds``: a label's S runs
 share its scenarios, the i-th scenario driven by the label's (i mod S)-th run only, so the k-th seeds of the
@@ -69,7 +69,7 @@ from rl_prior.drive import (
     sweep_weights,
 )
 from rl_prior.metrics.forecasting import NUM_EVAL_SAMPLES
-from rl_prior.planning.closed_loop import CLOSED_LOOP_PROPOSALS, EpisodeConfig
+from rl_prior.planning.closed_loop import CLOSED_LOOP_VERSION, EpisodeConfig
 from rl_prior.planning.closed_loop_figures import plot_closed_loop_frontier
 from rl_prior.planning.closed_loop_metrics import at_equal_progress, over_seeds, paired_at_equal_progress, summarize
 from rl_prior.planning.evaluate import policy_forecaster
@@ -343,8 +343,8 @@ def main(argv: list[str] | None = None) -> int:
     for flag in ("split_seeds", "sweep_trained_only"):  # recorded only when on: older logs stay valid
         if getattr(args, flag):
             settings[flag] = True
-    if CLOSED_LOOP_PROPOSALS.continue_lateral:  # the planner's lateral moves go on: logs from before differ
-        settings["continue_lateral"] = True
+    if CLOSED_LOOP_VERSION > 1:  # recorded from version 2 on: older logs are version 1
+        settings["closed_loop_version"] = CLOSED_LOOP_VERSION
     saved = out / "config.json"
     if saved.exists() and json.loads(saved.read_text()) != settings:
         if not args.report:

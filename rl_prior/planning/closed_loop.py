@@ -92,6 +92,10 @@ PRIVILEGED_COLLISION_DT = 0.1  # s between the closed-loop planner's collision c
 FORECAST_COLLISION_DT = 0.25  # s between them on forecast samples (module docstring)
 COLLISION_MARGIN_M = 0.3  # m the SDV's box grows on every side in those checks (module docstring)
 HEADWAY_S = 1.0  # s of time gap the SDV's box grows ahead by in those checks (module docstring)
+CLOSED_LOOP_VERSION = 2
+"""What an episode's numbers were made with, for logs that outlive the code (``closed_loop_evidence.py``):
+1, each lateral move from rest and the recording's route only; 2, the lateral move going on
+(``CLOSED_LOOP_PROPOSALS``) and the route past the recording (``episode_route``)."""
 CLOSED_LOOP_PROPOSALS = ProposalConfig(continue_lateral=True)
 """The closed-loop planner's proposals: a lateral move goes on from the SDV's slope and curvature at every
 replanning step (``rl_prior.planning.proposals``)."""
@@ -489,11 +493,11 @@ def run_episode(
     per_replan = round(config.replan_s / dt)
     steps = round(config.duration_s / dt)
     sdv = scenario.track_ids[scenario.sdv_index]
-    route = scenario.sdv_route or ()
     with LiveSimulation(start.seed, cfg) as sim:
         history = [sim.run_to(start.first_step)]
         history += [sim.step() for _ in range(START_STEP)]
         check_start(scenario, history[-1], scenario.sdv_index, START_STEP)
+        route = episode_route(scenario.sdv_route or (), sim.route_lanes(sdv))
         episode = Episode(
             scenario.scenario_id,
             name or ("expert" if driver is None else repr(driver)),
@@ -530,6 +534,15 @@ def run_episode(
             history.append(snap)
             episode.snapshots.append(snap)
     return episode
+
+
+def episode_route(recorded: Sequence[int], planned: Sequence[int]) -> tuple[int, ...]:
+    """The SDV's route in an episode: the lanes it drove in the recording (``Scenario.sdv_route``: its 6 s),
+    then the rest of its SUMO route (``LiveSimulation.route_lanes``, read at the start). The recording's
+    alone ran out within the 8 s, sooner for a planner faster than SUMO's driver, and past its end the
+    reference line was a straight line along the SDV's heading: in a turn it drove off its lanes (the
+    privileged floor, reactive, scenario 567 of the default data: FRONT after 6 s)."""
+    return tuple(recorded) + tuple(lane for lane in planned if lane not in set(recorded))
 
 
 def _replay(scenario: Scenario, sdv: str) -> Callable[[int, set[str]], dict[str, tuple[np.ndarray, float]]]:

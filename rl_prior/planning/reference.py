@@ -105,37 +105,37 @@ def project(line: Tensor, points: Tensor) -> tuple[Tensor, Tensor]:
     return s, d
 
 
-MAX_LATERAL_SLOPE = 0.5  # dd/ds: 27 degrees off the line; beyond, the line is not the one the SDV follows
-MAX_LATERAL_CURVATURE = 0.1  # 1/m: a 10 m radius relative to the line
-MIN_CURVATURE_ARC_M = 0.3  # the arc between two poses below which their slopes' difference is noise
+MAX_LATERAL_SLOPE = 0.3  # dd/ds: 17 degrees off the line; beyond, the line is not the one the SDV follows
+MAX_LATERAL_CURVATURE = 0.1  # 1/m relative to the line: a lane change over 15 m peaks at 0.09 (5.77 D / L^2)
+MIN_LATERAL_ARC_M = 0.1  # m between two positions below which their offsets' difference is noise (1 m/s)
 
 
-def tangent_heading(line: Tensor, s: Tensor) -> Tensor:
-    """The heading of ``line [N, 2]`` (spaced ``REFERENCE_STEP_M``) at arc length ``s [...]``."""
-    i = (s / REFERENCE_STEP_M).floor().long().clamp(0, line.shape[0] - 2)
-    tangent = line[i + 1] - line[i]
-    return torch.atan2(tangent[..., 1], tangent[..., 0])
+def lateral_state(line: Tensor, positions: Tensor, start_s: float = REFERENCE_BEHIND_M) -> tuple[float, float]:
+    """The SDV's lateral slope ``dd/ds`` and curvature ``d^2d/ds^2`` on ``line`` now, from its last positions
+    ``[K, 2]`` (oldest first, the present last, one simulation step apart) projected on it (``project``):
+    the backward differences of ``d`` over ``s``, the slope carried from the last interval's middle to its end
+    by the curvature. A difference over an arc under ``MIN_LATERAL_ARC_M`` (standing, or a single position)
+    is 0; both are clipped to ``MAX_LATERAL_SLOPE`` and ``MAX_LATERAL_CURVATURE``.
 
-
-def lateral_state(line: Tensor, pose: Tensor, previous: Tensor | None) -> tuple[float, float]:
-    """The SDV's lateral slope ``dd/ds = tan(psi - psi_line(s))`` and curvature ``d^2d/ds^2`` on ``line``
-    (SDV frame) from its ``pose [3]`` (x, y, heading) and its ``previous`` pose one step before: the slopes'
-    difference over the arc between them, 0 where that arc is under ``MIN_CURVATURE_ARC_M`` or no previous
-    pose is known. Clipped to ``MAX_LATERAL_SLOPE`` and ``MAX_LATERAL_CURVATURE``."""
-
-    def slope(p: Tensor) -> tuple[Tensor, Tensor]:
-        s, _ = project(line, p[:2])
-        rel = torch.atan2(torch.sin(p[2] - tangent_heading(line, s)), torch.cos(p[2] - tangent_heading(line, s)))
-        return s, torch.tan(rel.clamp(-1.2, 1.2)).clamp(-MAX_LATERAL_SLOPE, MAX_LATERAL_SLOPE)
-
-    s0, slope0 = slope(pose)
-    if previous is None:
-        return float(slope0), 0.0
-    s1, slope1 = slope(previous)
-    if float(s0 - s1) < MIN_CURVATURE_ARC_M:
-        return float(slope0), 0.0
-    curvature = ((slope0 - slope1) / (s0 - s1)).clamp(-MAX_LATERAL_CURVATURE, MAX_LATERAL_CURVATURE)
-    return float(slope0), float(curvature)
+    From positions, not the heading: a junction's lanes bend in 20-30 degree corners, where a heading and the
+    line's differ by half a corner while the offset along the line does not. Positions before ``start_s``
+    (``reference_line``'s straight extension behind its first lane, which starts at the lane the SDV is on)
+    are dropped: the SDV came along another lane, and their offsets from the extension are not its own."""
+    s, d = project(line, positions)
+    on = torch.flip(torch.cumprod(torch.flip(s >= start_s - 1e-6, [0]).to(torch.int64), 0), [0]).bool()
+    s, d = s[on], d[on]
+    if s.shape[0] < 2:
+        return 0.0, 0.0
+    ds, dd = torch.diff(s), torch.diff(d)
+    moving = ds >= MIN_LATERAL_ARC_M
+    slopes = torch.where(moving, dd / ds.clamp_min(MIN_LATERAL_ARC_M), torch.zeros_like(ds))
+    curvature = 0.0
+    if len(ds) >= 2 and bool(moving[-2:].all()):
+        curvature = float(
+            ((slopes[-1] - slopes[-2]) / (0.5 * (ds[-1] + ds[-2]))).clamp(-MAX_LATERAL_CURVATURE, MAX_LATERAL_CURVATURE)
+        )
+    slope = float(slopes[-1]) + curvature * 0.5 * float(ds[-1]) if bool(moving[-1]) else 0.0
+    return max(-MAX_LATERAL_SLOPE, min(MAX_LATERAL_SLOPE, slope)), curvature
 
 
 def frenet_to_xy(line: Tensor, s: Tensor, d: Tensor) -> Tensor:

@@ -25,6 +25,7 @@ from rl_prior.planning.closed_loop import (
     DriverContext,
     EpisodeConfig,
     PlannerDriver,
+    episode_route,
     intent_moves,
     run_episode,
 )
@@ -78,6 +79,25 @@ def test_the_expert_episode_is_the_recording() -> None:
     m = episode_metrics(episode)
     assert m["at_fault_collision"] == 0.0 and m["collision"] == 0.0 and m["red_light"] == 0.0
     assert m["progress"] > 20.0 and m["duration_s"] == pytest.approx(8.0)
+
+
+def test_the_episode_route_goes_on_past_the_recording_along_sumos_route() -> None:
+    """Scenario 567 of the default data, reactive (``closed_loop.episode_route``): SUMO's driver waited, so
+    the recording's route is two lanes; the privileged floor drives on past them, on lanes of the SDV's SUMO
+    route (which follows the recording's), and free (on the recording's alone it drove straight off its
+    lanes in the turn and met a car, FRONT after 6 s)."""
+    from rl_prior.data.sumo import SumoConfig, load_scenario
+
+    cfg, n = SumoConfig(), 567
+    sc, start = load_scenario(n, cfg), scenario_start(n, cfg)
+    episode = run_episode(sc, start, cfg, PlannerDriver(PRIVILEGED))
+    recorded = tuple(sc.sdv_route)
+    assert episode.route[: len(recorded)] == recorded and len(episode.route) > len(recorded) + 10
+    lanes = episode.net.lane_ids
+    driven = {lanes[s.lane[s.index()[episode.sdv]]] for s in episode.snapshots if s.lane[s.index()[episode.sdv]]}
+    assert driven - set(recorded) and driven <= set(episode.route), driven - set(episode.route)
+    assert episode_metrics(episode)["collision"] == 0.0
+    assert episode_route((3, 1), (1, 2, 3, 4)) == (3, 1, 2, 4)
 
 
 def test_a_lookahead_is_the_true_future_and_leaves_the_simulation() -> None:

@@ -9,14 +9,21 @@ import math
 import torch
 
 from rl_prior.planning.proposals import ProposalConfig, lateral_profile, make_proposals
-from rl_prior.planning.reference import MAX_LATERAL_SLOPE, REFERENCE_STEP_M, lateral_state, project
+from rl_prior.planning.reference import (
+    MAX_LATERAL_SLOPE,
+    REFERENCE_STEP_M,
+    lateral_state,
+    project,
+    resample,
+)
 
 F64 = torch.float64
 
 
 def straight_line(y: float = 0.0) -> torch.Tensor:
-    """A line along +x at height ``y``, from -30 to 200 m, every ``REFERENCE_STEP_M``."""
-    x = torch.arange(-30.0, 200.0, REFERENCE_STEP_M, dtype=F64)
+    """A line along +x at height ``y``, from -60 to 200 m, every ``REFERENCE_STEP_M`` (its first 30 m are
+    ``reference_line``'s straight extension behind the first lane: ``lateral_state``'s ``start_s``)."""
+    x = torch.arange(-60.0, 200.0, REFERENCE_STEP_M, dtype=F64)
     return torch.stack([x, torch.full_like(x, y)], -1)
 
 
@@ -44,17 +51,34 @@ def test_from_rest_the_move_is_the_smoothstep_bit_for_bit() -> None:
 
 
 def test_the_slope_and_curvature_are_read_off_the_line() -> None:
-    line = straight_line(y=1.0)  # the SDV 1 m right of it
-    pose = torch.tensor([0.0, 0.0, math.atan(0.1)], dtype=F64)
-    slope, curvature = lateral_state(line, pose, None)
-    assert abs(slope - 0.1) < 1e-12 and curvature == 0.0  # no earlier pose: no curvature
-    back = torch.tensor([-1.0, -0.075, math.atan(0.05)], dtype=F64)  # 1 m back, slope 0.05
-    slope, curvature = lateral_state(line, pose, back)
-    assert abs(slope - 0.1) < 1e-12 and abs(curvature - 0.05) < 1e-9
-    near = torch.tensor([-0.1, -0.01, math.atan(0.05)], dtype=F64)  # 10 cm back: the difference is noise
-    assert lateral_state(line, pose, near)[1] == 0.0
-    across = torch.tensor([0.0, 0.0, math.radians(60.0)], dtype=F64)
-    assert lateral_state(line, across, None)[0] == MAX_LATERAL_SLOPE
+    """Positions 1 m apart on ``y = 0.1 x + 0.025 x^2`` beside a line along +x: backward differences are exact
+    on a parabola, so the slope now is 0.1 and the curvature 0.05; fewer or standing positions give none."""
+    line = straight_line(y=1.0)
+    x = torch.tensor([-2.0, -1.0, 0.0], dtype=F64)
+    positions = torch.stack([x, 0.1 * x + 0.025 * x**2], -1)
+    slope, curvature = lateral_state(line, positions)
+    assert abs(slope - 0.1) < 1e-9 and abs(curvature - 0.05) < 1e-9
+    slope, curvature = lateral_state(line, positions[1:])  # two: the last interval's slope, no curvature
+    assert abs(slope - 0.075) < 1e-9 and curvature == 0.0
+    assert lateral_state(line, positions[-1:]) == (0.0, 0.0)
+    assert lateral_state(line, positions[[2, 2, 2]]) == (0.0, 0.0)  # standing
+    steep = torch.stack([x, 0.6 * x], -1)
+    assert lateral_state(line, steep) == (MAX_LATERAL_SLOPE, 0.0)
+    # the line's first lane starting 1.5 m behind the SDV (x = -1.5): the position before it is not on it
+    slope, curvature = lateral_state(line, positions, start_s=58.5)
+    assert abs(slope - 0.075) < 1e-9 and curvature == 0.0
+    assert lateral_state(line, positions, start_s=60.5) == (0.0, 0.0)
+
+
+def test_a_path_along_a_bent_line_has_no_slope_however_its_heading_turns() -> None:
+    """A junction's lane bends in 20-30 degree corners; positions on it, either side of a corner, are on the
+    line (``d = 0``): no slope and no curvature, where a heading would differ from the line's by the corner."""
+    bend = math.radians(27.0)
+    pts = torch.tensor([[-40.0, 0.0], [0.0, 0.0], [60.0 * math.cos(bend), 60.0 * math.sin(bend)]], dtype=F64)
+    line = torch.from_numpy(resample(pts.numpy(), REFERENCE_STEP_M))  # its first lane: 40 m before the bend
+    on = torch.tensor([[-1.0, 0.0], [0.0, 0.0], [math.cos(bend), math.sin(bend)]], dtype=F64)
+    slope, curvature = lateral_state(line, on)
+    assert abs(slope) < 1e-9 and abs(curvature) < 1e-9
 
 
 def replanned_lane_change(continue_lateral: bool, v: float = 8.0, steps: int = 8) -> list[float]:
@@ -62,25 +86,18 @@ def replanned_lane_change(continue_lateral: bool, v: float = 8.0, steps: int = 8
     proposal holding ``v`` onto the line, driven for 0.5 s; the offsets after each step."""
     config = ProposalConfig(continue_lateral=continue_lateral)
     line, times = straight_line(), torch.arange(6, dtype=F64) * 0.1
-    pose, previous, out = torch.tensor([0.0, -3.5, 0.0], dtype=F64), None, []
+    pose, past, out = torch.tensor([0.0, -3.5, 0.0], dtype=F64), torch.tensor([[0.0, -3.5]], dtype=F64), []
     for _ in range(steps):
-        # the line in the SDV's frame: rotate and shift by its pose
         c, s = math.cos(pose[2]), math.sin(pose[2])
-        rot = torch.tensor([[c, -s], [s, c]], dtype=F64)
+        rot = torch.tensor([[c, -s], [s, c]], dtype=F64)  # the SDV's frame: rotated and shifted by its pose
         local = (line - pose[:2]) @ rot
-        back = None
-        if previous is not None:
-            rel = (previous[:2] - pose[:2]) @ rot
-            back = torch.tensor([*rel, previous[2] - pose[2]], dtype=F64)
-        here = torch.zeros(3, dtype=F64)
-        s0, d0 = project(local, here[:2])
-        lateral0 = lateral_state(local, here, back)
+        s0, d0 = project(local, torch.zeros(2, dtype=F64))
+        lateral0 = lateral_state(local, (past - pose[:2]) @ rot)
         p = make_proposals(local, float(s0), float(d0), v, 0.0, times, config, lateral0)
         k = int(((p.target_speed - v).abs() * 100 + p.target_offset.abs()).argmin())
         xy = p.xy[k] @ rot.T + pose[:2]  # back to the world
-        heading = p.heading[k] + pose[2]
-        previous = torch.tensor([*xy[-2], heading[-2]], dtype=F64)
-        pose = torch.tensor([*xy[-1], heading[-1]], dtype=F64)
+        past = xy[-3:]
+        pose = torch.tensor([*xy[-1], p.heading[k, -1] + pose[2]], dtype=F64)
         out.append(float(pose[1]))
     return out
 

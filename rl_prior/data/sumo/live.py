@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import os
 import pickle
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import ModuleType
 
@@ -81,6 +81,33 @@ def scenario_start(n: int, cfg: SumoConfig) -> ScenarioStart:
     window = index // sdvs_per_window(cfg, facts)
     first = round(cfg.warmup_s / cfg.dt) + window * round(cfg.scenario_stride_s / cfg.dt)
     return ScenarioStart(seed, first)
+
+
+MAX_CONNECTOR_LANES = 3  # junction lanes in a row between two route edges (a left turn's via lanes)
+
+
+def route_lanes_of_edges(net: NetworkGraph, edges: Sequence[str]) -> tuple[int, ...]:
+    """Lane-graph ids along SUMO route ``edges``, in route order: every lane of each edge, then the junction
+    lanes leading from it to the next edge (up to ``MAX_CONNECTOR_LANES`` in a row, by successor links)."""
+    by_edge: dict[str, list[int]] = {}
+    for sumo_id, i in net.lane_ids.items():
+        by_edge.setdefault(sumo_id.rsplit("_", 1)[0], []).append(i)
+    internal = {i for sumo_id, i in net.lane_ids.items() if sumo_id.startswith(":")}
+    segments = net.graph.segments
+    out: list[int] = []
+    for k, edge in enumerate(edges):
+        lanes = sorted(by_edge.get(edge, []))
+        out += [i for i in lanes if i not in out]
+        if k + 1 == len(edges):
+            break
+        target = set(by_edge.get(edges[k + 1], []))
+        paths = [[i] for i in lanes]
+        for _ in range(MAX_CONNECTOR_LANES):
+            paths = [[*p, x] for p in paths for x in segments[p[-1]].successors if x in internal and x in segments]
+            for p in paths:
+                if target & set(segments[p[-1]].successors):
+                    out += [x for x in p[1:] if x not in out]
+    return tuple(out)
 
 
 class LiveSimulation:
@@ -162,6 +189,11 @@ class LiveSimulation:
             self.live[vid] = vtype
             self.lengths[vid] = v.getLength(vid)
         self.control.steer(self.ls, self.live, v.getLaneID)
+
+    def route_lanes(self, vid: str) -> tuple[int, ...]:
+        """The lanes of vehicle ``vid``'s SUMO route from its current edge on (``route_lanes_of_edges``)."""
+        v = self.ls.vehicle
+        return route_lanes_of_edges(self.net, v.getRoute(vid)[max(0, v.getRouteIndex(vid)) :])
 
     def snapshot(self) -> Snapshot:
         """The state now (``Snapshot``)."""
