@@ -11,7 +11,12 @@ as ``rl-prior drive`` drives them.
 Resumable and crash-safe: every finished episode-row (mode, scenario, row, weight, its metrics and seconds) is
 appended to ``OUT/episodes.jsonl`` and flushed to disk at once; a restart reads it back and drives only what is
 missing, so an interrupted run loses at most the episode in flight (a torn last line is dropped). A scenario
-SUMO cannot start is logged as skipped with the error, not retried. ``OUT/config.json`` holds what the log was
+SUMO cannot start is logged as skipped with the error, not retried. SUMO can also crash (a segfault, which
+ends the process, exit code 139): each scenario is logged as begun and ended, and a restart with
+``--skip-crashed`` logs the one left begun as skipped (``EpisodeLog.crashed``); without it (after a kill) that
+scenario is driven again. So ``python ... ; while [ $? -eq 139 ]; do python ... --skip-crashed; done`` goes on
+past every crash.
+``OUT/config.json`` holds what the log was
 made with; a restart with other runs, scenarios, modes, weights, episode settings or episode code
 (``closed_loop.CLOSED_LOOP_VERSION``) is refused; ``--report`` reads any log, with a warning.
 
@@ -47,7 +52,9 @@ import argparse
 import json
 import math
 import os
+import signal
 import statistics
+import sys
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -76,6 +83,7 @@ from rl_prior.planning.evaluate import policy_forecaster
 
 MODES = ("reactive", "non-reactive")
 DEFAULT_WEIGHTS = (0.05, 0.2, 0.6)  # below and above the default: rows of lower and higher progress both reach
+CRASHED = "the process died driving it"  # how a scenario a crash ended is logged as skipped
 PAPER_CHANGE = -17.0  # % the paper's open-loop collision change at equal progress
 
 
@@ -88,9 +96,11 @@ class EpisodeLog:
         self.path = path
         self.done: dict[tuple[str, int], dict[tuple[str, float | None], dict]] = defaultdict(dict)
         self.skipped: dict[tuple[str, int], str] = {}
+        self.in_flight: tuple[str, int] | None = None  # a scenario begun and not ended: its process died
         for other in others:
             if other != path:
                 self._read(other)
+        self.in_flight = None  # the other writers' scenarios in flight are theirs
         if path.exists() and (good := self._read(path)) < path.stat().st_size:
             with path.open("r+b") as f:  # a torn tail (killed mid-write) is cut, so appends start on a new line
                 f.truncate(good)
@@ -111,7 +121,9 @@ class EpisodeLog:
 
     def _add(self, record: dict) -> None:
         key = (record["mode"], record["scenario"])
-        if "skipped" in record:
+        if "begun" in record:  # ``begin`` / ``end`` markers around a scenario (of this file's writer)
+            self.in_flight = key if record["begun"] else None
+        elif "skipped" in record:
             self.skipped[key] = record["skipped"]
         else:
             self.done[key][(record["row"], record["progress_weight"])] = record["metrics"]
@@ -123,6 +135,11 @@ class EpisodeLog:
         self._file.flush()
         os.fsync(self._file.fileno())
         self._add(record)
+
+    def crashed(self) -> tuple[str, int] | None:
+        """The scenario this log's writer began and never ended (``in_flight``, read from ``path`` last): the
+        process died in it, as a SUMO crash (a segfault) takes it; ``None`` when every begun one ended."""
+        return self.in_flight
 
     def close(self) -> None:
         if self._file is not None:
@@ -183,7 +200,9 @@ def report(
     complete = [n for n in scenarios if all(k in log.done.get((mode, n), {}) for k in due[n])]
     skipped = [n for n in scenarios if (mode, n) in log.skipped]
     split = "; each run of a label of S seeds drove every S-th of them" if getattr(args, "split_seeds", False) else ""
-    print(f"\n## {mode}: {len(complete)} scenarios every row due finished ({len(skipped)} SUMO could not start){split}")
+    died = sum(log.skipped[(mode, n)].startswith(CRASHED) for n in skipped)
+    why = f"{len(skipped) - died} SUMO could not start, {died} SUMO crashed in"
+    print(f"\n## {mode}: {len(complete)} scenarios every row due finished ({why}){split}")
     if not complete:
         return {}
     per = {k: [log.done[(mode, n)][k] for n in complete if k in due[n]] for k in keys}
@@ -304,9 +323,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--split-seeds", action="store_true", help="a label's seeds share its scenarios (docstring)")
     parser.add_argument("--sweep-trained-only", action="store_true", help="baselines at the default weight only")
     parser.add_argument("--shard", type=shard, default=None, metavar="I/N", help="drive every N-th scenario from I")
+    parser.add_argument(
+        "--skip-crashed", action="store_true", help="the last run crashed (exit 139): skip the scenario it left"
+    )
     args = parser.parse_args(argv)
     args.reference = args.reference or args.prior
     torch.set_num_threads(1)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # a kill ends the scenario in flight cleanly
     forecasters, labels = {}, defaultdict(list)
     cfg = samples = scenarios = None
     for text in args.runs:
@@ -354,6 +377,11 @@ def main(argv: list[str] | None = None) -> int:
         saved.write_text(json.dumps(settings, indent=1))
     own = "episodes.jsonl" if args.shard is None else "episodes-shard-{}-of-{}.jsonl".format(*args.shard)
     log = EpisodeLog(out / own, sorted(out.glob("episodes*.jsonl")))
+    if args.skip_crashed and not args.report and (crashed := log.crashed()) is not None:
+        died = CRASHED + " (a SUMO crash: a segfault ends the process); not retried"
+        log.append({"mode": crashed[0], "scenario": crashed[1], "skipped": died})
+        log.append({"mode": crashed[0], "scenario": crashed[1], "begun": False})
+        print(f"closed_loop_evidence: {crashed[0]} scenario {crashed[1]} skipped: {died}")
     mine = scenarios if args.shard is None else scenarios[args.shard[0] :: args.shard[1]]
     total = len(args.modes) * sum(len(due_rows[n]) for n in mine)
     finished = sum(
@@ -383,6 +411,9 @@ def main(argv: list[str] | None = None) -> int:
                     )
                     bar.update(1)
 
+                if all(k in log.done.get((mode, n), {}) for k in due_rows[n]):
+                    continue
+                log.append({"mode": mode, "scenario": n, "begun": True})
                 try:
                     due = {k: drivers[k] for k in due_rows[n] if k in drivers}
                     drive_scenario(n, cfg, due, config, None, log.done.get((mode, n), {}), on_row)
@@ -390,6 +421,8 @@ def main(argv: list[str] | None = None) -> int:
                     left = len([k for k in due_rows[n] if k not in log.done.get((mode, n), {})])
                     log.append({"mode": mode, "scenario": n, "skipped": str(err)})
                     bar.update(left)
+                finally:  # also on SIGTERM (SystemExit) and Ctrl-C: only a crash leaves a scenario begun
+                    log.append({"mode": mode, "scenario": n, "begun": False})
         bar.close()
         log.close()
         log = EpisodeLog(out / own, sorted(out.glob("episodes*.jsonl")))  # the other shards' episodes since

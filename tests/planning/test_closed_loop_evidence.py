@@ -34,20 +34,21 @@ def test_the_evidence_script_drives_every_row_and_resumes_from_its_log(tiny_conf
     assert evidence.main(argv) == 0
     log = out / "episodes.jsonl"
     lines = log.read_text().splitlines()
-    rows = {(r["mode"], r["row"]) for r in map(json.loads, lines)}
+    rows = {(r["mode"], r["row"]) for r in map(json.loads, lines) if "row" in r}
     names = [EXPERT_ROW, f"prior ({run})", f"mtp_only ({run})", "constant_velocity", "lane_constant_velocity"]
     assert rows == {(m, n) for m in ("reactive", "non-reactive") for n in [*names, PRIVILEGED_ROW]}
-    assert len(lines) == len(rows)
+    assert len(lines) == len(rows) + 4  # and each mode's scenario begun and ended
     first = json.loads((out / "summary.json").read_text())
     assert first["reactive"]["episodes"] == 1 and first["reactive"]["seconds_per_episode"] > 0
     assert "seconds per episode per row" in capsys.readouterr().out
     assert all((out / f"closed_loop_frontier_{m}.png").stat().st_size > 10_000 for m in ("reactive", "non-reactive"))
-    # killed while writing the last row: two whole rows lost and a torn line
-    log.write_text("\n".join(lines[:-2]) + "\n" + lines[-2][:20])
+    # killed while writing the last row: two whole rows lost and a torn line (the end marker after them too)
+    log.write_text("\n".join(lines[:-3]) + "\n" + lines[-3][:20])
     assert evidence.main(argv) == 0
     again = log.read_text().splitlines()
-    assert again[:-2] == lines[:-2] and len(again) == len(lines)  # only the two missing rows driven again
-    for a, b in zip(again[-2:], lines[-2:], strict=True):  # bit for bit the same episodes (but their seconds)
+    assert again[:-4] == lines[:-3]  # begun again, only the two missing rows driven again, ended
+    assert json.loads(again[-4])["begun"] is True and json.loads(again[-1])["begun"] is False
+    for a, b in zip(again[-3:-1], lines[-3:-1], strict=True):  # bit for bit the same episodes (but their seconds)
         ma, mb = json.loads(a)["metrics"], json.loads(b)["metrics"]
         ma.pop("wall_s"), mb.pop("wall_s")
         assert ma == mb
@@ -115,6 +116,47 @@ def test_shards_drive_their_own_scenarios_into_their_own_logs_and_report_them_al
     assert not (out / "episodes.jsonl").exists()  # a report writes no log
     with pytest.raises(SystemExit):
         evidence.main([*argv, "--shard", "2/2"])
+
+
+def test_a_scenario_begun_and_never_ended_is_the_one_a_crash_took(tmp_path) -> None:
+    """A SUMO segfault ends the process between a scenario's begun and ended markers: the log's next reader
+    names it (its own file's only: another shard's scenario in flight is that shard's, still running)."""
+    evidence = evidence_module()
+    row = {"mode": "reactive", "scenario": 7, "row": "expert", "progress_weight": None, "metrics": {"progress": 1.0}}
+    lines = [
+        {"mode": "reactive", "scenario": 6, "begun": True},
+        {"mode": "reactive", "scenario": 6, "begun": False},
+        {"mode": "reactive", "scenario": 7, "begun": True},
+        row,
+    ]
+    own, other = tmp_path / "episodes-shard-0-of-2.jsonl", tmp_path / "episodes-shard-1-of-2.jsonl"
+    own.write_text("".join(json.dumps(r) + "\n" for r in lines))
+    other.write_text(json.dumps({"mode": "reactive", "scenario": 8, "begun": True}) + "\n")
+    log = evidence.EpisodeLog(own, [own, other])
+    assert log.crashed() == ("reactive", 7) and log.done[("reactive", 7)] == {("expert", None): {"progress": 1.0}}
+    log.append({"mode": "reactive", "scenario": 7, "begun": False})
+    log.close()
+    assert evidence.EpisodeLog(own, [own, other]).crashed() is None
+    assert evidence.EpisodeLog(other, [own, other]).crashed() == ("reactive", 8)
+
+
+def test_skip_crashed_skips_the_scenario_a_crash_left_and_the_report_counts_it(tiny_config, tmp_path, capsys) -> None:
+    from rl_prior.training.loop import train
+
+    evidence = evidence_module()
+    torch.set_num_threads(1)
+    cfg = tiny_config("experiment=mtp_only", "optim.steps=2", "evaluate=false")
+    train(cfg)
+    out = tmp_path / "evidence"
+    argv = ["--runs", f"mtp_only={cfg.run_dir}", "--prior", "mtp_only", "--scenarios", "2:2", "--duration", "1.0",
+            "--samples", "4", "--progress-weights", "0.2", "--modes", "reactive", "--out", str(out)]  # fmt: skip
+    out.mkdir()
+    (out / "episodes.jsonl").write_text(json.dumps({"mode": "reactive", "scenario": 2, "begun": True}) + "\n")
+    assert evidence.main([*argv, "--skip-crashed"]) == 0
+    records = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    assert records[1]["scenario"] == 2 and records[1]["skipped"].startswith(evidence.CRASHED)
+    assert {r["scenario"] for r in records if "row" in r} == {3}  # 2 not driven again
+    assert "(0 SUMO could not start, 1 SUMO crashed in)" in capsys.readouterr().out
 
 
 def test_shard_parses_i_of_n() -> None:
@@ -198,7 +240,8 @@ def test_the_evidence_script_splits_seeds_and_sweeps_only_the_trained_rows(tiny_
             "--samples", "4", "--progress-weights", "0.05", "0.2", "--modes", "reactive", "--split-seeds",
             "--sweep-trained-only", "--out", str(out)]  # fmt: skip
     assert evidence.main(argv) == 0
-    driven = {(r["scenario"], r["row"], r["progress_weight"]) for r in map(json.loads, (out / "episodes.jsonl").open())}
+    records = [r for r in map(json.loads, (out / "episodes.jsonl").open()) if "row" in r]
+    driven = {(r["scenario"], r["row"], r["progress_weight"]) for r in records}
     fixed = {(n, row, 0.2) for n in (2, 3) for row in ("constant_velocity", "lane_constant_velocity", PRIVILEGED_ROW)}
     runs = {(2, f"prior ({a})", w) for w in (0.05, 0.2)} | {(3, f"prior ({b})", w) for w in (0.05, 0.2)}
     assert driven == {(2, EXPERT_ROW, None), (3, EXPERT_ROW, None)} | fixed | runs
