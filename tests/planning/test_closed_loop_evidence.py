@@ -20,6 +20,20 @@ def evidence_module():  # noqa: ANN201
     return module
 
 
+def tiny_reactive_evidence(tiny_config, tmp_path):  # noqa: ANN001, ANN201
+    """The script's module, its ``--out`` and the argv of a tiny mtp_only run on scenarios 2-3, reactive."""
+    from rl_prior.training.loop import train
+
+    evidence = evidence_module()
+    torch.set_num_threads(1)
+    cfg = tiny_config("experiment=mtp_only", "optim.steps=2", "evaluate=false")
+    train(cfg)
+    out = tmp_path / "evidence"
+    argv = ["--runs", f"mtp_only={cfg.run_dir}", "--prior", "mtp_only", "--scenarios", "2:2", "--duration", "1.0",
+            "--samples", "4", "--progress-weights", "0.2", "--modes", "reactive", "--out", str(out)]  # fmt: skip
+    return evidence, out, argv
+
+
 def test_the_evidence_script_drives_every_row_and_resumes_from_its_log(tiny_config, tmp_path, capsys) -> None:
     from rl_prior.drive import EXPERT_ROW, PRIVILEGED_ROW
     from rl_prior.training.loop import train
@@ -94,15 +108,7 @@ def test_the_report_compares_the_prior_over_seeds_at_equal_progress(tmp_path, ca
 def test_shards_drive_their_own_scenarios_into_their_own_logs_and_report_them_all(tiny_config, tmp_path) -> None:
     """``--shard 1/2`` of scenarios 2-3 drives scenario 3 only, into its own file; the report of either shard
     (and a plain ``--report``) reads both files; a torn line in another shard's file is skipped, not cut."""
-    from rl_prior.training.loop import train
-
-    evidence = evidence_module()
-    torch.set_num_threads(1)
-    cfg = tiny_config("experiment=mtp_only", "optim.steps=2", "evaluate=false")
-    train(cfg)
-    out = tmp_path / "evidence"
-    argv = ["--runs", f"mtp_only={cfg.run_dir}", "--prior", "mtp_only", "--scenarios", "2:2", "--duration", "1.0",
-            "--samples", "4", "--progress-weights", "0.2", "--modes", "reactive", "--out", str(out)]  # fmt: skip
+    evidence, out, argv = tiny_reactive_evidence(tiny_config, tmp_path)
     assert evidence.main([*argv, "--shard", "1/2"]) == 0
     assert not (out / "episodes.jsonl").exists()
     mine = (out / "episodes-shard-1-of-2.jsonl").read_text()
@@ -141,15 +147,7 @@ def test_a_scenario_begun_and_never_ended_is_the_one_a_crash_took(tmp_path) -> N
 
 
 def test_skip_crashed_skips_the_scenario_a_crash_left_and_the_report_counts_it(tiny_config, tmp_path, capsys) -> None:
-    from rl_prior.training.loop import train
-
-    evidence = evidence_module()
-    torch.set_num_threads(1)
-    cfg = tiny_config("experiment=mtp_only", "optim.steps=2", "evaluate=false")
-    train(cfg)
-    out = tmp_path / "evidence"
-    argv = ["--runs", f"mtp_only={cfg.run_dir}", "--prior", "mtp_only", "--scenarios", "2:2", "--duration", "1.0",
-            "--samples", "4", "--progress-weights", "0.2", "--modes", "reactive", "--out", str(out)]  # fmt: skip
+    evidence, out, argv = tiny_reactive_evidence(tiny_config, tmp_path)
     out.mkdir()
     (out / "episodes.jsonl").write_text(json.dumps({"mode": "reactive", "scenario": 2, "begun": True}) + "\n")
     assert evidence.main([*argv, "--skip-crashed"]) == 0
