@@ -45,9 +45,8 @@ Drivers (``Driver``):
   and 230 of the default data (each met the car ahead braking after 7 s; free with the gap, at 0.95x and
   0.66x the progress without it); on scenarios 200-259 at the default weight the floor's at-fault collisions
   went 2 -> 0 of 60 and its progress 69.0 -> 62.0 m. SUMO's drivers keep 2.1 s (the calibrated ``tau``).
-- The proposals' lateral moves go on from the SDV's lateral slope and curvature on the reference line
-  (``CLOSED_LOOP_PROPOSALS``, ``rl_prior.planning.proposals``; read from its last three positions,
-  ``reference.lateral_state``): from rest at every replanning step, a lane change advanced 3.5 % a step and
+- The proposals' lateral moves go on from the lateral slope and curvature on the reference line
+  (``CLOSED_LOOP_PROPOSALS``, ``rl_prior.planning.proposals``; the last plan's, ``LateralCarry``): from rest at every replanning step, a lane change advanced 3.5 % a step and
   never finished (scenario 679 of the default data, the privileged floor: 1.6 of 3.2 m in 8 s, then the queue
   in the lane it was leaving). The SDV's route is the recording's lanes and then the rest of its SUMO route
   (``episode_route``): the recording's alone ran out within the episode. Of the privileged floor's 16 at-fault
@@ -65,9 +64,10 @@ Drivers (``Driver``):
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -87,7 +87,14 @@ from rl_prior.planning.collision import collision_hits
 from rl_prior.planning.costs import COST_TERMS, collision_cost, first_collision_step
 from rl_prior.planning.evaluate import Forecaster, as_samples
 from rl_prior.planning.planner import Plan, PlannerConfig, choose, make_scene_proposals, plan_scene
-from rl_prior.planning.proposals import ProposalConfig, Proposals
+from rl_prior.planning.proposals import (
+    ProposalConfig,
+    Proposals,
+    lateral_derivatives,
+    lateral_length,
+    speed_profile_arc,
+)
+from rl_prior.planning.reference import tangent_heading
 from rl_prior.planning.scene import Obstacles, PlanningScene, scene_from_scenario
 
 HISTORY_STEPS = SampleConfig().history_steps  # 1 s at 0.1 s, the present included
@@ -288,6 +295,7 @@ class PlannerDriver:
         self.last_plan: np.ndarray | None = None
         self.last_forecast: np.ndarray | None = None
         self._rasters: OrderedDict[tuple, np.ndarray] = OrderedDict()
+        self._lateral: LateralCarry | None = None
 
     def _raster(
         self, graph: LaneGraph, signal_states: Mapping[int, SignalState], actor: ActorState, grid: RasterGrid
@@ -311,6 +319,8 @@ class PlannerDriver:
         sc = live_scenario(ctx.history, ctx.sdv, ctx.route, ctx.sim.net, ctx.config.radius_m, future, ctx.intent)
         t0 = len(ctx.history) - 1
         scene = scene_from_scenario(sc, t0, self.samples.num_waypoints, self.samples.waypoint_dt)
+        if self.planner.proposals.continue_lateral and self._lateral is not None:
+            scene = replace(scene, lateral0=self._lateral.at(scene, ctx.replan))
         if privileged:
             obstacles = Obstacles.ground_truth(scene)
             self.last_forecast = None
@@ -339,6 +349,7 @@ class PlannerDriver:
             )
         pose = torch.as_tensor(scene.sdv_pose, dtype=torch.float64)
         self.last_plan = actor_to_world(plan.xy.double(), pose).numpy()
+        self._lateral = LateralCarry.of(plan, scene, self.planner.proposals, ctx.config.replan_s, ctx.replan)
         # the chosen proposal at every simulation step of the next ``replan_s`` (the proposal grid is the same
         # at any times, so the chosen index names the same proposal)
         k = round(ctx.config.replan_s / 0.1)
@@ -347,6 +358,47 @@ class PlannerDriver:
         xy = actor_to_world(p.xy[plan.chosen, 1:], pose).numpy()
         heading = wrap_angle(p.heading[plan.chosen, 1:].numpy() + scene.sdv_pose[2])
         return np.concatenate([xy, heading[:, None]], -1)
+
+
+@dataclass(frozen=True)
+class LateralCarry:
+    """Where the chosen plan's lateral move stands after one replanning interval: its slope and curvature on
+    the reference line then (``proposals.lateral_derivatives``), the line's world heading there, and the
+    replanning step it was planned at. The next step starts its proposals' lateral moves from it
+    (``CLOSED_LOOP_PROPOSALS``), where its new line runs as the old one did (within ``CARRY_HEADING_RAD``):
+    the plan's own derivatives, not ones measured off the SDV's last positions, which at a junction lane's
+    20-30 degree corners (SUMO's box centre swinging off them, the finite differences at a few metres a
+    second) fed back into swerves across the lane beside (scenario 227 of the default data)."""
+
+    slope: float
+    curvature: float
+    line_heading: float
+    replan: int
+
+    @classmethod
+    def of(cls, plan: Plan, scene: PlanningScene, config: ProposalConfig, after_s: float, replan: int) -> LateralCarry:
+        k = plan.chosen
+        p = plan.proposals
+        t = torch.tensor([after_s], dtype=torch.float64)
+        travelled = speed_profile_arc(scene.sdv_speed, p.target_speed[k : k + 1], t, config.speed_time_constant)[0]
+        length = lateral_length(scene.sdv_speed, config)
+        slope, curvature = lateral_derivatives(scene.d0, p.target_offset[k : k + 1], travelled, length, *scene.lateral0)
+        heading = tangent_heading(scene.reference, torch.tensor(scene.s0, dtype=torch.float64) + travelled)
+        return cls(float(slope[0]), float(curvature[0]), float(heading[0]) + float(scene.sdv_pose[2]), replan)
+
+    def at(self, scene: PlanningScene, replan: int) -> tuple[float, float]:
+        """``(slope, curvature)`` for ``scene`` at replanning step ``replan``; ``(0, 0)`` unless it follows
+        this one's step on a line running as this one's did."""
+        heading = float(tangent_heading(scene.reference, torch.tensor(scene.s0, dtype=torch.float64)))
+        turned = abs(float(wrap_angle(np.array(heading + scene.sdv_pose[2] - self.line_heading))))
+        if replan != self.replan + 1 or turned > CARRY_HEADING_RAD:
+            return 0.0, 0.0
+        return self.slope, self.curvature
+
+
+CARRY_HEADING_RAD = math.radians(5.0)
+"""How far the reference line's heading may differ from the last plan's, where the SDV is, for that plan's
+lateral move to go on (``LateralCarry.at``)."""
 
 
 def fine_obstacles(obstacles: Obstacles, r: int) -> Obstacles:
@@ -505,7 +557,8 @@ def run_episode(
         history = [sim.run_to(start.first_step)]
         history += [sim.step() for _ in range(START_STEP)]
         check_start(scenario, history[-1], scenario.sdv_index, START_STEP)
-        route = episode_route(scenario.sdv_route or (), sim.route_lanes(sdv))
+        recorded = scenario.sdv_route or ()
+        route = episode_route(recorded, sim.route_lanes(sdv, known=recorded))
         episode = Episode(
             scenario.scenario_id,
             name or ("expert" if driver is None else repr(driver)),
@@ -546,10 +599,13 @@ def run_episode(
 
 def episode_route(recorded: Sequence[int], planned: Sequence[int]) -> tuple[int, ...]:
     """The SDV's route in an episode: the lanes it drove in the recording (``Scenario.sdv_route``: its 6 s),
-    then the rest of its SUMO route (``LiveSimulation.route_lanes``, read at the start). The recording's
-    alone ran out within the 8 s, sooner for a planner faster than SUMO's driver, and past its end the
-    reference line was a straight line along the SDV's heading: in a turn it drove off its lanes (the
-    privileged floor, reactive, scenario 567 of the default data: FRONT after 6 s)."""
+    then the rest of its SUMO route (``LiveSimulation.route_lanes``, read at the start, without the other
+    lanes of the recorded lanes' edges). The recording's alone ran out within the 8 s, sooner for a planner
+    faster than SUMO's driver, and past its end the reference line was a straight line along the SDV's
+    heading: in a turn it drove off its lanes (the privileged floor, reactive, scenario 567 of the default
+    data: FRONT after 6 s). With every lane of the recorded edges too, the reference line could take the
+    other of two parallel left turns, into the lane beside the SDV's, and every row met the car standing
+    there (scenario 227)."""
     return tuple(recorded) + tuple(lane for lane in planned if lane not in set(recorded))
 
 

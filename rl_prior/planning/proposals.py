@@ -9,9 +9,10 @@ forecasts' times ``t_k = k dt``, ``k = 0 .. T-1``:
   ``q(u) = 10u^3 - 15u^4 + 6u^5`` over the distance travelled, ``d = d_0 + (d* - d_0) q(min((s - s_0) / L, 1))``
   with ``L = max(lateral_time v_0, min_lateral_distance)`` (a car does not slide sideways: a proposal that
   brakes completes less of its lateral move).
-- With ``continue_lateral`` the lateral move starts from the SDV's own lateral slope ``d'_0 = dd/ds`` and
-  curvature ``d''_0`` (``lateral_profile``: the quintic through ``(d_0, d'_0, d''_0)`` to ``(d*, 0, 0)``), so
-  a move in progress goes on where the last plan left it. Without it every replanning step restarts the move
+- With ``continue_lateral`` the lateral move starts from a lateral slope ``d'_0 = dd/ds`` and curvature
+  ``d''_0`` (``lateral_profile``: the quintic through ``(d_0, d'_0, d''_0)`` to ``(d*, 0, 0)``): in closed
+  loop the last plan's where the SDV now is (``lateral_derivatives``), so a move in progress goes on where
+  the last plan left it. Without it every replanning step restarts the move
   from rest: in closed loop, replanned every 0.5 s, the SDV covered 3.5 % of a lane change per step (the
   smoothstep's ``q(1/6)``), 1.6 of 3.2 m in 8 s, and met the queue in the lane it was leaving (privileged
   floor, reactive, scenario 679 of the default data).
@@ -102,6 +103,28 @@ def lateral_profile(
     return d
 
 
+def lateral_length(v0: float, config: ProposalConfig) -> float:
+    """``L = max(lateral_time v_0, min_lateral_distance)``: the metres a lateral move takes (module docstring)."""
+    return max(config.lateral_time * v0, config.min_lateral_distance)
+
+
+def lateral_derivatives(
+    d0: float, target: Tensor, travelled: Tensor, length: float, slope0: float = 0.0, curvature0: float = 0.0
+) -> tuple[Tensor, Tensor]:
+    """The slope ``dd/ds`` and curvature ``d^2d/ds^2`` of ``lateral_profile`` (same arguments, ``target`` and
+    ``travelled`` of one shape) at ``travelled``: ``(D q' + d'_0 L h_1' + d''_0 L^2 h_2') / L`` and
+    ``(D q'' + d'_0 L h_1'' + d''_0 L^2 h_2'') / L^2`` with ``D = d* - d_0``, both 0 once the move is done."""
+    u = (travelled / length).clamp(max=1.0)
+    D, p, c = target - d0, slope0 * length, curvature0 * length**2
+    q1, q2 = 30.0 * u**2 * (1.0 - u) ** 2, 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
+    h1_1, h1_2 = 1.0 - 18.0 * u**2 + 32.0 * u**3 - 15.0 * u**4, -36.0 * u + 96.0 * u**2 - 60.0 * u**3
+    h2_1, h2_2 = u - 4.5 * u**2 + 6.0 * u**3 - 2.5 * u**4, 1.0 - 9.0 * u + 18.0 * u**2 - 10.0 * u**3
+    done = u >= 1.0
+    slope = torch.where(done, 0.0, (D * q1 + p * h1_1 + c * h2_1) / length)
+    curvature = torch.where(done, 0.0, (D * q2 + p * h1_2 + c * h2_2) / length**2)
+    return slope, curvature
+
+
 def make_proposals(
     line: Tensor,
     s0: float,
@@ -120,7 +143,7 @@ def make_proposals(
     offsets = torch.linspace(-config.max_offset, config.max_offset, config.num_offsets, dtype=dtype)
     times = times.to(dtype)
     travelled = speed_profile_arc(v0, speeds, times, config.speed_time_constant)  # [V, T]
-    length = max(config.lateral_time * v0, config.min_lateral_distance)
+    length = lateral_length(v0, config)
     slope0, curvature0 = lateral0 if config.continue_lateral else (0.0, 0.0)
     lateral = lateral_profile(d0, offsets, travelled, length, slope0, curvature0)  # [V, D, T]
     V, D = len(speeds), len(offsets)

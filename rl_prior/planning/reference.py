@@ -105,37 +105,11 @@ def project(line: Tensor, points: Tensor) -> tuple[Tensor, Tensor]:
     return s, d
 
 
-MAX_LATERAL_SLOPE = 0.3  # dd/ds: 17 degrees off the line; beyond, the line is not the one the SDV follows
-MAX_LATERAL_CURVATURE = 0.1  # 1/m relative to the line: a lane change over 15 m peaks at 0.09 (5.77 D / L^2)
-MIN_LATERAL_ARC_M = 0.1  # m between two positions below which their offsets' difference is noise (1 m/s)
-
-
-def lateral_state(line: Tensor, positions: Tensor, start_s: float = REFERENCE_BEHIND_M) -> tuple[float, float]:
-    """The SDV's lateral slope ``dd/ds`` and curvature ``d^2d/ds^2`` on ``line`` now, from its last positions
-    ``[K, 2]`` (oldest first, the present last, one simulation step apart) projected on it (``project``):
-    the backward differences of ``d`` over ``s``, the slope carried from the last interval's middle to its end
-    by the curvature. A difference over an arc under ``MIN_LATERAL_ARC_M`` (standing, or a single position)
-    is 0; both are clipped to ``MAX_LATERAL_SLOPE`` and ``MAX_LATERAL_CURVATURE``.
-
-    From positions, not the heading: a junction's lanes bend in 20-30 degree corners, where a heading and the
-    line's differ by half a corner while the offset along the line does not. Positions before ``start_s``
-    (``reference_line``'s straight extension behind its first lane, which starts at the lane the SDV is on)
-    are dropped: the SDV came along another lane, and their offsets from the extension are not its own."""
-    s, d = project(line, positions)
-    on = torch.flip(torch.cumprod(torch.flip(s >= start_s - 1e-6, [0]).to(torch.int64), 0), [0]).bool()
-    s, d = s[on], d[on]
-    if s.shape[0] < 2:
-        return 0.0, 0.0
-    ds, dd = torch.diff(s), torch.diff(d)
-    moving = ds >= MIN_LATERAL_ARC_M
-    slopes = torch.where(moving, dd / ds.clamp_min(MIN_LATERAL_ARC_M), torch.zeros_like(ds))
-    curvature = 0.0
-    if len(ds) >= 2 and bool(moving[-2:].all()):
-        curvature = float(
-            ((slopes[-1] - slopes[-2]) / (0.5 * (ds[-1] + ds[-2]))).clamp(-MAX_LATERAL_CURVATURE, MAX_LATERAL_CURVATURE)
-        )
-    slope = float(slopes[-1]) + curvature * 0.5 * float(ds[-1]) if bool(moving[-1]) else 0.0
-    return max(-MAX_LATERAL_SLOPE, min(MAX_LATERAL_SLOPE, slope)), curvature
+def tangent_heading(line: Tensor, s: Tensor) -> Tensor:
+    """The heading of ``line [N, 2]`` (spaced ``REFERENCE_STEP_M``) at arc length ``s [...]``: its segment's."""
+    i = (s / REFERENCE_STEP_M).floor().long().clamp(0, line.shape[0] - 2)
+    tangent = line[i + 1] - line[i]
+    return torch.atan2(tangent[..., 1], tangent[..., 0])
 
 
 def frenet_to_xy(line: Tensor, s: Tensor, d: Tensor) -> Tensor:

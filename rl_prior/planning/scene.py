@@ -28,11 +28,10 @@ from rl_prior.maps.lane_graph import LaneGraph, LaneType
 from rl_prior.maps.raster import _SOLID, centerline_distance_field, draw_polylines, fill_polygons, lane_mask
 from rl_prior.maps.rules import red_lanes
 from rl_prior.planning.kinematics import headings_along
-from rl_prior.planning.reference import lateral_state, project, reference_line, route_lanes_chain
+from rl_prior.planning.reference import project, reference_line, route_lanes_chain
 
 FOLLOWER_BEHIND_M = 2.25  # half a car: a centre behind the SDV's rear
 FOLLOWER_LATERAL_M = 1.75  # half a lane
-LATERAL_STEPS = 3  # the SDV's last positions its lateral slope and curvature are read from (``lateral_state``)
 PLANNING_GRID = RasterGrid(x_min=-40.0, x_max=120.0, y_min=-60.0, y_max=60.0, resolution=0.5)
 """SDV-frame extent of the drivable and red-light masks: 5 s at 24 m/s ahead."""
 
@@ -49,9 +48,8 @@ class PlanningScene:
         sdv_size: ``(length, width)``.
         sdv_logged: ``[T, 2]`` the SDV's logged positions (0 where not logged), ``sdv_logged_valid [T]``.
         reference: ``[N, 2]`` the reference line; ``s0, d0``: the SDV's Frenet coordinates on it; ``lateral0``:
-            its lateral slope and curvature there (``reference.lateral_state`` of its last ``LATERAL_STEPS``
-            positions; where the proposals' lateral
-            moves start with ``ProposalConfig.continue_lateral``).
+            the lateral slope and curvature the proposals' moves start from with
+            ``ProposalConfig.continue_lateral`` (0 but in closed loop: ``closed_loop.PlannerDriver``).
         actor_track: ``[A]`` scenario rows of the other actors (every one logged at some waypoint time).
         actor_boxes: ``[A, T, 5]`` ground-truth boxes, ``actor_valid [A, T]``.
         present: ``[A]`` logged at the prediction time.
@@ -129,9 +127,6 @@ def scene_from_scenario(
     line_world = reference_line(s.lane_graph, route, pose[:2], float(pose[2]))
     line = torch.from_numpy(world_to_actor(line_world, pose))
     s0, d0 = project(line, torch.zeros(2, dtype=torch.float64))
-    past = np.arange(max(0, time_index - LATERAL_STEPS + 1), time_index + 1)
-    past = past[np.flip(np.cumprod(np.flip(s.valid[sdv, past]))).astype(bool)]  # the unbroken run up to now
-    lateral0 = lateral_state(line, torch.from_numpy(world_to_actor(s.positions[sdv, past], pose)))
     graph, signals = s.lane_graph, s.signal_states_at(time_index)
     lanes = [seg for seg in graph.segments.values() if seg.lane_type in (LaneType.VEHICLE, LaneType.BUS)]
     ahead = _lanes_ahead(graph, route, pose)
@@ -164,7 +159,6 @@ def scene_from_scenario(
         lane_distance=torch.from_numpy(centerline_distance_field(graph, sorted(ahead), pose, PLANNING_GRID)),
         solid=torch.from_numpy(solid.astype(bool)),
         ahead=torch.from_numpy(lane_mask(graph, ahead, pose, PLANNING_GRID).astype(bool)),
-        lateral0=lateral0,
     )
 
 

@@ -1,28 +1,27 @@
-"""The proposals' lateral move from the SDV's own slope and curvature (``ProposalConfig.continue_lateral``):
-the quintic in closed form, the slope and curvature read off the reference line, and a lane change replanned
-every 0.5 s that completes only when each plan goes on where the last left it."""
+"""The proposals' lateral move from a slope and curvature (``ProposalConfig.continue_lateral``): the quintic
+and its derivatives in closed form, and a lane change replanned every 0.5 s that completes only when each
+plan goes on where the last left it."""
 
 from __future__ import annotations
 
-import math
-
 import torch
 
-from rl_prior.planning.proposals import ProposalConfig, lateral_profile, make_proposals
+from rl_prior.planning.proposals import (
+    ProposalConfig,
+    lateral_derivatives,
+    lateral_length,
+    lateral_profile,
+    make_proposals,
+)
 from rl_prior.planning.reference import (
-    MAX_LATERAL_SLOPE,
     REFERENCE_STEP_M,
-    lateral_state,
-    project,
-    resample,
 )
 
 F64 = torch.float64
 
 
 def straight_line(y: float = 0.0) -> torch.Tensor:
-    """A line along +x at height ``y``, from -60 to 200 m, every ``REFERENCE_STEP_M`` (its first 30 m are
-    ``reference_line``'s straight extension behind the first lane: ``lateral_state``'s ``start_s``)."""
+    """A line along +x at height ``y``, from -60 to 200 m, every ``REFERENCE_STEP_M``."""
     x = torch.arange(-60.0, 200.0, REFERENCE_STEP_M, dtype=F64)
     return torch.stack([x, torch.full_like(x, y)], -1)
 
@@ -50,55 +49,45 @@ def test_from_rest_the_move_is_the_smoothstep_bit_for_bit() -> None:
     assert torch.equal(lateral_profile(0.4, target, s, 30.0, 0.0, 0.0), smoothstep)
 
 
-def test_the_slope_and_curvature_are_read_off_the_line() -> None:
-    """Positions 1 m apart on ``y = 0.1 x + 0.025 x^2`` beside a line along +x: backward differences are exact
-    on a parabola, so the slope now is 0.1 and the curvature 0.05; fewer or standing positions give none."""
-    line = straight_line(y=1.0)
-    x = torch.tensor([-2.0, -1.0, 0.0], dtype=F64)
-    positions = torch.stack([x, 0.1 * x + 0.025 * x**2], -1)
-    slope, curvature = lateral_state(line, positions)
-    assert abs(slope - 0.1) < 1e-9 and abs(curvature - 0.05) < 1e-9
-    slope, curvature = lateral_state(line, positions[1:])  # two: the last interval's slope, no curvature
-    assert abs(slope - 0.075) < 1e-9 and curvature == 0.0
-    assert lateral_state(line, positions[-1:]) == (0.0, 0.0)
-    assert lateral_state(line, positions[[2, 2, 2]]) == (0.0, 0.0)  # standing
-    steep = torch.stack([x, 0.6 * x], -1)
-    assert lateral_state(line, steep) == (MAX_LATERAL_SLOPE, 0.0)
-    # the line's first lane starting 1.5 m behind the SDV (x = -1.5): the position before it is not on it
-    slope, curvature = lateral_state(line, positions, start_s=58.5)
-    assert abs(slope - 0.075) < 1e-9 and curvature == 0.0
-    assert lateral_state(line, positions, start_s=60.5) == (0.0, 0.0)
-
-
-def test_a_path_along_a_bent_line_has_no_slope_however_its_heading_turns() -> None:
-    """A junction's lane bends in 20-30 degree corners; positions on it, either side of a corner, are on the
-    line (``d = 0``): no slope and no curvature, where a heading would differ from the line's by the corner."""
-    bend = math.radians(27.0)
-    pts = torch.tensor([[-40.0, 0.0], [0.0, 0.0], [60.0 * math.cos(bend), 60.0 * math.sin(bend)]], dtype=F64)
-    line = torch.from_numpy(resample(pts.numpy(), REFERENCE_STEP_M))  # its first lane: 40 m before the bend
-    on = torch.tensor([[-1.0, 0.0], [0.0, 0.0], [math.cos(bend), math.sin(bend)]], dtype=F64)
-    slope, curvature = lateral_state(line, on)
-    assert abs(slope) < 1e-9 and abs(curvature) < 1e-9
+def test_the_derivatives_are_the_profiles_own() -> None:
+    """``lateral_derivatives`` against central differences of ``lateral_profile`` along a move from a slope
+    and curvature, and 0 once the move is done."""
+    L, d0, slope0, curv0, h = 24.0, -3.5, 0.12, 0.004, 1e-4
+    target = torch.tensor([0.0, 1.0, -2.0], dtype=F64)
+    for at in (0.0, 3.0, 11.0, 20.0, 30.0):
+        s = torch.tensor([[at - h, at, at + h]], dtype=F64)
+        d = lateral_profile(d0, target, s, L, slope0, curv0)[0]  # [3 targets, 3]
+        slope, curvature = lateral_derivatives(d0, target, torch.full((3,), at, dtype=F64), L, slope0, curv0)
+        if at == 0.0:
+            torch.testing.assert_close(slope, torch.full((3,), slope0, dtype=F64))
+            torch.testing.assert_close(curvature, torch.full((3,), curv0, dtype=F64))
+            continue
+        torch.testing.assert_close(slope, (d[:, 2] - d[:, 0]) / (2 * h), atol=1e-6, rtol=0)
+        torch.testing.assert_close(curvature, (d[:, 2] - 2 * d[:, 1] + d[:, 0]) / h**2, atol=1e-4, rtol=0)
+        if at >= L:
+            assert torch.all(slope == 0.0) and torch.all(curvature == 0.0)
 
 
 def replanned_lane_change(continue_lateral: bool, v: float = 8.0, steps: int = 8) -> list[float]:
     """The SDV one lane (3.5 m) right of a straight line at ``v``, replanned every 0.5 s: each plan is the
-    proposal holding ``v`` onto the line, driven for 0.5 s; the offsets after each step."""
+    proposal holding ``v`` onto the line, driven for 0.5 s, its lateral move going on from the last plan's
+    slope and curvature where the SDV then is (``lateral_derivatives``; ``closed_loop.LateralCarry``) or from
+    rest; the offsets after each step."""
     config = ProposalConfig(continue_lateral=continue_lateral)
     line, times = straight_line(), torch.arange(6, dtype=F64) * 0.1
-    pose, past, out = torch.tensor([0.0, -3.5, 0.0], dtype=F64), torch.tensor([[0.0, -3.5]], dtype=F64), []
+    d, lateral0, out = -3.5, (0.0, 0.0), []
     for _ in range(steps):
-        c, s = math.cos(pose[2]), math.sin(pose[2])
-        rot = torch.tensor([[c, -s], [s, c]], dtype=F64)  # the SDV's frame: rotated and shifted by its pose
-        local = (line - pose[:2]) @ rot
-        s0, d0 = project(local, torch.zeros(2, dtype=F64))
-        lateral0 = lateral_state(local, (past - pose[:2]) @ rot)
-        p = make_proposals(local, float(s0), float(d0), v, 0.0, times, config, lateral0)
+        p = make_proposals(line, 60.0, d, v, 0.0, times, config, lateral0)
         k = int(((p.target_speed - v).abs() * 100 + p.target_offset.abs()).argmin())
-        xy = p.xy[k] @ rot.T + pose[:2]  # back to the world
-        past = xy[-3:]
-        pose = torch.tensor([*xy[-1], p.heading[k, -1] + pose[2]], dtype=F64)
-        out.append(float(pose[1]))
+        slope, curvature = lateral_derivatives(
+            d,
+            p.target_offset[k : k + 1],
+            p.s[k, -1:] - 60.0,
+            lateral_length(v, config),
+            *(lateral0 if continue_lateral else (0.0, 0.0)),
+        )
+        d, lateral0 = float(p.d[k, -1]), (float(slope[0]), float(curvature[0]))
+        out.append(d)
     return out
 
 

@@ -190,10 +190,15 @@ class LiveSimulation:
             self.lengths[vid] = v.getLength(vid)
         self.control.steer(self.ls, self.live, v.getLaneID)
 
-    def route_lanes(self, vid: str) -> tuple[int, ...]:
-        """The lanes of vehicle ``vid``'s SUMO route from its current edge on (``route_lanes_of_edges``)."""
+    def route_lanes(self, vid: str, known: Sequence[int] = ()) -> tuple[int, ...]:
+        """The lanes of vehicle ``vid``'s SUMO route from its current edge on (``route_lanes_of_edges``), but
+        for the edges of the ``known`` lanes (its route there is known to the lane: the others of those edges,
+        a parallel lane or turn, are not on it)."""
         v = self.ls.vehicle
-        return route_lanes_of_edges(self.net, v.getRoute(vid)[max(0, v.getRouteIndex(vid)) :])
+        lanes = route_lanes_of_edges(self.net, v.getRoute(vid)[max(0, v.getRouteIndex(vid)) :])
+        edge = {i: sumo_id.rsplit("_", 1)[0] for sumo_id, i in self.net.lane_ids.items()}
+        covered = {edge[i] for i in known if i in edge}
+        return tuple(i for i in lanes if edge[i] not in covered)
 
     def snapshot(self) -> Snapshot:
         """The state now (``Snapshot``)."""
