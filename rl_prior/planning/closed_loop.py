@@ -45,13 +45,12 @@ Drivers (``Driver``):
   and 230 of the default data (each met the car ahead braking after 7 s; free with the gap, at 0.95x and
   0.66x the progress without it); on scenarios 200-259 at the default weight the floor's at-fault collisions
   went 2 -> 0 of 60 and its progress 69.0 -> 62.0 m. SUMO's drivers keep 2.1 s (the calibrated ``tau``).
-- The proposals' lateral moves go on from the lateral slope and curvature on the reference line
-  (``CLOSED_LOOP_PROPOSALS``, ``rl_prior.planning.proposals``; the last plan's, ``LateralCarry``): from rest at every replanning step, a lane change advanced 3.5 % a step and
-  never finished (scenario 679 of the default data, the privileged floor: 1.6 of 3.2 m in 8 s, then the queue
-  in the lane it was leaving). The SDV's route is the recording's lanes and then the rest of its SUMO route
-  (``episode_route``): the recording's alone ran out within the episode. Of the privileged floor's 16 at-fault
-  episodes on 630 reactive scenarios (200-837) before the two, 14 are free with them (the other two graze
-  pedestrians).
+- The proposals' lateral moves go on from the last plan's lateral slope and curvature where the SDV now is
+  (``CLOSED_LOOP_PROPOSALS``, ``rl_prior.planning.proposals``, ``LateralCarry``): from rest at every
+  replanning step, a lane change advanced 3.5 % a step and never finished (scenario 679 of the default data,
+  the privileged floor: 1.6 of 3.2 m in 8 s, then the queue in the lane it was leaving). The SDV's route is
+  the recording's lanes and then the rest of its SUMO route (``episode_route``): the recording's alone ran
+  out within the episode.
 - ``PlannerDriver(PRIVILEGED)``: the forecasts are the simulation's true next 5 s, simulated ahead from the
   present in a forked copy of the simulation, planned against as ``Obstacles.ground_truth``: the floor of
   what forecasts can do for this planner. In the fork the SDV drives on along its intent (its last plan,
