@@ -111,8 +111,8 @@ CLOSED_LOOP_VERSION = 2
 1, each lateral move from rest and the recording's route only; 2, the lateral move going on
 (``CLOSED_LOOP_PROPOSALS``) and the route past the recording (``episode_route``)."""
 CLOSED_LOOP_PROPOSALS = ProposalConfig(continue_lateral=True)
-"""The closed-loop planner's proposals: a lateral move goes on from the SDV's slope and curvature at every
-replanning step (``rl_prior.planning.proposals``)."""
+"""The closed-loop planner's proposals: a lateral move goes on from the last plan's slope and curvature at
+every replanning step (``LateralCarry``, ``rl_prior.planning.proposals``)."""
 HEADWAY_RAMP_S = 2.0  # s over which that gap opens from none at the present
 
 
