@@ -12,31 +12,27 @@ standard error over the episodes. Reads ``OUT/episodes*.jsonl`` of each (``close
 from __future__ import annotations
 
 import argparse
-import json
 import math
+import sys
 from collections import defaultdict
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))  # the sibling script (torchrl installs a package "benchmarks")
+from closed_loop_evidence import EpisodeLog  # noqa: E402
 
 Key = tuple[str, float | None]
 
 
 def episodes(out: Path) -> dict[Key, dict[tuple[str, int], dict]]:
-    """(row, weight) -> (mode, scenario) -> metrics, from every ``episodes*.jsonl`` under ``out``; torn
-    lines and markers skipped."""
-    rows: dict[Key, dict[tuple[str, int], dict]] = defaultdict(dict)
+    """(row, weight) -> (mode, scenario) -> metrics, from every ``episodes*.jsonl`` under ``out``, read as the
+    evidence script reads them (``EpisodeLog``: whole lines up to a torn one, markers and skips apart)."""
     files = sorted(out.glob("episodes*.jsonl"))
     if not files:
         raise SystemExit(f"closed_loop_compare: no episodes*.jsonl under {out}")
-    for path in files:
-        for line in path.read_text().splitlines():
-            try:
-                record = json.loads(line)
-            except ValueError:
-                continue
-            if "metrics" in record:
-                rows[(record["row"], record["progress_weight"])][(record["mode"], record["scenario"])] = record[
-                    "metrics"
-                ]
+    rows: dict[Key, dict[tuple[str, int], dict]] = defaultdict(dict)
+    for where, done in EpisodeLog(None, files).done.items():
+        for key, metrics in done.items():
+            rows[key][where] = metrics
     return rows
 
 

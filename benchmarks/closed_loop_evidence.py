@@ -90,9 +90,10 @@ PAPER_CHANGE = -17.0  # % the paper's open-loop collision change at equal progre
 class EpisodeLog:
     """The append-only log ``path`` (jsonl): ``done[(mode, scenario)][(row, weight)]`` -> metrics, and
     ``skipped[(mode, scenario)]`` -> the error, read back from it and from the logs ``others`` (other shards'
-    files, read only: their writers may be running)."""
+    files, read only: their writers may be running). With ``path`` None it only reads ``others``
+    (``closed_loop_compare.py``)."""
 
-    def __init__(self, path: Path, others: Sequence[Path] = ()) -> None:
+    def __init__(self, path: Path | None, others: Sequence[Path] = ()) -> None:
         self.path = path
         self.done: dict[tuple[str, int], dict[tuple[str, float | None], dict]] = defaultdict(dict)
         self.skipped: dict[tuple[str, int], str] = {}
@@ -101,7 +102,7 @@ class EpisodeLog:
             if other != path:
                 self._read(other)
         self.in_flight = None  # the other writers' scenarios in flight are theirs
-        if path.exists() and (good := self._read(path)) < path.stat().st_size:
+        if path is not None and path.exists() and (good := self._read(path)) < path.stat().st_size:
             with path.open("r+b") as f:  # a torn tail (killed mid-write) is cut, so appends start on a new line
                 f.truncate(good)
         self._file = None  # opened at the first append: a ``--report`` writes no file
@@ -129,6 +130,8 @@ class EpisodeLog:
             self.done[key][(record["row"], record["progress_weight"])] = record["metrics"]
 
     def append(self, record: dict) -> None:
+        if self.path is None:
+            raise ValueError("EpisodeLog: a log read from others only (path None) takes no appends")
         if self._file is None:
             self._file = self.path.open("a")
         self._file.write(json.dumps(record) + "\n")

@@ -55,7 +55,6 @@ from rl_prior.planning.closed_loop_metrics import (
 from rl_prior.planning.costs import CostWeights
 from rl_prior.planning.evaluate import Forecaster, policy_forecaster
 from rl_prior.planning.planner import PlannerConfig
-from rl_prior.planning.proposals import ProposalConfig
 
 EXPERT_ROW = "expert (SUMO driver)"
 PRIVILEGED_ROW = "privileged (true next 5 s)"
@@ -78,15 +77,15 @@ def row_drivers(
     forecasters: dict[str, Forecaster],
     sample_config: SampleConfig | None = None,
     progress_weights: Sequence[float] | None = None,
-    proposals: ProposalConfig = CLOSED_LOOP_PROPOSALS,
 ) -> dict[RowKey, Callable[[], Driver]]:
     """(row, progress weight) -> a new driver, for the planner on each of ``forecasters`` (name ->
-    forecaster) and on the privileged forecasts, under each weight of ``sweep_weights``, with ``proposals``;
-    the drivers at the default weight keep their forecasts (for the strips)."""
+    forecaster) and on the privileged forecasts, under each weight of ``sweep_weights``, with the
+    closed-loop proposals (``CLOSED_LOOP_PROPOSALS``); the drivers at the default weight keep their forecasts (for
+    the strips)."""
     out: dict[RowKey, Callable[[], Driver]] = {}
     for name, f in [*forecasters.items(), (PRIVILEGED_ROW, PRIVILEGED)]:
         for w in sweep_weights(progress_weights):
-            planner = PlannerConfig(proposals, weights=replace(CostWeights(), progress=w))
+            planner = PlannerConfig(CLOSED_LOOP_PROPOSALS, weights=replace(CostWeights(), progress=w))
             keep = f is not PRIVILEGED and w == DEFAULT_PROGRESS_WEIGHT
             out[(name, w)] = lambda f=f, p=planner, k=keep: PlannerDriver(f, p, samples=sample_config, keep_forecasts=k)
     return out

@@ -318,7 +318,8 @@ class PlannerDriver:
         sc = live_scenario(ctx.history, ctx.sdv, ctx.route, ctx.sim.net, ctx.config.radius_m, future, ctx.intent)
         t0 = len(ctx.history) - 1
         scene = scene_from_scenario(sc, t0, self.samples.num_waypoints, self.samples.waypoint_dt)
-        if self.planner.proposals.continue_lateral and self._lateral is not None:
+        carry = self.planner.proposals.continue_lateral
+        if carry and self._lateral is not None:
             scene = replace(scene, lateral0=self._lateral.at(scene, ctx.replan))
         if privileged:
             obstacles = Obstacles.ground_truth(scene)
@@ -348,7 +349,8 @@ class PlannerDriver:
             )
         pose = torch.as_tensor(scene.sdv_pose, dtype=torch.float64)
         self.last_plan = actor_to_world(plan.xy.double(), pose).numpy()
-        self._lateral = LateralCarry.of(plan, scene, self.planner.proposals, ctx.config.replan_s, ctx.replan)
+        if carry:
+            self._lateral = LateralCarry.of(plan, scene, self.planner.proposals, ctx.config.replan_s, ctx.replan)
         # the chosen proposal at every simulation step of the next ``replan_s`` (the proposal grid is the same
         # at any times, so the chosen index names the same proposal)
         k = round(ctx.config.replan_s / 0.1)
@@ -605,7 +607,8 @@ def episode_route(recorded: Sequence[int], planned: Sequence[int]) -> tuple[int,
     data: FRONT after 6 s). With every lane of the recorded edges too, the reference line could take the
     other of two parallel left turns, into the lane beside the SDV's, and every row met the car standing
     there (scenario 227)."""
-    return tuple(recorded) + tuple(lane for lane in planned if lane not in set(recorded))
+    seen = set(recorded)
+    return tuple(recorded) + tuple(lane for lane in planned if lane not in seen)
 
 
 def _replay(scenario: Scenario, sdv: str) -> Callable[[int, set[str]], dict[str, tuple[np.ndarray, float]]]:

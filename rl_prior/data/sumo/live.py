@@ -86,13 +86,18 @@ def scenario_start(n: int, cfg: SumoConfig) -> ScenarioStart:
 MAX_CONNECTOR_LANES = 3  # junction lanes in a row between two route edges (a left turn's via lanes)
 
 
-def route_lanes_of_edges(net: NetworkGraph, edges: Sequence[str]) -> tuple[int, ...]:
+def route_lanes_of_edges(net: NetworkGraph, edges: Sequence[str], known: Sequence[int] = ()) -> tuple[int, ...]:
     """Lane-graph ids along SUMO route ``edges``, in route order: every lane of each edge, then the junction
-    lanes leading from it to the next edge (up to ``MAX_CONNECTOR_LANES`` in a row, by successor links)."""
+    lanes leading from it to the next edge (up to ``MAX_CONNECTOR_LANES`` in a row, by successor links); none
+    of the edges of the ``known`` lanes (the route there is known to the lane: the others of those edges, a
+    parallel lane or turn, are not on it)."""
     by_edge: dict[str, list[int]] = {}
+    edge_of: dict[int, str] = {}
     for sumo_id, i in net.lane_ids.items():
-        by_edge.setdefault(sumo_id.rsplit("_", 1)[0], []).append(i)
+        edge_of[i] = sumo_id.rsplit("_", 1)[0]
+        by_edge.setdefault(edge_of[i], []).append(i)
     internal = {i for sumo_id, i in net.lane_ids.items() if sumo_id.startswith(":")}
+    covered = {edge_of[i] for i in known if i in edge_of}
     segments = net.graph.segments
     out: list[int] = []
     for k, edge in enumerate(edges):
@@ -107,7 +112,7 @@ def route_lanes_of_edges(net: NetworkGraph, edges: Sequence[str]) -> tuple[int, 
             for p in paths:
                 if target & set(segments[p[-1]].successors):
                     out += [x for x in p[1:] if x not in out]
-    return tuple(out)
+    return tuple(i for i in out if edge_of[i] not in covered)
 
 
 class LiveSimulation:
@@ -191,14 +196,10 @@ class LiveSimulation:
         self.control.steer(self.ls, self.live, v.getLaneID)
 
     def route_lanes(self, vid: str, known: Sequence[int] = ()) -> tuple[int, ...]:
-        """The lanes of vehicle ``vid``'s SUMO route from its current edge on (``route_lanes_of_edges``), but
-        for the edges of the ``known`` lanes (its route there is known to the lane: the others of those edges,
-        a parallel lane or turn, are not on it)."""
+        """The lanes of vehicle ``vid``'s SUMO route from its current edge on, but for the edges of the
+        ``known`` lanes (``route_lanes_of_edges``)."""
         v = self.ls.vehicle
-        lanes = route_lanes_of_edges(self.net, v.getRoute(vid)[max(0, v.getRouteIndex(vid)) :])
-        edge = {i: sumo_id.rsplit("_", 1)[0] for sumo_id, i in self.net.lane_ids.items()}
-        covered = {edge[i] for i in known if i in edge}
-        return tuple(i for i in lanes if edge[i] not in covered)
+        return route_lanes_of_edges(self.net, v.getRoute(vid)[max(0, v.getRouteIndex(vid)) :], known)
 
     def snapshot(self) -> Snapshot:
         """The state now (``Snapshot``)."""
