@@ -3,27 +3,17 @@ vehicles' figure it prints, on hand-built features."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
+from benchmark_scripts import load_script
 
 from rl_prior.data.sumo import SumoConfig
 from rl_prior.data.traffic_stats import PREDICTED, TrafficFeatures
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "calibrate_blocks.py"
-
 
 @pytest.fixture(scope="module")
 def blocks():
-    path = list(sys.path)
-    spec = importlib.util.spec_from_file_location("calibrate_blocks", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)  # it puts benchmarks/ on sys.path for its sibling script
-    sys.path[:] = path  # so nothing else in the session imports a benchmark by a bare name
-    return module
+    return load_script("calibrate_blocks")  # it puts benchmarks/ on sys.path for its sibling script
 
 
 def test_candidates_scale_every_layout_and_set_both_turn_shares(blocks):

@@ -3,27 +3,20 @@ standard errors, so a wrong mask, pooling or spread shows as a wrong digit."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import statistics
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from benchmark_scripts import load_script
 
 from rl_prior.actions import Action
-
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "real_table.py"
 
 
 @pytest.fixture(scope="module")
 def real_table():
-    spec = importlib.util.spec_from_file_location("real_table", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["real_table"] = module  # dataclasses resolve their module's annotations through sys.modules
-    spec.loader.exec_module(module)
-    yield module
+    yield load_script("real_table")
     del sys.modules["real_table"]
 
 

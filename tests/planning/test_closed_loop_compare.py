@@ -3,21 +3,16 @@ logs finished, counts, progress and the paired change of the at-fault rate in cl
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 from pathlib import Path
 
 import pytest
-
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "closed_loop_compare.py"
+from benchmark_scripts import load_script
 
 
 def compare_module():  # noqa: ANN201
-    spec = importlib.util.spec_from_file_location("closed_loop_compare", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("closed_loop_compare")
 
 
 def write_log(out: Path, faults: dict[int, float], progress: float) -> None:

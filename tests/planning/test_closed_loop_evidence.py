@@ -3,21 +3,16 @@ row in both modes, and a run killed mid-write resumes from its log, driving only
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 import torch
-
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "closed_loop_evidence.py"
+from benchmark_scripts import load_script
 
 
 def evidence_module():  # noqa: ANN201
-    spec = importlib.util.spec_from_file_location("closed_loop_evidence", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("closed_loop_evidence")
 
 
 def tiny_reactive_evidence(tiny_config, tmp_path):  # noqa: ANN001, ANN201
