@@ -11,11 +11,12 @@ as ``rl-prior drive`` drives them.
 Resumable and crash-safe: every finished episode-row (mode, scenario, row, weight, its metrics and seconds) is
 appended to ``OUT/episodes.jsonl`` and flushed to disk at once; a restart reads it back and drives only what is
 missing, so an interrupted run loses at most the episode in flight (a torn last line is dropped). A scenario
-SUMO cannot start is logged as skipped with the error, not retried. SUMO can also crash (a segfault, which
-ends the process, exit code 139): each scenario is logged as begun and ended, and a restart with
-``--skip-crashed`` logs the one left begun as skipped (``EpisodeLog.crashed``); without it (after a kill) that
-scenario is driven again. So ``python ... ; while [ $? -eq 139 ]; do python ... --skip-crashed; done`` goes on
-past every crash.
+SUMO cannot start is logged as skipped with the error, not retried. SUMO can also crash (a segfault): in an
+episode (a forked child, ``LiveSimulation.in_fork``) the scenario is logged as skipped, the crash its reason,
+and the run goes on; in the simulation to the start it ends the process (exit code 139): each scenario is
+logged as begun and ended, and a restart with ``--skip-crashed`` logs the one left begun as skipped
+(``EpisodeLog.crashed``); without it (after a kill) that scenario is driven again. So ``python ... ; while [
+$? -eq 139 ]; do python ... --skip-crashed; done`` goes on past every crash.
 ``OUT/config.json`` holds what the log was
 made with; a restart with other runs, scenarios, modes, weights, episode settings or episode code
 (``closed_loop.CLOSED_LOOP_VERSION``) is refused; ``--report`` reads any log, with a warning.
@@ -64,6 +65,7 @@ from tqdm import tqdm
 
 from rl_prior.baselines import BASELINES
 from rl_prior.data.sumo import SumoError
+from rl_prior.data.sumo.live import SumoCrash
 from rl_prior.drive import (
     DEFAULT_PROGRESS_WEIGHT,
     EXPERT_ROW,
@@ -420,9 +422,10 @@ def main(argv: list[str] | None = None) -> int:
                 try:
                     due = {k: drivers[k] for k in due_rows[n] if k in drivers}
                     drive_scenario(n, cfg, due, config, None, log.done.get((mode, n), {}), on_row)
-                except SumoError as err:
+                except SumoError as err:  # SUMO could not start it, or crashed in an episode's fork
                     left = len([k for k in due_rows[n] if k not in log.done.get((mode, n), {})])
-                    log.append({"mode": mode, "scenario": n, "skipped": str(err)})
+                    why = f"{CRASHED} ({err}); not retried" if isinstance(err, SumoCrash) else str(err)
+                    log.append({"mode": mode, "scenario": n, "skipped": why})
                     bar.update(left)
                 finally:  # also on SIGTERM (SystemExit) and Ctrl-C: only a crash leaves a scenario begun
                     log.append({"mode": mode, "scenario": n, "begun": False})

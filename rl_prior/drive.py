@@ -40,8 +40,10 @@ from rl_prior.planning.closed_loop import (
     PRIVILEGED,
     Driver,
     EpisodeConfig,
+    EpisodeStart,
     PlannerDriver,
-    run_episode,
+    drive_episode,
+    episode_start,
 )
 from rl_prior.planning.closed_loop_metrics import (
     CLOSED_LOOP_METRICS,
@@ -103,11 +105,10 @@ def drive_scenario(
     """Scenario ``n`` driven by the expert (``(EXPERT_ROW, None)``), then by each of ``drivers``: row key ->
     its episode's metrics (``episode_metrics``, the progress ratio against the expert's episode from the same
     start, ``"scenario"``, ``"progress_weight"`` and the seconds the episode took, ``"wall_s"``, beside; the
-    expert's also ``"load_s"``, the scenario's loading). Rows in ``done`` (their metrics) are not driven
-    again; ``on_row`` is called with each row as it ends. With ``figure_dir``, each row's episode at the
-    default weight is drawn there (``plot_episode_strip``)."""
-    from rl_prior.planning.closed_loop_figures import plot_episode_strip
-
+    expert's also ``"load_s"``, the scenario's loading and its simulation to the start). The simulation runs
+    to the start once and each episode drives a fork of it (``LiveSimulation.in_fork``). Rows in ``done``
+    (their metrics) are not driven again; ``on_row`` is called with each row as it ends. With
+    ``figure_dir``, each row's episode at the default weight is drawn there (``plot_episode_strip``)."""
     config = config or EpisodeConfig()
     out = dict(done or {})
     todo = [(EXPERT_ROW, None), *drivers]
@@ -115,26 +116,43 @@ def drive_scenario(
         return out
     t = time.perf_counter()
     scenario: Scenario = load_scenario(n, cfg)
-    start = scenario_start(n, cfg)
-    load_s = time.perf_counter() - t
-    for key in todo:
-        name, w = key
-        if key in out:
-            continue
-        t = time.perf_counter()
-        episode = run_episode(scenario, start, cfg, None if w is None else drivers[key](), config, name)
-        if w is None:
-            metrics = {"scenario": n, **episode_metrics(episode), "progress_ratio": 1.0, "load_s": load_s}
-        else:
-            expert = out[(EXPERT_ROW, None)]["progress"]
-            metrics = {"scenario": n, "progress_weight": w, **episode_metrics(episode, expert)}
-        metrics["wall_s"] = time.perf_counter() - t  # the episode and its metrics
-        out[key] = metrics
-        if on_row is not None:
-            on_row(key, metrics)
-        if figure_dir is not None and w in (None, DEFAULT_PROGRESS_WEIGHT):
-            plot_episode_strip(episode, figure_dir / f"closed_loop_{_slug(name)}.png")
+    with episode_start(scenario, scenario_start(n, cfg), cfg) as at:  # simulated to the start once
+        load_s = time.perf_counter() - t
+        for key in todo:  # each row in a fork of the start: identical starts, no replay from step 0
+            name, w = key
+            if key in out:
+                continue
+            t = time.perf_counter()
+            expert = None if w is None else out[(EXPERT_ROW, None)]["progress"]
+            draw = figure_dir if figure_dir is not None and w in (None, DEFAULT_PROGRESS_WEIGHT) else None
+            driver = None if w is None else drivers[key]()
+            metrics = at.sim.in_fork(lambda _, d=driver, k=key, e=expert, f=draw: _row(at, d, k, config, e, f), name)
+            if w is None:
+                metrics.update(progress_ratio=1.0, load_s=load_s)
+            metrics = {"scenario": n, **({} if w is None else {"progress_weight": w}), **metrics}
+            metrics["wall_s"] = time.perf_counter() - t  # the episode and its metrics
+            out[key] = metrics
+            if on_row is not None:
+                on_row(key, metrics)
     return out
+
+
+def _row(
+    at: EpisodeStart,
+    driver: Driver | None,
+    key: RowKey,
+    config: EpisodeConfig,
+    expert_progress: float | None,
+    figure_dir: Path | None,
+) -> dict:
+    """Row ``key``'s episode from ``at`` (in a fork: it drives ``at.sim`` on) and its metrics, the episode
+    drawn in ``figure_dir`` (``plot_episode_strip``) unless None."""
+    from rl_prior.planning.closed_loop_figures import plot_episode_strip
+
+    episode = drive_episode(at, driver, config, key[0])
+    if figure_dir is not None:
+        plot_episode_strip(episode, figure_dir / f"closed_loop_{_slug(key[0])}.png")
+    return episode_metrics(episode, expert_progress)
 
 
 def drive_rows(

@@ -65,7 +65,8 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -540,6 +541,31 @@ def _intent(plan: np.ndarray | None, waypoint_dt: float, elapsed_s: float) -> np
     return np.stack([np.interp(t, t_plan, plan[:, 0]), np.interp(t, t_plan, plan[:, 1])], -1)
 
 
+@dataclass
+class EpisodeStart:
+    """A scenario's live simulation at its episodes' start (``START_STEP``): the last second of states and
+    the SDV's route (``episode_route``). Every episode from it drives the simulation on: run each in a fork
+    (``LiveSimulation.in_fork``) to start the next from the same state."""
+
+    scenario: Scenario
+    sim: LiveSimulation
+    history: list[Snapshot]
+    route: tuple[int, ...]
+
+
+@contextmanager
+def episode_start(scenario: Scenario, start: ScenarioStart, cfg: SumoConfig) -> Iterator[EpisodeStart]:
+    """``scenario``'s simulation (from ``start`` with ``cfg``) run from step 0 to its episodes' start; SUMO
+    is closed on leaving. Raises ``SumoError`` when the live simulation is not the scenario's."""
+    with LiveSimulation(start.seed, cfg) as sim:
+        history = [sim.run_to(start.first_step)]
+        history += [sim.step() for _ in range(START_STEP)]
+        check_start(scenario, history[-1], scenario.sdv_index, START_STEP)
+        recorded = scenario.sdv_route or ()
+        sdv = scenario.track_ids[scenario.sdv_index]
+        yield EpisodeStart(scenario, sim, history, episode_route(recorded, sim.route_lanes(sdv, known=recorded)))
+
+
 def run_episode(
     scenario: Scenario,
     start: ScenarioStart,
@@ -550,51 +576,54 @@ def run_episode(
 ) -> Episode:
     """One closed-loop episode from ``scenario`` (simulated from ``start`` with ``cfg``) with ``driver``
     driving its SDV (module docstring). Raises ``SumoError`` when the live simulation is not the scenario's."""
-    dt = cfg.dt
-    per_replan = round(config.replan_s / dt)
-    steps = round(config.duration_s / dt)
+    with episode_start(scenario, start, cfg) as at:
+        return drive_episode(at, driver, config, name)
+
+
+def drive_episode(
+    at: EpisodeStart, driver: Driver | None, config: EpisodeConfig = EpisodeConfig(), name: str = ""
+) -> Episode:
+    """The closed-loop episode from ``at`` with ``driver`` driving the SDV (module docstring); ``at.sim`` is
+    left at the episode's end."""
+    scenario, sim, history, route = at.scenario, at.sim, list(at.history), at.route
+    per_replan = round(config.replan_s / sim.cfg.dt)
+    steps = round(config.duration_s / sim.cfg.dt)
     sdv = scenario.track_ids[scenario.sdv_index]
-    with LiveSimulation(start.seed, cfg) as sim:
-        history = [sim.run_to(start.first_step)]
-        history += [sim.step() for _ in range(START_STEP)]
-        check_start(scenario, history[-1], scenario.sdv_index, START_STEP)
-        recorded = scenario.sdv_route or ()
-        route = episode_route(recorded, sim.route_lanes(sdv, known=recorded))
-        episode = Episode(
-            scenario.scenario_id,
-            name or ("expert" if driver is None else repr(driver)),
-            config.reactive,
-            sdv,
-            route,
-            sim.net,
-            [history[-1]],
-        )
-        replay = None if config.reactive else _replay(scenario, sdv)
-        poses = None
-        logged_intent = scenario.positions[scenario.sdv_index, START_STEP + 1 :][
-            scenario.valid[scenario.sdv_index, START_STEP + 1 :]
-        ]
-        for k in range(steps):
-            if sdv not in history[-1].ids:
-                break  # the route ended
-            if k % per_replan == 0 and driver is not None:
-                last = getattr(driver, "last_plan", None)
-                intent = logged_intent if k == 0 else _intent(last, WAYPOINT_DT, config.replan_s)
-                others = None
-                if replay is not None:  # the others ahead as the recording has them (the privileged future)
-                    others = lambda j, snap, k=k: replay(START_STEP + k + 1 + j, set(snap.ids))  # noqa: E731
-                ctx = DriverContext(history[-HISTORY_STEPS:], sdv, route, sim, k // per_replan, intent, config, others)
-                poses = driver(ctx)
-                if getattr(driver, "last_plan", None) is not None:
-                    episode.plans.append(driver.last_plan)
-                if getattr(driver, "last_forecast", None) is not None:
-                    episode.forecasts.append(driver.last_forecast)
-            moves = {} if poses is None else {sdv: (poses[k % per_replan, :2], float(poses[k % per_replan, 2]))}
-            if replay is not None:
-                moves.update(replay(START_STEP + k + 1, set(history[-1].ids)))
-            snap = sim.step(moves)
-            history.append(snap)
-            episode.snapshots.append(snap)
+    episode = Episode(
+        scenario.scenario_id,
+        name or ("expert" if driver is None else repr(driver)),
+        config.reactive,
+        sdv,
+        route,
+        sim.net,
+        [history[-1]],
+    )
+    replay = None if config.reactive else _replay(scenario, sdv)
+    poses = None
+    logged_intent = scenario.positions[scenario.sdv_index, START_STEP + 1 :][
+        scenario.valid[scenario.sdv_index, START_STEP + 1 :]
+    ]
+    for k in range(steps):
+        if sdv not in history[-1].ids:
+            break  # the route ended
+        if k % per_replan == 0 and driver is not None:
+            last = getattr(driver, "last_plan", None)
+            intent = logged_intent if k == 0 else _intent(last, WAYPOINT_DT, config.replan_s)
+            others = None
+            if replay is not None:  # the others ahead as the recording has them (the privileged future)
+                others = lambda j, snap, k=k: replay(START_STEP + k + 1 + j, set(snap.ids))  # noqa: E731
+            ctx = DriverContext(history[-HISTORY_STEPS:], sdv, route, sim, k // per_replan, intent, config, others)
+            poses = driver(ctx)
+            if getattr(driver, "last_plan", None) is not None:
+                episode.plans.append(driver.last_plan)
+            if getattr(driver, "last_forecast", None) is not None:
+                episode.forecasts.append(driver.last_forecast)
+        moves = {} if poses is None else {sdv: (poses[k % per_replan, :2], float(poses[k % per_replan, 2]))}
+        if replay is not None:
+            moves.update(replay(START_STEP + k + 1, set(history[-1].ids)))
+        snap = sim.step(moves)
+        history.append(snap)
+        episode.snapshots.append(snap)
     return episode
 
 

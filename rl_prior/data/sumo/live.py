@@ -24,9 +24,13 @@ from __future__ import annotations
 import math
 import os
 import pickle
+import signal
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from types import ModuleType
+from typing import TypeVar
 
 import numpy as np
 
@@ -40,6 +44,8 @@ from rl_prior.data.sumo.scenarios import NetworkFacts, sdvs_per_window
 from rl_prior.data.sumo.simulation import TrafficControl, box_pose, lights_by_tls, signal_codes_of, sumo_command
 from rl_prior.data.sumo.tools import SumoError
 
+T = TypeVar("T")
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGKILL)  # a forked child stopped, not crashed
 EXACT_POSE = 2  # moveToXY's keepRoute: the pose as given, on whatever lane is nearest
 
 
@@ -231,31 +237,89 @@ class LiveSimulation:
     def lookahead(
         self, steps: int, moves: Callable[[int, Snapshot], Mapping[str, tuple[np.ndarray, float]]] | None = None
     ) -> list[Snapshot]:
-        """The next ``steps`` states of the simulation as it is now, simulated in a forked child (this
-        simulation stays where it is): SUMO drives every vehicle but those ``moves(j, state)`` places at the
-        ``j``-th step ahead (``step``'s moves, from the state before it)."""
+        """The next ``steps`` states of the simulation as it is now, simulated in a forked child (``in_fork``:
+        this simulation stays where it is): SUMO drives every vehicle but those ``moves(j, state)`` places at
+        the ``j``-th step ahead (``step``'s moves, from the state before it)."""
+
+        def ahead(sim: LiveSimulation) -> list[Snapshot]:
+            out, snap = [], sim.snapshot()
+            for j in range(steps):
+                snap = sim.step(None if moves is None else moves(j, snap))
+                out.append(snap)
+            return out
+
+        return self.in_fork(ahead, f"lookahead of {steps} steps")
+
+    def in_fork(self, work: Callable[[LiveSimulation], T], what: str = "work") -> T:
+        """``work(simulation)`` run in a forked child of this process, which continues the exact in-memory
+        simulation (SUMO's random streams included) while this one stays where it is: what ``work`` returns
+        (pickled back through a pipe), or what it raised, raised here; ``SumoCrash`` when the child died (a
+        SUMO segfault), so the caller goes on. The child runs torch at one thread: libgomp's thread pool
+        does not survive ``fork`` (a child of a process that ran a parallel op hangs in its next one)."""
         r, w = os.pipe()
         pid = os.fork()
-        if pid == 0:  # the child: simulate, send, leave without closing the parent's SUMO
+        if pid == 0:  # the child: work, send, leave without closing the parent's SUMO or its files
             code = 0
             try:
                 os.close(r)
-                out, snap = [], self.snapshot()
-                for j in range(steps):
-                    snap = self.step(None if moves is None else moves(j, snap))
-                    out.append(snap)
+                for stop in STOP_SIGNALS[:2]:  # stopped, the child dies by the signal (not a failed work)
+                    signal.signal(stop, signal.SIG_DFL)
+                reopen_private(self.routes)
+                if "torch" in sys.modules:
+                    sys.modules["torch"].set_num_threads(1)
+                try:
+                    result: tuple[bool, object] = (True, work(self))
+                except Exception as err:  # noqa: BLE001 (raised again in the parent)
+                    result = (False, err)
+                try:
+                    data = pickle.dumps(result)
+                except Exception as err:  # noqa: BLE001 (an exception that does not pickle: its text)
+                    data = pickle.dumps((False, SumoError(f"{what} failed in the child: {result[1]!r} ({err})")))
                 with os.fdopen(w, "wb") as f:
-                    pickle.dump(out, f)
+                    f.write(data)
             except BaseException:  # noqa: BLE001 (the parent reports it: nothing arrives)
                 code = 1
             os._exit(code)
         os.close(w)
-        with os.fdopen(r, "rb") as f:
-            data = f.read()
-        _, status = os.waitpid(pid, 0)
+        try:
+            with os.fdopen(r, "rb") as f:
+                data = f.read()
+        finally:
+            _, status = os.waitpid(pid, 0)
+        where = f"{what} from step {self.step_index} of simulation {self.seed}"
+        if os.WIFSIGNALED(status) and os.WTERMSIG(status) in STOP_SIGNALS:
+            raise InterruptedError(f"the {where} was stopped (signal {os.WTERMSIG(status)})")
+        if os.WIFSIGNALED(status):
+            raise SumoCrash(f"SUMO crashed (signal {os.WTERMSIG(status)}) in the {where}")
         if status != 0 or not data:
-            raise SumoError(f"SUMO lookahead of {steps} steps from step {self.step_index} failed in the child")
-        return pickle.loads(data)
+            raise SumoError(f"the {where} failed in the child (exit status {status})")
+        ok, value = pickle.loads(data)
+        if not ok:
+            raise value
+        return value
+
+
+class SumoCrash(SumoError):
+    """A forked simulation died (``LiveSimulation.in_fork``): SUMO segfaults on some poses."""
+
+
+def reopen_private(path: Path) -> None:
+    """In a forked child: each descriptor this process holds on ``path`` gets an open file of its own at the
+    same offset. A file opened before ``fork`` is shared with the parent, offset included, and SUMO reads
+    its routes as the simulation goes (``--route-steps``): a child reading on would move the parent's
+    offset past what the parent has not read yet."""
+    target = os.path.realpath(path)
+    for name in os.listdir("/proc/self/fd") if os.path.isdir("/proc/self/fd") else ():
+        try:
+            if os.readlink(f"/proc/self/fd/{name}") != target:
+                continue
+            fd = int(name)
+            own = os.open(target, os.O_RDONLY)
+        except OSError:  # closed meanwhile, or the listing's own descriptor
+            continue
+        os.lseek(own, os.lseek(fd, 0, os.SEEK_CUR), os.SEEK_SET)
+        os.dup2(own, fd)
+        os.close(own)
 
 
 def check_start(scenario: Scenario, snap: Snapshot, row: int, step: int) -> None:
