@@ -1,18 +1,22 @@
 """Cost of one closed-loop replanning step (``rl_prior.planning.closed_loop``): the live scene to per-actor
 samples (``build_samples``: priors, rasters), the forecast of every nearby actor, the plan; and beside it the
-SUMO side per 0.5 s (five steps and the snapshots) and an episode's start (the replay from step 0).
+SUMO side per 0.5 s (five steps and the snapshots) and an episode's start (the replay from step 0). Then a
+scenario's rows two ways, interleaved (``--ab-rounds``): each episode replayed from step 0 (``run_episode``)
+against every episode in a fork of one start (``drive_scenario``, as ``rl-prior drive`` and the evidence run
+drive them), wall and CPU seconds (this process and its children), their ratio per scenario.
 
 Rows: the default model of ``configs/`` (its weights as initialised: a trained run's cost is the same
 compute), a trained run when given (``--run``), the constant-velocity baseline and the privileged forecasts
 (a forked 5 s look-ahead instead of samples and a forecaster). Episodes on the default data's scenarios
 (``--scenarios FIRST:COUNT``, default 200:3: after the default run's own 200), reactive, 8 s (16 steps).
 
-    python benchmarks/closed_loop_step.py [--scenarios 200:3 --threads 2 --samples 50 --run RUN]
+    python benchmarks/closed_loop_step.py [--scenarios 200:3 --threads 2 --samples 50 --run RUN --ab-rounds 2]
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
 import statistics
 import time
 from collections.abc import Callable
@@ -70,6 +74,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--samples", type=int, default=50)
     parser.add_argument("--run", default=None, help="a trained run directory to time as well")
+    parser.add_argument("--ab-rounds", type=int, default=2, help="rounds of the replay / fork comparison (0: none)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     first, count = (int(x) for x in args.scenarios.split(":"))
@@ -138,6 +143,53 @@ def main() -> None:
     sumo_ms = statistics.median(sumo_step) * 1e3
     print(f"SUMO per replanning step (5 steps, snapshots, the SDV placed; median): {sumo_ms:.0f} ms")
     print(f"an episode's start (SUMO from step 0; median): {statistics.median(start_s) * 1e3:.0f} ms")
+    if args.ab_rounds:
+        learned = {k: v for k, v in forecasters.items() if v is not PRIVILEGED}
+        replay_or_fork(first, scenarios, learned, sumo, args.ab_rounds)
+
+
+def cpu_s() -> float:
+    """CPU seconds of this process and its waited-for children (the forks), user and system."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def replay_or_fork(first: int, scenarios: list, forecasters: dict, sumo: object, rounds: int) -> None:
+    """Scenarios ``first, first + 1, ...``'s rows (the expert, each forecaster and the privileged forecasts,
+    at the default weight) driven each from step 0, then as forks of one start, in alternating order per
+    round; prints seconds per scenario and the ratio (replay / fork), after checking both give the same
+    metrics."""
+    from rl_prior.drive import drive_scenario, row_drivers
+    from rl_prior.planning.closed_loop import EXPERT
+    from rl_prior.planning.closed_loop_metrics import episode_metrics
+
+    torch.set_num_threads(1)  # as the forks run (``LiveSimulation.in_fork``): the same floats both ways
+    drivers = row_drivers(forecasters)
+    skip = ("scenario", "progress_weight", "progress_ratio", "wall_s", "load_s")
+    times: dict[str, list[tuple[float, float]]] = {"replay": [], "fork": []}
+    for r in range(rounds):
+        for i, (sc, start) in enumerate(scenarios):
+            got = {}
+            for way in ("replay", "fork") if (r + i) % 2 == 0 else ("fork", "replay"):
+                t, c = time.perf_counter(), cpu_s()
+                if way == "replay":
+                    expert = episode_metrics(run_episode(sc, start, sumo, EXPERT))["progress"]
+                    rows = {k: episode_metrics(run_episode(sc, start, sumo, f()), expert) for k, f in drivers.items()}
+                else:
+                    rows = drive_scenario(first + i, sumo, drivers)
+                times[way].append((time.perf_counter() - t, cpu_s() - c))
+                got[way] = {k: {m: v for m, v in rows[k].items() if m not in skip} for k in drivers}
+            assert got["replay"] == got["fork"], f"replay and fork differ on scenario {first + i}"
+    names = ", ".join(name for name, _ in drivers)
+    print(f"\na scenario's {len(drivers) + 1} rows (the expert, {names}), {len(scenarios)} scenarios x {rounds} "
+          "rounds, alternating order; the same metrics both ways")  # fmt: skip
+    print("| way | wall s / scenario (median) | CPU s / scenario (median, children included) |")
+    print("| --- | ---: | ---: |")
+    for way, ts in times.items():
+        print(f"| {way} | {statistics.median(w for w, _ in ts):.2f} | {statistics.median(c for _, c in ts):.2f} |")
+    wall = [a[0] / b[0] for a, b in zip(times["replay"], times["fork"], strict=True)]
+    cpu = [a[1] / b[1] for a, b in zip(times["replay"], times["fork"], strict=True)]
+    print(f"replay / fork: wall {statistics.median(wall):.2f}x, CPU {statistics.median(cpu):.2f}x (median over pairs)")
 
 
 if __name__ == "__main__":

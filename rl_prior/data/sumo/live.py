@@ -21,6 +21,7 @@ so one ``LiveSimulation`` may be open at a time, and ``run_simulation`` refuses 
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import pickle
@@ -257,6 +258,7 @@ class LiveSimulation:
         SUMO segfault), so the caller goes on. The child runs torch at one thread: libgomp's thread pool
         does not survive ``fork`` (a child of a process that ran a parallel op hangs in its next one)."""
         r, w = os.pipe()
+        gc.freeze()  # the child's collections then leave the parent's objects (and their pages) untouched
         pid = os.fork()
         if pid == 0:  # the child: work, send, leave without closing the parent's SUMO or its files
             code = 0
@@ -280,6 +282,7 @@ class LiveSimulation:
             except BaseException:  # noqa: BLE001 (the parent reports it: nothing arrives)
                 code = 1
             os._exit(code)
+        gc.unfreeze()
         os.close(w)
         try:
             with os.fdopen(r, "rb") as f:
