@@ -4,15 +4,17 @@
 It is the recording's simulation (``simulation.run_simulation``): the same command line, demand and traffic
 control (``TrafficControl``), so step ``k`` of a fresh ``LiveSimulation`` is step ``k`` of the recording, bit
 for bit, until something is moved. A scenario's start is reached by simulating from step 0
-(``run_to``); every episode from that scenario starts from that identical state, whatever drives the SDV.
+(``run_to``) once; every episode from that scenario runs in a fork of the process from there (``in_fork``:
+the child continues the exact in-memory simulation, the parent's is untouched), so all start from that
+identical state, whatever drives the SDV, and none replays the simulation again.
 
 Why not ``simulation.saveState`` / ``loadState``: in libsumo 1.28 two loads of one saved state do not
 continue alike (measured: with ``--save-state.rng``, ``--save-state.precision 17``,
 ``--save-state.transportables`` and ``--route-steps 0``, the vehicles' speeds differ at the first step after
 each load, SUMO's random speed deviations not being restored), which would break the episodes' determinism.
-Replaying from step 0 costs well under a second on the default layouts (``benchmarks/closed_loop_step.py``).
-Looking ahead from the present (the privileged forecasts) forks the process instead (``lookahead``): the
-child continues the exact in-memory simulation and the parent's is untouched.
+Replaying from step 0 costs 0.2-1 s on the default layouts (``benchmarks/closed_loop_step.py``), and a
+scenario has up to ten rows. Looking ahead from the present (the privileged forecasts) forks as well
+(``lookahead``).
 
 Vehicles are moved with ``vehicle.moveToXY`` (``keepRoute=2``: the exact pose, mapped onto the nearest lane,
 so the other drivers see the vehicle where it is and react to it); libsumo is one simulation per process,
