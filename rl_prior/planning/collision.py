@@ -9,15 +9,19 @@ axis among their four edge normals separates their projections (the separating-a
 
 (``u`` along the heading, ``v`` to the left). Touching boxes count as overlapping (no strict separation),
 as shapely's ``intersects`` does. ``collision_flags`` runs the exact test only on the pairs whose bounding
-circles (radius half the diagonal) meet, found with one matrix product per time step: with ``r_j`` the
-largest ego radius plus actor box ``j``'s (plus a margin; all proposals share the SDV's size),
+circles (radius half the diagonal) meet, found with one matrix product per time step: with ``r_p`` proposal
+``p``'s ego radius at that time (the proposals' boxes differ when they grow ahead with their speed) and
+``r_j`` actor box ``j``'s plus a margin,
 
-    |e_p - a_j|^2 <= r_j^2   <=>   [2 e_p, -|e_p|^2] . [a_j, 1] >= |a_j|^2 - r_j^2
+    |e_p - a_j|^2 <= (r_p + r_j)^2   <=>   [2 e_p, r_p^2 - |e_p|^2, 2 r_p] . [a_j, 1, r_j] >= |a_j|^2 - r_j^2
 
-is one ``[P, 3] @ [3, J]`` product compared with a row: no ``[P, J]`` sums, no square roots.
+is one ``[P, 4] @ [4, J]`` product compared with a row: no ``[P, J]`` sums, no square roots. (With the largest
+ego radius for every proposal instead, twice as many pairs reached the exact test in closed loop.)
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import torch
 from torch import Tensor
@@ -34,11 +38,13 @@ def _features(boxes: Tensor) -> Tensor:
     return torch.stack([boxes[..., 0], boxes[..., 1], torch.cos(h), torch.sin(h), hl, hw, torch.hypot(hl, hw)], -1)
 
 
-def _overlap(a: Tensor, b: Tensor) -> Tensor:
-    """The separating-axis test on ``_features`` rows ``a [..., 7]`` and ``b [..., 7]`` (broadcast)."""
-    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
-    ca, sa, la, wa = a[..., 2], a[..., 3], a[..., 4], a[..., 5]
-    cb, sb, lb, wb = b[..., 2], b[..., 3], b[..., 4], b[..., 5]
+def _overlap(a: Sequence[Tensor], b: Sequence[Tensor]) -> Tensor:
+    """The separating-axis test on the ``_features`` of two sets of boxes, each given as its seven feature
+    tensors (broadcast; ``_features(x).unbind(-1)``, or the rows of a ``[7, K]`` gather, whose contiguous rows
+    run several times faster than the columns of a ``[K, 7]`` one)."""
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    ca, sa, la, wa = a[2], a[3], a[4], a[5]
+    cb, sb, lb, wb = b[2], b[3], b[4], b[5]
     c = (ca * cb + sa * sb).abs()  # |cos(h_b - h_a)|
     s = (sa * cb - ca * sb).abs()  # |sin(h_b - h_a)|
     sep = (dx * ca + dy * sa).abs() > la + lb * c + wb * s
@@ -51,7 +57,7 @@ def _overlap(a: Tensor, b: Tensor) -> Tensor:
 def boxes_overlap(a: Tensor, b: Tensor) -> Tensor:
     """Whether oriented boxes ``a [..., 5]`` and ``b [..., 5]`` (broadcast) overlap: the exact separating-axis
     test of the module docstring, ``[...]`` bool."""
-    return _overlap(_features(a), _features(b))
+    return _overlap(_features(a).unbind(-1), _features(b).unbind(-1))
 
 
 def box_corners(boxes: Tensor) -> Tensor:
@@ -96,11 +102,11 @@ def collision_hits(ego: Tensor, actors: Tensor, actors_valid: Tensor | None = No
     t_of, j = torch.nonzero(candidate, as_tuple=True)  # sorted by t
     if j.numel() == 0:
         return empty, empty, empty, empty
-    a, r = act_f[t_of, j, :2], margin[t_of, j]  # [K, 2], [K]
-    act_aug = torch.cat([a, torch.ones_like(r)[:, None]], -1).T  # [3, K]
+    a, r = act_f[t_of, j, :2], act_f[t_of, j, 6] + BROAD_PHASE_MARGIN_M  # [K, 2], [K]
+    act_aug = torch.cat([a, torch.ones_like(r)[:, None], r[:, None]], -1).T  # [4, K]
     bound = (a * a).sum(-1) - r * r  # [K]
-    xy = ego_f[..., :2]
-    ego_aug = torch.cat([2 * xy, -(xy * xy).sum(-1, keepdim=True)], -1)  # [T, P, 3]
+    xy, r_ego = ego_f[..., :2], ego_f[..., 6:7]
+    ego_aug = torch.cat([2 * xy, r_ego * r_ego - (xy * xy).sum(-1, keepdim=True), 2 * r_ego], -1)  # [T, P, 4]
     ends = torch.bincount(t_of, minlength=T).cumsum(0).tolist()
     ego_rows, act_rows = [], []
     for t, (lo_k, hi_k) in enumerate(zip([0, *ends[:-1]], ends, strict=True)):
@@ -111,9 +117,10 @@ def collision_hits(ego: Tensor, actors: Tensor, actors_valid: Tensor | None = No
         act_rows.append(t * S * A + j[lo_k + k])
     if not ego_rows:
         return empty, empty, empty, empty
-    # stage 3, once over all times (one batched call, not one per time): the exact test
+    # stage 3, once over all times (one batched call, not one per time): the exact test, on [7, K] gathers
     e, j = torch.cat(ego_rows), torch.cat(act_rows)
-    hit = _overlap(ego_f.reshape(-1, 7).index_select(0, e), act_f.reshape(-1, 7).index_select(0, j))
+    ego_rows_f, act_rows_f = ego_f.reshape(-1, 7).T.contiguous(), act_f.reshape(-1, 7).T.contiguous()
+    hit = _overlap(ego_rows_f.index_select(1, e).unbind(0), act_rows_f.index_select(1, j).unbind(0))
     e, j = e[hit], j[hit] % (S * A)
     return e % P, j // A, j % A, e // P
 
