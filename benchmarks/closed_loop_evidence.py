@@ -19,7 +19,8 @@ logged as begun and ended, and a restart with ``--skip-crashed`` logs the one le
 $? -eq 139 ]; do python ... --skip-crashed; done`` goes on past every crash.
 ``OUT/config.json`` holds what the log was
 made with; a restart with other runs, scenarios, modes, weights, episode settings or episode code
-(``closed_loop.CLOSED_LOOP_VERSION``) is refused; ``--report`` reads any log, with a warning.
+(``closed_loop.CLOSED_LOOP_VERSION``) is refused, but more scenarios from the same first extend it (a few
+skipped scenarios leave a range short of a round number); ``--report`` reads any log, with a warning.
 
 Two ways to drive more scenarios in the same time, both off by default. ``--split-seeds``: a label's S runs
 share its scenarios, the i-th scenario driven by the label's (i mod S)-th run only, so the k-th seeds of the
@@ -308,6 +309,16 @@ def report(
     }
 
 
+def extends(saved: dict, settings: dict) -> bool:
+    """Whether ``settings`` are a log's ``saved`` ones with more scenarios after the same first: the scenarios
+    already driven keep their shard and their seed (both follow the position in the range)."""
+    (first, count), (new_first, new_count) = saved.get("scenarios", (None, 0)), settings["scenarios"]
+    same = {k: v for k, v in saved.items() if k != "scenarios"} == {
+        k: v for k, v in settings.items() if k != "scenarios"
+    }
+    return same and new_first == first and new_count > count
+
+
 def main(argv: list[str] | None = None) -> int:
     from rl_prior.evaluate import load_run, scenario_range
     from rl_prior.training.data import sample_config
@@ -374,7 +385,10 @@ def main(argv: list[str] | None = None) -> int:
     if CLOSED_LOOP_VERSION > 1:  # recorded from version 2 on: older logs are version 1
         settings["closed_loop_version"] = CLOSED_LOOP_VERSION
     saved = out / "config.json"
-    if saved.exists() and json.loads(saved.read_text()) != settings:
+    if saved.exists() and extends(json.loads(saved.read_text()), settings) and not args.report:
+        print(f"closed_loop_evidence: {out}'s scenarios extended to {settings['scenarios']}")
+        saved.write_text(json.dumps(settings, indent=1))
+    elif saved.exists() and json.loads(saved.read_text()) != settings:
         if not args.report:
             raise SystemExit(f"closed_loop_evidence: {out} holds a log made with {saved.read_text()}; not {settings}")
         print(f"closed_loop_evidence: reporting a log made with other settings: {saved.read_text()}")

@@ -65,6 +65,12 @@ def test_the_evidence_script_drives_every_row_and_resumes_from_its_log(tiny_conf
     assert evidence.main([*argv, "--report"]) == 0 and log.read_text().splitlines() == again  # drives nothing
     with pytest.raises(SystemExit, match="holds a log made with"):
         evidence.main([*argv[:-2], "--duration", "2.0", "--out", str(out)])
+    with pytest.raises(SystemExit, match="holds a log made with"):  # another first scenario
+        evidence.main([*argv[:6], "3:1", *argv[7:]])
+    assert evidence.main([*argv[:6], "2:2", *argv[7:]]) == 0  # extended by scenario 3: 2's rows kept, 3 driven
+    extended = log.read_text().splitlines()
+    assert extended[: len(again)] == again and json.loads((out / "config.json").read_text())["scenarios"] == [2, 2]
+    assert {json.loads(r)["scenario"] for r in extended[len(again) :]} == {3}
 
 
 def test_the_report_compares_the_prior_over_seeds_at_equal_progress(tmp_path, capsys) -> None:
