@@ -385,10 +385,11 @@ def main(argv: list[str] | None = None) -> int:
     if CLOSED_LOOP_VERSION > 1:  # recorded from version 2 on: older logs are version 1
         settings["closed_loop_version"] = CLOSED_LOOP_VERSION
     saved = out / "config.json"
-    if saved.exists() and extends(json.loads(saved.read_text()), settings) and not args.report:
+    previous = json.loads(saved.read_text()) if saved.exists() else None
+    if previous is not None and extends(previous, settings) and not args.report:
         print(f"closed_loop_evidence: {out}'s scenarios extended to {settings['scenarios']}")
         saved.write_text(json.dumps(settings, indent=1))
-    elif saved.exists() and json.loads(saved.read_text()) != settings:
+    elif previous is not None and previous != settings:
         if not args.report:
             raise SystemExit(f"closed_loop_evidence: {out} holds a log made with {saved.read_text()}; not {settings}")
         print(f"closed_loop_evidence: reporting a log made with other settings: {saved.read_text()}")

@@ -261,7 +261,11 @@ class LiveSimulation:
         does not survive ``fork`` (a child of a process that ran a parallel op hangs in its next one)."""
         r, w = os.pipe()
         gc.freeze()  # the child's collections then leave the parent's objects (and their pages) untouched
-        pid = os.fork()
+        try:
+            pid = os.fork()
+        except BaseException:  # no child: the parent's collections as they were
+            gc.unfreeze()
+            raise
         if pid == 0:  # the child: work, send, leave without closing the parent's SUMO or its files
             code = 0
             try:
