@@ -13,7 +13,7 @@ from tensordict import TensorDict
 from rl_prior import keys
 from rl_prior.distributions import SIGMA_MIN, TrajectoryMixture
 from rl_prior.models import POLICY_IN_KEYS, RECONSTRUCTION_LOGITS, HistoryCritic, ModelConfig, make_critic, make_policy
-from rl_prior.models.encoders import masked_max
+from rl_prior.models.encoders import avg_pool_2x2, masked_max
 from rl_prior.models.interaction import relative_poses, scene_adjacency
 
 CONFIG = ModelConfig(num_modes=3, num_waypoints=5, num_features=8, history_steps=6, raster_channels=2, width=16,
@@ -95,6 +95,22 @@ def test_one_unbatched_actor_equals_a_batch_of_one(policy) -> None:
 def test_reconstruction_head_outputs_a_quarter_resolution_map() -> None:
     td = make_policy(ModelConfig(**{**CONFIG.__dict__, "reconstruction": True}))(observation(2, [0, 1]))
     assert td.get(RECONSTRUCTION_LOGITS).shape == (2, XY[0] // 4, XY[1] // 4)
+
+
+def test_the_first_raster_layer_pools_bit_for_bit_as_avg_pool2d() -> None:
+    """``avg_pool_2x2`` equals ``F.avg_pool2d(x.float(), 2)`` bitwise (checkpoints of ``nn.AvgPool2d(2)``
+    load and forecast the same): float16 with signed zeros, subnormals, infinities and NaN, int8, odd sizes
+    (the fallback), an empty batch."""
+    g = torch.Generator().manual_seed(0)
+    x = (torch.randn(5, 2, 32, 24, generator=g) * 1e3).half()
+    flat = x.view(-1)
+    flat[:8] = torch.tensor([-0.0, -0.0, -0.0, -0.0, 6e-8, -6e-8, float("inf"), float("nan")]).half()
+    x[1, 0, :2, :2] = -0.0  # one 2x2 window of -0.0 only: +0.0 out, as avg_pool2d gives
+    cases = [x, x[:0], x[..., :31, :], torch.randint(-128, 128, (3, 2, 8, 6), generator=g, dtype=torch.int8)]
+    for case in cases:
+        got, want = avg_pool_2x2(case), torch.nn.functional.avg_pool2d(case.float(), 2)
+        assert got.dtype == torch.float32 and got.shape == want.shape
+        assert torch.equal(got.view(torch.int32), want.view(torch.int32)), case.shape
 
 
 def test_sigma_min_has_one_default() -> None:
