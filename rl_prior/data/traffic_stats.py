@@ -62,7 +62,7 @@ units can be summed into one calibration objective (``mean_normalised_w1``).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -287,11 +287,11 @@ def lane_position(s: Scenario, row: int, t: int, config: AssociationConfig | Non
     return LanePosition(assoc.lanes, best, *on[best])
 
 
-def leader_gap(
+def leader(
     s: Scenario, row: int, t: int, follower: LanePosition, road_users: dict[int, LanePosition], range_m: float
-) -> float | None:
-    """Bumper-to-bumper gap (m, clipped at 0) from track ``row`` to its leader at step ``t`` (module
-    docstring), or None without one within ``range_m``."""
+) -> tuple[float, int] | None:
+    """Track ``row``'s leader at step ``t`` (module docstring, ``time_headway``): ``(centre distance along the
+    lanes, its row)``, or None without one within ``range_m``."""
     ahead = lanes_ahead(s.lane_graph, follower.lane, follower.arc, range_m)
     best: tuple[float, int] | None = None
     for other, on in road_users.items():
@@ -304,9 +304,18 @@ def leader_gap(
             along = ahead[lane] + arc
             if 0 < along <= range_m and (best is None or along < best[0]):
                 best = (along, other)
-    if best is None:
+    return best
+
+
+def leader_gap(
+    s: Scenario, row: int, t: int, follower: LanePosition, road_users: dict[int, LanePosition], range_m: float
+) -> float | None:
+    """Bumper-to-bumper gap (m, clipped at 0) from track ``row`` to its ``leader`` at step ``t``, or None
+    without one within ``range_m``."""
+    found = leader(s, row, t, follower, road_users, range_m)
+    if found is None:
         return None
-    along, other = best
+    along, other = found
     return max(0.0, along - 0.5 * (s.box_sizes[row, 0] + s.box_sizes[other, 0]))
 
 
@@ -369,28 +378,49 @@ def traffic_features(
     return acc.result(with_red=acc.scenarios_with_signals > 0)
 
 
-def _scenario_features(s: Scenario, config: TrafficStatsConfig, acc: _Accumulator) -> None:
+def actor_samples(
+    s: Scenario, config: TrafficStatsConfig, wanted: np.ndarray
+) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    """``(t0, rows, actions)`` per prediction time with any: the actor-samples (module docstring) among the
+    tracks ``wanted [A]`` (bool) and the labeller's action of each (``Action`` values ``[len(rows)]``)."""
     sc = config.samples
     horizon = _steps(config.horizon_s, s.dt, "horizon")
     wp = _steps(sc.waypoint_dt, s.dt, "waypoint_dt")
+    for t0 in prediction_times(s, sc, "train"):
+        full = s.valid[:, t0 : t0 + horizon + 1].all(1) if t0 + horizon < s.num_steps else np.zeros(s.num_tracks, bool)
+        rows = np.flatnonzero(wanted & full & eligible_actors(s, t0, sc, "train"))
+        if len(rows) == 0:
+            continue
+        pose = np.concatenate([s.positions[rows, t0], s.headings[rows, t0, None]], -1)
+        fut = t0 + wp * np.arange(sc.num_waypoints)
+        future = world_to_actor(s.positions[rows[:, None], fut], pose[:, None])
+        turn = wrap_angle(s.headings[rows[:, None], fut] - pose[:, None, 2])
+        yield t0, rows, action_labels(future, turn, np.ones(future.shape[:2], bool), sc.waypoint_dt)
+
+
+def road_users_at(s: Scenario, t: int, config: TrafficStatsConfig) -> dict[int, LanePosition]:
+    """Every ``LANE_TYPES`` track valid at step ``t`` that has a lane -> its ``LanePosition`` (each can lead;
+    associated once per step)."""
+    on_lanes = np.isin(s.actor_types, [int(ty) for ty in LANE_TYPES])
+    users = {}
+    for r in np.flatnonzero(on_lanes & s.valid[:, t]).tolist():
+        on = lane_position(s, r, t, config.association_of(int(s.actor_types[r])))
+        if on is not None:
+            users[r] = on
+    return users
+
+
+def _scenario_features(s: Scenario, config: TrafficStatsConfig, acc: _Accumulator) -> None:
+    horizon = _steps(config.horizon_s, s.dt, "horizon")
     taus = [_steps(tau, s.dt, "speed change horizon") for tau in config.speed_change_s]
     window = 2 * (_steps(config.smoothing_s, s.dt, "smoothing_s") // 2) + 1
     tracked = np.isin(s.actor_types, [int(t) for t in TRACKED_TYPES])
     on_lanes = np.isin(s.actor_types, [int(t) for t in LANE_TYPES])
     speed = np.linalg.norm(s.velocities, axis=-1)  # [A, T]
     steps = np.arange(horizon + 1)
-    for t0 in prediction_times(s, sc, "train"):
-        full = s.valid[:, t0 : t0 + horizon + 1].all(1) if t0 + horizon < s.num_steps else np.zeros(s.num_tracks, bool)
-        rows = np.flatnonzero(tracked & full & eligible_actors(s, t0, sc, "train"))
-        if len(rows) == 0:
-            continue
+    for t0, rows, labels in actor_samples(s, config, tracked):
         types = s.actor_types[rows].astype(np.int64)
         acc.count("actor_samples", types)
-        pose = np.concatenate([s.positions[rows, t0], s.headings[rows, t0, None]], -1)
-        fut = t0 + wp * np.arange(sc.num_waypoints)
-        future = world_to_actor(s.positions[rows[:, None], fut], pose[:, None])
-        turn = wrap_angle(s.headings[rows[:, None], fut] - pose[:, None, 2])
-        labels = action_labels(future, turn, np.ones(future.shape[:2], bool), sc.waypoint_dt)
         moving = np.isin(labels, [int(a) for a in MOVING_ACTIONS])
         m_rows, m_types = rows[moving], types[moving]
         acc.count("moving", m_types)
@@ -432,13 +462,7 @@ def _lane_features(
     wanted = lane_rows & (moving | signals)
     if not wanted.any():
         return
-    # every road user present at t0 can lead; associated once per step
-    users = np.flatnonzero(on_lanes & s.valid[:, t0])
-    road_users = {}
-    for r in users.tolist():
-        on = lane_position(s, r, t0, config.association_of(int(s.actor_types[r])))
-        if on is not None:
-            road_users[r] = on
+    road_users = road_users_at(s, t0, config)
     red = red_lanes(s.lane_graph, s.signal_states_at(t0)) if signals else set()
     for row, ty, mv in zip(rows[wanted].tolist(), types[wanted].tolist(), moving[wanted].tolist(), strict=True):
         on = road_users.get(row)
