@@ -1,4 +1,4 @@
-"""The closed-loop planner's collision check between the plan's waypoints (``closed_loop.recheck_collisions``):
+"""The closed-loop planner's collision check between the plan's waypoints (``closed_loop_checks.recheck_collisions``):
 a car crossing the SDV's path between two 0.5 s waypoints is missed by the open-loop planner's check and
 caught every 0.1 s, on true boxes and on forecast waypoints interpolated."""
 
@@ -9,7 +9,7 @@ import torch
 from hand_maps import LANE_WIDTH, two_lane_road
 
 from rl_prior.planning import Obstacles, plan_scene, scene_from_scenario
-from rl_prior.planning.closed_loop import (
+from rl_prior.planning.closed_loop_checks import (
     HEADWAY_RAMP_S,
     fine_obstacles,
     headway_boxes,
@@ -177,7 +177,8 @@ def test_the_privileged_floor_keeps_a_gap_to_a_car_braking_past_its_horizon() ->
     stop when the car brakes after 7 s (its front meets it); with the default gap it stays behind."""
     from rl_prior.data.sumo import SumoConfig, load_scenario
     from rl_prior.data.sumo.live import scenario_start
-    from rl_prior.planning.closed_loop import HEADWAY_S, PRIVILEGED, PlannerDriver, run_episode
+    from rl_prior.planning.closed_loop import PRIVILEGED, PlannerDriver, run_episode
+    from rl_prior.planning.closed_loop_checks import HEADWAY_S
     from rl_prior.planning.closed_loop_metrics import episode_metrics
 
     cfg, n, from_rest = SumoConfig(), 221, PlannerConfig(ProposalConfig(continue_lateral=False))
